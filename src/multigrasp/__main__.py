@@ -1,0 +1,7 @@
+"""``python -m multigrasp`` = the ``multigrasp`` command."""
+
+import sys
+
+from multigrasp.cli import main
+
+sys.exit(main())

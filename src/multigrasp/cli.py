@@ -1,0 +1,112 @@
+"""The ``multigrasp`` command line: each subcommand parses arguments and calls the library."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+from multigrasp import __version__
+
+
+def _synth(args) -> int:
+    from multigrasp.synth.generate import SynthConfig, generate
+
+    cfg = SynthConfig(
+        objects=args.objects,
+        seed=args.seed,
+        noise=not args.no_noise,
+        camera=args.camera,
+        grasps_per_view=args.grasps_per_view,
+        split=args.split,
+        backgrounds=str(args.backgrounds) if args.backgrounds else None,
+        **({"types": tuple(args.types.split(","))} if args.types else {}),
+        **({"val_types": tuple(args.val_types.split(","))} if args.val_types else {}),
+    )
+    summary = generate(cfg, args.out, args.workers, args.shard, args.num_shards, not args.quiet)
+    _print_summary(summary)
+    if not summary["complete"]:
+        done = summary["shards"]
+        print(f"{done['done']}/{done['total']} shards exist; summary.json is written when all do")
+    return 0
+
+
+def _print_summary(s: dict) -> None:
+    print(f"observations: {s['observations']} from {s['views']} object images")
+    for key in ("observations_per_split", "observations_per_grasp_kind", "observations_per_type"):
+        print(f"{key.replace('_', ' ')}: " + ", ".join(f"{k} {v}" for k, v in s[key].items()))
+    print(f"grasp attempts: {s['grasp_attempts']}, accepted {100 * s['grasp_acceptance']:.1f} %")
+    if s["rejections"]:
+        print("rejections: " + ", ".join(f"{k} {v}" for k, v in s["rejections"].items()))
+    d = s["object_depth_mm"]
+    print(f"object depth range: {d['min']} - {d['max']} mm")
+    run = s.get("this_run")
+    if run and run["seconds"] > 0:
+        print(
+            f"this run: {run['observations']} observations in {run['seconds']:.1f} s "
+            f"({run['observations'] / run['seconds']:.1f} / s, {run['workers']} workers)"
+        )
+
+
+def _show(args) -> int:
+    from multigrasp.data import format as fmt
+    from multigrasp.synth.generate import summarise
+    from multigrasp.viz import dataset_preview
+
+    info = fmt.read_dataset_json(args.data)
+    shards = fmt.complete_shards(args.data, info["num_shards"])
+    if not shards:
+        raise ValueError(f"{args.data} has no shards yet; run multigrasp synth first")
+    arrays, _ = fmt.read_shard(fmt.shard_path(args.data, shards[0]))
+    out = Path(args.out) if args.out else Path(args.data) / "preview.png"
+    dataset_preview(arrays, info, out, rows=args.rows)
+    print(f"wrote {out}")
+    s = summarise(args.data)
+    _print_summary(s)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="multigrasp", description=__doc__)
+    p.add_argument("--version", action="version", version=f"multigrasp {__version__}")
+    p.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("synth", help="generate a synthetic dataset of grasp observations")
+    s.add_argument("--out", required=True, type=Path, help="dataset directory")
+    s.add_argument("--objects", type=int, default=800, help="object instances (8 views each)")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--workers", type=int, default=1, help="worker processes")
+    s.add_argument("--shard", type=int, default=0, help="this job's index in an array job")
+    s.add_argument("--num-shards", type=int, default=1, help="jobs in the array job")
+    s.add_argument("--no-noise", action="store_true", help="noise-free depth (no sensor model)")
+    s.add_argument("--camera", default="kinect_v2", help="kinect_v2, kinect_v1 or realsense")
+    s.add_argument("--grasps-per-view", type=int, default=3, help="observations per object image")
+    s.add_argument("--split", default="type", choices=["type", "instance"])
+    s.add_argument("--types", help="comma-separated object types to make (default: all)")
+    s.add_argument("--val-types", help="comma-separated validation types (split=type)")
+    s.add_argument("--backgrounds", type=Path, help="folder of real 16-bit depth PNGs (mm)")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.set_defaults(func=_synth)
+
+    s = sub.add_parser("show", help="preview figure and summary of a dataset")
+    s.add_argument("data", type=Path, help="dataset directory")
+    s.add_argument("--out", type=Path, help="PNG path (default DATA/preview.png)")
+    s.add_argument("--rows", type=int, default=6)
+    s.set_defaults(func=_show)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING)
+    try:
+        return args.func(args)
+    except (ValueError, OSError) as e:
+        print(f"multigrasp {args.command}: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

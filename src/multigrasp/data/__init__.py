@@ -1,0 +1,1 @@
+"""The on-disk dataset format, the torch Dataset and train-time augmentation."""

@@ -1,0 +1,151 @@
+"""The versioned on-disk dataset format (see docs/data-format.md).
+
+A dataset directory holds ``dataset.json`` (format name, version, settings,
+object types, splits) and ``shards/shard-NNNNNN.npz``. Each shard is a plain
+NumPy ``.npz`` (no pickled objects: it loads with ``allow_pickle=False``)
+written atomically with fixed zip timestamps, so the same seed gives the same
+bytes. ``summary.json`` is written when generation ends.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import tempfile
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+FORMAT_NAME = "multigrasp-dataset"
+FORMAT_VERSION = 1
+SHARD_DIR = "shards"
+
+# name -> (dtype, shape after the leading count; None = per shard scalar)
+VIEW_FIELDS = {
+    "object_depth_mm": ("uint16", ("S", "S")),
+    "object_mask": ("uint8", ("S", "S")),
+    "crop": ("float64", (4,)),
+    "intrinsics": ("float64", (6,)),
+    "camera_pose": ("float64", (4, 4)),
+    "object_index": ("int64", ()),
+    "object_type": ("int16", ()),
+    "split": ("uint8", ()),
+    "view_azimuth": ("float32", ()),
+    "afforded_kind": ("int8", ("A",)),
+    "afforded_uv": ("float32", ("A", 2)),
+    "afforded_xyz": ("float32", ("A", 3)),
+    "lookalike_kind": ("int8", ("L",)),
+    "lookalike_uv": ("float32", ("L", 2)),
+    "lookalike_xyz": ("float32", ("L", 3)),
+}
+SAMPLE_FIELDS = {
+    "view": ("int32", ()),
+    "grasp_kind": ("int8", ()),
+    "grasp_uv": ("float32", (2,)),
+    "grasp_xyz": ("float32", (3,)),
+    "contact_centroid_xyz": ("float32", (3,)),
+    "approach": ("float32", (3,)),
+    "wrist_pose": ("float32", (4, 4)),
+    "hand_scale": ("float32", ()),
+    "joints": ("float32", ("J",)),
+    "n_contacts": ("int16", ()),
+    "visible": ("bool", ()),
+    "heatmap": ("uint8", ("S", "S")),
+    "hand_depth_mm": ("uint16", ("S", "S")),
+    "hand_mask": ("uint8", ("S", "S")),
+}
+
+
+class FormatError(ValueError):
+    """A dataset file that this version cannot read; the message says why and what to do."""
+
+
+def shard_path(root: Path, index: int) -> Path:
+    return Path(root) / SHARD_DIR / f"shard-{index:06d}.npz"
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write to a temporary file in the same directory, fsync, then rename over ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        os.fchmod(fd, 0o644)
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_json(path: Path, obj) -> None:
+    atomic_write_bytes(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
+
+
+def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
+    """An ``.npz`` archive with fixed timestamps and order (same arrays, same bytes)."""
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        for name in sorted(arrays):
+            arr = np.ascontiguousarray(arrays[name])
+            if arr.dtype == object:
+                raise TypeError(f"{name}: object arrays would need pickle")
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = 0o644 << 16
+            member = io.BytesIO()
+            np.lib.format.write_array(member, arr, allow_pickle=False)
+            zf.writestr(info, member.getvalue())
+    return buf.getvalue()
+
+
+def write_shard(root: Path, index: int, arrays: dict[str, np.ndarray], meta: dict) -> Path:
+    """Atomically write one shard; ``meta`` (JSON-able) is stored as the ``meta_json`` array."""
+    arrays = dict(arrays)
+    arrays["meta_json"] = np.array(json.dumps(meta, sort_keys=True))
+    path = shard_path(root, index)
+    atomic_write_bytes(path, npz_bytes(arrays))
+    return path
+
+
+def read_shard(path: Path) -> tuple[dict[str, np.ndarray], dict]:
+    """Load a shard fully into memory; raise FormatError on a corrupt or foreign file."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
+        raise FormatError(
+            f"{path} is not a readable shard ({e}); delete it and run synth again to remake it"
+        ) from e
+    missing = [k for k in (*VIEW_FIELDS, *SAMPLE_FIELDS, "meta_json") if k not in arrays]
+    if missing:
+        raise FormatError(f"{path} lacks {missing}: not a multigrasp v{FORMAT_VERSION} shard")
+    meta = json.loads(arrays.pop("meta_json").item())
+    return arrays, meta
+
+
+def read_dataset_json(root: Path) -> dict:
+    path = Path(root) / "dataset.json"
+    if not path.exists():
+        raise FormatError(f"{root} has no dataset.json: not a multigrasp dataset directory")
+    try:
+        info = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise FormatError(f"{path} is not valid JSON ({e})") from e
+    if info.get("format") != FORMAT_NAME:
+        raise FormatError(f"{path}: format {info.get('format')!r}, expected {FORMAT_NAME!r}")
+    if info.get("version") != FORMAT_VERSION:
+        raise FormatError(
+            f"{path}: dataset format version {info.get('version')}, this multigrasp reads "
+            f"version {FORMAT_VERSION}; regenerate the data with this version's synth"
+        )
+    return info
+
+
+def complete_shards(root: Path, num_shards: int) -> list[int]:
+    return [i for i in range(num_shards) if shard_path(root, i).exists()]

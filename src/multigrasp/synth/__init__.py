@@ -1,0 +1,1 @@
+"""Synthetic grasp observations: objects, camera and sensor, kinematic hand, labels."""

@@ -1,0 +1,141 @@
+"""Grasp synthesis per grasp type: place the palm by a grasp region, approach, close.
+
+Each kind chooses the palm orientation (its normal = approach direction), a
+pre-shape and where the grasp centre should sit in front of the palm; the
+palm then moves along the approach until a link touches and every digit
+closes onto the object (``hand.close_hand``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from multigrasp.synth import hand
+from multigrasp.synth.hand import PALM_RADIUS, HandPose, Preshape
+from multigrasp.synth.objects import GraspRegion, SynthObject
+
+FINGER_SPREAD = np.array([1.5, 0.5, -0.5, -1.5])  # abduction of each finger, in units of spread
+HAND_SCALE = (0.9, 1.1)
+APPROACH_JITTER = np.deg2rad(10.0)
+ROLL_JITTER = np.deg2rad(15.0)
+Z = np.array([0.0, 0.0, 1.0])
+TABLE_MARGIN = 0.004  # the pre-shaped hand starts at least this far above the table
+
+# kind -> pre-shape and the grasp centre's place in the hand frame (before scale)
+PRESHAPES = {
+    "rim": Preshape((0.0, 0.05, 0.05), 0.2, 0.9, (0.0, 0.1, 0.1)),
+    "side": Preshape((0.0, 0.1, 0.05), 0.05, 0.5, (0.0, 0.1, 0.1)),
+    "handle": Preshape((0.0, 0.1, 0.05), 0.03, 0.5, (0.0, 0.1, 0.1)),
+    "knob": Preshape((0.5, 0.4, 0.2), 0.1, 1.0, (0.3, 0.2, 0.2)),
+    "top_handle": Preshape((0.0, 0.1, 0.05), 0.03, 0.5, (0.0, 0.1, 0.1)),
+}
+
+
+@dataclass
+class Grasp:
+    """One synthesised grasp (object frame, metres)."""
+
+    kind: str
+    centre: np.ndarray  # grasp centre: the label point
+    approach: np.ndarray  # unit direction in which the hand moved onto the object
+    closure: hand.Closure
+
+    @property
+    def ok(self) -> bool:
+        return self.closure.failure is None
+
+    @property
+    def contact_centroid(self) -> np.ndarray:
+        pts = self.closure.contact_points
+        return pts.mean(axis=0) if len(pts) else self.centre
+
+
+def _unit(v):
+    return v / np.linalg.norm(v)
+
+
+def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+    a = _unit(axis)
+    K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+
+
+def _jitter(R: np.ndarray, rng: np.random.Generator, roll: float) -> np.ndarray:
+    """Tilt the approach by up to APPROACH_JITTER and roll the wrist by +-roll."""
+    z = R[:, 2]
+    tilt_axis = np.cross(z, rng.normal(size=3))
+    R = _rotation(tilt_axis, rng.uniform(0, APPROACH_JITTER)) @ R
+    return _rotation(R[:, 2], rng.uniform(-roll, roll)) @ R
+
+
+def _frame(approach: np.ndarray, fingers: np.ndarray) -> np.ndarray:
+    z = _unit(approach)
+    y = _unit(fingers - z * (fingers @ z))
+    return np.stack([np.cross(y, z), y, z], axis=1)
+
+
+def _placement(kind: str, region: GraspRegion, rng: np.random.Generator):
+    """(hand axes R, grasp centre in hand frame, roll jitter) for one kind."""
+    if kind in ("rim", "knob"):
+        az = rng.uniform(0, 2 * np.pi)
+        R = _frame(-Z, np.array([np.cos(az), np.sin(az), 0.0]))
+        if kind == "rim":  # flat hand over the opening, fingers draped over the far rim
+            return R, np.array([0.0, 0.0, PALM_RADIUS + 0.005]), 0.0
+        return R, np.array([0.01, 0.06, PALM_RADIUS + 0.025]), 0.0
+    if kind == "side":
+        az = rng.uniform(0, 2 * np.pi)
+        r_hat = np.array([np.cos(az), np.sin(az), 0.0])
+        R = _frame(-r_hat, np.cross(-r_hat, Z))  # thumb up
+        return R, np.array([0.0, 0.035, PALM_RADIUS + region.size]), ROLL_JITTER
+    if kind == "handle":
+        out = region.outward
+        R = _frame(-out, np.cross(-out, Z))  # palm faces the body, thumb up
+        return R, np.array([0.0, 0.06, PALM_RADIUS + region.size + 0.004]), ROLL_JITTER
+    if kind == "top_handle":
+        side = 1.0 if rng.random() < 0.5 else -1.0
+        bar = region.axis
+        R = _frame(-Z, side * np.cross(Z, bar))
+        return R, np.array([0.0, 0.06, PALM_RADIUS + region.size + 0.004]), ROLL_JITTER
+    raise ValueError(f"unknown grasp kind {kind!r}")
+
+
+def synthesise(
+    obj: SynthObject,
+    kind: str,
+    rng: np.random.Generator,
+    standoff: float = 0.04,
+    travel: float = 0.12,
+) -> Grasp:
+    """Draw one grasp of ``kind`` on ``obj`` with random approach, position and roll."""
+    if kind not in obj.regions:
+        raise ValueError(f"{obj.type_name} affords {obj.affords}, not {kind!r}")
+    region = obj.regions[kind]
+    centre = region.point + rng.uniform(*region.slide) * region.axis
+    if kind == "rim":
+        centre = centre + np.append(rng.uniform(-0.006, 0.006, 2), 0.0)
+    R, grip, roll = _placement(kind, region, rng)
+    R = _jitter(R, rng, roll)
+    scale = rng.uniform(*HAND_SCALE)
+    pre = PRESHAPES[kind]
+    pose = HandPose(
+        R=R,
+        t=centre - R @ (grip * scale) - R[:, 2] * standoff,
+        scale=scale,
+        finger_angles=np.tile(np.asarray(pre.finger_flex, dtype=np.float64), (4, 1)),
+        finger_abd=FINGER_SPREAD * pre.spread,
+        thumb_angles=np.asarray(pre.thumb_flex, dtype=np.float64).copy(),
+        thumb_abd=pre.thumb_abd,
+    )
+    # keep the whole hand above the table; a side grasp's centre rises with it
+    ends, radii, _ = hand.capsules(pose)
+    lift = max(0.0, TABLE_MARGIN - float((ends[..., 2].min(axis=1) - radii).min()))
+    pose.t = pose.t + lift * Z
+    if kind == "side":
+        centre = centre + lift * Z
+    a = R[:, 2].copy()
+    if not hand.approach(obj.sdf, pose, a, travel):
+        closure = hand.Closure(pose, [], np.zeros((0, 3)), 0.0, 0.0, "start_collision")
+        return Grasp(kind, centre, a, closure)
+    return Grasp(kind, centre, a, hand.close_hand(obj.sdf, pose))

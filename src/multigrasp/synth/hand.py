@@ -1,0 +1,315 @@
+"""An anthropomorphic kinematic right hand made of capsules, and its closure.
+
+Palm: four metacarpal capsules. Five digits of three segments each (the thumb's
+are metacarpal, proximal, distal). 20 joints: per finger MCP flexion, MCP
+abduction, PIP, DIP; thumb CMC flexion, CMC abduction, MCP, IP.
+
+Segment lengths are the proportions of hand length of Buchholz, Armstrong and
+Goldstein (1992), "Anthropometric data for describing the kinematics of the
+human hand", Ergonomics 35(3):261-273; the mean adult hand length (0.18 m) and
+finger breadths follow the ANSUR survey (Gordon et al. 1989). The same capsules
+are used for collision (against the object's signed distance) and rendering.
+
+Hand frame: origin at the palm centre, +x toward the thumb (radial), +y toward
+the fingertips (distal), +z out of the palm (palmar; fingers flex toward +z).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from multigrasp.conventions import CONTACT_TOL_M, PENETRATION_TOL_M
+
+HAND_LENGTH_M = 0.18
+# Buchholz et al. 1992, segment length / hand length (proximal, middle, distal)
+FINGER_RATIOS = {
+    "index": (0.245, 0.143, 0.097),
+    "middle": (0.266, 0.170, 0.108),
+    "ring": (0.244, 0.165, 0.107),
+    "little": (0.204, 0.117, 0.093),
+}
+THUMB_RATIOS = (0.251, 0.196, 0.158)  # metacarpal, proximal, distal
+# capsule radii (m) per segment, from finger breadths (~19 mm proximal, index)
+FINGER_RADII = {
+    "index": (0.0095, 0.0085, 0.0075),
+    "middle": (0.0095, 0.0085, 0.0075),
+    "ring": (0.009, 0.008, 0.007),
+    "little": (0.008, 0.007, 0.0065),
+}
+THUMB_RADII = (0.0115, 0.0105, 0.0095)
+PALM_RADIUS = 0.0125  # half palm thickness (~25 mm)
+# MCP joint positions (x, y) in the hand frame for hand length 0.18 m; wrist ends
+MCP_XY = {
+    "index": (0.027, 0.045),
+    "middle": (0.008, 0.048),
+    "ring": (-0.011, 0.045),
+    "little": (-0.028, 0.039),
+}
+WRIST_XY = {
+    "index": (0.016, -0.035),
+    "middle": (0.005, -0.037),
+    "ring": (-0.006, -0.036),
+    "little": (-0.016, -0.033),
+}
+THUMB_CMC = np.array([0.022, -0.028, 0.004])
+FINGERS = ("index", "middle", "ring", "little")
+DIGITS = ("thumb", *FINGERS)
+# joint limits (rad): MCP, PIP, DIP flexion; thumb CMC, MCP, IP flexion
+FINGER_LIMITS = np.deg2rad([90.0, 110.0, 80.0])
+THUMB_LIMITS = np.deg2rad([60.0, 60.0, 80.0])
+JOINT_NAMES = tuple(
+    [f"{f}_{j}" for f in FINGERS for j in ("mcp_flex", "mcp_abd", "pip", "dip")]
+    + ["thumb_cmc_flex", "thumb_cmc_abd", "thumb_mcp", "thumb_ip"]
+)
+
+
+@dataclass
+class Preshape:
+    """Starting joint angles (rad) before closure."""
+
+    finger_flex: tuple[float, float, float] = (0.0, 0.1, 0.05)
+    spread: float = 0.1  # abduction between neighbouring fingers
+    thumb_abd: float = 0.6  # thumb rotation away from the palm plane
+    thumb_flex: tuple[float, float, float] = (0.0, 0.1, 0.1)
+
+
+@dataclass
+class HandPose:
+    """A hand placed in the object frame: rotation (3, 3), columns = hand axes."""
+
+    R: np.ndarray
+    t: np.ndarray  # palm centre (m)
+    scale: float
+    finger_angles: np.ndarray  # (4, 3) flexion MCP, PIP, DIP
+    finger_abd: np.ndarray  # (4,)
+    thumb_angles: np.ndarray  # (3,) CMC, MCP, IP flexion
+    thumb_abd: float
+
+    def joints(self) -> dict[str, float]:
+        """All 20 joint angles by name (radians)."""
+        out = {}
+        for i, f in enumerate(FINGERS):
+            out[f"{f}_mcp_flex"] = float(self.finger_angles[i, 0])
+            out[f"{f}_mcp_abd"] = float(self.finger_abd[i])
+            out[f"{f}_pip"] = float(self.finger_angles[i, 1])
+            out[f"{f}_dip"] = float(self.finger_angles[i, 2])
+        out["thumb_cmc_flex"], out["thumb_mcp"], out["thumb_ip"] = map(float, self.thumb_angles)
+        out["thumb_cmc_abd"] = float(self.thumb_abd)
+        return out
+
+
+def _finger_base(name: str, scale: float, abd: float):
+    """MCP position, rest direction u and flexion direction w (hand frame)."""
+    x, y = MCP_XY[name]
+    u = np.array([np.sin(abd), np.cos(abd), 0.0])  # abd > 0 tilts toward the thumb
+    return scale * np.array([x, y, 0.0]), u, np.array([0.0, 0.0, 1.0])
+
+
+def _thumb_base(scale: float, abd: float):
+    """CMC position, rest direction and flexion direction of the thumb (hand frame).
+
+    At rest the thumb points radially and distally in the palm plane; abduction
+    turns it out of the palm plane (opposition); flexion turns it toward the
+    index fingertip region across the palm.
+    """
+    rest = np.array([0.75, 0.66, 0.0])
+    rest = np.cos(abd) * rest + np.sin(abd) * np.array([0.0, 0.0, 1.0])
+    rest /= np.linalg.norm(rest)
+    target = np.array([0.0, 0.07, 0.05]) - THUMB_CMC
+    w = target - rest * (target @ rest)
+    w /= np.linalg.norm(w)
+    return scale * THUMB_CMC, rest, w
+
+
+def _chain(base, u, w, lengths, cum_angles):
+    """Joint points of a planar chain: (..., 4, 3) for cumulative angles (..., 3)."""
+    d = np.cos(cum_angles)[..., None] * u + np.sin(cum_angles)[..., None] * w  # (..., 3, 3)
+    steps = np.asarray(lengths)[:, None] * d
+    pts = base + np.concatenate([np.zeros_like(steps[..., :1, :]), np.cumsum(steps, axis=-2)], -2)
+    return pts
+
+
+def _digit_geometry(pose: HandPose, digit: str):
+    """base, u, w, lengths, radii of one digit (hand frame)."""
+    s = pose.scale
+    if digit == "thumb":
+        base, u, w = _thumb_base(s, pose.thumb_abd)
+        return base, u, w, s * HAND_LENGTH_M * np.array(THUMB_RATIOS), s * np.array(THUMB_RADII)
+    i = FINGERS.index(digit)
+    base, u, w = _finger_base(digit, s, pose.finger_abd[i])
+    lengths = s * HAND_LENGTH_M * np.array(FINGER_RATIOS[digit])
+    return base, u, w, lengths, s * np.array(FINGER_RADII[digit])
+
+
+def palm_capsules(scale: float):
+    """(4, 2, 3) endpoints and (4,) radii of the palm capsules, hand frame."""
+    ends = np.array([[[*WRIST_XY[f], 0.0], [*MCP_XY[f], 0.0]] for f in FINGERS]) * scale
+    return ends, np.full(4, PALM_RADIUS * scale)
+
+
+def capsules(pose: HandPose) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """All hand capsules in the object frame: endpoints (N, 2, 3), radii (N,), link names."""
+    ends, radii = palm_capsules(pose.scale)
+    all_ends, all_r, names = [ends], [radii], [f"palm_{f}" for f in FINGERS]
+    for digit in DIGITS:
+        base, u, w, lengths, rad = _digit_geometry(pose, digit)
+        ang = pose.thumb_angles if digit == "thumb" else pose.finger_angles[FINGERS.index(digit)]
+        pts = _chain(base, u, w, lengths, np.cumsum(ang))
+        all_ends.append(np.stack([pts[:-1], pts[1:]], 1))
+        all_r.append(rad)
+        names += [f"{digit}_{k}" for k in range(3)]
+    ends = np.concatenate(all_ends) @ pose.R.T + pose.t
+    return ends, np.concatenate(all_r), names
+
+
+def _samples(ends: np.ndarray, spacing: float = 0.005) -> tuple[np.ndarray, np.ndarray]:
+    """Points along capsule axes: (..., S, 3) with S fixed by the longest capsule."""
+    length = np.linalg.norm(ends[..., 1, :] - ends[..., 0, :], axis=-1)
+    n = max(2, int(np.ceil(np.max(length) / spacing)) + 1)
+    t = np.linspace(0.0, 1.0, n)
+    pts = ends[..., 0:1, :] + t[:, None] * (ends[..., 1:2, :] - ends[..., 0:1, :])
+    return pts, t
+
+
+def clearance(sdf, ends: np.ndarray, radii: np.ndarray, table: bool = True) -> np.ndarray:
+    """Smallest gap (m) between each capsule and the object (and table plane z = 0).
+
+    ``ends`` (..., 2, 3), ``radii`` broadcastable to (...). Negative = penetration.
+    """
+    pts, _ = _samples(ends)
+    d = sdf(pts.reshape(-1, 3)).reshape(pts.shape[:-1])
+    if table:
+        d = np.minimum(d, pts[..., 2])
+    return d.min(axis=-1) - radii
+
+
+@dataclass
+class Closure:
+    """The result of closing a hand: final pose, contacts and why it failed (if it did)."""
+
+    pose: HandPose
+    contact_links: list[str]
+    contact_points: np.ndarray  # (K, 3) object frame
+    max_penetration: float  # metres, >= 0
+    table_clearance: float  # metres
+    failure: str | None
+
+
+def _digits(pose: HandPose):
+    """Stacked geometry of the five digits: base, u, w (5, 3), lengths, radii, angles (5, 3)."""
+    geo = [_digit_geometry(pose, d) for d in DIGITS]
+    base, u, w, lengths, radii = (np.stack([g[i] for g in geo]) for i in range(5))
+    angles = np.vstack([pose.thumb_angles[None], pose.finger_angles])
+    return base, u, w, lengths, radii, angles
+
+
+def _digit_clearance(sdf, pose: HandPose, geo, angles: np.ndarray, first: int) -> np.ndarray:
+    """Clearance (..., 5) of segments ``first``..2 of each digit at joint ``angles`` (..., 5, 3)."""
+    base, u, w, lengths, radii = geo
+    cum = np.cumsum(angles, axis=-1)
+    d = np.cos(cum)[..., None] * u[:, None] + np.sin(cum)[..., None] * w[:, None]  # (..., 5, 3, 3)
+    steps = np.cumsum(lengths[..., None] * d, axis=-2)
+    pts = np.concatenate([np.zeros_like(steps[..., :1, :]), steps], axis=-2) + base[:, None]
+    ends = np.stack([pts[..., :-1, :], pts[..., 1:, :]], -2)[..., first:, :, :]
+    ends = ends @ pose.R.T + pose.t
+    return clearance(sdf, ends, radii[:, first:]).min(axis=-1)
+
+
+def close_digits(sdf, pose: HandPose, coarse: int = 24, fine: int = 12):
+    """Close every digit joint by joint (proximal first) until contact or joint limit.
+
+    Joint j of all five digits sweeps at once from its angle to its limit, first in
+    ``coarse`` steps, then in ``fine`` steps inside the first coarse interval that
+    ends in contact (a link within CONTACT_TOL_M of the object or table); the joint
+    stops at the last angle before contact. Updates ``pose`` in place.
+    """
+    base, u, w, lengths, radii, angles = _digits(pose)
+    geo = (base, u, w, lengths, radii)
+    limits = np.vstack([THUMB_LIMITS[None], np.tile(FINGER_LIMITS, (4, 1))])
+    rows = np.arange(5)
+    for j in range(3):
+        lo, hi = angles[:, j].copy(), np.maximum(limits[:, j], angles[:, j])
+        for n in (coarse, fine):
+            t = np.linspace(0.0, 1.0, n)
+            sweep = lo[None] + t[:, None] * (hi - lo)[None]  # (n, 5)
+            trial = np.repeat(angles[None], n, 0)
+            trial[..., j] = sweep
+            touch = _digit_clearance(sdf, pose, geo, trial, j) < CONTACT_TOL_M  # (n, 5)
+            first = np.where(touch.any(0), touch.argmax(0), n)  # first touching sample
+            k = np.maximum(first - 1, 0)  # last free sample (or the start)
+            new_lo = sweep[k, rows]
+            hit = first < n
+            lo, hi = new_lo, np.where(hit, sweep[np.minimum(first, n - 1), rows], new_lo)
+        angles[:, j] = lo
+    pose.thumb_angles = angles[0].copy()
+    pose.finger_angles = angles[1:].copy()
+
+
+def contacts(sdf, pose: HandPose, tol: float = 2.0 * CONTACT_TOL_M):
+    """Links touching the object, their contact points on its surface, max penetration."""
+    ends, radii, names = capsules(pose)
+    pts, _ = _samples(ends)
+    d = sdf(pts.reshape(-1, 3)).reshape(pts.shape[:-1]) - radii[:, None]
+    touching = np.nonzero(d.min(axis=1) < tol)[0]
+    k = np.argmin(d[touching], axis=1)
+    p = pts[touching, k]
+    h = 1e-4
+    e = np.repeat(np.eye(3)[None] * h, len(p), 0)  # central differences for the normal
+    g = sdf((p[:, None] + np.concatenate([e, -e], 1)).reshape(-1, 3)).reshape(len(p), 6)
+    n = (g[:, :3] - g[:, 3:]) / (2 * h)
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    surface = p - n * (d[touching, k] + radii[touching])[:, None]
+    return [names[i] for i in touching], surface, float(max(0.0, -d.min()))
+
+
+def approach(sdf, pose: HandPose, direction: np.ndarray, travel: float, max_iter: int = 60):
+    """Move the hand along ``direction`` until a link touches (GraspIt-style approach).
+
+    Conservative advancement: each step is the current clearance, so no link can
+    pass through the object. If the start penetrates, the hand first backs off
+    along -``direction``. Returns False when no collision-free start lies within
+    ``travel``.
+    """
+    ends, radii, _ = capsules(pose)
+    direction = direction / np.linalg.norm(direction)
+
+    def gap(offset: float) -> float:
+        return float(clearance(sdf, ends + offset * direction, radii).min())
+
+    offset, g = 0.0, gap(0.0)
+    while g < CONTACT_TOL_M:  # back off until free
+        offset -= max(CONTACT_TOL_M - g, 0.002)
+        if offset < -travel:
+            return False
+        g = gap(offset)
+    for _ in range(max_iter):
+        if g < 2.0 * CONTACT_TOL_M or offset >= travel:
+            break
+        offset = min(offset + max(g - CONTACT_TOL_M, 0.0005), travel)
+        g = gap(offset)
+    pose.t = pose.t + offset * direction
+    return True
+
+
+def close_hand(sdf, pose: HandPose, min_links: int = 3, min_digits: int = 2) -> Closure:
+    """Close every digit onto the object and check the result.
+
+    Fails with ``no_contact`` when fewer than ``min_links`` links from fewer than
+    ``min_digits`` digits (palm counts as one) touch, ``penetration`` when a link
+    sinks deeper than PENETRATION_TOL_M, ``table`` when the hand touches the table.
+    """
+    close_digits(sdf, pose)
+    links, points, pen = contacts(sdf, pose)
+    ends, radii, _ = capsules(pose)
+    table_gap = float((ends[..., 2].min(axis=1) - radii).min())
+    digits = {name.split("_")[0] for name in links}
+    failure = None
+    if pen > PENETRATION_TOL_M:
+        failure = "penetration"
+    elif table_gap < 0.0:
+        failure = "table"
+    elif len(links) < min_links or len(digits) < min_digits:
+        failure = "no_contact"
+    return Closure(pose, links, points, pen, table_gap, failure)

@@ -1,0 +1,532 @@
+"""Procedural hollow objects of the paper's five categories, with grasp regions.
+
+Every object stands on the table (base at z = 0, axis = z, metres). Handles,
+spouts and arch handles lie in the x-z plane: a side handle points to +x, a
+spout to -x. Each type draws continuous parameters from its own ranges; the
+catalogue ``TYPES`` holds 22 named types (the paper used 19).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from multigrasp.synth.shapes import OpenBox, Revolved, Shape, Tube, union_mesh, union_sdf
+
+FAMILIES = ("cup_with_handle", "cup_without_handle", "teapot", "watering_can", "container")
+GRASP_KINDS = ("rim", "side", "handle", "knob", "top_handle")
+LOOKALIKE_KINDS = ("imaginary_handle", "handle_inside", "side_blocked", "air", "table")
+
+
+@dataclass
+class GraspRegion:
+    """Where one grasp type takes hold of an object (object frame, metres).
+
+    ``point`` is the nominal grasp centre (the label); a grasp may slide from it by
+    ``slide`` metres along ``axis``. ``size`` is the local half-width of the part
+    held (body radius for rim/side, tube radius for handles and knobs).
+    """
+
+    kind: str
+    point: np.ndarray
+    axis: np.ndarray
+    slide: tuple[float, float]
+    size: float
+    outward: np.ndarray  # direction from which the hand comes (handle: +x, rim: +z)
+
+
+@dataclass
+class SynthObject:
+    """A procedural object: its solid parts, grasp regions and parameters."""
+
+    type_name: str
+    family: str
+    parts: list[Shape]
+    regions: dict[str, GraspRegion]
+    lookalikes: dict[str, list[np.ndarray]]  # view-independent look-alike points
+    params: dict[str, float]
+    height: float  # overall height (m)
+    radius: float  # body radius at mid height (m)
+    handle_side: bool = False  # has a side handle loop (for imaginary-handle logic)
+    _mesh: object = field(default=None, repr=False)
+
+    @property
+    def mesh(self):
+        if self._mesh is None:
+            self._mesh = union_mesh(self.parts)
+        return self._mesh
+
+    def sdf(self, p: np.ndarray) -> np.ndarray:
+        return union_sdf(self.parts, p)
+
+    @property
+    def affords(self) -> tuple[str, ...]:
+        return tuple(self.regions)
+
+
+# ---------------------------------------------------------------- profiles
+
+
+def _vessel_profile(
+    r_bot: float,
+    r_top: float,
+    height: float,
+    wall: float,
+    bottom: float,
+    bulge: float = 0.0,
+    n: int = 10,
+) -> np.ndarray:
+    """Open-top hollow vessel: outer wall up, rim, inner wall down to the inner bottom."""
+    z = np.linspace(0.0, height, n)
+    r = r_bot + (r_top - r_bot) * z / height + bulge * np.sin(np.pi * z / height)
+    zi = np.linspace(height, bottom, n)
+    ri = r_bot + (r_top - r_bot) * zi / height + bulge * np.sin(np.pi * zi / height) - wall
+    outer = np.stack([r, z], 1)
+    inner = np.stack([ri, zi], 1)
+    return np.vstack([[0.0, 0.0], outer, inner, [0.0, bottom]])
+
+
+def _closed_profile(r_bot: float, r_max: float, height: float, dome: float, n: int = 14):
+    """Closed body (teapot): a bulged wall up to a shoulder, then a lid dome to the axis."""
+    z = np.linspace(0.0, height, n)
+    r = r_bot + (r_max - r_bot) * np.sin(np.pi * z / height * 0.75) ** 0.8
+    t = np.linspace(0.0, np.pi / 2, 7)[1:]
+    dome_r = r[-1] * np.cos(t)
+    dome_z = height + dome * np.sin(t)
+    return np.vstack([[0.0, 0.0], np.stack([r, z], 1), np.stack([dome_r, dome_z], 1)])
+
+
+def _radius_at(profile: np.ndarray, z: float) -> float:
+    """Outer radius of a vessel profile at height z (first monotone half of the profile)."""
+    top = int(np.argmax(profile[:, 1]))
+    zs, rs = profile[1 : top + 1, 1], profile[1 : top + 1, 0]
+    return float(np.interp(z, zs, rs))
+
+
+def _side_handle(
+    body: np.ndarray, z_centre: float, loop_h: float, reach: float, tube_r: float, square: float
+) -> tuple[Tube, np.ndarray, np.ndarray]:
+    """A D-shaped handle loop in the x-z plane at +x, ends sunk 3 mm into the wall.
+
+    Returns the tube, the grip point (outermost bar point) and the loop's inside point.
+    """
+    th = np.linspace(np.pi / 2, -np.pi / 2, 11)
+    c, s = np.cos(th), np.sin(th)
+    ce = np.sign(c) * np.abs(c) ** square
+    z = z_centre + 0.5 * loop_h * s
+    r_wall = np.array([_radius_at(body, zz) for zz in z])
+    x = r_wall - 0.003 + (reach + 0.003) * ce
+    path = np.stack([x, np.zeros_like(x), z], 1)
+    grip = np.array([_radius_at(body, z_centre) + reach, 0.0, z_centre])
+    inside = np.array([_radius_at(body, z_centre) + 0.5 * (reach - tube_r), 0.0, z_centre])
+    return Tube(path, tube_r), grip, inside
+
+
+def _arch_handle(half_span: float, z_attach: float, rise: float, tube_r: float):
+    """An arch over the top in the x-z plane; returns the tube and its apex."""
+    th = np.linspace(0.0, np.pi, 11)
+    x = half_span * np.cos(th)
+    z = z_attach + rise * np.sin(th)
+    path = np.stack([x, np.zeros_like(x), z], 1)
+    return Tube(path, tube_r), np.array([0.0, 0.0, z_attach + rise])
+
+
+def _spout(body, z0: float, length: float, angle: float, r0: float, r1: float) -> Tube:
+    """A tapered spout leaving the body at -x, rising at ``angle`` (rad)."""
+    x0 = -_radius_at(body, z0) + 0.006
+    t = np.linspace(0.0, 1.0, 8)
+    d = np.array([-np.cos(angle), 0.0, np.sin(angle)])
+    path = np.array([x0, 0.0, z0]) + (length * t)[:, None] * d
+    path[:, 2] += 0.15 * length * np.sin(np.pi * t) * np.cos(angle)  # slight S-curve
+    return Tube(path, np.linspace(r0, r1, 8))
+
+
+# ------------------------------------------------------------- grasp regions
+
+Z = np.array([0.0, 0.0, 1.0])
+X = np.array([1.0, 0.0, 0.0])
+
+
+def _rim(top: float, r_top: float) -> GraspRegion:
+    return GraspRegion("rim", np.array([0.0, 0.0, top]), X, (0.0, 0.0), r_top, Z)
+
+
+def _side(lo: float, hi: float, radius: float) -> GraspRegion:
+    mid = 0.5 * (lo + hi)
+    return GraspRegion("side", np.array([0.0, 0.0, mid]), Z, (lo - mid, hi - mid), radius, X)
+
+
+def _handle(grip: np.ndarray, loop_h: float, tube_r: float) -> GraspRegion:
+    return GraspRegion("handle", grip, Z, (-0.2 * loop_h, 0.2 * loop_h), tube_r, X)
+
+
+def _knob(top: np.ndarray, r: float) -> GraspRegion:
+    return GraspRegion("knob", top, Z, (0.0, 0.0), r, Z)
+
+
+def _top_handle(apex: np.ndarray, half_span: float, tube_r: float) -> GraspRegion:
+    return GraspRegion("top_handle", apex, X, (-0.25 * half_span, 0.25 * half_span), tube_r, Z)
+
+
+# --------------------------------------------------------------- families
+
+
+def _u(rng: np.random.Generator, lo: float, hi: float) -> float:
+    return float(rng.uniform(lo, hi))
+
+
+def _make_vessel(rng, p: dict, handle: bool, spout: bool = False) -> SynthObject:
+    """Cups, mugs, pitchers, containers: an open hollow vessel, maybe with a handle."""
+    body = _vessel_profile(p["r_bot"], p["r_top"], p["height"], p["wall"], p["bottom"], p["bulge"])
+    parts: list[Shape] = [Revolved(body)]
+    H = p["height"]
+    r_mid = _radius_at(body, 0.5 * H)
+    regions = {"rim": _rim(H, p["r_top"])}
+    looks: dict[str, list[np.ndarray]] = {"air": [np.array([0.0, 0.0, H + 0.05])]}
+    if handle:
+        zc = p["handle_z"] * H
+        tube, grip, inside = _side_handle(
+            body, zc, p["loop_h"], p["reach"], p["handle_r"], p["square"]
+        )
+        parts.append(tube)
+        regions["handle"] = _handle(grip, p["loop_h"], p["handle_r"])
+        looks["handle_inside"] = [inside]
+        looks["side_blocked"] = [np.array([0.0, 0.0, 0.45 * H])]
+    else:
+        regions["side"] = _side(0.3 * H, 0.6 * H, r_mid)
+    if spout:
+        z0 = 0.88 * H
+        parts.append(_spout(body, z0, p["spout_len"], p["spout_angle"], 0.012, 0.008))
+    return p, parts, regions, looks, H, r_mid
+
+
+def _mug_params(
+    rng,
+    r=(0.034, 0.045),
+    h=(0.075, 0.11),
+    taper=(0.0, 0.0),
+    loop=(0.04, 0.06),
+    reach=(0.028, 0.036),
+    hr=(0.0045, 0.0065),
+    bulge=(0.0, 0.0),
+):
+    r_top = _u(rng, *r)
+    H = _u(rng, *h)
+    return {
+        "r_top": r_top,
+        "r_bot": r_top * (1.0 - _u(rng, *taper)),
+        "height": H,
+        "wall": _u(rng, 0.002, 0.006),
+        "bottom": _u(rng, 0.004, 0.015),
+        "bulge": _u(rng, *bulge),
+        "handle_z": _u(rng, 0.5, 0.6),
+        "loop_h": min(_u(rng, *loop), 0.7 * H),
+        "reach": _u(rng, *reach),
+        "handle_r": _u(rng, *hr),
+        "square": _u(rng, 0.5, 1.0),
+    }
+
+
+def _cup_params(rng, r=(0.03, 0.04), h=(0.07, 0.1), taper=(0.0, 0.0), bottom=(0.004, 0.012)):
+    r_top = _u(rng, *r)
+    return {
+        "r_top": r_top,
+        "r_bot": r_top * (1.0 - _u(rng, *taper)),
+        "height": _u(rng, *h),
+        "wall": _u(rng, 0.002, 0.006),
+        "bottom": _u(rng, *bottom),
+        "bulge": 0.0,
+    }
+
+
+def _teapot(rng, squat: bool = False, top_handle: bool = False) -> tuple:
+    H = _u(rng, 0.065, 0.08) if squat else _u(rng, 0.08, 0.11)
+    r_max = _u(rng, 0.052, 0.06) if squat else _u(rng, 0.045, 0.056)
+    p = {
+        "height": H,
+        "r_max": r_max,
+        "r_bot": r_max * _u(rng, 0.7, 0.85),
+        "dome": _u(rng, 0.015, 0.03),
+        "knob_r": _u(rng, 0.008, 0.013),
+        "spout_len": _u(rng, 0.05, 0.08),
+        "spout_angle": np.deg2rad(_u(rng, 30, 55)),
+        "loop_h": _u(rng, 0.05, 0.07),
+        "reach": _u(rng, 0.03, 0.045),
+        "handle_r": _u(rng, 0.005, 0.008),
+        "square": _u(rng, 0.5, 0.9),
+    }
+    body = _closed_profile(p["r_bot"], r_max, H, p["dome"])
+    top = H + p["dome"]
+    kr = p["knob_r"]
+    knob = Revolved(
+        np.array(
+            [
+                [0, top - 0.004],
+                [0.5 * kr, top - 0.004],
+                [0.5 * kr, top + 0.004],
+                [kr, top + 0.006],
+                [kr, top + 0.006 + kr],
+                [0.0, top + 0.008 + 1.4 * kr],
+            ]
+        )
+    )
+    knob_top = np.array([0.0, 0.0, top + 0.006 + 0.5 * kr])
+    parts: list[Shape] = [Revolved(body), knob]
+    parts.append(_spout(body, 0.4 * H, p["spout_len"], p["spout_angle"], 0.011, 0.006))
+    regions = {"knob": _knob(knob_top, kr)}
+    looks = {"air": [np.array([0.0, 0.0, top + 0.06])]}
+    if top_handle:
+        half = 0.6 * r_max
+        tube, apex = _arch_handle(half, H + 0.5 * p["dome"], _u(rng, 0.05, 0.07), p["handle_r"])
+        parts.append(tube)
+        regions["top_handle"] = _top_handle(apex, half, p["handle_r"])
+    else:
+        tube, grip, inside = _side_handle(
+            body, 0.55 * H, p["loop_h"], p["reach"], p["handle_r"], p["square"]
+        )
+        parts.append(tube)
+        regions["handle"] = _handle(grip, p["loop_h"], p["handle_r"])
+        looks["handle_inside"] = [inside]
+    return p, parts, regions, looks, H, _radius_at(body, 0.5 * H)
+
+
+def _watering_can(rng, top_handle: bool, round_body: bool = False) -> tuple:
+    H = _u(rng, 0.1, 0.14)
+    r = _u(rng, 0.042, 0.05) if round_body else _u(rng, 0.045, 0.06)
+    p = {
+        "height": H,
+        "r": r,
+        "opening": _u(rng, 0.018, 0.028),
+        "wall": _u(rng, 0.002, 0.004),
+        "spout_len": _u(rng, 0.12, 0.19),
+        "spout_angle": np.deg2rad(_u(rng, 35, 55)),
+        "loop_h": _u(rng, 0.06, 0.09),
+        "reach": _u(rng, 0.03, 0.045),
+        "handle_r": _u(rng, 0.005, 0.008),
+        "square": _u(rng, 0.5, 0.9),
+        "bulge": _u(rng, 0.006, 0.012) if round_body else 0.0,
+    }
+    n = 10
+    z = np.linspace(0.0, 0.85 * H, n)
+    rr = r + p["bulge"] * np.sin(np.pi * z / (0.85 * H))
+    op, w = p["opening"], p["wall"]
+    body = np.vstack(
+        [
+            [0.0, 0.0],
+            np.stack([rr, z], 1),
+            [op + 0.01, H],
+            [op, H],
+            [op - w, H],
+            [op - w, 0.6 * H],
+            [0.0, 0.6 * H],
+        ]
+    )
+    parts: list[Shape] = [Revolved(body)]
+    parts.append(_spout(body, 0.2 * H, p["spout_len"], p["spout_angle"], 0.011, 0.006))
+    regions = {"rim": _rim(H, op)}
+    looks = {"air": [np.array([0.0, 0.0, H + 0.05])]}
+    if top_handle:
+        half = 0.7 * r
+        tube, apex = _arch_handle(half, 0.85 * H, _u(rng, 0.05, 0.08), p["handle_r"])
+        parts.append(tube)
+        regions = {"top_handle": _top_handle(apex, half, p["handle_r"])}
+    else:
+        tube, grip, inside = _side_handle(
+            body, 0.5 * H, p["loop_h"], p["reach"], p["handle_r"], p["square"]
+        )
+        parts.append(tube)
+        regions = {"handle": _handle(grip, p["loop_h"], p["handle_r"])}
+        looks["handle_inside"] = [inside]
+    return p, parts, regions, looks, H, _radius_at(body, 0.5 * H)
+
+
+def _rect_container(rng) -> tuple:
+    p = {
+        "half_x": _u(rng, 0.04, 0.06),
+        "half_y": _u(rng, 0.03, 0.05),
+        "height": _u(rng, 0.05, 0.08),
+        "wall": _u(rng, 0.002, 0.005),
+        "bottom": _u(rng, 0.004, 0.012),
+    }
+    box = OpenBox(p["half_x"], p["half_y"], p["height"], p["wall"], p["bottom"])
+    H = p["height"]
+    regions = {
+        "rim": _rim(H, min(p["half_x"], p["half_y"])),
+        "side": _side(0.3 * H, 0.6 * H, p["half_y"]),
+    }
+    looks = {"air": [np.array([0.0, 0.0, H + 0.05])]}
+    return p, [box], regions, looks, H, p["half_y"]
+
+
+def _bucket(rng) -> tuple:
+    p = _cup_params(rng, r=(0.045, 0.058), h=(0.08, 0.12), taper=(0.1, 0.2))
+    body = _vessel_profile(p["r_bot"], p["r_top"], p["height"], p["wall"], p["bottom"])
+    H = p["height"]
+    tr = _u(rng, 0.003, 0.005)
+    tube, apex = _arch_handle(p["r_top"] + 0.002, 0.92 * H, _u(rng, 0.05, 0.08), tr)
+    p["handle_r"] = tr
+    regions = {"rim": _rim(H, p["r_top"]), "top_handle": _top_handle(apex, p["r_top"], tr)}
+    looks = {"air": [np.array([0.0, 0.0, H + 0.1])]}
+    return p, [Revolved(body), tube], regions, looks, H, _radius_at(body, 0.5 * H)
+
+
+def _vessel(params_fn, handle: bool, spout: bool = False):
+    def make(rng):
+        p = params_fn(rng)
+        if spout:
+            p["spout_len"] = _u(rng, 0.02, 0.03)
+            p["spout_angle"] = np.deg2rad(_u(rng, 20, 40))
+        return _make_vessel(rng, p, handle, spout)
+
+    return make
+
+
+@dataclass(frozen=True)
+class TypeSpec:
+    """One named object type: its family and its parameter sampler."""
+
+    name: str
+    family: str
+    make: Callable
+
+
+def _spec(name, family, make) -> tuple[str, TypeSpec]:
+    return name, TypeSpec(name, family, make)
+
+
+TYPES: dict[str, TypeSpec] = dict(
+    [
+        # cups with a handle
+        _spec("cylinder_mug", "cup_with_handle", _vessel(_mug_params, True)),
+        _spec(
+            "tapered_mug",
+            "cup_with_handle",
+            _vessel(lambda g: _mug_params(g, taper=(0.15, 0.3)), True),
+        ),
+        _spec(
+            "small_loop_mug",
+            "cup_with_handle",
+            _vessel(
+                lambda g: _mug_params(g, loop=(0.03, 0.04), reach=(0.025, 0.03), hr=(0.004, 0.005)),
+                True,
+            ),
+        ),
+        _spec(
+            "large_loop_mug",
+            "cup_with_handle",
+            _vessel(
+                lambda g: _mug_params(
+                    g, r=(0.04, 0.05), h=(0.09, 0.12), loop=(0.06, 0.08), reach=(0.034, 0.045)
+                ),
+                True,
+            ),
+        ),
+        _spec(
+            "espresso_cup",
+            "cup_with_handle",
+            _vessel(
+                lambda g: _mug_params(
+                    g,
+                    r=(0.026, 0.032),
+                    h=(0.05, 0.065),
+                    loop=(0.033, 0.038),
+                    reach=(0.026, 0.03),
+                    hr=(0.004, 0.005),
+                ),
+                True,
+            ),
+        ),
+        _spec(
+            "barrel_mug",
+            "cup_with_handle",
+            _vessel(lambda g: _mug_params(g, bulge=(0.004, 0.008)), True),
+        ),
+        _spec(
+            "pitcher",
+            "cup_with_handle",
+            _vessel(
+                lambda g: _mug_params(
+                    g,
+                    r=(0.045, 0.058),
+                    h=(0.12, 0.14),
+                    taper=(-0.15, 0.0),
+                    loop=(0.07, 0.09),
+                    reach=(0.035, 0.045),
+                ),
+                True,
+                spout=True,
+            ),
+        ),
+        # cups without a handle
+        _spec("straight_cup", "cup_without_handle", _vessel(_cup_params, False)),
+        _spec(
+            "tapered_cup",
+            "cup_without_handle",
+            _vessel(lambda g: _cup_params(g, r=(0.035, 0.045), taper=(0.2, 0.35)), False),
+        ),
+        _spec(
+            "tumbler",
+            "cup_without_handle",
+            _vessel(lambda g: _cup_params(g, h=(0.08, 0.11), bottom=(0.01, 0.02)), False),
+        ),
+        _spec(
+            "tall_glass",
+            "cup_without_handle",
+            _vessel(lambda g: _cup_params(g, r=(0.025, 0.032), h=(0.11, 0.14)), False),
+        ),
+        _spec(
+            "wide_cup",
+            "cup_without_handle",
+            _vessel(lambda g: _cup_params(g, r=(0.045, 0.055), h=(0.05, 0.07)), False),
+        ),
+        # teapots
+        _spec("round_teapot", "teapot", _teapot),
+        _spec("squat_teapot", "teapot", lambda g: _teapot(g, squat=True)),
+        _spec("kettle", "teapot", lambda g: _teapot(g, top_handle=True)),
+        # watering cans
+        _spec("back_handle_can", "watering_can", lambda g: _watering_can(g, False)),
+        _spec("top_handle_can", "watering_can", lambda g: _watering_can(g, True)),
+        _spec("round_can", "watering_can", lambda g: _watering_can(g, False, round_body=True)),
+        # containers
+        _spec(
+            "round_container",
+            "container",
+            _vessel(lambda g: _cup_params(g, r=(0.05, 0.06), h=(0.05, 0.08)), False),
+        ),
+        _spec("rect_container", "container", _rect_container),
+        _spec(
+            "bowl",
+            "container",
+            _vessel(
+                lambda g: _cup_params(g, r=(0.05, 0.06), h=(0.045, 0.07), taper=(0.35, 0.5)), False
+            ),
+        ),
+        _spec("bucket", "container", _bucket),
+    ]
+)
+
+# The paper's split: 15 training and 4 validation types; one held out per family
+# where the family has enough types.
+DEFAULT_VAL_TYPES = ("tapered_mug", "tumbler", "squat_teapot", "rect_container")
+
+
+def make_object(type_name: str, rng: np.random.Generator) -> SynthObject:
+    """Draw one instance of a named type."""
+    if type_name not in TYPES:
+        raise ValueError(f"unknown object type {type_name!r}; known: {', '.join(TYPES)}")
+    spec = TYPES[type_name]
+    p, parts, regions, looks, H, r_mid = spec.make(rng)
+    params = {k: float(v) for k, v in p.items()}
+    return SynthObject(
+        type_name,
+        spec.family,
+        parts,
+        regions,
+        looks,
+        params,
+        float(H),
+        float(r_mid),
+        handle_side="handle" in regions,
+    )

@@ -1,0 +1,90 @@
+"""Figures (the only module that imports matplotlib)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from multigrasp.conventions import HAND_BACKGROUND_MM, heatmap_from_disk
+
+DEPTH_CMAP = "jet_r"  # red = near, blue = far (the paper's colour map)
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def depth_rgb(depth_mm: np.ndarray, lo: float | None = None, hi: float | None = None):
+    """Depth (mm, 0 / NaN / HAND_BACKGROUND_MM = none) -> RGB float image, black where none."""
+    import matplotlib
+
+    d = np.asarray(depth_mm, dtype=np.float32)
+    valid = np.isfinite(d) & (d > 0) & (d < HAND_BACKGROUND_MM)
+    if lo is None or hi is None:
+        vals = d[valid]
+        lo, hi = (np.percentile(vals, 1), np.percentile(vals, 99)) if len(vals) else (0.0, 1.0)
+    t = np.clip((d - lo) / max(hi - lo, 1e-6), 0, 1)
+    rgb = matplotlib.colormaps[DEPTH_CMAP](t)[..., :3]
+    rgb[~valid] = 0.0
+    return np.clip(rgb, 0.0, 1.0)
+
+
+def overlay_heatmap(rgb: np.ndarray, heat: np.ndarray, colour=(1.0, 1.0, 1.0)) -> np.ndarray:
+    """Blend a [0, 1] heatmap onto an RGB image in ``colour``."""
+    h = np.clip(heat, 0, 1)[..., None]
+    return np.clip(rgb * (1 - 0.8 * h) + 0.8 * h * np.asarray(colour), 0.0, 1.0)
+
+
+def overlay_hand(obj_rgb: np.ndarray, hand_mm: np.ndarray, obj_mm: np.ndarray) -> np.ndarray:
+    """Hand depth drawn over the object image, on the object's depth colour scale."""
+    valid = np.isfinite(obj_mm) & (obj_mm > 0)
+    vals = np.concatenate([obj_mm[valid], hand_mm[hand_mm < HAND_BACKGROUND_MM]])
+    lo, hi = (np.percentile(vals, 1), np.percentile(vals, 99)) if len(vals) else (0, 1)
+    hand_rgb = depth_rgb(hand_mm, lo, hi)
+    m = (hand_mm < HAND_BACKGROUND_MM)[..., None]
+    return np.where(m, hand_rgb, 0.45 * obj_rgb)
+
+
+def dataset_preview(arrays: dict, info: dict, out: Path, rows: int = 6, per_row: int = 3) -> Path:
+    """A grid like the paper's Fig. 7: each row one object image and several of its grasps
+    (heatmap over the object, then the hand shape over the object)."""
+    plt = _plt()
+    views = np.unique(arrays["view"])
+    rng = np.random.default_rng(0)
+    pick = rng.choice(views, size=min(rows, len(views)), replace=False) if len(views) else []
+    names = [t["name"] for t in info["object_types"]]
+    kinds = info["grasp_kinds"]
+    cols = 1 + 2 * per_row
+    fig, axs = plt.subplots(
+        len(pick), cols, figsize=(1.6 * cols, 1.7 * max(len(pick), 1)), squeeze=False
+    )
+    for r, v in enumerate(pick):
+        obj = arrays["object_depth_mm"][v].astype(np.float32)
+        on = obj[(arrays["object_mask"][v] > 0) & (obj > 0)]
+        lo, hi = (on.min() - 50.0, on.max() + 150.0) if len(on) else (None, None)
+        obj_rgb = depth_rgb(obj, lo, hi)
+        axs[r, 0].imshow(obj_rgb)
+        axs[r, 0].set_title(names[arrays["object_type"][v]], fontsize=7)
+        samples = np.nonzero(arrays["view"] == v)[0][:per_row]
+        for c, s in enumerate(samples):
+            heat = heatmap_from_disk(arrays["heatmap"][s])
+            axs[r, 1 + 2 * c].imshow(overlay_heatmap(obj_rgb, heat))
+            axs[r, 1 + 2 * c].set_title(kinds[arrays["grasp_kind"][s]], fontsize=7)
+            hand = arrays["hand_depth_mm"][s].astype(np.float32)
+            axs[r, 2 + 2 * c].imshow(overlay_hand(obj_rgb, hand, obj))
+            axs[r, 2 + 2 * c].set_title("hand", fontsize=7)
+    for ax in axs.ravel():
+        ax.set_xticks([])
+        ax.set_yticks([])
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out

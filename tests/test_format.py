@@ -1,0 +1,106 @@
+"""Dataset format round trip, determinism, resume and clear errors."""
+
+import json
+import zipfile
+
+import numpy as np
+import pytest
+
+from multigrasp.conventions import HAND_BACKGROUND_MM
+from multigrasp.data import format as fmt
+from multigrasp.synth.generate import SynthConfig, generate, summarise
+
+
+def test_round_trip_with_plain_numpy(tiny_dataset, tiny_cfg):
+    info = json.loads((tiny_dataset / "dataset.json").read_text())
+    assert info["format"] == fmt.FORMAT_NAME and info["version"] == fmt.FORMAT_VERSION
+    assert info["num_shards"] == 2
+    with np.load(fmt.shard_path(tiny_dataset, 0), allow_pickle=False) as z:
+        assert z["object_depth_mm"].dtype == np.uint16
+        assert z["object_depth_mm"].shape[1:] == (64, 64)
+        hand = z["hand_depth_mm"]
+        mask = z["hand_mask"].astype(bool)
+        assert np.all(hand[~mask] == HAND_BACKGROUND_MM)
+        assert np.all((hand[mask] > 300) & (hand[mask] < 2500))
+        assert z["heatmap"].dtype == np.uint8 and z["heatmap"].max() == 255
+    arrays, _ = fmt.read_shard(fmt.shard_path(tiny_dataset, 0))
+    for name, (dtype, _) in {**fmt.VIEW_FIELDS, **fmt.SAMPLE_FIELDS}.items():
+        assert arrays[name].dtype == np.dtype(dtype), name
+    assert len(arrays["view"]) == tiny_cfg.views * tiny_cfg.grasps_per_view * 2
+    s = json.loads((tiny_dataset / "summary.json").read_text())
+    assert s["complete"] and s["observations"] == summarise(tiny_dataset)["observations"]
+    assert s["observations_per_split"]["validation"] > 0  # the kettle is held out
+
+
+def test_same_seed_same_bytes_and_resume(tmp_path):
+    cfg = SynthConfig(objects=2, seed=3, types=("straight_cup",), val_types=(), objects_per_shard=1)
+    generate(cfg, tmp_path / "a", progress=False)
+    generate(cfg, tmp_path / "b", workers=2, progress=False)
+    for i in range(2):
+        assert (
+            fmt.shard_path(tmp_path / "a", i).read_bytes()
+            == fmt.shard_path(tmp_path / "b", i).read_bytes()
+        )
+    # an interrupted run: one shard missing, a stale temporary file beside it
+    victim = fmt.shard_path(tmp_path / "a", 1)
+    before = victim.read_bytes()
+    victim.unlink()
+    (victim.parent / ".shard-000001.npz.x.tmp").write_bytes(b"partial")
+    s = generate(cfg, tmp_path / "a", progress=False)
+    assert s["this_run"]["shards_made"] == 1 and victim.read_bytes() == before
+
+
+def test_array_job_shards_split_the_work(tmp_path):
+    cfg = SynthConfig(objects=3, seed=1, types=("tumbler",), val_types=(), objects_per_shard=1)
+    s0 = generate(cfg, tmp_path, shard=0, num_shards=2, progress=False)
+    assert not s0["complete"] and s0["shards"]["done"] == 2  # shards 0 and 2
+    s1 = generate(cfg, tmp_path, shard=1, num_shards=2, progress=False)
+    assert s1["complete"] and (tmp_path / "summary.json").exists()
+
+
+def test_other_settings_in_same_dir_refused(tmp_path):
+    generate(SynthConfig(objects=1, types=("tumbler",), val_types=()), tmp_path, progress=False)
+    with pytest.raises(ValueError, match="other settings"):
+        generate(
+            SynthConfig(objects=1, seed=9, types=("tumbler",), val_types=()),
+            tmp_path,
+            progress=False,
+        )
+
+
+def test_corrupt_and_foreign_files_get_clear_errors(tmp_path, tiny_dataset):
+    bad = tmp_path / "shard-000000.npz"
+    bad.write_bytes(b"not a zip")
+    with pytest.raises(fmt.FormatError, match="not a readable shard"):
+        fmt.read_shard(bad)
+    with zipfile.ZipFile(tmp_path / "other.npz", "w") as z:
+        z.writestr("x.npy", b"")
+    with pytest.raises(fmt.FormatError):
+        fmt.read_shard(tmp_path / "other.npz")
+    info = json.loads((tiny_dataset / "dataset.json").read_text())
+    info["version"] = 999
+    (tmp_path / "dataset.json").write_text(json.dumps(info))
+    with pytest.raises(fmt.FormatError, match="version 999"):
+        fmt.read_dataset_json(tmp_path)
+    with pytest.raises(fmt.FormatError, match=r"no dataset\.json"):
+        fmt.read_dataset_json(tmp_path / "nowhere")
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"objects": 0}, "at least 1"),
+        ({"types": ("saucepan",)}, "unknown object type"),
+        ({"camera": "webcam"}, "unknown camera"),
+    ],
+)
+def test_bad_arguments(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        SynthConfig(**kwargs)
+
+
+def test_unwritable_directory(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    with pytest.raises(ValueError, match="cannot write"):
+        generate(SynthConfig(objects=1), blocker / "sub", progress=False)

@@ -1,0 +1,72 @@
+"""The kinematic hand: anthropometry, kinematics, closure until contact."""
+
+import numpy as np
+import pytest
+
+from multigrasp.conventions import PENETRATION_TOL_M
+from multigrasp.synth import hand
+from multigrasp.synth.grasp import synthesise
+from multigrasp.synth.objects import TYPES, make_object
+
+
+def _flat_pose(scale=1.0):
+    return hand.HandPose(
+        np.eye(3), np.zeros(3), scale, np.zeros((4, 3)), np.zeros(4), np.zeros(3), 0.0
+    )
+
+
+def test_hand_has_five_three_segment_digits_and_enough_joints():
+    ends, radii, names = hand.capsules(_flat_pose())
+    assert len(hand.JOINT_NAMES) >= 15
+    for d in hand.DIGITS:
+        assert sum(n.startswith(d + "_") for n in names) == 3
+    assert len(ends) == len(radii) == 4 + 15
+
+
+def test_flat_middle_finger_reaches_hand_length():
+    # wrist (palm base) to middle fingertip of a flat hand ~ hand length x scale
+    for scale in (0.9, 1.1):
+        ends, _, names = hand.capsules(_flat_pose(scale))
+        tip = ends[names.index("middle_2"), 1, 1]
+        base = ends[names.index("palm_middle"), 0, 1]
+        expect = scale * (0.048 + 0.037 + hand.HAND_LENGTH_M * sum(hand.FINGER_RATIOS["middle"]))
+        assert tip - base == pytest.approx(expect, rel=1e-6)
+
+
+def test_closing_onto_a_wall_stops_at_contact():
+    # the palm (at z = 0.2 m) faces +z and a solid fills z > 0.26 m: fingers flex into it
+    def wall(p):
+        return 0.26 - p[:, 2]
+
+    pose = _flat_pose()
+    pose.t = np.array([0.0, 0.0, 0.2])
+    hand.close_digits(wall, pose)
+    ends, radii, names = hand.capsules(pose)
+    gap = hand.clearance(wall, ends, radii, table=False)
+    tips = [names.index(f"{d}_2") for d in hand.FINGERS]
+    assert np.all(gap[tips] < 0.003) and np.all(gap > -PENETRATION_TOL_M)
+
+
+@pytest.mark.parametrize("name", list(TYPES))
+def test_closure_ends_in_contact_without_penetration_on_every_type(name):
+    rng = np.random.default_rng(11)
+    obj = make_object(name, rng)
+    for kind in obj.affords:
+        ok = 0
+        for _ in range(4):
+            g = synthesise(obj, kind, rng)
+            if not g.ok:
+                continue
+            ok += 1
+            assert g.closure.max_penetration <= PENETRATION_TOL_M
+            assert g.closure.table_clearance >= 0.0
+            assert len(g.closure.contact_links) >= 3
+            ends, radii, _ = hand.capsules(g.closure.pose)
+            assert hand.clearance(obj.sdf, ends, radii).min() >= -PENETRATION_TOL_M
+        assert ok >= 2, f"{name}/{kind}: only {ok} of 4 grasps closed"
+
+
+def test_unafforded_kind_is_refused():
+    obj = make_object("straight_cup", np.random.default_rng(0))
+    with pytest.raises(ValueError, match="affords"):
+        synthesise(obj, "handle", np.random.default_rng(0))

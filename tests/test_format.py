@@ -104,3 +104,36 @@ def test_unwritable_directory(tmp_path):
     blocker.write_text("x")
     with pytest.raises(ValueError, match="cannot write"):
         generate(SynthConfig(objects=1), blocker / "sub", progress=False)
+
+
+def test_instance_split_and_real_backgrounds(tmp_path):
+    from PIL import Image
+
+    bg = tmp_path / "bg"
+    bg.mkdir()
+    frame = np.full((424, 512), 700, np.uint16)  # a flat "real" background 0.7 m away
+    frame[:, :100] = 0
+    Image.fromarray(frame).save(bg / "frame.png")
+    cfg = SynthConfig(
+        objects=5,
+        seed=2,
+        types=("tumbler",),
+        val_types=(),
+        split="instance",
+        val_fraction=0.4,
+        backgrounds=str(bg),
+        objects_per_shard=5,
+    )
+    generate(cfg, tmp_path / "d", progress=False)
+    a, _ = fmt.read_shard(fmt.shard_path(tmp_path / "d", 0))
+    per_object = {int(o): int(s) for o, s in zip(a["object_index"], a["split"])}
+    assert set(per_object.values()) == {0, 1}  # some instances held out, of one type
+    # away from the object the image shows the background frame, shifted to table depth
+    d = a["object_depth_mm"].astype(float)
+    far = (a["object_mask"] == 0) & (d > 0)
+    spread = [
+        np.subtract(*np.percentile(d[v][far[v]], [90, 10]))
+        for v in range(len(d))
+        if far[v].sum() > 100
+    ]
+    assert np.median(spread) < 10.0  # flat background: no table slope across the crop

@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import math
 import multiprocessing as mp
+import os
 import time
 from collections import Counter
 from dataclasses import asdict, dataclass
@@ -219,13 +220,17 @@ def make_object_samples(cfg: SynthConfig, j: int, backgrounds: Backgrounds | Non
             stats["views_skipped"] += 1
             continue
         crop = object_crop(mask, render.clean_mm, K, cfg.crop_size_m, cfg.crop_px)
+        if rng.random() < sensor.far_cut_prob:  # many captures mask the far range
+            far = np.median(render.clean_mm[mask]) + 1000.0 * rng.uniform(*sensor.far_cut_m)
+            render.depth_mm[render.depth_mm > far] = 0.0
         obj_depth, _ = resample(render.depth_mm, crop)
         obj_mask, _ = resample(mask.astype(np.float32), crop, invalid=-1.0)
         view_window = crop.frame_bounds()
         v = len(views)
+        object_mask = (obj_mask > 0.5).astype(np.uint8)
         view = {
             "object_depth_mm": depth_to_disk(obj_depth),
-            "object_mask": (obj_mask > 0.5).astype(np.uint8),
+            "object_mask": object_mask,
             "crop": crop.as_array(),
             "intrinsics": np.array([K.fx, K.fy, K.cx, K.cy, K.width, K.height], np.float64),
             "camera_pose": T_wc,
@@ -233,7 +238,7 @@ def make_object_samples(cfg: SynthConfig, j: int, backgrounds: Backgrounds | Non
             "object_type": np.int16(list(TYPES).index(type_name)),
             "split": np.uint8(split),
             "view_azimuth": np.float32(az),
-            **view_positions(obj, T_cw, K, crop, az),
+            **view_positions(obj, T_cw, K, crop, az, object_mask),
         }
         n_ok = 0
         for _ in range(cfg.grasps_per_view):
@@ -427,6 +432,8 @@ def generate(
     if workers == 1:
         results = map(_worker, jobs)
     else:
+        for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+            os.environ.setdefault(var, "1")  # one core per worker; workers give the parallelism
         pool = mp.get_context("spawn").Pool(workers)
         results = pool.imap_unordered(_worker, jobs)
     try:

@@ -49,10 +49,21 @@ def view_lookalikes(obj: SynthObject, view_azimuth: float) -> list[tuple[str, np
     return out
 
 
+OFF_OBJECT_KINDS = ("imaginary_handle", "air", "table")  # must be seen beside the object
+
+
 def view_positions(
-    obj: SynthObject, T_cw: np.ndarray, K: Intrinsics, crop: Crop, view_azimuth: float
+    obj: SynthObject,
+    T_cw: np.ndarray,
+    K: Intrinsics,
+    crop: Crop,
+    view_azimuth: float,
+    object_mask: np.ndarray,
 ) -> dict[str, np.ndarray]:
     """Afforded and look-alike positions of one view, padded to fixed sizes.
+
+    A look-alike in the air or on the table is kept only where the crop's
+    ``object_mask`` shows no object, so that it looks like what it is.
 
     Returns ``afforded_kind`` (A,) int8 (-1 = none), ``afforded_uv`` (A, 2) crop px,
     ``afforded_xyz`` (A, 3) camera frame m, and the same for ``lookalike_*`` (L,).
@@ -62,11 +73,15 @@ def view_positions(
     looks = view_lookalikes(obj, view_azimuth)
     l_xyz, l_uv = to_crop(np.array([p for _, p in looks]), T_cw, K, crop)
     keep = []
-    for i in range(len(looks)):
+    for i, (kind, _) in enumerate(looks):
         d3 = np.linalg.norm(a_xyz - l_xyz[i], axis=1).min()
         d2 = np.linalg.norm(a_uv - l_uv[i], axis=1).min()
-        inside = np.all((l_uv[i] >= 0) & (l_uv[i] <= crop.size - 1))
-        if inside and d3 >= LOOKALIKE_MIN_DIST_M and d2 >= LOOKALIKE_MIN_DIST_PX:
+        if not np.all((l_uv[i] >= 0) & (l_uv[i] <= crop.size - 1)):
+            continue
+        u, v = np.rint(l_uv[i]).astype(int)
+        if kind in OFF_OBJECT_KINDS and object_mask[v, u]:
+            continue
+        if d3 >= LOOKALIKE_MIN_DIST_M and d2 >= LOOKALIKE_MIN_DIST_PX:
             keep.append(i)
     keep = keep[:MAX_LOOKALIKES]
 

@@ -153,9 +153,15 @@ def _rim(top: float, r_top: float) -> GraspRegion:
     return GraspRegion("rim", np.array([0.0, 0.0, top]), X, (0.0, 0.0), r_top, Z)
 
 
-def _side(lo: float, hi: float, radius: float) -> GraspRegion:
-    mid = 0.5 * (lo + hi)
-    return GraspRegion("side", np.array([0.0, 0.0, mid]), Z, (lo - mid, hi - mid), radius, X)
+SIDE_MIN_Z = 0.055  # a side wrap's centre must be this high for the hand to clear the table
+
+
+def _side(height: float, radius: float) -> GraspRegion:
+    """Wrap of the body at 45 % of its height (at least SIDE_MIN_Z), +-10 % of it."""
+    mid = float(np.clip(0.45 * height, SIDE_MIN_Z, 0.75 * height))
+    return GraspRegion(
+        "side", np.array([0.0, 0.0, mid]), Z, (-0.1 * height, 0.1 * height), radius, X
+    )
 
 
 def _handle(grip: np.ndarray, loop_h: float, tube_r: float) -> GraspRegion:
@@ -195,7 +201,7 @@ def _make_vessel(rng, p: dict, handle: bool, spout: bool = False) -> SynthObject
         looks["handle_inside"] = [inside]
         looks["side_blocked"] = [np.array([0.0, 0.0, 0.45 * H])]
     else:
-        regions["side"] = _side(0.3 * H, 0.6 * H, r_mid)
+        regions["side"] = _side(H, r_mid)
     if spout:
         z0 = 0.88 * H
         parts.append(_spout(body, z0, p["spout_len"], p["spout_angle"], 0.012, 0.008))
@@ -354,7 +360,7 @@ def _rect_container(rng) -> tuple:
     H = p["height"]
     regions = {
         "rim": _rim(H, min(p["half_x"], p["half_y"])),
-        "side": _side(0.3 * H, 0.6 * H, p["half_y"]),
+        "side": _side(H, p["half_y"]),
     }
     looks = {"air": [np.array([0.0, 0.0, H + 0.05])]}
     return p, [box], regions, looks, H, p["half_y"]

@@ -47,10 +47,12 @@ class SensorConfig:
     edge_dropout: float = 0.6  # probability that an edge pixel is invalid
     min_range_m: float = 0.3
     max_range_m: float = 4.5
+    far_cut_prob: float = 0.3  # chance that a frame is cut off not far behind the object ...
+    far_cut_m: tuple[float, float] = (0.2, 0.6)  # ... at this range behind it (as captures do)
 
     @classmethod
     def noise_free(cls) -> SensorConfig:
-        return cls(False, False, False, False, False, False)
+        return cls(False, False, False, False, False, False, far_cut_prob=0.0)
 
     def to_dict(self) -> dict:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}

@@ -1,0 +1,71 @@
+"""Train-time augmentation (paper Sec. 3.2): 25 translations, rotation, scale.
+
+One similarity transform about the crop centre is applied identically to the
+object image, the heatmap and the hand images, and to every pixel coordinate
+that travels with them. Never applied on disk, never to validation data.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.ndimage import affine_transform
+
+from multigrasp.conventions import HAND_BACKGROUND_MM
+
+
+@dataclass(frozen=True)
+class AugmentConfig:
+    """Ranges of the random transform (defaults: the paper's)."""
+
+    shift_grid: int = 5  # translations on a shift_grid x shift_grid grid (25 patterns)
+    shift_step_px: float = 2.0  # grid spacing in crop pixels
+    rotation_deg: float = 20.0  # rotation drawn in +-rotation_deg
+    scale: tuple[float, float] = (0.94, 1.06)
+
+
+def random_transform(rng: np.random.Generator, cfg: AugmentConfig = AugmentConfig()):
+    """(2, 2) matrix M and shift t (u, v): p_out = M (p_in - c) + c + t."""
+    half = (cfg.shift_grid - 1) / 2
+    t = (rng.integers(cfg.shift_grid, size=2) - half) * cfg.shift_step_px
+    a = np.deg2rad(rng.uniform(-cfg.rotation_deg, cfg.rotation_deg))
+    s = rng.uniform(*cfg.scale)
+    M = s * np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    return M, t.astype(np.float64)
+
+
+def transform_points(uv: np.ndarray, M: np.ndarray, t: np.ndarray, size: int) -> np.ndarray:
+    """Move crop pixels (..., 2) = (u, v) with the transform (NaN stays NaN)."""
+    c = 0.5 * (size - 1)
+    return ((np.asarray(uv, dtype=np.float64) - c) @ M.T + c + t).astype(np.float32)
+
+
+def warp(image: np.ndarray, M: np.ndarray, t: np.ndarray, order: int, fill: float | None):
+    """Warp an (S, S) image; ``fill=None`` repeats the border (depth), else a constant."""
+    size = image.shape[0]
+    c = 0.5 * (size - 1)
+    Minv = np.linalg.inv(M)
+    # scipy maps output (row, col) = (v, u) to input coordinates: swap axes of M
+    P = np.array([[0, 1], [1, 0]])
+    Mi = P @ Minv @ P
+    offset = np.array([c, c]) - Mi @ (np.array([c, c]) + t[::-1])
+    mode = "nearest" if fill is None else "constant"
+    return affine_transform(
+        image, Mi, offset, order=order, mode=mode, cval=0.0 if fill is None else fill
+    )
+
+
+def augment_sample(sample: dict, rng: np.random.Generator, cfg: AugmentConfig = AugmentConfig()):
+    """Apply one random transform to a sample dict (see dataset.GraspDataset) in place."""
+    M, t = random_transform(rng, cfg)
+    size = sample["depth_mm"].shape[-1]
+    # depth and hand images: nearest neighbour, so no depth mixes across edges
+    sample["depth_mm"] = warp(sample["depth_mm"], M, t, 0, None)
+    sample["object_mask"] = warp(sample["object_mask"], M, t, 0, 0.0)
+    sample["heatmap"] = warp(sample["heatmap"], M, t, 1, 0.0)
+    sample["hand_depth_mm"] = warp(sample["hand_depth_mm"], M, t, 0, HAND_BACKGROUND_MM)
+    sample["hand_mask"] = warp(sample["hand_mask"], M, t, 0, 0.0)
+    for key in ("grasp_uv", "afforded_uv", "lookalike_uv"):
+        sample[key] = transform_points(sample[key], M, t, size)
+    return sample

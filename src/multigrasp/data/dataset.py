@@ -1,0 +1,94 @@
+"""A torch Dataset over a multigrasp dataset directory, held in memory.
+
+Each item is one observation (object image, one grasp-position heatmap, one hand
+shape) with its view's afforded and look-alike positions, as named float32 arrays.
+Training items are augmented on the fly with a random stream that depends only on
+(seed, epoch, index), so a resumed run sees the same data as an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from torch.utils.data import Dataset
+
+from multigrasp.conventions import heatmap_from_disk
+from multigrasp.data import format as fmt
+from multigrasp.data.augment import AugmentConfig, augment_sample
+
+SPLITS = {"training": 0, "validation": 1}
+
+
+def load_arrays(root: str | Path) -> tuple[dict[str, np.ndarray], dict]:
+    """All complete shards of a dataset concatenated (views renumbered), and dataset.json."""
+    root = Path(root)
+    info = fmt.read_dataset_json(root)
+    shards = fmt.complete_shards(root, info["num_shards"])
+    if not shards:
+        raise fmt.FormatError(f"{root} has no shards; run multigrasp synth --out {root}")
+    parts = [fmt.read_shard(fmt.shard_path(root, i))[0] for i in shards]
+    out: dict[str, np.ndarray] = {}
+    offset, views = 0, []
+    for a in parts:
+        views.append(a["view"].astype(np.int64) + offset)
+        offset += len(a["split"])
+    for name in (*fmt.VIEW_FIELDS, *fmt.SAMPLE_FIELDS):
+        out[name] = np.concatenate([a[name] for a in parts])
+    out["view"] = np.concatenate(views)
+    return out, info
+
+
+class GraspDataset(Dataset):
+    """Observations of one split. ``augment`` only for training (the paper's Sec. 3.2)."""
+
+    def __init__(
+        self,
+        root: str | Path,
+        split: str = "training",
+        augment: bool = False,
+        seed: int = 0,
+        augment_cfg: AugmentConfig | None = None,
+        arrays=None,
+    ):
+        if split not in SPLITS:
+            raise ValueError(f"split must be one of {list(SPLITS)}, got {split!r}")
+        if augment and split != "training":
+            raise ValueError("validation data is never augmented")
+        self.arrays, self.info = arrays if arrays is not None else load_arrays(root)
+        a = self.arrays
+        self.indices = np.nonzero(a["split"][a["view"]] == SPLITS[split])[0]
+        self.split, self.augment, self.seed, self.epoch = split, augment, seed, 0
+        self.augment_cfg = augment_cfg or AugmentConfig()
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+    def __getitem__(self, i: int) -> dict[str, np.ndarray]:
+        a = self.arrays
+        s = int(self.indices[i])
+        v = int(a["view"][s])
+        sample = {
+            "depth_mm": a["object_depth_mm"][v].astype(np.float32),
+            "object_mask": a["object_mask"][v].astype(np.float32),
+            "heatmap": heatmap_from_disk(a["heatmap"][s]),
+            "hand_depth_mm": a["hand_depth_mm"][s].astype(np.float32),
+            "hand_mask": a["hand_mask"][s].astype(np.float32),
+            "grasp_uv": a["grasp_uv"][s].astype(np.float32),
+            "afforded_uv": a["afforded_uv"][v].astype(np.float32),
+            "lookalike_uv": a["lookalike_uv"][v].astype(np.float32),
+        }
+        if self.augment:
+            augment_sample(
+                sample, np.random.default_rng([self.seed, self.epoch, s]), self.augment_cfg
+            )
+        sample["afforded_kind"] = a["afforded_kind"][v].astype(np.int64)
+        sample["lookalike_kind"] = a["lookalike_kind"][v].astype(np.int64)
+        sample["grasp_kind"] = np.int64(a["grasp_kind"][s])
+        sample["object_type"] = np.int64(a["object_type"][v])
+        sample["view"] = np.int64(v)
+        sample["index"] = np.int64(s)
+        return sample

@@ -67,6 +67,55 @@ def _show(args) -> int:
     return 0
 
 
+def _train(args) -> int:
+    from multigrasp.train import TrainConfig, train
+
+    cfg = TrainConfig(
+        data=str(args.data),
+        out=str(args.out),
+        seed=args.seed,
+        device=args.device,
+        batch_size=args.batch_size,
+        workers=args.workers,
+        lr=args.lr,
+        checkpoint_every=args.checkpoint_every,
+        teacher_forcing=args.teacher_forcing,
+        relaxed_wta=args.relaxed_wta,
+        **(
+            {"position_steps": args.steps, "hand_steps": args.steps, "certainty_steps": args.steps}
+            if args.steps
+            else {}
+        ),
+        **(
+            {"position": {**TrainConfig(data="", out="").position, "channels": args.channels}}
+            if args.channels
+            else {}
+        ),
+    )
+    summary = train(
+        cfg, only=args.only, resume=args.resume, progress=not args.quiet, stop_after=args.stop_after
+    )
+    who = f"[rank {summary['rank']}] " if summary["world"] > 1 else ""
+    for stage, s in summary["stages"].items():
+        if isinstance(s, dict):
+            extra = f", channel wins {s['wins']}" if "wins" in s else ""
+            print(
+                f"{who}{stage}: {s['steps']} steps, {s['samples_per_s']:.0f} samples/s{extra}, "
+                f"weights {s['weights_sha256'][:16]}"
+            )
+            if s["stopped_early"]:
+                print(f"{who}stopped after --stop-after steps; continue with --resume")
+            if s.get("dead_channels"):
+                print(f"warning: position channels {s['dead_channels']} never won (dead)")
+        else:
+            print(f"{stage}: {s}")
+    if summary.get("model"):
+        print(f"model written to {summary['model']}")
+    elif summary["rank"] == 0:
+        print("model directory is written once all three networks are trained")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="multigrasp", description=__doc__)
     p.add_argument("--version", action="version", version=f"multigrasp {__version__}")
@@ -89,6 +138,25 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--backgrounds", type=Path, help="folder of real 16-bit depth PNGs (mm)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=_synth)
+
+    s = sub.add_parser("train", help="train the position, hand and certainty networks")
+    s.add_argument("--data", required=True, type=Path, help="dataset directory")
+    s.add_argument("--out", required=True, type=Path, help="run directory")
+    s.add_argument("--steps", type=int, help="steps for each network (default 6000/4000/3000)")
+    s.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
+    s.add_argument("--only", choices=["position", "hand", "certainty"])
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    s.add_argument("--batch-size", type=int, default=64)
+    s.add_argument("--lr", type=float, default=2e-3)
+    s.add_argument("--workers", type=int, default=2, help="data-loading processes")
+    s.add_argument("--checkpoint-every", type=int, default=500)
+    s.add_argument("--channels", type=int, help="heatmap channels C (default 3)")
+    s.add_argument("--teacher-forcing", action="store_true", help="psi sees the true heatmap")
+    s.add_argument("--relaxed-wta", type=float, default=0.0, help="relaxed WTA epsilon")
+    s.add_argument("--stop-after", type=int, help="end this call after N steps (resumable)")
+    s.add_argument("--quiet", action="store_true")
+    s.set_defaults(func=_train)
 
     s = sub.add_parser("show", help="preview figure and summary of a dataset")
     s.add_argument("data", type=Path, help="dataset directory")

@@ -88,3 +88,30 @@ def dataset_preview(arrays: dict, info: dict, out: Path, rows: int = 6, per_row:
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out
+
+
+def loss_figure(csv_path: Path, out: Path) -> Path:
+    """Training loss of each network against step (like the paper's Fig. 8)."""
+    import csv
+
+    plt = _plt()
+    rows = list(csv.DictReader(Path(csv_path).open()))
+    stages = [s for s in ("position", "hand", "certainty") if any(r["stage"] == s for r in rows)]
+    fig, axs = plt.subplots(
+        1, max(len(stages), 1), figsize=(4 * max(len(stages), 1), 3), squeeze=False
+    )
+    for ax, stage in zip(axs[0], stages):
+        rs = [r for r in rows if r["stage"] == stage]
+        steps = [int(r["step"]) for r in rs]
+        ax.plot(steps, [float(r["loss"]) for r in rs], label="loss")
+        for key in ("term1", "region", "depth", "eq4"):
+            if rs and rs[0].get(key):
+                ax.plot(steps, [float(r[key]) for r in rs], label=key, lw=0.8)
+        ax.set_title(stage)
+        ax.set_xlabel("step")
+        ax.set_yscale("log")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return Path(out)

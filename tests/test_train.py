@@ -1,0 +1,134 @@
+"""Training pipeline: model directory, exact resume, distributed ranks, clear errors."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from multigrasp.models.io import ModelError, load_model_dir
+from multigrasp.train import TrainConfig, certainty_labels, train
+
+
+def _cfg(data, out, **kw):
+    base = dict(
+        data=str(data),
+        out=str(out),
+        position_steps=4,
+        hand_steps=2,
+        certainty_steps=2,
+        batch_size=8,
+        workers=0,
+        checkpoint_every=2,
+        log_every=1,
+        warmup_steps=1,
+        wta_warmup_steps=2,
+    )
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+def test_train_writes_a_loadable_model_dir(tiny_dataset, tmp_path):
+    s = train(_cfg(tiny_dataset, tmp_path / "run"), progress=False)
+    assert s["model"] and set(s["stages"]) == {"position", "hand", "certainty"}
+    nets, meta = load_model_dir(tmp_path / "run" / "model")
+    assert set(nets) == {"position", "hand", "certainty"}
+    assert meta["channels"] == 3 and meta["certainty_threshold"] == 0.5
+    assert len(meta["data"]["sha256"]) == 64 and meta["seed"] == 0
+    assert meta["norm"].scale_mm == 100.0
+    log = (tmp_path / "run" / "log.csv").read_text().splitlines()
+    assert "win_rate_0" in log[0] and "term2" in log[0] and len(log) > 8
+    assert (tmp_path / "run" / "loss.png").exists()
+    assert any((tmp_path / "run" / "tensorboard").iterdir())
+    x = torch.zeros(1, 1, 64, 64)
+    assert nets["position"](x).shape == (1, 3, 64, 64)
+
+
+def test_resume_after_a_stop_equals_an_uninterrupted_run(tiny_dataset, tmp_path):
+    a = train(_cfg(tiny_dataset, tmp_path / "a"), only="position", progress=False)
+    b1 = train(_cfg(tiny_dataset, tmp_path / "b"), only="position", progress=False, stop_after=3)
+    assert b1["stages"]["position"]["stopped_early"]
+    assert not (tmp_path / "b" / "checkpoints" / "position-final.safetensors").exists()
+    b2 = train(_cfg(tiny_dataset, tmp_path / "b"), only="position", progress=False, resume=True)
+    assert b2["stages"]["position"]["resumed_from"] == 3
+    assert b2["stages"]["position"]["weights_sha256"] == a["stages"]["position"]["weights_sha256"]
+    wa = load_file(str(tmp_path / "a" / "checkpoints" / "position-final.safetensors"))
+    wb = load_file(str(tmp_path / "b" / "checkpoints" / "position-final.safetensors"))
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)  # optimiser state included
+
+
+def test_run_directory_guards(tiny_dataset, tmp_path):
+    train(_cfg(tiny_dataset, tmp_path / "r"), only="position", progress=False)
+    with pytest.raises(ValueError, match="--resume"):
+        train(_cfg(tiny_dataset, tmp_path / "r"), only="position", progress=False)
+    with pytest.raises(ValueError, match="other settings"):
+        train(
+            _cfg(tiny_dataset, tmp_path / "r", lr=1.0), only="position", resume=True, progress=False
+        )
+    with pytest.raises(ValueError, match="position network"):
+        train(_cfg(tiny_dataset, tmp_path / "fresh"), only="hand", progress=False)
+
+
+def test_model_dir_errors(tmp_path, tiny_dataset):
+    with pytest.raises(ModelError, match="not a model directory"):
+        load_model_dir(tmp_path)
+    train(_cfg(tiny_dataset, tmp_path / "run"), progress=False)
+    model = tmp_path / "run" / "model"
+    meta = json.loads((model / "model.json").read_text())
+    meta["version"] = 99
+    (model / "model.json").write_text(json.dumps(meta))
+    with pytest.raises(ModelError, match="version 99"):
+        load_model_dir(model)
+    meta["version"] = 1
+    (model / "model.json").write_text(json.dumps(meta))
+    (model / "model.safetensors").write_bytes(b"garbage")
+    with pytest.raises(ModelError, match="safetensors"):
+        load_model_dir(model)
+
+
+def test_certainty_labels_by_peak_distance():
+    peaks = torch.tensor([[[10.0, 10.0], [30.0, 30.0], [50.0, 5.0]]])
+    afforded = torch.tensor([[[11.0, 11.0], [0.0, 0.0]]])
+    ok = torch.tensor([[True, False]])  # the second afforded slot is padding
+    assert certainty_labels(peaks, afforded, ok, 2.0).tolist() == [[1.0, 0.0, 0.0]]
+
+
+def test_two_cpu_ranks_end_with_identical_weights(tiny_dataset, tmp_path):
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    cmd = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--nproc_per_node",
+        "2",
+        "--master_port",
+        "29533",
+        "-m",
+        "multigrasp",
+        "train",
+        "--data",
+        str(tiny_dataset),
+        "--out",
+        str(tmp_path / "ddp"),
+        "--steps",
+        "3",
+        "--batch-size",
+        "8",
+        "--workers",
+        "0",
+        "--only",
+        "position",
+        "--quiet",
+        "--device",
+        "cpu",
+    ]
+    out = subprocess.run(cmd, check=False, capture_output=True, text=True, env=env, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    hashes = {}
+    for line in out.stdout.splitlines():
+        if line.startswith("[rank") and "weights" in line:
+            hashes[line.split("]")[0]] = line.rsplit("weights ", 1)[1]
+    assert len(hashes) == 2 and len(set(hashes.values())) == 1, out.stdout

@@ -143,6 +143,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--data", required=True, type=Path, help="dataset directory")
     s.add_argument("--out", required=True, type=Path, help="run directory")
     s.add_argument("--steps", type=int, help="steps for each network (default 6000/4000/3000)")
+    for n in ("position", "hand", "certainty"):
+        s.add_argument(f"--{n}-steps", type=int, help=f"steps for the {n} network")
     s.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
     s.add_argument("--only", choices=["position", "hand", "certainty"])
     s.add_argument("--seed", type=int, default=0)

@@ -1,0 +1,47 @@
+"""Every network: shapes, gradients, size budget; FLOP counting and input normalisation."""
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from multigrasp.models._blocks import count_flops, count_parameters
+from multigrasp.models.io import NETWORKS, build
+from multigrasp.models.normalise import InputNorm, fill_invalid, normalise
+
+
+@pytest.mark.parametrize("name", NETWORKS)
+def test_forward_backward_and_size(name):
+    net = build(name)
+    x = torch.randn(2, 1, 64, 64)
+    h = torch.rand(2, 1, 64, 64)
+    out = net(x) if name == "position" else net(x, h)
+    loss = sum(v.sum() for v in (out.values() if isinstance(out, dict) else [out]))
+    loss.backward()
+    grads = [p.grad for p in net.parameters()]
+    assert all(g is not None and torch.isfinite(g).all() for g in grads)
+    assert count_parameters(net) <= 500_000  # real time on a CPU (issue budget)
+
+
+def test_hand_net_one_channel_variant():
+    net = build("hand", {"outputs": 1})
+    out = net(torch.zeros(1, 1, 64, 64), torch.zeros(1, 1, 64, 64))
+    assert set(out) == {"depth"} and out["depth"].shape == (1, 64, 64)
+
+
+def test_count_flops_of_one_conv():
+    # a 3x3 conv, 1 -> 2 channels, on 4x4 with padding: 2 * (2 * 16 outputs) * 9 MACs
+    assert count_flops(nn.Conv2d(1, 2, 3, padding=1), torch.zeros(1, 1, 4, 4)) == 576
+
+
+def test_normalise_fills_holes_and_centres_on_the_object():
+    d = np.full((64, 64), 1200.0, np.float32)
+    d[24:40, 24:40] = 900.0  # object in the centre window
+    d[0:5, 0:5] = 0.0  # a hole
+    d[10, 10] = np.nan
+    x, ref = normalise(d, InputNorm())
+    assert ref == 900.0
+    assert np.isfinite(x).all() and x[0, 0] == pytest.approx(3.0)  # 300 mm -> clipped at 3
+    assert x[32, 32] == 0.0
+    with pytest.raises(ValueError, match="no valid pixel"):
+        fill_invalid(np.zeros((8, 8)))

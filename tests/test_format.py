@@ -92,6 +92,7 @@ def test_corrupt_and_foreign_files_get_clear_errors(tmp_path, tiny_dataset):
         ({"objects": 0}, "at least 1"),
         ({"types": ("saucepan",)}, "unknown object type"),
         ({"camera": "webcam"}, "unknown camera"),
+        ({"sensor_off": ("rain",)}, "unknown sensor effect"),
     ],
 )
 def test_bad_arguments(kwargs, match):

@@ -17,6 +17,7 @@ def _synth(args) -> int:
         objects=args.objects,
         seed=args.seed,
         noise=not args.no_noise,
+        sensor_off=tuple(args.sensor_off.split(",")) if args.sensor_off else (),
         camera=args.camera,
         grasps_per_view=args.grasps_per_view,
         split=args.split,
@@ -116,6 +117,67 @@ def _train(args) -> int:
     return 0
 
 
+def _recall(args) -> int:
+    import json
+    import time
+
+    import numpy as np
+    import trimesh
+    from tqdm import tqdm
+
+    from multigrasp.camera import Intrinsics
+    from multigrasp.frames import load_depth
+    from multigrasp.recall import Recaller
+    from multigrasp.viz import point_cloud_views, recall_figure
+
+    recaller = Recaller.load(args.model)
+    frames = []
+    for p in args.inputs:
+        frames += (
+            sorted(
+                x
+                for x in p.iterdir()
+                if x.suffix.lower() in (".png", ".npy", ".tif", ".tiff") and "rgb" not in x.name
+            )
+            if p.is_dir()
+            else [p]
+        )
+    if not frames:
+        raise ValueError("no depth frames found in the inputs")
+    box = tuple(float(x) for x in args.box.split(",")) if args.box else None
+    if box is not None and len(box) != 4:
+        raise ValueError("--box takes u0,v0,u1,v1")
+    out = Path(args.out)
+    t0 = time.perf_counter()
+    for path in tqdm(frames, desc="recall", unit="frame", disable=len(frames) < 2):
+        depth = load_depth(path, scale=args.depth_scale)
+        K = None
+        if args.intrinsics:
+            K = Intrinsics.load(args.intrinsics, depth.shape[1], depth.shape[0])
+        r = recaller.recall(depth, K, object_box=box, all_channels=args.all_channels)
+        d = out / path.stem
+        d.mkdir(parents=True, exist_ok=True)
+        (d / "recall.json").write_text(json.dumps({"frame": str(path), **r.to_dict()}, indent=2))
+        recall_figure(r, d / "recall.png", depth)
+        obj = recaller.object_points(r)
+        hands = [m.hand_points_m for m in r.methods if m.graspable and m.hand_points_m is not None]
+        if len(obj):
+            pts = np.vstack([obj, *hands]) if hands else obj
+            colours = np.vstack(
+                [np.tile([40, 90, 255, 255], (len(obj), 1))]
+                + [np.tile([255, 210, 0, 255], (len(h), 1)) for h in hands]
+            )
+            trimesh.PointCloud(pts, colors=colours).export(d / "cloud.ply")
+            point_cloud_views(obj, hands, d / "cloud.png")
+        best = ", ".join(
+            f"ch{m.channel} {m.certainty:.2f}{'*' if m.graspable else ''}" for m in r.methods
+        )
+        print(f"{path.name}: {best}  ({1000 * r.timings['total']:.0f} ms) -> {d}")
+    dt = time.perf_counter() - t0
+    print(f"{len(frames)} frame(s) in {dt:.2f} s ({len(frames) / dt:.1f} frames/s); * = graspable")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="multigrasp", description=__doc__)
     p.add_argument("--version", action="version", version=f"multigrasp {__version__}")
@@ -130,6 +192,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--shard", type=int, default=0, help="this job's index in an array job")
     s.add_argument("--num-shards", type=int, default=1, help="jobs in the array job")
     s.add_argument("--no-noise", action="store_true", help="noise-free depth (no sensor model)")
+    s.add_argument(
+        "--sensor-off",
+        help="comma-separated sensor effects to switch off: "
+        "axial_noise, lateral_noise, quantisation, edges, shadows, grazing",
+    )
     s.add_argument("--camera", default="kinect_v2", help="kinect_v2, kinect_v1 or realsense")
     s.add_argument("--grasps-per-view", type=int, default=3, help="observations per object image")
     s.add_argument("--split", default="type", choices=["type", "instance"])
@@ -159,6 +226,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--stop-after", type=int, help="end this call after N steps (resumable)")
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=_train)
+
+    s = sub.add_parser("recall", help="recall grasping methods on depth frames")
+    s.add_argument("inputs", nargs="+", type=Path, help="depth frames or folders of them")
+    s.add_argument("--intrinsics", type=Path, help="JSON with fx, fy, cx, cy [width, height]")
+    s.add_argument("--model", type=Path, help="model directory (default: the shipped one)")
+    s.add_argument("--out", type=Path, default=Path("out/recall"))
+    s.add_argument("--all-channels", action="store_true", help="hand shape for every channel")
+    s.add_argument("--box", help="object box u0,v0,u1,v1 in frame pixels")
+    s.add_argument("--depth-scale", type=float, help="PNG units per metre (default 1000)")
+    s.set_defaults(func=_recall)
 
     s = sub.add_parser("show", help="preview figure and summary of a dataset")
     s.add_argument("data", type=Path, help="dataset directory")

@@ -115,3 +115,80 @@ def loss_figure(csv_path: Path, out: Path) -> Path:
     fig.savefig(out, dpi=100)
     plt.close(fig)
     return Path(out)
+
+
+def recall_figure(result, out: Path, frame_mm: np.ndarray | None = None) -> Path:
+    """Like the paper's Fig. 10 / 14: the frame with the crop, the object, then one row per
+    channel: heatmap over the object, hand shape over the object, certainty; rows judged
+    ungraspable are darkened."""
+    plt = _plt()
+    methods = result.methods
+    obj = result.object_depth_mm
+    on = obj[obj > 0]
+    lo, hi = (np.percentile(on, 1), np.percentile(on, 99)) if len(on) else (None, None)
+    obj_rgb = depth_rgb(obj, lo, hi)
+    rows = len(methods)
+    cols = 4 if frame_mm is not None else 3
+    fig, axs = plt.subplots(rows, cols, figsize=(2.2 * cols, 2.2 * rows), squeeze=False)
+    for ax in axs.ravel():
+        ax.set_xticks([])
+        ax.set_yticks([])
+        ax.axis("off")
+    c0 = 0
+    if frame_mm is not None:
+        axs[0, 0].imshow(depth_rgb(frame_mm))
+        u0, v0, su, sv = result.crop.as_array()
+        n = result.crop.size
+        axs[0, 0].add_patch(
+            plt.Rectangle(
+                (u0 - su / 2, v0 - sv / 2), n * su, n * sv, fill=False, ec="white", lw=1.5
+            )
+        )
+        axs[0, 0].set_title("frame", fontsize=8)
+        axs[1 % rows, 0].imshow(obj_rgb) if rows > 1 else None
+        c0 = 1
+    for r, m in enumerate(methods):
+        dim = 1.0 if m.graspable else 0.35
+        axs[r, c0].imshow(overlay_heatmap(obj_rgb, m.heatmap) * dim)
+        axs[r, c0].plot(*m.uv_crop, "r+", ms=8)
+        axs[r, c0].set_title(f"channel {m.channel}", fontsize=8)
+        axs[r, c0].axis("on")
+        if m.hand_mask is not None:
+            hand = np.where(m.hand_mask, m.hand_depth_mm, 5000.0)
+            axs[r, c0 + 1].imshow(overlay_hand(obj_rgb, hand, obj) * dim)
+            axs[r, c0 + 1].set_title("hand", fontsize=8)
+        axs[r, c0 + 2].text(
+            0.5,
+            0.5,
+            f"{m.certainty:.3f}",
+            ha="center",
+            va="center",
+            fontsize=14,
+            color="black" if m.graspable else "gray",
+        )
+        axs[r, c0 + 2].set_title("certainty", fontsize=8)
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out
+
+
+def point_cloud_views(object_pts: np.ndarray, hands: list[np.ndarray], out: Path) -> Path:
+    """Front, top and side views of the object (blue) and hands (yellow), like Fig. 11."""
+    plt = _plt()
+    fig, axs = plt.subplots(1, 3, figsize=(9, 3))
+    views = [("front", 0, 1, -1), ("top", 0, 2, 1), ("side", 2, 1, -1)]
+    for ax, (name, i, j, flip) in zip(axs, views):
+        ax.scatter(object_pts[:, i], flip * object_pts[:, j], s=0.5, c="tab:blue")
+        for h in hands:
+            ax.scatter(h[:, i], flip * h[:, j], s=0.5, c="gold")
+        ax.set_title(name, fontsize=8)
+        ax.set_aspect("equal")
+        ax.set_xticks([])
+        ax.set_yticks([])
+    fig.tight_layout()
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return Path(out)

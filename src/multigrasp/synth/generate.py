@@ -13,7 +13,7 @@ import multiprocessing as mp
 import os
 import time
 from collections import Counter
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -62,6 +62,7 @@ from multigrasp.synth.render import (
 )
 
 log = logging.getLogger(__name__)
+SENSOR_EFFECTS = ("axial_noise", "lateral_noise", "quantisation", "edges", "shadows", "grazing")
 
 
 @dataclass
@@ -79,6 +80,7 @@ class SynthConfig:
     crop_px: int = CROP_PX
     heatmap_sigma_px: float = HEATMAP_SIGMA_PX
     noise: bool = True  # the sensor model; False = noise-free depth
+    sensor_off: tuple[str, ...] = ()  # sensor effects to switch off, e.g. ("shadows",)
     clutter: float = 0.5  # probability that an object gets 1-3 clutter items
     wall: float = 0.3  # probability of a wall behind the object
     backgrounds: str | None = None  # folder of real 16-bit depth PNGs (mm) to overlay on
@@ -99,6 +101,9 @@ class SynthConfig:
             raise ValueError(f"unknown camera {self.camera!r}; known: {', '.join(PRESETS)}")
         if self.split not in ("type", "instance"):
             raise ValueError("split must be 'type' or 'instance'")
+        bad = [k for k in self.sensor_off if k not in SENSOR_EFFECTS]
+        if bad:
+            raise ValueError(f"unknown sensor effect(s) {bad}; known: {', '.join(SENSOR_EFFECTS)}")
         if self.views < 1 or self.grasps_per_view < 1:
             raise ValueError("views and grasps_per_view must be at least 1")
 
@@ -112,7 +117,9 @@ class SynthConfig:
 
     @property
     def sensor(self) -> SensorConfig:
-        return SENSOR_PRESETS[self.camera] if self.noise else SensorConfig.noise_free()
+        if not self.noise:
+            return SensorConfig.noise_free()
+        return replace(SENSOR_PRESETS[self.camera], **{k: False for k in self.sensor_off})
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -515,3 +522,34 @@ def summarise(root: str | Path) -> dict:
 
 
 __all__ = ["SynthConfig", "generate", "make_object_samples", "make_shard", "summarise"]
+
+
+def render_frame(
+    type_name: str,
+    seed: int = 0,
+    camera: str = "kinect_v2",
+    noise: bool = True,
+    distance_m: float = 0.9,
+    elevation_deg: float = 40.0,
+    azimuth_deg: float = 30.0,
+):
+    """One whole depth frame of an object on the table, as a user's camera would give it.
+
+    Returns (depth uint16 mm (H, W), intrinsics, world-from-camera pose, the object).
+    Used for the shipped sample frames and for tests with known geometry.
+    """
+    rng = np.random.default_rng([seed, 7919])
+    obj = make_object(type_name, rng)
+    K = PRESETS[camera]
+    az, el = np.deg2rad(azimuth_deg), np.deg2rad(elevation_deg)
+    target = np.array([0.0, 0.0, 0.5 * obj.height])
+    eye = target + distance_m * np.array(
+        [np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)]
+    )
+    T_wc = look_at(eye, target)
+    sensor = SENSOR_PRESETS[camera] if noise else SensorConfig.noise_free()
+    sensor = replace(sensor, far_cut_prob=0.0)
+    r = render_depth(
+        Scene([obj.mesh], [SURFACE_OBJECT]), K, T_wc, (0, 0, K.width, K.height), sensor, rng
+    )
+    return depth_to_disk(r.depth_mm), K, T_wc, obj

@@ -1,0 +1,169 @@
+"""Real depth frames: reading files, fitting the table, finding the object.
+
+Depth files: 16-bit PNG in millimetres (``scale`` = units per metre, 1000 for the
+Kinect / RealSense convention, 5000 for TUM-style files), float ``.npy`` in metres or
+millimetres (detected from the values, or given), float TIFF. ``.npy`` files are read
+with ``allow_pickle=False``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from PIL import Image, UnidentifiedImageError
+from scipy import ndimage
+
+from multigrasp.camera import Intrinsics, unproject
+
+TABLE_TOL_MM = 8.0  # a point this close to the fitted plane belongs to the table
+MIN_OBJECT_PX = 150  # smallest object region (pixels) recall accepts
+
+
+class FrameError(ValueError):
+    """A frame that cannot be used; the message says why and what to do."""
+
+
+def load_depth(path: str | Path, scale: float | None = None, unit: str | None = None):
+    """Read a depth file -> float32 millimetres, 0 = invalid.
+
+    ``scale``: units per metre of an integer PNG (default 1000, i.e. millimetres).
+    ``unit``: "m" or "mm" for float files (default: metres if the median is below 20).
+    """
+    path = Path(path)
+    if not path.exists():
+        raise FrameError(f"{path}: no such file")
+    suffix = path.suffix.lower()
+    if suffix == ".npy":
+        try:
+            d = np.load(path, allow_pickle=False)
+        except ValueError as e:
+            raise FrameError(f"{path}: not a plain numeric .npy array ({e})") from e
+        return to_millimetres(d, unit=unit, scale=scale, name=str(path))
+    try:
+        with Image.open(path) as im:
+            mode = im.mode
+            d = np.asarray(im)
+    except (UnidentifiedImageError, OSError) as e:
+        raise FrameError(f"{path}: not a readable image ({e})") from e
+    if mode in ("RGB", "RGBA", "P", "L", "LA"):
+        raise FrameError(
+            f"{path}: a {mode} image, not depth; give a 16-bit PNG in millimetres "
+            "or a float .npy/.tif"
+        )
+    return to_millimetres(d, unit=unit, scale=scale, name=str(path))
+
+
+def to_millimetres(
+    d: np.ndarray, unit: str | None = None, scale: float | None = None, name: str = "frame"
+) -> np.ndarray:
+    """An in-memory depth array -> float32 mm with 0 = invalid (NaN, inf, <= 0 are invalid)."""
+    d = np.asarray(d)
+    if d.ndim == 3 and d.shape[-1] == 1:
+        d = d[..., 0]
+    if d.ndim != 2:
+        raise FrameError(f"{name}: depth must be a 2-D image, got shape {d.shape}")
+    if d.size == 0:
+        raise FrameError(f"{name}: empty frame")
+    if d.dtype.kind in "ui":
+        if d.dtype.itemsize < 2:
+            raise FrameError(f"{name}: 8-bit data cannot hold depth; give 16-bit millimetres")
+        mm = d.astype(np.float32) * (1000.0 / (scale or 1000.0))
+    elif d.dtype.kind == "f":
+        mm = d.astype(np.float32)
+        finite = np.isfinite(mm) & (mm > 0)
+        if unit is None:
+            unit = "m" if finite.any() and np.median(mm[finite]) < 20 else "mm"
+        if unit not in ("m", "mm"):
+            raise FrameError(f"unit must be 'm' or 'mm', not {unit!r}")
+        mm = mm * (1000.0 if unit == "m" else 1.0)
+    else:
+        raise FrameError(f"{name}: depth of dtype {d.dtype} is not supported (use uint16 or float)")
+    mm = np.where(np.isfinite(mm) & (mm > 0), mm, 0.0).astype(np.float32)
+    if not (mm > 0).any():
+        raise FrameError(f"{name}: every pixel is invalid (0 or NaN)")
+    return mm
+
+
+def guess_intrinsics(shape: tuple[int, int]) -> Intrinsics | None:
+    """A preset for a known frame size (512x424 = Kinect v2, 640x480 = RealSense-like)."""
+    from multigrasp.camera import PRESETS
+
+    for K in PRESETS.values():
+        if (K.height, K.width) == tuple(shape):
+            return K
+    return None
+
+
+def fit_table(depth_mm: np.ndarray, K: Intrinsics, rng=None, iterations: int = 300):
+    """RANSAC plane through the frame's points (camera frame, m): (normal n, offset c) with
+    n . p = c for points p on the plane and n pointing toward the camera. None if no plane."""
+    rng = rng or np.random.default_rng(0)
+    step = max(1, int(np.sqrt(depth_mm.size / 20000)))
+    vs, us = np.nonzero(depth_mm[::step, ::step] > 0)
+    if len(us) < 50:
+        return None
+    us, vs = us * step, vs * step
+    p = unproject(np.stack([us, vs], 1), depth_mm[vs, us] / 1000.0, K)
+    tol = TABLE_TOL_MM / 1000.0
+    best, best_n = None, 0
+    for _ in range(iterations):
+        a, b, c = p[rng.choice(len(p), 3, replace=False)]
+        n = np.cross(b - a, c - a)
+        if np.linalg.norm(n) < 1e-9:
+            continue
+        n /= np.linalg.norm(n)
+        inl = np.abs((p - a) @ n) < tol
+        if inl.sum() > best_n:
+            best, best_n = inl, int(inl.sum())
+    if best is None or best_n < 0.1 * len(p):
+        return None
+    q = p[best]
+    centre = q.mean(0)
+    n = np.linalg.eigh(np.cov((q - centre).T))[1][:, 0]  # least-squares refit on the inliers
+    if n @ centre > 0:  # point the normal toward the camera (origin)
+        n = -n
+    return n, float(n @ centre)
+
+
+def find_objects(depth_mm: np.ndarray, K: Intrinsics | None, box=None, pixel=None):
+    """Masks of the objects standing on the table, nearest the image centre first.
+
+    With ``box`` (u0, v0, u1, v1) or ``pixel`` (u, v), only the region there is kept.
+    Without intrinsics or a table, the object is the valid region of the box, or the
+    connected depth region around the pixel / the image centre.
+    """
+    h, w = depth_mm.shape
+    valid = depth_mm > 0
+    plane = fit_table(depth_mm, K) if K is not None else None
+    if plane is not None:
+        vs, us = np.mgrid[0:h, 0:w]
+        p = unproject(np.stack([us, vs], -1), depth_mm / 1000.0, K)
+        height = p @ plane[0] - plane[1]  # metres above the table, toward the camera
+        above = valid & (height > TABLE_TOL_MM / 1000.0 * 1.5) & (height < 0.5)
+    else:
+        above = valid.copy()
+    if box is not None:
+        u0, v0, u1, v1 = (round(x) for x in box)
+        if not (0 <= u0 < u1 <= w and 0 <= v0 < v1 <= h):
+            raise FrameError(f"box {box} is not inside the {w}x{h} frame")
+        inside = np.zeros_like(valid)
+        inside[v0:v1, u0:u1] = True
+        region = above & inside
+        if region.sum() < MIN_OBJECT_PX:
+            region = valid & inside
+        return [region] if region.any() else []
+    above = ndimage.binary_opening(above, iterations=2)
+    labels, n = ndimage.label(above)
+    if n == 0:
+        return []
+    sizes = ndimage.sum(above, labels, range(1, n + 1))
+    centres = ndimage.center_of_mass(above, labels, range(1, n + 1))
+    target = np.array(pixel[::-1] if pixel is not None else (h / 2, w / 2), dtype=float)
+    order = np.argsort([np.linalg.norm(np.array(c) - target) for c in centres])
+    masks = [labels == i + 1 for i in order if sizes[i] >= MIN_OBJECT_PX]
+    if pixel is not None:
+        u, v = int(pixel[0]), int(pixel[1])
+        hit = [m for m in masks if m[v, u]]
+        masks = hit or masks[:1]
+    return masks

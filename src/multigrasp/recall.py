@@ -1,0 +1,241 @@
+"""Recall several grasping methods from one depth frame (the paper's Fig. 1).
+
+frame -> object found and cropped (fixed metric size, holes filled) -> phi: C heatmaps
+-> Phi: certainty of each -> threshold -> psi: hand shape of the graspable ones ->
+everything mapped back to the frame, and to 3-D when the intrinsics are known.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from multigrasp.camera import Crop, Intrinsics, object_crop, resample, unproject
+from multigrasp.conventions import CROP_PX, CROP_SIZE_M
+from multigrasp.frames import FrameError, find_objects, guess_intrinsics, to_millimetres
+from multigrasp.models.io import load_model_dir
+from multigrasp.models.normalise import normalise
+
+SHIPPED_MODEL = Path(__file__).parent / "assets" / "model"
+
+
+@dataclass
+class GraspMethod:
+    """One recalled grasping method (one heatmap channel)."""
+
+    channel: int
+    uv_crop: np.ndarray  # (2,) heatmap peak, crop pixels
+    uv_frame: np.ndarray  # (2,) the same in frame pixels
+    point_m: np.ndarray | None  # (3,) camera frame, when intrinsics are known
+    heatmap: np.ndarray  # (S, S) in [0, 1]
+    certainty: float
+    graspable: bool
+    hand_mask: np.ndarray | None = None  # (S, S) bool, graspable (or --all-channels) only
+    hand_depth_mm: np.ndarray | None = None  # (S, S), NaN outside the hand
+    hand_points_m: np.ndarray | None = None  # (N, 3) camera frame
+
+    def to_dict(self) -> dict:
+        """Numbers only (no images), for recall.json."""
+        d = {
+            "channel": self.channel,
+            "uv_crop": self.uv_crop.tolist(),
+            "uv_frame": self.uv_frame.tolist(),
+            "point_m": None if self.point_m is None else self.point_m.tolist(),
+            "certainty": self.certainty,
+            "graspable": self.graspable,
+            "heatmap_peak": float(self.heatmap.max()),
+        }
+        if self.hand_mask is not None:
+            d["hand_pixels"] = int(self.hand_mask.sum())
+            d["hand_depth_mm_mean"] = (
+                float(np.nanmean(self.hand_depth_mm)) if self.hand_mask.any() else None
+            )
+        return d
+
+    def hand_depth_frame(self, crop: Crop, shape: tuple[int, int]) -> np.ndarray:
+        """The hand depth (mm, 0 = none) painted into a frame of ``shape``."""
+        out = np.zeros(shape, np.float32)
+        if self.hand_mask is None:
+            return out
+        vs, us = np.nonzero(self.hand_mask)
+        uv = crop.to_frame(np.stack([us, vs], 1).astype(float))
+        for du in np.linspace(-0.5, 0.5, 3):
+            for dv in np.linspace(-0.5, 0.5, 3):
+                fu = np.rint(uv[:, 0] + du * crop.su).astype(int)
+                fv = np.rint(uv[:, 1] + dv * crop.sv).astype(int)
+                ok = (fu >= 0) & (fu < shape[1]) & (fv >= 0) & (fv < shape[0])
+                out[fv[ok], fu[ok]] = self.hand_depth_mm[vs[ok], us[ok]]
+        return out
+
+
+@dataclass
+class RecallResult:
+    """Every method of one frame, best first, with the crop and the stage timings (s)."""
+
+    methods: list[GraspMethod]
+    crop: Crop
+    object_depth_mm: np.ndarray  # (S, S) the network's view, mm (0 = invalid)
+    object_mask: np.ndarray | None  # frame mask of the object found
+    intrinsics: Intrinsics | None
+    timings: dict[str, float] = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {
+            "methods": [m.to_dict() for m in self.methods],
+            "graspable": [m.channel for m in self.methods if m.graspable],
+            "crop": dict(zip(("u0", "v0", "su", "sv"), self.crop.as_array().tolist())),
+            "crop_size_px": self.crop.size,
+            "intrinsics": None if self.intrinsics is None else self.intrinsics.to_dict(),
+            "timings_s": self.timings,
+        }
+
+
+class Recaller:
+    """Load a model directory once, then recall on as many frames as you like."""
+
+    def __init__(self, nets: dict, meta: dict, device: str = "cpu"):
+        self.nets, self.meta, self.device = nets, meta, torch.device(device)
+        self.norm = meta["norm"]
+        self.threshold = float(meta["certainty_threshold"])
+        cfg = meta.get("dataset_config", {})
+        self.crop_size_m = float(cfg.get("crop_size_m", CROP_SIZE_M))
+        self.crop_px = int(cfg.get("crop_px", CROP_PX))
+
+    @classmethod
+    def load(cls, model_dir: str | Path | None = None, device: str = "cpu") -> Recaller:
+        """``model_dir=None`` loads the model shipped inside the package."""
+        path = Path(model_dir) if model_dir is not None else SHIPPED_MODEL
+        nets, meta = load_model_dir(path, device)
+        return cls(nets, meta, device)
+
+    # ---------------------------------------------------------------- frames
+
+    def crop_frame(self, depth, intrinsics=None, object_box=None, object_pixel=None):
+        """Find the object and cut the network's view: (crop, crop depth mm, mask, K)."""
+        depth = to_millimetres(np.asarray(depth))
+        h, w = depth.shape
+        if (h, w) == (self.crop_px, self.crop_px) and object_box is None:
+            # already an object image: one crop pixel per pixel
+            return Crop(0.0, 0.0, 1.0, 1.0, self.crop_px), depth, None, intrinsics
+        K = intrinsics or guess_intrinsics((h, w))
+        if K is None:
+            raise FrameError(
+                f"a {w}x{h} frame needs intrinsics (fx, fy, cx, cy) to be cropped "
+                "to the model's metric size; pass intrinsics / --intrinsics K.json"
+            )
+        if (K.width, K.height) != (w, h):
+            raise FrameError(
+                f"intrinsics are for {K.width}x{K.height} frames, this frame is {w}x{h}"
+            )
+        masks = find_objects(depth, K, box=object_box, pixel=object_pixel)
+        if not masks:
+            raise FrameError("no object found above the table; give --box u0,v0,u1,v1")
+        mask = masks[0]
+        crop = object_crop(mask, depth, K, self.crop_size_m, self.crop_px)
+        img, _ = resample(depth, crop)
+        return crop, img, mask, K
+
+    # ---------------------------------------------------------------- recall
+
+    @torch.no_grad()
+    def recall(
+        self,
+        depth,
+        intrinsics: Intrinsics | None = None,
+        object_box=None,
+        object_pixel=None,
+        all_channels: bool = False,
+    ) -> RecallResult:
+        """Recall every channel's grasping method from one frame, best first."""
+        t0 = time.perf_counter()
+        crop, img, mask, K = self.crop_frame(depth, intrinsics, object_box, object_pixel)
+        t1 = time.perf_counter()
+        methods, timings = self.recall_crops([img], all_channels)
+        result = RecallResult(methods[0], crop, img, mask, K, {"crop": t1 - t0, **timings})
+        self._to_frame(result)
+        result.timings["total"] = time.perf_counter() - t0
+        return result
+
+    @torch.no_grad()
+    def recall_crops(self, crops_mm: list[np.ndarray], all_channels: bool = False):
+        """The networks on a batch of object images (S, S) mm -> methods per image, timings."""
+        t0 = time.perf_counter()
+        xs, refs = zip(*(normalise(c, self.norm) for c in crops_mm))
+        x = torch.from_numpy(np.stack(xs)[:, None]).to(self.device)
+        t1 = time.perf_counter()
+        phi = self.nets["position"](x)  # (B, C, S, S)
+        B, C, S, _ = phi.shape
+        t2 = time.perf_counter()
+        xr = x.repeat_interleave(C, 0)
+        heats = phi.reshape(B * C, 1, S, S)
+        cert = torch.sigmoid(self.nets["certainty"](xr, heats)).reshape(B, C)
+        t3 = time.perf_counter()
+        want = torch.ones_like(cert, dtype=torch.bool) if all_channels else cert > self.threshold
+        hands = {}
+        if want.any():
+            sel = want.flatten()
+            out = self.nets["hand"](xr[sel], heats[sel])
+            ref = torch.tensor(refs, device=self.device).repeat_interleave(C)[sel]
+            depth = ref[:, None, None] + self.norm.scale_mm * out["depth"]
+            region = (
+                torch.sigmoid(out["region_logit"]) > self.nets["hand"].cfg.region_threshold
+                if "region_logit" in out
+                else depth < 0.5 * 5000.0
+            )
+            for j, flat in enumerate(torch.nonzero(sel)[:, 0].tolist()):
+                hands[flat] = (region[j].cpu().numpy(), depth[j].cpu().numpy())
+        t4 = time.perf_counter()
+        phi_np, cert_np = phi.cpu().numpy(), cert.cpu().numpy()
+        results = []
+        for b in range(B):
+            ms = []
+            for c in range(C):
+                hm = phi_np[b, c]
+                v, u = np.unravel_index(hm.argmax(), hm.shape)
+                m = GraspMethod(
+                    c,
+                    np.array([u, v], float),
+                    np.array([u, v], float),
+                    None,
+                    hm,
+                    float(cert_np[b, c]),
+                    bool(cert_np[b, c] > self.threshold),
+                )
+                if b * C + c in hands:
+                    region, dmm = hands[b * C + c]
+                    m.hand_mask = region
+                    m.hand_depth_mm = np.where(region, dmm, np.nan).astype(np.float32)
+                ms.append(m)
+            results.append(sorted(ms, key=lambda m: -m.certainty))
+        timings = {"normalise": t1 - t0, "position": t2 - t1, "certainty": t3 - t2, "hand": t4 - t3}
+        return results, timings
+
+    def _to_frame(self, r: RecallResult) -> None:
+        """Frame pixels, 3-D grasp points and hand point clouds of every method."""
+        for m in r.methods:
+            m.uv_frame = r.crop.to_frame(m.uv_crop)
+            if r.intrinsics is None:
+                continue
+            v, u = int(m.uv_crop[1]), int(m.uv_crop[0])
+            z = r.object_depth_mm[v, u]
+            if not z > 0:  # a hole at the peak: nearest valid depth of the crop
+                vs, us = np.nonzero(r.object_depth_mm > 0)
+                k = np.argmin((vs - v) ** 2 + (us - u) ** 2)
+                z = r.object_depth_mm[vs[k], us[k]]
+            m.point_m = unproject(m.uv_frame, z / 1000.0, r.intrinsics)
+            if m.hand_mask is not None and m.hand_mask.any():
+                vs, us = np.nonzero(m.hand_mask)
+                uv = r.crop.to_frame(np.stack([us, vs], 1).astype(float))
+                m.hand_points_m = unproject(uv, m.hand_depth_mm[vs, us] / 1000.0, r.intrinsics)
+
+    def object_points(self, r: RecallResult) -> np.ndarray:
+        """The object image as a point cloud (N, 3), camera frame, for figures and PLY."""
+        if r.intrinsics is None:
+            return np.zeros((0, 3))
+        vs, us = np.nonzero(r.object_depth_mm > 0)
+        uv = r.crop.to_frame(np.stack([us, vs], 1).astype(float))
+        return unproject(uv, r.object_depth_mm[vs, us] / 1000.0, r.intrinsics)

@@ -1,0 +1,123 @@
+"""Recall on whole frames: reading files, finding the object, cropping, mapping back."""
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from conftest import REALDATA
+from multigrasp.camera import Intrinsics, project, transform
+from multigrasp.frames import FrameError, find_objects, load_depth
+from multigrasp.models.io import build, save_model_dir
+from multigrasp.models.normalise import InputNorm
+from multigrasp.recall import Recaller
+from multigrasp.synth.generate import render_frame
+
+
+@pytest.fixture(scope="module")
+def untrained_model(tmp_path_factory):
+    # the recall mechanics do not depend on training: an untrained model exercises them
+    path = tmp_path_factory.mktemp("model")
+    nets = {n: build(n) for n in ("position", "hand", "certainty")}
+    save_model_dir(
+        path, nets, {"norm": InputNorm().to_dict(), "channels": 3, "certainty_threshold": 0.5}
+    )
+    return path
+
+
+@pytest.fixture(scope="module")
+def mug_frame():
+    return render_frame("cylinder_mug", seed=4, distance_m=0.9)
+
+
+def test_load_depth_formats(tmp_path):
+    mm = np.full((40, 50), 800, np.uint16)
+    mm[0, 0] = 0
+    Image.fromarray(mm).save(tmp_path / "a.png")
+    assert load_depth(tmp_path / "a.png")[5, 5] == 800.0
+    assert load_depth(tmp_path / "a.png", scale=5000)[5, 5] == pytest.approx(160.0)
+    np.save(tmp_path / "m.npy", mm.astype(np.float32) / 1000.0)
+    assert load_depth(tmp_path / "m.npy")[5, 5] == pytest.approx(800.0)
+    arr = mm.astype(np.float32)
+    arr[1, 1] = np.nan
+    np.save(tmp_path / "mm.npy", arr)
+    d = load_depth(tmp_path / "mm.npy")
+    assert d[5, 5] == 800.0 and d[1, 1] == 0.0
+    Image.fromarray(mm.astype(np.float32) / 1000.0, mode="F").save(tmp_path / "t.tif")
+    assert load_depth(tmp_path / "t.tif")[5, 5] == pytest.approx(800.0)
+
+
+@pytest.mark.parametrize(
+    "make, match",
+    [
+        (lambda p: Image.new("RGB", (8, 8)).save(p / "x.png"), "RGB image, not depth"),
+        (lambda p: (p / "x.png").write_bytes(b"not an image"), "not a readable image"),
+        (lambda p: Image.fromarray(np.zeros((8, 8), np.uint16)).save(p / "x.png"), "every pixel"),
+        (lambda p: np.save(p / "x.npy", np.array([{"a": 1}], dtype=object)), "plain numeric"),
+    ],
+)
+def test_bad_frames_get_clear_errors(tmp_path, make, match):
+    make(tmp_path)
+    f = next(tmp_path.iterdir())
+    with pytest.raises(FrameError, match=match):
+        load_depth(f)
+
+
+def test_object_found_where_it_stands(mug_frame):
+    depth, K, T_wc, obj = mug_frame
+    masks = find_objects(depth.astype(np.float32), K)
+    assert masks
+    vs, us = np.nonzero(masks[0])
+    centre = project(transform(np.linalg.inv(T_wc), obj.mesh.bounds.mean(0)[None]), K)[0]
+    assert abs(us.mean() - centre[0]) < 15 and abs(vs.mean() - centre[1]) < 15
+    # the table is not part of the object
+    assert masks[0].sum() < 0.1 * depth.size
+
+
+def test_recall_maps_methods_back_to_the_frame(mug_frame, untrained_model):
+    depth, K, _, _ = mug_frame
+    r = Recaller.load(untrained_model).recall(depth, K, all_channels=True)
+    assert len(r.methods) == 3
+    assert [m.certainty for m in r.methods] == sorted(
+        (m.certainty for m in r.methods), reverse=True
+    )
+    for m in r.methods:
+        assert m.uv_frame == pytest.approx(r.crop.to_frame(m.uv_crop))
+        assert project(m.point_m[None], K)[0] == pytest.approx(m.uv_frame, abs=1e-6)
+        assert m.hand_mask.shape == (64, 64)
+    # the crop has the model's metric size: 0.32 m at the object's depth
+    z = np.median(r.object_depth_mm[r.object_depth_mm > 0]) / 1000
+    assert r.crop.su * 64 == pytest.approx(0.32 * K.fx / z, rel=0.15)
+    d = r.to_dict()
+    assert set(d["timings_s"]) >= {"crop", "position", "certainty", "hand", "total"}
+
+
+def test_recall_errors(mug_frame, untrained_model, tmp_path):
+    depth, K, _, _ = mug_frame
+    rec = Recaller.load(untrained_model)
+    wrong = Intrinsics(500, 500, 320, 240, 640, 480)
+    with pytest.raises(FrameError, match="intrinsics are for 640x480"):
+        rec.recall(depth, wrong)
+    with pytest.raises(FrameError, match="needs intrinsics"):
+        rec.recall(np.full((100, 120), 900, np.uint16))
+    table = render_frame("straight_cup", seed=1)[0]
+    flat = np.where(table > 0, table, 0)
+    with pytest.raises(FrameError, match="box"):
+        rec.recall(flat, K, object_box=(0, 0, 9999, 10))
+    with pytest.raises(FrameError, match="every pixel"):
+        rec.recall(np.zeros_like(depth), K)
+
+
+@pytest.mark.realdata
+@pytest.mark.skipif(not (REALDATA / "depth").exists(), reason="../shared/realdata absent")
+def test_real_frames_object_is_found_and_framed(untrained_model):
+    root = REALDATA / "depth" / "tabletop_realsense"
+    K = Intrinsics.load(root / "intrinsics.json")
+    rec = Recaller.load(untrained_model)
+    for name in ("red_mug", "white_bowl", "green_bowl", "cylinder"):
+        depth = load_depth(root / f"{name}_depth.png")
+        r = rec.recall(depth, K)
+        vs, us = np.nonzero(r.object_mask)
+        # one object, in the middle third of the image, wholly inside the crop
+        assert 640 / 3 < us.mean() < 2 * 640 / 3 and 60 < vs.mean() < 400
+        uv = r.crop.from_frame(np.stack([us, vs], 1).astype(float))
+        assert uv.min() >= -1 and uv.max() <= 64

@@ -419,10 +419,8 @@ def train(
             if final.with_suffix(".safetensors").exists() and resume:
                 summary["stages"][stage] = "already trained"
                 continue
-            summary["stages"][stage] = _train_stage(
+            ctx = _Context(
                 cfg,
-                stage,
-                si,
                 items,
                 posnet,
                 norm,
@@ -435,6 +433,7 @@ def train(
                 progress,
                 stop_after,
             )
+            summary["stages"][stage] = _train_stage(ctx, stage, si)
             if summary["stages"][stage]["stopped_early"]:
                 break
     finally:
@@ -451,22 +450,29 @@ def train(
     return summary
 
 
-def _train_stage(
-    cfg,
-    stage,
-    si,
-    items,
-    posnet,
-    norm,
-    device,
-    rank,
-    world,
-    ckpt_dir,
-    logger,
-    resume,
-    progress,
-    stop_after=None,
-):
+@dataclass
+class _Context:
+    """What every stage of one training call shares."""
+
+    cfg: TrainConfig
+    items: TrainItems
+    posnet: torch.nn.Module | None
+    norm: InputNorm
+    device: torch.device
+    rank: int
+    world: int
+    ckpt_dir: Path
+    logger: _Logger
+    resume: bool
+    progress: bool
+    stop_after: int | None
+
+
+def _train_stage(ctx: _Context, stage: str, si: int) -> dict:
+    """Train one network for its steps (from its last checkpoint when resuming)."""
+    cfg, items, posnet, norm, device = ctx.cfg, ctx.items, ctx.posnet, ctx.norm, ctx.device
+    rank, world, ckpt_dir, logger = ctx.rank, ctx.world, ctx.ckpt_dir, ctx.logger
+    resume, progress, stop_after = ctx.resume, ctx.progress, ctx.stop_after
     torch.manual_seed(cfg.seed * 10 + si)
     net = build(stage, getattr(cfg, stage)).to(device)
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)

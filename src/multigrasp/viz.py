@@ -20,6 +20,16 @@ def _plt():
     return plt
 
 
+def _save(fig, out: Path, dpi: int = 100) -> Path:
+    plt = _plt()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(out, dpi=dpi)
+    plt.close(fig)
+    return out
+
+
 def depth_rgb(depth_mm: np.ndarray, lo: float | None = None, hi: float | None = None):
     """Depth (mm, 0 / NaN / HAND_BACKGROUND_MM = none) -> RGB float image, black where none."""
     import matplotlib
@@ -82,12 +92,7 @@ def dataset_preview(arrays: dict, info: dict, out: Path, rows: int = 6, per_row:
     for ax in axs.ravel():
         ax.set_xticks([])
         ax.set_yticks([])
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return _save(fig, out, dpi=110)
 
 
 def loss_figure(csv_path: Path, out: Path) -> Path:
@@ -111,10 +116,7 @@ def loss_figure(csv_path: Path, out: Path) -> Path:
         ax.set_xlabel("step")
         ax.set_yscale("log")
         ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out, dpi=100)
-    plt.close(fig)
-    return Path(out)
+    return _save(fig, out)
 
 
 def recall_figure(result, out: Path, frame_mm: np.ndarray | None = None) -> Path:
@@ -167,12 +169,7 @@ def recall_figure(result, out: Path, frame_mm: np.ndarray | None = None) -> Path
             color="black" if m.graspable else "gray",
         )
         axs[r, c0 + 2].set_title("certainty", fontsize=8)
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=100)
-    plt.close(fig)
-    return out
+    return _save(fig, out)
 
 
 def point_cloud_views(object_pts: np.ndarray, hands: list[np.ndarray], out: Path) -> Path:
@@ -188,7 +185,4 @@ def point_cloud_views(object_pts: np.ndarray, hands: list[np.ndarray], out: Path
         ax.set_aspect("equal")
         ax.set_xticks([])
         ax.set_yticks([])
-    fig.tight_layout()
-    fig.savefig(out, dpi=100)
-    plt.close(fig)
-    return Path(out)
+    return _save(fig, out)

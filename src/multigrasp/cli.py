@@ -130,7 +130,14 @@ def _recall(args) -> int:
     from multigrasp.recall import Recaller
     from multigrasp.viz import point_cloud_views, recall_figure
 
+    from multigrasp.recall import SAMPLES
+
     recaller = Recaller.load(args.model)
+    if args.samples:
+        args.inputs = [*args.inputs, SAMPLES]
+        args.intrinsics = args.intrinsics or SAMPLES / "intrinsics.json"
+    if not args.inputs:
+        raise ValueError("give depth frames or folders, or --samples for the shipped ones")
     frames = []
     for p in args.inputs:
         frames += (
@@ -228,7 +235,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=_train)
 
     s = sub.add_parser("recall", help="recall grasping methods on depth frames")
-    s.add_argument("inputs", nargs="+", type=Path, help="depth frames or folders of them")
+    s.add_argument("inputs", nargs="*", type=Path, help="depth frames or folders of them")
+    s.add_argument("--samples", action="store_true", help="the sample frames shipped inside")
     s.add_argument("--intrinsics", type=Path, help="JSON with fx, fy, cx, cy [width, height]")
     s.add_argument("--model", type=Path, help="model directory (default: the shipped one)")
     s.add_argument("--out", type=Path, default=Path("out/recall"))

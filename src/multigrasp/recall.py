@@ -21,6 +21,7 @@ from multigrasp.models.io import load_model_dir
 from multigrasp.models.normalise import normalise
 
 SHIPPED_MODEL = Path(__file__).parent / "assets" / "model"
+SAMPLES = Path(__file__).parent / "assets" / "samples"  # synthetic frames (scripts/make_samples.py)
 
 
 @dataclass

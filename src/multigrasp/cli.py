@@ -68,10 +68,11 @@ def _show(args) -> int:
     return 0
 
 
-def _train(args) -> int:
-    from multigrasp.train import TrainConfig, train
+def train_config(args):
+    """The TrainConfig that ``multigrasp train`` arguments describe."""
+    from multigrasp.train import TrainConfig
 
-    cfg = TrainConfig(
+    return TrainConfig(
         data=str(args.data),
         out=str(args.out),
         seed=args.seed,
@@ -82,17 +83,23 @@ def _train(args) -> int:
         checkpoint_every=args.checkpoint_every,
         teacher_forcing=args.teacher_forcing,
         relaxed_wta=args.relaxed_wta,
-        **(
-            {"position_steps": args.steps, "hand_steps": args.steps, "certainty_steps": args.steps}
-            if args.steps
-            else {}
-        ),
+        **{
+            f"{n}_steps": getattr(args, f"{n}_steps") or args.steps
+            for n in ("position", "hand", "certainty")
+            if getattr(args, f"{n}_steps") or args.steps
+        },
         **(
             {"position": {**TrainConfig(data="", out="").position, "channels": args.channels}}
             if args.channels
             else {}
         ),
     )
+
+
+def _train(args) -> int:
+    from multigrasp.train import train
+
+    cfg = train_config(args)
     summary = train(
         cfg, only=args.only, resume=args.resume, progress=not args.quiet, stop_after=args.stop_after
     )
@@ -127,10 +134,8 @@ def _recall(args) -> int:
 
     from multigrasp.camera import Intrinsics
     from multigrasp.frames import load_depth
-    from multigrasp.recall import Recaller
+    from multigrasp.recall import SAMPLES, Recaller
     from multigrasp.viz import point_cloud_views, recall_figure
-
-    from multigrasp.recall import SAMPLES
 
     recaller = Recaller.load(args.model)
     if args.samples:

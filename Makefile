@@ -6,7 +6,7 @@ VENV ?= .venv
 TORCH ?= torch==2.13.0
 BIN := $(VENV)/bin
 
-.PHONY: help setup demo test test-all lint format
+.PHONY: help setup demo synth-demo test test-all lint format
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' Makefile | awk -F':.*## ' '{printf "  %-10s %s\n", $$1, $$2}'
@@ -20,9 +20,12 @@ $(BIN)/multigrasp: pyproject.toml
 
 setup: $(BIN)/multigrasp  ## create .venv and install multigrasp with its test tools
 
-demo: setup  ## the main job: synthesise a small dataset and write its preview figure
-	$(BIN)/multigrasp synth --out out/demo --objects 8 --workers 2
-	$(BIN)/multigrasp show out/demo --out out/demo/preview.png
+demo: setup  ## the main job: recall with the shipped model on the shipped sample frames
+	$(BIN)/multigrasp recall --samples --out out/demo
+
+synth-demo: setup  ## synthesise a small dataset and write its preview figure
+	$(BIN)/multigrasp synth --out out/synth-demo --objects 8 --workers 2
+	$(BIN)/multigrasp show out/synth-demo
 
 test: setup  ## run the test suite (slow tests excluded)
 	$(BIN)/python -m pytest -q

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import torch
 from PIL import Image
 
 from conftest import REALDATA
@@ -121,3 +122,33 @@ def test_real_frames_object_is_found_and_framed(untrained_model):
         assert 640 / 3 < us.mean() < 2 * 640 / 3 and 60 < vs.mean() < 400
         uv = r.crop.from_frame(np.stack([us, vs], 1).astype(float))
         assert uv.min() >= -1 and uv.max() <= 64
+
+
+def test_onnx_backend_matches_pytorch(mug_frame, untrained_model, tmp_path):
+    from multigrasp.export import export_onnx
+
+    export_onnx(untrained_model, tmp_path / "onnx")
+    from multigrasp.export import load_onnx_nets
+    from multigrasp.models.io import load_model_dir
+
+    torch_nets, _ = load_model_dir(untrained_model)
+    onnx_nets, _ = load_onnx_nets(tmp_path / "onnx")
+    gen = torch.Generator().manual_seed(1)
+    x, h = torch.randn(5, 1, 64, 64, generator=gen), torch.rand(5, 1, 64, 64, generator=gen)
+    with torch.no_grad():  # every network output within 1e-4, at another batch size too
+        assert (torch_nets["position"](x) - onnx_nets["position"](x)).abs().max() < 1e-4
+        assert (torch_nets["certainty"](x, h) - onnx_nets["certainty"](x, h)).abs().max() < 1e-4
+        a, b = torch_nets["hand"](x, h), onnx_nets["hand"](x, h)
+        assert all((a[k] - b[k]).abs().max() < 1e-4 for k in a)
+    depth, K, _, _ = mug_frame
+    rt = Recaller.load(untrained_model).recall(depth, K, all_channels=True)
+    ro = Recaller.load(tmp_path / "onnx", backend="onnx").recall(depth, K, all_channels=True)
+    for a, b in zip(
+        sorted(rt.methods, key=lambda m: m.channel), sorted(ro.methods, key=lambda m: m.channel)
+    ):
+        assert np.abs(a.heatmap - b.heatmap).max() < 1e-4
+        assert abs(a.certainty - b.certainty) < 1e-4
+        assert (a.hand_mask == b.hand_mask).mean() > 0.999
+        both = a.hand_mask & b.hand_mask
+        if both.any():  # depth is 100 mm per network unit: 1e-4 units = 0.01 mm
+            assert np.abs(a.hand_depth_mm[both] - b.hand_depth_mm[both]).max() < 1e-2

@@ -137,7 +137,7 @@ def _recall(args) -> int:
     from multigrasp.recall import SAMPLES, Recaller
     from multigrasp.viz import point_cloud_views, recall_figure
 
-    recaller = Recaller.load(args.model)
+    recaller = Recaller.load(args.model, backend=args.backend)
     if args.samples:
         args.inputs = [*args.inputs, SAMPLES]
         args.intrinsics = args.intrinsics or SAMPLES / "intrinsics.json"
@@ -187,6 +187,13 @@ def _recall(args) -> int:
         print(f"{path.name}: {best}  ({1000 * r.timings['total']:.0f} ms) -> {d}")
     dt = time.perf_counter() - t0
     print(f"{len(frames)} frame(s) in {dt:.2f} s ({len(frames) / dt:.1f} frames/s); * = graspable")
+    return 0
+
+
+def _export(args) -> int:
+    from multigrasp.export import export_onnx
+
+    print(f"wrote {export_onnx(args.model, args.onnx)}")
     return 0
 
 
@@ -248,7 +255,18 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--all-channels", action="store_true", help="hand shape for every channel")
     s.add_argument("--box", help="object box u0,v0,u1,v1 in frame pixels")
     s.add_argument("--depth-scale", type=float, help="PNG units per metre (default 1000)")
+    s.add_argument(
+        "--backend",
+        default="torch",
+        choices=["torch", "onnx"],
+        help="onnx: --model is a directory written by multigrasp export --onnx",
+    )
     s.set_defaults(func=_recall)
+
+    s = sub.add_parser("export", help="write the networks as ONNX")
+    s.add_argument("--onnx", required=True, type=Path, help="output directory")
+    s.add_argument("--model", type=Path, help="model directory (default: the shipped one)")
+    s.set_defaults(func=_export)
 
     s = sub.add_parser("show", help="preview figure and summary of a dataset")
     s.add_argument("data", type=Path, help="dataset directory")

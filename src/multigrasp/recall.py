@@ -107,8 +107,20 @@ class Recaller:
         self.crop_px = int(cfg.get("crop_px", CROP_PX))
 
     @classmethod
-    def load(cls, model_dir: str | Path | None = None, device: str = "cpu") -> Recaller:
-        """``model_dir=None`` loads the model shipped inside the package."""
+    def load(
+        cls, model_dir: str | Path | None = None, device: str = "cpu", backend: str = "torch"
+    ) -> Recaller:
+        """``model_dir=None`` loads the model shipped inside the package. With
+        ``backend="onnx"``, ``model_dir`` is a directory written by ``export --onnx``."""
+        if backend == "onnx":
+            from multigrasp.export import load_onnx_nets
+
+            if model_dir is None:
+                raise ValueError("--backend onnx needs --model pointing at an ONNX export")
+            nets, meta = load_onnx_nets(model_dir)
+            return cls(nets, meta, "cpu")
+        if backend != "torch":
+            raise ValueError(f"backend must be torch or onnx, not {backend!r}")
         path = Path(model_dir) if model_dir is not None else SHIPPED_MODEL
         nets, meta = load_model_dir(path, device)
         return cls(nets, meta, device)

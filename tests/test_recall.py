@@ -152,3 +152,21 @@ def test_onnx_backend_matches_pytorch(mug_frame, untrained_model, tmp_path):
         both = a.hand_mask & b.hand_mask
         if both.any():  # depth is 100 mm per network unit: 1e-4 units = 0.01 mm
             assert np.abs(a.hand_depth_mm[both] - b.hand_depth_mm[both]).max() < 1e-2
+
+
+def test_shipped_model_recalls_on_shipped_samples():
+    from multigrasp.recall import SAMPLES
+
+    rec = Recaller.load()  # the model inside the package
+    assert rec.meta["commands"] and len(rec.meta["data"]["sha256"]) == 64
+    K = Intrinsics.load(SAMPLES / "intrinsics.json")
+    for f in sorted(SAMPLES.glob("*_depth.png")):
+        r = rec.recall(load_depth(f), K)
+        assert len(r.methods) == 3
+        good = [m for m in r.methods if m.graspable]
+        assert good, f"{f.name}: no graspable method"
+        for m in good:  # a graspable grasp centre lies on or right beside the object
+            u, v = np.rint(m.uv_frame).astype(int)
+            assert r.object_mask[max(v - 8, 0) : v + 9, max(u - 8, 0) : u + 9].any()
+            assert m.hand_mask.sum() > 10
+            assert 0.3 < m.point_m[2] < 2.0

@@ -153,15 +153,24 @@ def find_objects(depth_mm: np.ndarray, K: Intrinsics | None, box=None, pixel=Non
         if region.sum() < MIN_OBJECT_PX:
             region = valid & inside
         return [region] if region.any() else []
-    above = ndimage.binary_opening(above, iterations=2)
-    labels, n = ndimage.label(above)
+    # find objects on a cleaned mask (noise and thin table edges removed) ...
+    core = ndimage.binary_opening(above, iterations=2)
+    labels, n = ndimage.label(core)
     if n == 0:
         return []
-    sizes = ndimage.sum(above, labels, range(1, n + 1))
-    centres = ndimage.center_of_mass(above, labels, range(1, n + 1))
+    sizes = ndimage.sum(core, labels, range(1, n + 1))
+    centres = ndimage.center_of_mass(core, labels, range(1, n + 1))
     target = np.array(pixel[::-1] if pixel is not None else (h / 2, w / 2), dtype=float)
     order = np.argsort([np.linalg.norm(np.array(c) - target) for c in centres])
-    masks = [labels == i + 1 for i in order if sizes[i] >= MIN_OBJECT_PX]
+    # ... then give each back its thin parts (handles, spouts) from the uncleaned mask,
+    # bridging the few invalid pixels that sensors leave along depth edges
+    full, _ = ndimage.label(ndimage.binary_dilation(above, iterations=2))
+    masks = []
+    for i in order:
+        if sizes[i] >= MIN_OBJECT_PX:
+            ids = np.unique(full[labels == i + 1])
+            others = (labels > 0) & (labels != i + 1)
+            masks.append(np.isin(full, ids[ids > 0]) & above & ~others)
     if pixel is not None:
         u, v = int(pixel[0]), int(pixel[1])
         hit = [m for m in masks if m[v, u]]

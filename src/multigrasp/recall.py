@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from multigrasp.camera import Crop, Intrinsics, object_crop, resample, unproject
-from multigrasp.conventions import CROP_PX, CROP_SIZE_M
+from multigrasp.conventions import CROP_PX, CROP_SIZE_M, HAND_BACKGROUND_MM
 from multigrasp.frames import FrameError, find_objects, guess_intrinsics, to_millimetres
 from multigrasp.models.io import load_model_dir
 from multigrasp.models.normalise import normalise
@@ -197,7 +197,7 @@ class Recaller:
             region = (
                 torch.sigmoid(out["region_logit"]) > self.nets["hand"].cfg.region_threshold
                 if "region_logit" in out
-                else depth < 0.5 * 5000.0
+                else depth < 0.5 * HAND_BACKGROUND_MM
             )
             for j, flat in enumerate(torch.nonzero(sel)[:, 0].tolist()):
                 hands[flat] = (region[j].cpu().numpy(), depth[j].cpu().numpy())

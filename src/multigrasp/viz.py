@@ -147,7 +147,8 @@ def recall_figure(result, out: Path, frame_mm: np.ndarray | None = None) -> Path
             )
         )
         axs[0, 0].set_title("frame", fontsize=8)
-        axs[1 % rows, 0].imshow(obj_rgb) if rows > 1 else None
+        if rows > 1:
+            axs[1, 0].imshow(obj_rgb)
         c0 = 1
     for r, m in enumerate(methods):
         dim = 1.0 if m.graspable else 0.35

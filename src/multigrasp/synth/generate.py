@@ -42,7 +42,13 @@ from multigrasp.conventions import (
 from multigrasp.data import format as fmt
 from multigrasp.synth import hand as handmod
 from multigrasp.synth.grasp import synthesise
-from multigrasp.synth.labels import heatmap, to_crop, view_positions
+from multigrasp.synth.labels import (
+    MAX_AFFORDED,
+    MAX_LOOKALIKES,
+    heatmap,
+    to_crop,
+    view_positions,
+)
 from multigrasp.synth.objects import (
     DEFAULT_VAL_TYPES,
     GRASP_KINDS,
@@ -318,7 +324,12 @@ def _any_visible(points_cam: np.ndarray, K: Intrinsics, clean_mm: np.ndarray) ->
 
 
 def _stack(items: list[dict], fields: dict, cfg: SynthConfig) -> dict[str, np.ndarray]:
-    sizes = {"S": cfg.crop_px, "A": 5, "L": 8, "J": len(handmod.JOINT_NAMES)}
+    sizes = {
+        "S": cfg.crop_px,
+        "A": MAX_AFFORDED,
+        "L": MAX_LOOKALIKES,
+        "J": len(handmod.JOINT_NAMES),
+    }
     out = {}
     for name, (dtype, shape) in fields.items():
         shp = tuple(sizes.get(s, s) for s in shape)

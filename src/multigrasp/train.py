@@ -306,20 +306,23 @@ class _Logger:
         self.enabled = enabled
         self.path = run / "log.csv"
         self.tb = None
+        self.rows: list[dict] = []  # read once; the file is rewritten as stages add columns
         if enabled:
             from torch.utils.tensorboard import SummaryWriter
 
             self.tb = SummaryWriter(str(run / "tensorboard"))
+            if self.path.exists():
+                self.rows = list(csv.DictReader(self.path.open()))
 
     def truncate(self, stage: str, step: int) -> None:
         """Drop rows of ``stage`` beyond ``step`` (logged after the checkpoint we resume)."""
-        if not self.enabled or not self.path.exists():
+        if not self.enabled:
             return
-        rows = list(csv.DictReader(self.path.open()))
-        keep = [r for r in rows if not (r["stage"] == stage and int(r["step"]) > step)]
-        self._write(keep)
+        self.rows = [r for r in self.rows if not (r["stage"] == stage and int(r["step"]) > step)]
+        self._write()
 
-    def _write(self, rows):
+    def _write(self):
+        rows = self.rows
         keys = sorted({k for r in rows for k in r}, key=lambda k: (k not in ("stage", "step"), k))
         with self.path.open("w", newline="") as f:
             wr = csv.DictWriter(f, keys)
@@ -329,9 +332,10 @@ class _Logger:
     def row(self, stage: str, step: int, values: dict) -> None:
         if not self.enabled:
             return
-        rows = list(csv.DictReader(self.path.open())) if self.path.exists() else []
-        rows.append({"stage": stage, "step": step, **{k: f"{v:.6g}" for k, v in values.items()}})
-        self._write(rows)
+        self.rows.append(
+            {"stage": stage, "step": step, **{k: f"{v:.6g}" for k, v in values.items()}}
+        )
+        self._write()
         for k, v in values.items():
             self.tb.add_scalar(f"{stage}/{k}", v, step)
         self.tb.flush()

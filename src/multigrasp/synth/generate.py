@@ -264,7 +264,6 @@ def make_object_samples(cfg: SynthConfig, j: int, backgrounds: Backgrounds | Non
             views.append(view)
         else:
             stats["views_skipped"] += 1
-            samples = [s for s in samples if s["view"] != v]
     stats["type"] = type_name
     stats["split"] = split
     return views, samples, stats

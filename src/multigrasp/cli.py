@@ -190,6 +190,41 @@ def _recall(args) -> int:
     return 0
 
 
+def _eval(args) -> int:
+    import json
+
+    from multigrasp.data.format import atomic_write_json
+    from multigrasp.evaluate import EvalConfig, evaluate, markdown_table
+    from multigrasp.recall import SHIPPED_MODEL, Recaller
+    from multigrasp.viz import eval_figure
+
+    recaller = Recaller.load(args.model, backend=args.backend)
+    cfg = EvalConfig(tol_px=args.tol_px, max_views=args.max_views)
+    results, figs = evaluate(recaller, args.data, cfg, progress=not args.quiet)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    results["model"] = str(args.model or SHIPPED_MODEL)
+    atomic_write_json(out / "eval.json", results)
+    table = markdown_table(results, f"multigrasp eval of {results['model']}")
+    (out / "eval.md").write_text(table)
+    for split, recs in figs.items():
+        if recs:
+            eval_figure(recs, out / f"eval_{split}.png", f"{split} split")
+    print(table)
+    if args.write_threshold:
+        split = "validation" if "validation" in results["splits"] else "training"
+        t = results["splits"][split]["certainty_best_threshold"]
+        if args.backend != "torch":
+            raise ValueError("--write-threshold needs the torch model directory, not ONNX")
+        meta_path = Path(args.model or SHIPPED_MODEL) / "model.json"
+        meta = json.loads(meta_path.read_text())
+        meta["certainty_threshold"] = t
+        atomic_write_json(meta_path, meta)
+        print(f"certainty threshold {t:.2f} (best F on the {split} split) -> {meta_path}")
+    print(f"wrote {out / 'eval.json'}, {out / 'eval.md'} and figures")
+    return 0
+
+
 def _export(args) -> int:
     from multigrasp.export import export_onnx
 
@@ -262,6 +297,19 @@ def build_parser() -> argparse.ArgumentParser:
         help="onnx: --model is a directory written by multigrasp export --onnx",
     )
     s.set_defaults(func=_recall)
+
+    s = sub.add_parser("eval", help="measure a model like the paper's Fig. 9, and more")
+    s.add_argument("--data", required=True, type=Path, help="dataset directory")
+    s.add_argument("--model", type=Path, help="model directory (default: the shipped one)")
+    s.add_argument("--out", type=Path, default=Path("out/eval"))
+    s.add_argument("--tol-px", type=float, default=3.0, help="hit tolerance for coverage")
+    s.add_argument("--max-views", type=int, help="object images per split (default all)")
+    s.add_argument(
+        "--write-threshold", action="store_true", help="store the best-F threshold in the model"
+    )
+    s.add_argument("--backend", default="torch", choices=["torch", "onnx"])
+    s.add_argument("--quiet", action="store_true")
+    s.set_defaults(func=_eval)
 
     s = sub.add_parser("export", help="write the networks as ONNX")
     s.add_argument("--onnx", required=True, type=Path, help="output directory")

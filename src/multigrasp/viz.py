@@ -187,3 +187,38 @@ def point_cloud_views(object_pts: np.ndarray, hands: list[np.ndarray], out: Path
         ax.set_xticks([])
         ax.set_yticks([])
     return _save(fig, out)
+
+
+def eval_figure(records: list[dict], out: Path, title: str = "") -> Path:
+    """Like the paper's Fig. 10 / 12, one row per object image: the object; the channel
+    Eq. 2 selects, true position green, estimate red, overlap yellow; every channel with
+    its certainty; the recalled hand and the true hand over the object."""
+    plt = _plt()
+    C = records[0]["heatmaps"].shape[0] if records else 1
+    cols = 4 + C
+    fig, axs = plt.subplots(
+        len(records), cols, figsize=(1.9 * cols, 1.9 * len(records)), squeeze=False
+    )
+    for ax in axs.ravel():
+        ax.axis("off")
+    for r, rec in enumerate(records):
+        obj = rec["depth_mm"].astype(np.float32)
+        obj_rgb = depth_rgb(obj)
+        k = rec["selected"]
+        true, est = np.clip(rec["true_heatmap"], 0, 1), np.clip(rec["heatmaps"][k], 0, 1)
+        both = np.stack([est, true, np.zeros_like(true)], -1)  # red + green = yellow
+        axs[r, 0].imshow(obj_rgb)
+        axs[r, 0].set_title(rec["type"], fontsize=7)
+        axs[r, 1].imshow(np.clip(0.35 * obj_rgb + both, 0, 1))
+        axs[r, 1].set_title(f"selected ch{k}", fontsize=7)
+        for c in range(C):
+            cert = float(rec["certainty"][c])
+            axs[r, 2 + c].imshow(overlay_heatmap(obj_rgb, rec["heatmaps"][c]))
+            axs[r, 2 + c].set_title(f"ch{c} {cert:.2f}", fontsize=7)
+        for j, key in enumerate(("hand_pred_mm", "hand_true_mm")):
+            hand = np.nan_to_num(rec[key], nan=HAND_BACKGROUND_MM)
+            axs[r, 2 + C + j].imshow(overlay_hand(obj_rgb, hand, obj))
+            axs[r, 2 + C + j].set_title("hand (recalled)" if j == 0 else "hand (true)", fontsize=7)
+    if title:
+        fig.suptitle(title, fontsize=9)
+    return _save(fig, out)

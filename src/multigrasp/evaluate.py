@@ -1,0 +1,432 @@
+"""Measure a model like the paper's Fig. 9, and the things Fig. 9 does not show.
+
+Per split (training / validation object types), on the object images of a dataset:
+
+- position: the peak of the channel that Eq. 2 selects against the observed grasp
+  (pixels, and millimetres at the crop's metric scale), and the oracle (best channel);
+- hand: depth error over the true hand pixels and mask IoU, psi fed the selected channel;
+- certainty: Phi on every channel against the automatic label used in training (a
+  channel is graspable when its peak lies within the training tolerance of an afforded
+  position), absolute error, accuracy / precision / recall / F and the best-F threshold;
+- modes: coverage (share of afforded grasp kinds that some graspable channel recalls
+  within ``tol_px``), false recalls (graspable channels on look-alike places, and on no
+  afforded place at all) and channel purity (which kinds each channel holds).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from multigrasp.conventions import HAND_BACKGROUND_MM, heatmap_from_disk
+from multigrasp.data.dataset import SPLITS, load_arrays
+from multigrasp.losses import select_channel
+from multigrasp.models.normalise import normalise
+from multigrasp.recall import Recaller
+
+# Fig. 9 of the paper (Sec. 4.2), mean (std); accuracy and precision in per cent.
+PAPER_FIG9 = {
+    "training": {
+        "position_px": (0.53, 0.55),
+        "hand_depth_mm": (21.7, 10.4),
+        "certainty_abs_error": (0.03, 0.13),
+        "certainty_accuracy": 97.8,
+        "certainty_precision": 99.1,
+    },
+    "validation": {
+        "position_px": (2.04, 1.80),
+        "hand_depth_mm": (33.3, 21.1),
+        "certainty_abs_error": (0.07, 0.20),
+        "certainty_accuracy": 93.8,
+        "certainty_precision": 96.5,
+    },
+}
+# The goals for the shipped model on held-out types (issue 5).
+GOALS = {
+    "position_px": 2.04,
+    "position_mm": 10.0,
+    "hand_depth_mm": 25.0,
+    "certainty_accuracy": 95.0,
+    "certainty_precision": 97.0,
+    "coverage": 95.0,
+    "false_recalls": 5.0,
+}
+
+
+@dataclass
+class EvalConfig:
+    tol_px: float = 3.0  # a recalled peak "hits" a place within this many crop pixels
+    max_views: int | None = None  # per split; evenly spread over the split's object images
+    batch: int = 64
+    figure_views: int = 6  # object images per split in the figure
+
+
+def _mean_std(x) -> dict:
+    x = np.asarray(x, float)
+    if x.size == 0:
+        return {"mean": None, "std": None, "n": 0}
+    return {"mean": float(x.mean()), "std": float(x.std()), "n": int(x.size)}
+
+
+def _binary_scores(pred: np.ndarray, label: np.ndarray) -> dict:
+    tp = float(np.sum(pred & label))
+    fp = float(np.sum(pred & ~label))
+    fn = float(np.sum(~pred & label))
+    acc = float(np.mean(pred == label)) if pred.size else 0.0
+    p = tp / (tp + fp) if tp + fp else 0.0
+    r = tp / (tp + fn) if tp + fn else 0.0
+    f = 2 * p * r / (p + r) if p + r else 0.0
+    return {"accuracy": 100 * acc, "precision": 100 * p, "recall": 100 * r, "f": 100 * f}
+
+
+def best_threshold(cert: np.ndarray, label: np.ndarray) -> tuple[float, float]:
+    """The threshold in (0, 1) that maximises F on these channels, and that F (%)."""
+    best = (0.5, -1.0)
+    for t in np.linspace(0.05, 0.95, 91):
+        f = _binary_scores(cert > t, label)["f"]
+        if f > best[1] + 1e-9:
+            best = (float(t), f)
+    return best
+
+
+class _Nets:
+    """The three networks of a Recaller on batches of normalised object images."""
+
+    def __init__(self, recaller: Recaller):
+        self.r = recaller
+        self.dev = recaller.device
+
+    @torch.no_grad()
+    def position(self, x):
+        return self.r.nets["position"](x)
+
+    @torch.no_grad()
+    def certainty(self, x, phi):
+        B, C, S, _ = phi.shape
+        xr = x.repeat_interleave(C, 0)
+        return torch.sigmoid(self.r.nets["certainty"](xr, phi.reshape(B * C, 1, S, S))).reshape(
+            B, C
+        )
+
+    @torch.no_grad()
+    def hand(self, x, heat, ref_mm):
+        out = self.r.nets["hand"](x, heat[:, None])
+        depth = ref_mm[:, None, None] + self.r.norm.scale_mm * out["depth"]
+        if "region_logit" in out:
+            region = torch.sigmoid(out["region_logit"]) > self.r.nets["hand"].cfg.region_threshold
+        else:
+            region = depth < 0.5 * HAND_BACKGROUND_MM
+        return region, depth
+
+
+def _peaks(phi: torch.Tensor) -> np.ndarray:
+    S = phi.shape[-1]
+    flat = phi.flatten(2).argmax(-1).cpu().numpy()
+    return np.stack([flat % S, flat // S], -1).astype(np.float64)  # (B, C, 2)
+
+
+def _split_views(arrays, split: str, max_views: int | None) -> np.ndarray:
+    views = np.nonzero(arrays["split"] == SPLITS[split])[0]
+    if max_views is not None and len(views) > max_views:
+        views = views[np.linspace(0, len(views) - 1, max_views).round().astype(int)]
+    return views
+
+
+def evaluate_split(nets: _Nets, arrays, info, split: str, cfg: EvalConfig, progress=True):
+    """Every measure of one split -> (metrics dict, per-view records for figures)."""
+    r = nets.r
+    kinds = info["grasp_kinds"]
+    types = [t["name"] for t in info["object_types"]]
+    cert_tol = float(r.meta.get("training", {}).get("certainty_tol_px", 2.0))
+    mm_per_px = 1000.0 * r.crop_size_m / r.crop_px
+    views = _split_views(arrays, split, cfg.max_views)
+    if len(views) == 0:
+        return None, []
+    sample_view = arrays["view"]
+    by_view: dict[int, list[int]] = {}
+    for s in np.nonzero(np.isin(sample_view, views))[0]:
+        by_view.setdefault(int(sample_view[s]), []).append(int(s))
+
+    pos_err, oracle_err, hand_err, iou = [], [], [], []
+    cert_all, label_all, channel_all = [], [], []
+    coverage, coverage_any, per_type = [], [], {}
+    graspable_n = lookalike_hits = off_target = 0
+    C = None
+    purity = None
+    records = []
+    bar = tqdm(total=len(views), desc=f"eval {split}", unit="image", disable=not progress)
+    for i in range(0, len(views), cfg.batch):
+        vb = views[i : i + cfg.batch]
+        xs, refs = zip(
+            *(normalise(arrays["object_depth_mm"][v].astype(np.float32), r.norm) for v in vb)
+        )
+        x = torch.from_numpy(np.stack(xs)[:, None]).to(nets.dev)
+        ref = torch.tensor(refs, dtype=torch.float32, device=nets.dev)
+        phi = nets.position(x)
+        C = phi.shape[1]
+        if purity is None:
+            purity = np.zeros((C, len(kinds) + 1), np.int64)  # last column: no kind
+        peaks = _peaks(phi)
+        cert = nets.certainty(x, phi).cpu().numpy()
+        # samples of these views: Eq. 2 channel against each observed heatmap
+        srows = [(j, s) for j, v in enumerate(vb) for s in by_view.get(int(v), [])]
+        if srows:
+            js = torch.tensor([j for j, _ in srows], device=nets.dev)
+            ss = np.array([s for _, s in srows])
+            y = torch.from_numpy(heatmap_from_disk(arrays["heatmap"][ss])).to(nets.dev)
+            k = select_channel(
+                phi[js], y, float(r.meta.get("training", {}).get("binary_threshold", 0.5))
+            )
+            heat = phi[js, k]
+            region, depth = nets.hand(x[js], heat, ref[js])
+            region, depth = region.cpu().numpy(), depth.cpu().numpy()
+            kk = k.cpu().numpy()
+            guv = arrays["grasp_uv"][ss].astype(np.float64)
+            jj = js.cpu().numpy()
+            pk = peaks[jj, kk]
+            pos_err += list(np.linalg.norm(pk - guv, axis=1))
+            oracle_err += list(np.linalg.norm(peaks[jj] - guv[:, None], axis=2).min(1))
+            true_mask = arrays["hand_mask"][ss] > 0
+            true_depth = arrays["hand_depth_mm"][ss].astype(np.float32)
+            for n in range(len(ss)):
+                t = true_mask[n]
+                if t.any():
+                    hand_err.append(float(np.abs(depth[n][t] - true_depth[n][t]).mean()))
+                union = (t | region[n]).sum()
+                iou.append(float((t & region[n]).sum() / union) if union else 1.0)
+        for j, v in enumerate(vb):
+            v = int(v)
+            ak = arrays["afforded_kind"][v]
+            ok = ak >= 0
+            auv = arrays["afforded_uv"][v][ok].astype(np.float64)
+            lk = arrays["lookalike_kind"][v] >= 0
+            luv = arrays["lookalike_uv"][v][lk].astype(np.float64)
+            d_aff = np.linalg.norm(peaks[j][:, None] - auv[None], axis=-1)  # (C, A)
+            label = (d_aff.min(1) <= cert_tol) if len(auv) else np.zeros(C, bool)
+            cert_all.append(cert[j])
+            label_all.append(label)
+            channel_all.append(np.arange(C))
+            grasp = cert[j] > r.threshold
+            hit = d_aff <= cfg.tol_px
+            afforded_kinds = sorted(set(ak[ok].tolist()))
+            cov = [bool((hit[:, ak[ok] == a] & grasp[:, None]).any()) for a in afforded_kinds]
+            cov_any = [bool(hit[:, ak[ok] == a].any()) for a in afforded_kinds]
+            if cov:
+                coverage.append(np.mean(cov))
+                coverage_any.append(np.mean(cov_any))
+                per_type.setdefault(types[arrays["object_type"][v]], []).append(np.mean(cov))
+            for c in range(C):
+                near = np.nonzero(hit[c])[0]
+                kind = int(ak[ok][near[np.argmin(d_aff[c, near])]]) if len(near) else len(kinds)
+                purity[c, kind] += 1
+                if grasp[c]:
+                    graspable_n += 1
+                    if not len(near):
+                        off_target += 1
+                        if (
+                            len(luv)
+                            and np.linalg.norm(luv - peaks[j][c], axis=1).min() <= cfg.tol_px
+                        ):
+                            lookalike_hits += 1
+            seen = {rec["type"] for rec in records}
+            vtype = types[arrays["object_type"][v]]
+            if len(records) < cfg.figure_views and by_view.get(v) and vtype not in seen:
+                s = by_view[v][0]
+                n = next(n for n, (jn, sn) in enumerate(srows) if sn == s)
+                records.append(
+                    {
+                        "view": v,
+                        "type": vtype,
+                        "depth_mm": arrays["object_depth_mm"][v],
+                        "heatmaps": phi[j].cpu().numpy(),
+                        "certainty": cert[j],
+                        "selected": int(kk[n]),
+                        "true_heatmap": heatmap_from_disk(arrays["heatmap"][s]),
+                        "hand_pred_mm": np.where(region[n], depth[n], np.nan),
+                        "hand_true_mm": np.where(true_mask[n], true_depth[n], np.nan),
+                    }
+                )
+        bar.update(len(vb))
+    bar.close()
+    cert_all = np.concatenate(cert_all)
+    label_all = np.concatenate(label_all)
+    channel_all = np.concatenate(channel_all)
+    scores = _binary_scores(cert_all > r.threshold, label_all)
+    t_best, f_best = best_threshold(cert_all, label_all)
+    pos = _mean_std(pos_err)
+    names = [*kinds, "none"]
+    metrics = {
+        "object_images": len(views),
+        "observations": len(pos_err),
+        "position_px": pos,
+        "position_mm": _mean_std(np.asarray(pos_err) * mm_per_px),
+        "position_within_tol": 100 * float(np.mean(np.asarray(pos_err) <= cfg.tol_px)),
+        "oracle_px": _mean_std(oracle_err),
+        "hand_depth_mm": _mean_std(hand_err),
+        "hand_iou": _mean_std(iou),
+        "certainty_abs_error": _mean_std(np.abs(cert_all - label_all)),
+        "certainty_positive_rate": 100 * float(label_all.mean()),
+        **{f"certainty_{k}": v for k, v in scores.items()},
+        "certainty_best_threshold": t_best,
+        "certainty_best_f": f_best,
+        "coverage": 100 * float(np.mean(coverage)) if coverage else None,
+        "coverage_any_channel": 100 * float(np.mean(coverage_any)) if coverage_any else None,
+        "coverage_per_type": {k: 100 * float(np.mean(v)) for k, v in sorted(per_type.items())},
+        "graspable_channels": graspable_n,
+        "false_recalls": 100 * lookalike_hits / graspable_n if graspable_n else 0.0,
+        "off_target_recalls": 100 * off_target / graspable_n if graspable_n else 0.0,
+        "channel_purity": {
+            f"channel_{c}": {n: int(purity[c, i]) for i, n in enumerate(names) if purity[c, i]}
+            for c in range(C)
+        },
+        "certainty_per_channel": {
+            f"channel_{c}": _binary_scores(
+                cert_all[channel_all == c] > r.threshold, label_all[channel_all == c]
+            )
+            for c in range(C)
+        },
+    }
+    return metrics, records
+
+
+def evaluate(
+    recaller: Recaller,
+    data: str | Path,
+    cfg: EvalConfig | None = None,
+    splits=("training", "validation"),
+    progress: bool = True,
+    arrays=None,
+) -> tuple[dict, dict]:
+    """All measures for each split -> (results dict for eval.json, figure records)."""
+    cfg = cfg or EvalConfig()
+    arrays, info = arrays if arrays is not None else load_arrays(data)
+    if (
+        info["config"].get("crop_px") != recaller.crop_px
+        or abs(float(info["config"].get("crop_size_m", 0)) - recaller.crop_size_m) > 1e-9
+    ):
+        raise ValueError(
+            f"{data} crops {info['config'].get('crop_size_m')} m to "
+            f"{info['config'].get('crop_px')} px but the model expects {recaller.crop_size_m} m "
+            f"to {recaller.crop_px} px; synthesise data with the model's crop settings"
+        )
+    nets = _Nets(recaller)
+    out = {"config": asdict(cfg), "data": str(data), "splits": {}}
+    figs = {}
+    for split in splits:
+        m, rec = evaluate_split(nets, arrays, info, split, cfg, progress)
+        if m is not None:
+            out["splits"][split] = m
+            figs[split] = rec
+    out["threshold"] = recaller.threshold
+    out["goals"] = goal_check(out["splits"].get("validation"))
+    return out, figs
+
+
+def goal_check(m: dict | None) -> dict:
+    """Each issue-5 goal on one split's metrics: value, goal, met."""
+    if m is None:
+        return {}
+    val = {
+        "position_px": m["position_px"]["mean"],
+        "position_mm": m["position_mm"]["mean"],
+        "hand_depth_mm": m["hand_depth_mm"]["mean"],
+        "certainty_accuracy": m["certainty_accuracy"],
+        "certainty_precision": m["certainty_precision"],
+        "coverage": m["coverage"],
+        "false_recalls": m["false_recalls"],
+    }
+    higher = {"certainty_accuracy", "certainty_precision", "coverage"}
+    res = {}
+    for k, goal in GOALS.items():
+        v = val[k]
+        met = v is not None and (v >= goal if k in higher else v <= goal)
+        res[k] = {"value": v, "goal": goal, "met": bool(met)}
+    return res
+
+
+def _ms(d: dict, digits: int = 2) -> str:
+    if d["mean"] is None:
+        return "-"
+    return f"{d['mean']:.{digits}f} ± {d['std']:.{digits}f}"
+
+
+def markdown_table(results: dict, title: str = "multigrasp eval") -> str:
+    """Fig. 9 side by side with the paper, then the measures beyond it."""
+    lines = [f"# {title}", "", f"data: `{results['data']}`, threshold {results['threshold']:.2f}"]
+    lines += ["", "| measure | split | paper | this model |", "|---|---|---|---|"]
+    for split, m in results["splits"].items():
+        p = PAPER_FIG9[split]
+        rows = [
+            (
+                "position error (px)",
+                f"{p['position_px'][0]} ± {p['position_px'][1]}",
+                _ms(m["position_px"]),
+            ),
+            ("position error (mm)", "-", _ms(m["position_mm"], 1)),
+            (
+                "hand depth error (mm)",
+                f"{p['hand_depth_mm'][0]} ± {p['hand_depth_mm'][1]}",
+                _ms(m["hand_depth_mm"], 1),
+            ),
+            ("hand region IoU", "-", _ms(m["hand_iou"])),
+            (
+                "certainty abs. error",
+                f"{p['certainty_abs_error'][0]} ± {p['certainty_abs_error'][1]}",
+                _ms(m["certainty_abs_error"]),
+            ),
+            (
+                "certainty accuracy (%)",
+                f"{p['certainty_accuracy']}",
+                f"{m['certainty_accuracy']:.1f}",
+            ),
+            (
+                "certainty precision (%)",
+                f"{p['certainty_precision']}",
+                f"{m['certainty_precision']:.1f}",
+            ),
+            (
+                "certainty recall / F (%)",
+                "-",
+                f"{m['certainty_recall']:.1f} / {m['certainty_f']:.1f}",
+            ),
+            (
+                "best-F threshold",
+                "-",
+                f"{m['certainty_best_threshold']:.2f} (F {m['certainty_best_f']:.1f})",
+            ),
+            ("oracle position error (px)", "-", _ms(m["oracle_px"])),
+            (
+                "mode coverage (%)",
+                "-",
+                f"{m['coverage']:.1f} (any channel, ignoring "
+                f"certainty: {m['coverage_any_channel']:.1f})",
+            ),
+            ("false recalls on look-alikes (%)", "-", f"{m['false_recalls']:.1f}"),
+            ("graspable but on no afforded place (%)", "-", f"{m['off_target_recalls']:.1f}"),
+        ]
+        lines += [f"| {a} | {split} | {b} | {c} |" for a, b, c in rows]
+    lines += ["", "## Channel purity (object images whose channel peak is on each kind)", ""]
+    for split, m in results["splits"].items():
+        for ch, counts in m["channel_purity"].items():
+            total = sum(counts.values())
+            share = ", ".join(
+                f"{k} {100 * v / total:.0f} %"
+                for k, v in sorted(counts.items(), key=lambda kv: -kv[1])
+            )
+            lines.append(f"- {split} {ch}: {share}")
+    if results.get("goals"):
+        lines += [
+            "",
+            "## Goals (validation split)",
+            "",
+            "| goal | value | target | met |",
+            "|---|---|---|---|",
+        ]
+        for k, g in results["goals"].items():
+            v = "-" if g["value"] is None else f"{g['value']:.2f}"
+            lines.append(f"| {k} | {v} | {g['goal']} | {'yes' if g['met'] else 'no'} |")
+    return "\n".join(lines) + "\n"

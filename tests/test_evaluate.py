@@ -85,7 +85,12 @@ def _case():
 def test_measures_worked_by_hand():
     recaller, arrays, info = _case()
     res, figs = evaluate(
-        recaller, "case", EvalConfig(tol_px=3.0), ("training",), False, (arrays, info)
+        recaller,
+        "case",
+        EvalConfig(tol_px=3.0, grasp_pose=False),
+        ("training",),
+        False,
+        (arrays, info),
     )
     m = res["splits"]["training"]
     # Eq. 2 picks ch0 for (12, 10): 2 px; ch1 for (40, 44): 4 px; for (30, 30) the channel

@@ -219,3 +219,14 @@ def object_crop(
         raise ValueError("object mask has no valid depth")
     centre = np.array([0.5 * (us.min() + us.max()), 0.5 * (vs.min() + vs.max())])
     return metric_crop(centre, float(np.median(z)) / 1000.0, K, size_m, size_px)
+
+
+def crop_points(depth_mm: np.ndarray, crop: Crop, K: Intrinsics, mask=None) -> np.ndarray:
+    """A crop image's pixels as camera-frame points (N, 3): those with ``mask`` (default:
+    valid depth, 0 < d < 5000 mm, so hand images work too), depth in mm."""
+    d = np.asarray(depth_mm, dtype=np.float64)
+    if mask is None:
+        mask = np.isfinite(d) & (d > 0) & (d < 5000.0)
+    vs, us = np.nonzero(mask)
+    uv = crop.to_frame(np.stack([us, vs], 1).astype(float))
+    return unproject(uv, d[vs, us] / 1000.0, K)

@@ -22,11 +22,14 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from multigrasp.camera import Crop, Intrinsics, crop_points, unproject
 from multigrasp.conventions import HAND_BACKGROUND_MM, heatmap_from_disk
 from multigrasp.data.dataset import SPLITS, load_arrays
+from multigrasp.grasp_pose import angle_deg, estimate_grasp_pose, rotation_angle_deg
 from multigrasp.losses import select_channel
 from multigrasp.models.normalise import normalise
 from multigrasp.recall import Recaller
+from multigrasp.synth.hand import HandPose
 
 # Fig. 9 of the paper (Sec. 4.2), mean (std); accuracy and precision in per cent.
 PAPER_FIG9 = {
@@ -63,6 +66,8 @@ class EvalConfig:
     max_views: int | None = None  # per split; evenly spread over the split's object images
     batch: int = 64
     figure_views: int = 6  # object images per split in the figure
+    grasp_pose: bool = True  # wrist pose, approach and width against the true hand
+    grasp_pose_every: int = 1  # of the observations (the rule costs ~5 ms each)
 
 
 def _mean_std(x) -> dict:
@@ -70,6 +75,43 @@ def _mean_std(x) -> dict:
     if x.size == 0:
         return {"mean": None, "std": None, "n": 0}
     return {"mean": float(x.mean()), "std": float(x.std()), "n": int(x.size)}
+
+
+def _median_mean(x) -> dict:
+    x = np.asarray(x, float)
+    return {**_mean_std(x), "median": float(np.median(x)) if x.size else None}
+
+
+def grasp_pose_errors(arrays, v: int, s: int, hand_mm, peak_uv, grasp_xyz=None) -> dict | None:
+    """The grasp pose rule on one observation's hand image (mm, 0 = none) against the true
+    hand: approach (deg), wrist position (mm), hand orientation (deg), width (mm)."""
+    c = arrays["crop"][v]
+    crop = Crop(float(c[0]), float(c[1]), float(c[2]), float(c[3]), hand_mm.shape[0])
+    k = arrays["intrinsics"][v]
+    K = Intrinsics(*map(float, k[:4]), int(k[4]), int(k[5]))
+    obj_mm = arrays["object_depth_mm"][v].astype(np.float64)
+    obj = crop_points(np.where(arrays["object_mask"][v] > 0, obj_mm, 0.0), crop, K)
+    hand = crop_points(hand_mm, crop, K)
+    if grasp_xyz is None:  # the recalled grasp point: depth at the peak (nearest valid)
+        u, vv = int(peak_uv[0]), int(peak_uv[1])
+        vs, us = np.nonzero(obj_mm > 0)
+        if not len(vs):
+            return None
+        i = np.argmin((vs - vv) ** 2 + (us - u) ** 2)
+        grasp_xyz = unproject(
+            crop.to_frame(np.array([u, vv], float)), obj_mm[vs[i], us[i]] / 1e3, K
+        )
+    est = estimate_grasp_pose(hand, obj, grasp_xyz)
+    if est is None:
+        return None
+    T = arrays["wrist_pose"][s].astype(np.float64)
+    width = HandPose.from_joint_vector(arrays["joints"][s], arrays["hand_scale"][s]).aperture()
+    return {
+        "approach_deg": angle_deg(est.approach, arrays["approach"][s]),
+        "wrist_position_mm": 1000 * float(np.linalg.norm(est.position_m - T[:3, 3])),
+        "orientation_deg": rotation_angle_deg(est.rotation, T[:3, :3]),
+        "width_mm": 1000 * abs(est.width_m - width),
+    }
 
 
 def _binary_scores(pred: np.ndarray, label: np.ndarray) -> dict:
@@ -152,6 +194,7 @@ def evaluate_split(nets: _Nets, arrays, info, split: str, cfg: EvalConfig, progr
         by_view.setdefault(int(sample_view[s]), []).append(int(s))
 
     pos_err, oracle_err, hand_err, iou = [], [], [], []
+    pose_err: dict[str, dict[str, list]] = {"recalled": {}, "true": {}}
     cert_all, label_all, channel_all = [], [], []
     coverage, coverage_any, per_type = [], [], {}
     graspable_n = lookalike_hits = off_target = 0
@@ -198,6 +241,16 @@ def evaluate_split(nets: _Nets, arrays, info, split: str, cfg: EvalConfig, progr
                     hand_err.append(float(np.abs(depth[n][t] - true_depth[n][t]).mean()))
                 union = (t | region[n]).sum()
                 iou.append(float((t & region[n]).sum() / union) if union else 1.0)
+                v = int(vb[jj[n]])
+                if cfg.grasp_pose and n % cfg.grasp_pose_every == 0:
+                    for key, hand_img, g in (
+                        ("recalled", np.where(region[n], depth[n], 0.0), None),
+                        ("true", np.where(t, true_depth[n], 0.0), arrays["grasp_xyz"][ss[n]]),
+                    ):
+                        e = grasp_pose_errors(arrays, v, int(ss[n]), hand_img, pk[n], g)
+                        if e is not None:
+                            for name, val in e.items():
+                                pose_err[key].setdefault(name, []).append(val)
         for j, v in enumerate(vb):
             v = int(v)
             ak = arrays["afforded_kind"][v]
@@ -268,6 +321,10 @@ def evaluate_split(nets: _Nets, arrays, info, split: str, cfg: EvalConfig, progr
         "oracle_px": _mean_std(oracle_err),
         "hand_depth_mm": _mean_std(hand_err),
         "hand_iou": _mean_std(iou),
+        "grasp_pose": {
+            f"from_{k}_hand": {name: _median_mean(v) for name, v in d.items()}
+            for k, d in pose_err.items()
+        },
         "certainty_abs_error": _mean_std(np.abs(cert_all - label_all)),
         "certainty_positive_rate": 100 * float(label_all.mean()),
         **{f"certainty_{k}": v for k, v in scores.items()},

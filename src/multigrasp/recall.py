@@ -14,9 +14,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from multigrasp.camera import Crop, Intrinsics, object_crop, resample, unproject
+from multigrasp.camera import Crop, Intrinsics, crop_points, object_crop, resample, unproject
 from multigrasp.conventions import CROP_PX, CROP_SIZE_M, HAND_BACKGROUND_MM
 from multigrasp.frames import FrameError, find_objects, guess_intrinsics, to_millimetres
+from multigrasp.grasp_pose import GraspPose, estimate_grasp_pose
 from multigrasp.models.io import load_model_dir
 from multigrasp.models.normalise import normalise
 
@@ -38,6 +39,7 @@ class GraspMethod:
     hand_mask: np.ndarray | None = None  # (S, S) bool, graspable (or --all-channels) only
     hand_depth_mm: np.ndarray | None = None  # (S, S), NaN outside the hand
     hand_points_m: np.ndarray | None = None  # (N, 3) camera frame
+    grasp_pose: GraspPose | None = None  # approach, wrist pose, width (graspable, with K)
 
     def to_dict(self) -> dict:
         """Numbers only (no images), for recall.json."""
@@ -55,6 +57,8 @@ class GraspMethod:
             d["hand_depth_mm_mean"] = (
                 float(np.nanmean(self.hand_depth_mm)) if self.hand_mask.any() else None
             )
+        if self.grasp_pose is not None:
+            d["grasp_pose"] = self.grasp_pose.to_dict()
         return d
 
     def hand_depth_frame(self, crop: Crop, shape: tuple[int, int]) -> np.ndarray:
@@ -229,6 +233,7 @@ class Recaller:
 
     def _to_frame(self, r: RecallResult) -> None:
         """Frame pixels, 3-D grasp points and hand point clouds of every method."""
+        obj = self.object_points(r, only_object=True)
         for m in r.methods:
             m.uv_frame = r.crop.to_frame(m.uv_crop)
             if r.intrinsics is None:
@@ -241,14 +246,24 @@ class Recaller:
                 z = r.object_depth_mm[vs[k], us[k]]
             m.point_m = unproject(m.uv_frame, z / 1000.0, r.intrinsics)
             if m.hand_mask is not None and m.hand_mask.any():
-                vs, us = np.nonzero(m.hand_mask)
-                uv = r.crop.to_frame(np.stack([us, vs], 1).astype(float))
-                m.hand_points_m = unproject(uv, m.hand_depth_mm[vs, us] / 1000.0, r.intrinsics)
+                m.hand_points_m = crop_points(m.hand_depth_mm, r.crop, r.intrinsics, m.hand_mask)
+                if m.graspable:
+                    m.grasp_pose = estimate_grasp_pose(m.hand_points_m, obj, m.point_m)
 
-    def object_points(self, r: RecallResult) -> np.ndarray:
-        """The object image as a point cloud (N, 3), camera frame, for figures and PLY."""
+    def object_points(self, r: RecallResult, only_object: bool = False) -> np.ndarray:
+        """The object image as a point cloud (N, 3), camera frame, for figures and PLY;
+        ``only_object``: the pixels of the object found (no table), where it was found."""
         if r.intrinsics is None:
             return np.zeros((0, 3))
-        vs, us = np.nonzero(r.object_depth_mm > 0)
-        uv = r.crop.to_frame(np.stack([us, vs], 1).astype(float))
-        return unproject(uv, r.object_depth_mm[vs, us] / 1000.0, r.intrinsics)
+        keep = r.object_depth_mm > 0
+        if only_object and r.object_mask is not None:
+            S = r.crop.size
+            vs, us = np.mgrid[0:S, 0:S]
+            uv = np.rint(r.crop.to_frame(np.stack([us.ravel(), vs.ravel()], 1).astype(float)))
+            h, w = r.object_mask.shape
+            fu, fv = (
+                np.clip(uv[:, 0].astype(int), 0, w - 1),
+                np.clip(uv[:, 1].astype(int), 0, h - 1),
+            )
+            keep &= r.object_mask[fv, fu].reshape(S, S)
+        return crop_points(np.where(keep, r.object_depth_mm, 0.0), r.crop, r.intrinsics)

@@ -87,6 +87,28 @@ class HandPose:
     thumb_angles: np.ndarray  # (3,) CMC, MCP, IP flexion
     thumb_abd: float
 
+    @classmethod
+    def from_joint_vector(cls, joints, scale: float, R=None, t=None) -> HandPose:
+        """A pose from the 20 angles in ``JOINT_NAMES`` order (the dataset's ``joints``)."""
+        j = np.asarray(joints, dtype=np.float64).reshape(20)
+        f = j[:16].reshape(4, 4)  # mcp_flex, mcp_abd, pip, dip per finger
+        return cls(
+            np.eye(3) if R is None else np.asarray(R, float),
+            np.zeros(3) if t is None else np.asarray(t, float),
+            float(scale),
+            f[:, [0, 2, 3]].copy(),
+            f[:, 1].copy(),
+            j[[16, 18, 19]].copy(),
+            float(j[17]),
+        )
+
+    def aperture(self) -> float:
+        """Thumb tip to index fingertip distance (m): the grasp width."""
+        ends, _, names = capsules(self)
+        return float(
+            np.linalg.norm(ends[names.index("thumb_2"), 1] - ends[names.index("index_2"), 1])
+        )
+
     def joints(self) -> dict[str, float]:
         """All 20 joint angles by name (radians)."""
         out = {}

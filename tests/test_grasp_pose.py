@@ -1,0 +1,61 @@
+"""Approach, wrist pose and width from a hand image, against synthetic grasps' true hands."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from multigrasp.data.dataset import load_arrays
+from multigrasp.evaluate import grasp_pose_errors
+from multigrasp.grasp_pose import estimate_grasp_pose, rotation_angle_deg
+from multigrasp.synth.hand import HandPose, capsules
+
+
+def test_rotation_angle_matches_scipy():
+    a, b = (
+        Rotation.from_euler("xyz", [10, -40, 75], degrees=True),
+        Rotation.from_rotvec([0.3, 0.2, -0.1]),
+    )
+    want = np.degrees((a.inv() * b).magnitude())
+    assert rotation_angle_deg(a.as_matrix(), b.as_matrix()) == pytest.approx(want, abs=1e-6)
+
+
+def test_joint_vector_round_trip_and_aperture():
+    pose = HandPose(
+        np.eye(3),
+        np.zeros(3),
+        1.0,
+        np.full((4, 3), 0.2),
+        np.zeros(4),
+        np.array([0.1, 0.2, 0.3]),
+        0.5,
+    )
+    joints = np.array(list(pose.joints().values()))
+    from multigrasp.synth.hand import JOINT_NAMES
+
+    vec = np.array([pose.joints()[n] for n in JOINT_NAMES])
+    back = HandPose.from_joint_vector(vec, 1.0)
+    assert sorted(back.joints().values()) == pytest.approx(sorted(joints))
+    ends, _, names = capsules(pose)
+    tip_gap = np.linalg.norm(ends[names.index("thumb_2"), 1] - ends[names.index("index_2"), 1])
+    assert back.aperture() == pytest.approx(tip_gap)
+
+
+def test_too_few_hand_points_gives_none():
+    assert estimate_grasp_pose(np.zeros((3, 3)), np.ones((50, 3)), np.zeros(3)) is None
+
+
+def test_rule_on_true_hands_of_synthetic_grasps(tiny_dataset):
+    a, _ = load_arrays(tiny_dataset)
+    errs = []
+    for s in range(len(a["view"])):
+        v = int(a["view"][s])
+        hand = np.where(a["hand_mask"][s] > 0, a["hand_depth_mm"][s], 0).astype(float)
+        e = grasp_pose_errors(a, v, s, hand, a["grasp_uv"][s], a["grasp_xyz"][s])
+        if e is not None:
+            errs.append(e)
+    assert len(errs) > 0.8 * len(a["view"])
+    med = {k: np.median([e[k] for e in errs]) for k in errs[0]}
+    # measured on 600 training observations: 20 deg, 27 deg, 34 mm (a sign error gives ~180)
+    assert med["approach_deg"] < 35
+    assert med["orientation_deg"] < 60
+    assert med["wrist_position_mm"] < 60

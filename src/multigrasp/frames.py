@@ -97,7 +97,11 @@ def guess_intrinsics(shape: tuple[int, int]) -> Intrinsics | None:
 
 def fit_table(depth_mm: np.ndarray, K: Intrinsics, rng=None, iterations: int = 300):
     """RANSAC plane through the frame's points (camera frame, m): (normal n, offset c) with
-    n . p = c for points p on the plane and n pointing toward the camera. None if no plane."""
+    n . p = c for points p on the plane and n pointing toward the camera. None if no plane.
+
+    All hypotheses are scored at once on a 2,000-point subsample (one matrix product); the
+    winner's inliers among all points are then refitted by least squares.
+    """
     rng = rng or np.random.default_rng(0)
     step = max(1, int(np.sqrt(depth_mm.size / 20000)))
     vs, us = np.nonzero(depth_mm[::step, ::step] > 0)
@@ -106,17 +110,18 @@ def fit_table(depth_mm: np.ndarray, K: Intrinsics, rng=None, iterations: int = 3
     us, vs = us * step, vs * step
     p = unproject(np.stack([us, vs], 1), depth_mm[vs, us] / 1000.0, K)
     tol = TABLE_TOL_MM / 1000.0
-    best, best_n = None, 0
-    for _ in range(iterations):
-        a, b, c = p[rng.choice(len(p), 3, replace=False)]
-        n = np.cross(b - a, c - a)
-        if np.linalg.norm(n) < 1e-9:
-            continue
-        n /= np.linalg.norm(n)
-        inl = np.abs((p - a) @ n) < tol
-        if inl.sum() > best_n:
-            best, best_n = inl, int(inl.sum())
-    if best is None or best_n < 0.1 * len(p):
+    tri = p[rng.integers(0, len(p), (iterations, 3))]  # (I, 3 points, 3)
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    norm = np.linalg.norm(n, axis=1)
+    ok = norm > 1e-9
+    if not ok.any():
+        return None
+    n, a = n[ok] / norm[ok, None], tri[ok, 0]
+    sub = p[rng.choice(len(p), min(2000, len(p)), replace=False)]
+    score = (np.abs(sub @ n.T - np.sum(n * a, 1)) < tol).sum(0)
+    i = int(np.argmax(score))
+    best = np.abs((p - a[i]) @ n[i]) < tol
+    if best.sum() < 0.1 * len(p):
         return None
     q = p[best]
     centre = q.mean(0)
@@ -137,9 +142,12 @@ def find_objects(depth_mm: np.ndarray, K: Intrinsics | None, box=None, pixel=Non
     valid = depth_mm > 0
     plane = fit_table(depth_mm, K) if K is not None else None
     if plane is not None:
-        vs, us = np.mgrid[0:h, 0:w]
-        p = unproject(np.stack([us, vs], -1), depth_mm / 1000.0, K)
-        height = p @ plane[0] - plane[1]  # metres above the table, toward the camera
+        # n . unproject(u, v, z) - c, separably: z (n0 (u - cx) / fx + n1 (v - cy) / fy + n2)
+        n, c = plane
+        ray = (n[0] * (np.arange(w) - K.cx) / K.fx)[None, :] + (
+            n[1] * (np.arange(h) - K.cy) / K.fy
+        )[:, None]
+        height = depth_mm / 1000.0 * (ray + n[2]) - c  # metres above the table
         above = valid & (height > TABLE_TOL_MM / 1000.0 * 1.5) & (height < 0.5)
     else:
         above = valid.copy()
@@ -158,19 +166,27 @@ def find_objects(depth_mm: np.ndarray, K: Intrinsics | None, box=None, pixel=Non
     labels, n = ndimage.label(core)
     if n == 0:
         return []
-    sizes = ndimage.sum(core, labels, range(1, n + 1))
-    centres = ndimage.center_of_mass(core, labels, range(1, n + 1))
+    flat = labels.ravel()
+    sizes = np.bincount(flat, minlength=n + 1)[1:]
+    vv, uu = np.divmod(np.arange(flat.size), w)
+    centres = np.stack(
+        [np.bincount(flat, vv, n + 1)[1:], np.bincount(flat, uu, n + 1)[1:]], 1
+    ) / np.maximum(sizes, 1)[:, None]
     target = np.array(pixel[::-1] if pixel is not None else (h / 2, w / 2), dtype=float)
-    order = np.argsort([np.linalg.norm(np.array(c) - target) for c in centres])
+    order = np.argsort(np.linalg.norm(centres - target, axis=1))
     # ... then give each back its thin parts (handles, spouts) from the uncleaned mask,
     # bridging the few invalid pixels that sensors leave along depth edges
-    full, _ = ndimage.label(ndimage.binary_dilation(above, iterations=2))
+    full, n_full = ndimage.label(ndimage.binary_dilation(above, iterations=2))
+    # the full-mask regions each cleaned object touches, by one pass over the pixels
+    key = np.unique(flat[flat > 0].astype(np.int64) * (n_full + 1) + full.ravel()[flat > 0])
+    pairs = np.stack(np.divmod(key, n_full + 1), 1)
     masks = []
     for i in order:
         if sizes[i] >= MIN_OBJECT_PX:
-            ids = np.unique(full[labels == i + 1])
-            others = (labels > 0) & (labels != i + 1)
-            masks.append(np.isin(full, ids[ids > 0]) & above & ~others)
+            lut = np.zeros(n_full + 1, bool)
+            lut[pairs[pairs[:, 0] == i + 1, 1]] = True
+            lut[0] = False
+            masks.append(lut[full] & above & ((labels == 0) | (labels == i + 1)))
     if pixel is not None:
         u, v = int(pixel[0]), int(pixel[1])
         hit = [m for m in masks if m[v, u]]

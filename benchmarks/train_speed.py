@@ -15,29 +15,9 @@ import time
 
 import torch
 
-from multigrasp.losses import certainty_loss, hand_loss, position_loss
+from multigrasp.bench import train_step
 from multigrasp.models._blocks import count_flops, count_parameters
 from multigrasp.models.io import build
-
-
-def _steps(name, net, opt, batch, C=3, extra=8):
-    x = torch.randn(batch, 1, 64, 64)
-    h = torch.rand(batch, 1, 64, 64)
-    if name == "position":
-        loss, *_ = position_loss(net(x), torch.rand(batch, 64, 64))
-    elif name == "hand":
-        out = net(x, h)
-        mask = (torch.rand(batch, 64, 64) > 0.9).float()
-        loss, *_ = hand_loss(
-            out["region_logit"], 800 + 100 * out["depth"], mask, torch.full((batch, 64, 64), 800.0)
-        )
-    else:  # every channel plus the extra afforded / look-alike heatmaps per sample
-        n = batch * (C + extra)
-        logit = net(x.repeat_interleave(C + extra, 0), torch.rand(n, 1, 64, 64))
-        loss = certainty_loss(logit[:, None], (torch.rand(n, 1) > 0.5).float())
-    opt.zero_grad()
-    loss.backward()
-    opt.step()
 
 
 def main() -> None:
@@ -54,11 +34,11 @@ def main() -> None:
         x = torch.zeros(1, 1, 64, 64)
         flops = count_flops(net, x) if name == "position" else count_flops(net, x, x)
         for _ in range(2):
-            _steps(name, net, opt, args.batch)
+            train_step(name, net, opt, args.batch)
         times = []
         for _ in range(args.steps):
             t0 = time.perf_counter()
-            _steps(name, net, opt, args.batch)
+            train_step(name, net, opt, args.batch)
             times.append(time.perf_counter() - t0)
         med = statistics.median(times)
         print(

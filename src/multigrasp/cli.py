@@ -225,6 +225,23 @@ def _eval(args) -> int:
     return 0
 
 
+def _bench(args) -> int:
+    from multigrasp import bench
+
+    res = bench.run(
+        args.model,
+        threads=args.threads,
+        iters=args.frames,
+        onnx=not args.no_onnx,
+        training=not args.recall_only,
+        synthesis=not args.recall_only,
+    )
+    print(bench.report(res))
+    if args.out:
+        print(f"wrote {bench.write(res, args.out)}")
+    return 0
+
+
 def _export(args) -> int:
     from multigrasp.export import export_onnx
 
@@ -310,6 +327,15 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--backend", default="torch", choices=["torch", "onnx"])
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=_eval)
+
+    s = sub.add_parser("bench", help="recall latency, training and synthesis speed")
+    s.add_argument("--out", type=Path, help="write the results as JSON here")
+    s.add_argument("--model", type=Path, help="model directory (default: the shipped one)")
+    s.add_argument("--threads", type=int, default=2)
+    s.add_argument("--frames", type=int, default=100, help="timed recalls after warm-up")
+    s.add_argument("--no-onnx", action="store_true", help="skip the ONNX Runtime backend")
+    s.add_argument("--recall-only", action="store_true", help="skip training and synthesis")
+    s.set_defaults(func=_bench)
 
     s = sub.add_parser("export", help="write the networks as ONNX")
     s.add_argument("--onnx", required=True, type=Path, help="output directory")

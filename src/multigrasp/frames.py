@@ -169,9 +169,10 @@ def find_objects(depth_mm: np.ndarray, K: Intrinsics | None, box=None, pixel=Non
     flat = labels.ravel()
     sizes = np.bincount(flat, minlength=n + 1)[1:]
     vv, uu = np.divmod(np.arange(flat.size), w)
-    centres = np.stack(
-        [np.bincount(flat, vv, n + 1)[1:], np.bincount(flat, uu, n + 1)[1:]], 1
-    ) / np.maximum(sizes, 1)[:, None]
+    centres = (
+        np.stack([np.bincount(flat, vv, n + 1)[1:], np.bincount(flat, uu, n + 1)[1:]], 1)
+        / np.maximum(sizes, 1)[:, None]
+    )
     target = np.array(pixel[::-1] if pixel is not None else (h / 2, w / 2), dtype=float)
     order = np.argsort(np.linalg.norm(centres - target, axis=1))
     # ... then give each back its thin parts (handles, spouts) from the uncleaned mask,

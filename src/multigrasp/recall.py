@@ -112,7 +112,11 @@ class Recaller:
 
     @classmethod
     def load(
-        cls, model_dir: str | Path | None = None, device: str = "cpu", backend: str = "torch"
+        cls,
+        model_dir: str | Path | None = None,
+        device: str = "cpu",
+        backend: str = "torch",
+        threads: int | None = None,
     ) -> Recaller:
         """``model_dir=None`` loads the model shipped inside the package. With
         ``backend="onnx"``, ``model_dir`` is a directory written by ``export --onnx``."""
@@ -121,7 +125,7 @@ class Recaller:
 
             if model_dir is None:
                 raise ValueError("--backend onnx needs --model pointing at an ONNX export")
-            nets, meta = load_onnx_nets(model_dir)
+            nets, meta = load_onnx_nets(model_dir, threads)
             return cls(nets, meta, "cpu")
         if backend != "torch":
             raise ValueError(f"backend must be torch or onnx, not {backend!r}")

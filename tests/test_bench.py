@@ -1,0 +1,29 @@
+"""multigrasp bench: the numbers it reports hang together (no timing is asserted)."""
+
+import json
+
+import pytest
+
+from multigrasp import bench
+from multigrasp.cli import main
+
+
+def test_bench_recall_only(tmp_path):
+    out = tmp_path / "bench.json"
+    assert main(["bench", "--frames", "3", "--no-onnx", "--recall-only", "--out", str(out)]) == 0
+    res = json.loads(out.read_text())
+    t = res["recall"]["torch"]
+    assert t["whole_frame"]["n"] == 3
+    assert t["whole_frame"]["median_ms"] >= t["networks_one_crop"]["median_ms"] * 0.5
+    # the floor is the networks' FLOPs over the measured matmul rate
+    g = res["network_gflop"]
+    flop = g["position"] + 3 * g["certainty"] + t["graspable_per_frame"] * g["hand"]
+    assert t["compute_floor_ms"] == pytest.approx(flop / res["matmul_gflops"] * 1000, rel=1e-6)
+    assert res["machine"]["threads"] == 2 and res["peak_rss_mb"] > 0
+    assert "GG-CNN" in bench.report(res)
+
+
+def test_training_step_speed_is_measured():
+    t = bench.time_training(threads=1, batch=2, steps=1)
+    assert set(t) == {"position", "hand", "certainty"}
+    assert all(v["samples_per_s"] > 0 for v in t.values())

@@ -195,6 +195,50 @@ class Backgrounds:
         render.depth_mm[behind] = np.where(bg[behind] > 0, bg[behind] + shift, 0.0)
 
 
+def render_view(
+    cfg: SynthConfig,
+    obj: SynthObject,
+    scene: Scene,
+    k: int,
+    az0: float,
+    rng,
+    backgrounds: Backgrounds | None = None,
+):
+    """View ``k`` of an object: (view arrays without the object's index, type and split,
+    the render, camera-from-world, crop), or None when the object is hardly seen."""
+    K = cfg.intrinsics
+    sensor = cfg.sensor
+    centre_obj = obj.mesh.bounds.mean(axis=0)
+    T_wc, az = _view_pose(cfg, obj, k, az0, rng)
+    T_cw = np.linalg.inv(T_wc)
+    c_cam = transform(T_cw, centre_obj)
+    guess = metric_crop(project(c_cam, K), c_cam[2], K, 1.3 * cfg.crop_size_m, cfg.crop_px)
+    window = guess.frame_bounds()
+    render = render_depth(scene, K, T_wc, window, sensor, rng)
+    if backgrounds is not None:
+        backgrounds.overlay(render, K, rng)
+    mask = render.label == SURFACE_OBJECT
+    if mask.sum() < 20:
+        return None
+    crop = object_crop(mask, render.clean_mm, K, cfg.crop_size_m, cfg.crop_px)
+    if rng.random() < sensor.far_cut_prob:  # many captures mask the far range
+        far = np.median(render.clean_mm[mask]) + 1000.0 * rng.uniform(*sensor.far_cut_m)
+        render.depth_mm[render.depth_mm > far] = 0.0
+    obj_depth, _ = resample(render.depth_mm, crop)
+    obj_mask, _ = resample(mask.astype(np.float32), crop, invalid=-1.0)
+    object_mask = (obj_mask > 0.5).astype(np.uint8)
+    view = {
+        "object_depth_mm": depth_to_disk(obj_depth),
+        "object_mask": object_mask,
+        "crop": crop.as_array(),
+        "intrinsics": np.array([K.fx, K.fy, K.cx, K.cy, K.width, K.height], np.float64),
+        "camera_pose": T_wc,
+        "view_azimuth": np.float32(az),
+        **view_positions(obj, T_cw, K, crop, az, object_mask),
+    }
+    return view, render, T_cw, crop
+
+
 def make_object_samples(cfg: SynthConfig, j: int, backgrounds: Backgrounds | None = None):
     """All views and observations of object ``j``: (view arrays, sample arrays, stats)."""
     rng = np.random.default_rng([cfg.seed, j])
@@ -214,45 +258,18 @@ def make_object_samples(cfg: SynthConfig, j: int, backgrounds: Backgrounds | Non
         wall = (n, -rng.uniform(0.3, 1.0))  # plane n.x = c behind the object seen from +n
     scene = Scene(meshes, labels, wall)
     K = cfg.intrinsics
-    sensor = cfg.sensor
     stats = {"rejections": Counter(), "views_skipped": 0}
     views, samples = [], []
-    corners = obj.mesh.bounds
-    centre_obj = corners.mean(axis=0)
     for k in range(cfg.views):
-        T_wc, az = _view_pose(cfg, obj, k, az0, rng)
-        T_cw = np.linalg.inv(T_wc)
-        c_cam = transform(T_cw, centre_obj)
-        guess = metric_crop(project(c_cam, K), c_cam[2], K, 1.3 * cfg.crop_size_m, cfg.crop_px)
-        window = guess.frame_bounds()
-        render = render_depth(scene, K, T_wc, window, sensor, rng)
-        if backgrounds is not None:
-            backgrounds.overlay(render, K, rng)
-        mask = render.label == SURFACE_OBJECT
-        if mask.sum() < 20:
+        seen = render_view(cfg, obj, scene, k, az0, rng, backgrounds)
+        if seen is None:
             stats["views_skipped"] += 1
             continue
-        crop = object_crop(mask, render.clean_mm, K, cfg.crop_size_m, cfg.crop_px)
-        if rng.random() < sensor.far_cut_prob:  # many captures mask the far range
-            far = np.median(render.clean_mm[mask]) + 1000.0 * rng.uniform(*sensor.far_cut_m)
-            render.depth_mm[render.depth_mm > far] = 0.0
-        obj_depth, _ = resample(render.depth_mm, crop)
-        obj_mask, _ = resample(mask.astype(np.float32), crop, invalid=-1.0)
+        view, render, T_cw, crop = seen
+        view.update(object_index=np.int64(j), split=np.uint8(split))
+        view["object_type"] = np.int16(list(TYPES).index(type_name))
         view_window = crop.frame_bounds()
         v = len(views)
-        object_mask = (obj_mask > 0.5).astype(np.uint8)
-        view = {
-            "object_depth_mm": depth_to_disk(obj_depth),
-            "object_mask": object_mask,
-            "crop": crop.as_array(),
-            "intrinsics": np.array([K.fx, K.fy, K.cx, K.cy, K.width, K.height], np.float64),
-            "camera_pose": T_wc,
-            "object_index": np.int64(j),
-            "object_type": np.int16(list(TYPES).index(type_name)),
-            "split": np.uint8(split),
-            "view_azimuth": np.float32(az),
-            **view_positions(obj, T_cw, K, crop, az, object_mask),
-        }
         n_ok = 0
         for _ in range(cfg.grasps_per_view):
             s = _observe(cfg, obj, scene, render, T_cw, K, crop, view_window, rng, stats)

@@ -198,12 +198,29 @@ def _eval(args) -> int:
     from multigrasp.recall import SHIPPED_MODEL, Recaller
     from multigrasp.viz import eval_figure
 
+    if args.data is None and args.scanned is None:
+        raise ValueError("give --data DATASET and/or --scanned FOLDER_OF_MESHES")
     recaller = Recaller.load(args.model, backend=args.backend)
-    cfg = EvalConfig(tol_px=args.tol_px, max_views=args.max_views)
-    results, figs = evaluate(recaller, args.data, cfg, progress=not args.quiet)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    results["model"] = str(args.model or SHIPPED_MODEL)
+    model = str(args.model or SHIPPED_MODEL)
+    if args.scanned is not None:
+        from multigrasp.scanned import evaluate_scanned, scanned_table
+
+        res, recs = evaluate_scanned(
+            recaller, args.scanned, args.views, args.tol_px, not args.quiet
+        )
+        res["model"] = model
+        atomic_write_json(out / "eval_scanned.json", res)
+        (out / "eval_scanned.md").write_text(scanned_table(res))
+        eval_figure(recs, out / "eval_scanned.png", "scanned meshes")
+        print(scanned_table(res))
+    if args.data is None:
+        print(f"wrote {out / 'eval_scanned.json'}, {out / 'eval_scanned.md'} and a figure")
+        return 0
+    cfg = EvalConfig(tol_px=args.tol_px, max_views=args.max_views)
+    results, figs = evaluate(recaller, args.data, cfg, progress=not args.quiet)
+    results["model"] = model
     atomic_write_json(out / "eval.json", results)
     table = markdown_table(results, f"multigrasp eval of {results['model']}")
     (out / "eval.md").write_text(table)
@@ -316,7 +333,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=_recall)
 
     s = sub.add_parser("eval", help="measure a model like the paper's Fig. 9, and more")
-    s.add_argument("--data", required=True, type=Path, help="dataset directory")
+    s.add_argument("--data", type=Path, help="dataset directory (multigrasp synth)")
+    s.add_argument("--scanned", type=Path, help="folder of scanned-mesh folders to render")
+    s.add_argument("--views", type=int, default=8, help="views per scanned mesh")
     s.add_argument("--model", type=Path, help="model directory (default: the shipped one)")
     s.add_argument("--out", type=Path, default=Path("out/eval"))
     s.add_argument("--tol-px", type=float, default=3.0, help="hit tolerance for coverage")

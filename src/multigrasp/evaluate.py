@@ -30,6 +30,7 @@ from multigrasp.losses import select_channel
 from multigrasp.models.normalise import normalise
 from multigrasp.recall import Recaller
 from multigrasp.synth.hand import HandPose
+from multigrasp.synth.objects import GRASP_KINDS
 
 # Fig. 9 of the paper (Sec. 4.2), mean (std); accuracy and precision in per cent.
 PAPER_FIG9 = {
@@ -178,6 +179,48 @@ def _split_views(arrays, split: str, max_views: int | None) -> np.ndarray:
     return views
 
 
+def view_measures(peaks, cert, arrays, v: int, threshold: float, tol: float, cert_tol: float):
+    """One object image's channels (peaks (C, 2), certainties (C,)) against its afforded
+    and look-alike places: certainty labels, which afforded kinds are recalled, the kind
+    each channel's peak is on (len(GRASP_KINDS) = none), off-target and look-alike hits,
+    and per afforded kind the nearest channel's distance and certainty."""
+    C = len(peaks)
+    ak = arrays["afforded_kind"][v]
+    ok = ak >= 0
+    kinds_here = ak[ok].astype(int)
+    auv = arrays["afforded_uv"][v][ok].astype(np.float64)
+    luv = arrays["lookalike_uv"][v][arrays["lookalike_kind"][v] >= 0].astype(np.float64)
+    d_aff = np.linalg.norm(peaks[:, None] - auv[None], axis=-1)  # (C, A)
+    grasp = cert > threshold
+    hit = d_aff <= tol
+    out = {
+        "label": (d_aff.min(1) <= cert_tol) if len(auv) else np.zeros(C, bool),
+        "graspable": grasp,
+        "covered": [],
+        "covered_any": [],
+        "nearest": [],
+        "channel_kind": np.full(C, len(GRASP_KINDS), int),
+        "off_target": 0,
+        "on_lookalike": 0,
+    }
+    for a in sorted(set(kinds_here.tolist())):
+        cols = kinds_here == a
+        out["covered"].append(bool((hit[:, cols] & grasp[:, None]).any()))
+        out["covered_any"].append(bool(hit[:, cols].any()))
+        d = d_aff[:, cols].min(1)
+        c = int(np.argmin(d))
+        out["nearest"].append((a, float(d[c]), float(cert[c])))
+    for c in range(C):
+        near = np.nonzero(hit[c])[0]
+        if len(near):
+            out["channel_kind"][c] = kinds_here[near[np.argmin(d_aff[c, near])]]
+        elif grasp[c]:
+            out["off_target"] += 1
+            if len(luv) and np.linalg.norm(luv - peaks[c], axis=1).min() <= tol:
+                out["on_lookalike"] += 1
+    return out
+
+
 def evaluate_split(nets: _Nets, arrays, info, split: str, cfg: EvalConfig, progress=True):
     """Every measure of one split -> (metrics dict, per-view records for figures)."""
     r = nets.r
@@ -253,38 +296,21 @@ def evaluate_split(nets: _Nets, arrays, info, split: str, cfg: EvalConfig, progr
                                 pose_err[key].setdefault(name, []).append(val)
         for j, v in enumerate(vb):
             v = int(v)
-            ak = arrays["afforded_kind"][v]
-            ok = ak >= 0
-            auv = arrays["afforded_uv"][v][ok].astype(np.float64)
-            lk = arrays["lookalike_kind"][v] >= 0
-            luv = arrays["lookalike_uv"][v][lk].astype(np.float64)
-            d_aff = np.linalg.norm(peaks[j][:, None] - auv[None], axis=-1)  # (C, A)
-            label = (d_aff.min(1) <= cert_tol) if len(auv) else np.zeros(C, bool)
+            vm = view_measures(peaks[j], cert[j], arrays, v, r.threshold, cfg.tol_px, cert_tol)
             cert_all.append(cert[j])
-            label_all.append(label)
+            label_all.append(vm["label"])
             channel_all.append(np.arange(C))
-            grasp = cert[j] > r.threshold
-            hit = d_aff <= cfg.tol_px
-            afforded_kinds = sorted(set(ak[ok].tolist()))
-            cov = [bool((hit[:, ak[ok] == a] & grasp[:, None]).any()) for a in afforded_kinds]
-            cov_any = [bool(hit[:, ak[ok] == a].any()) for a in afforded_kinds]
-            if cov:
-                coverage.append(np.mean(cov))
-                coverage_any.append(np.mean(cov_any))
-                per_type.setdefault(types[arrays["object_type"][v]], []).append(np.mean(cov))
+            if vm["covered"]:
+                coverage.append(np.mean(vm["covered"]))
+                coverage_any.append(np.mean(vm["covered_any"]))
+                per_type.setdefault(types[arrays["object_type"][v]], []).append(
+                    np.mean(vm["covered"])
+                )
             for c in range(C):
-                near = np.nonzero(hit[c])[0]
-                kind = int(ak[ok][near[np.argmin(d_aff[c, near])]]) if len(near) else len(kinds)
-                purity[c, kind] += 1
-                if grasp[c]:
-                    graspable_n += 1
-                    if not len(near):
-                        off_target += 1
-                        if (
-                            len(luv)
-                            and np.linalg.norm(luv - peaks[j][c], axis=1).min() <= cfg.tol_px
-                        ):
-                            lookalike_hits += 1
+                purity[c, vm["channel_kind"][c]] += 1
+            graspable_n += int(vm["graspable"].sum())
+            off_target += vm["off_target"]
+            lookalike_hits += vm["on_lookalike"]
             seen = {rec["type"] for rec in records}
             vtype = types[arrays["object_type"][v]]
             if len(records) < cfg.figure_views and by_view.get(v) and vtype not in seen:

@@ -216,6 +216,8 @@ def eval_figure(records: list[dict], out: Path, title: str = "") -> Path:
             axs[r, 2 + c].imshow(overlay_heatmap(obj_rgb, rec["heatmaps"][c]))
             axs[r, 2 + c].set_title(f"ch{c} {cert:.2f}", fontsize=7)
         for j, key in enumerate(("hand_pred_mm", "hand_true_mm")):
+            if rec.get(key) is None:
+                continue
             hand = np.nan_to_num(rec[key], nan=HAND_BACKGROUND_MM)
             axs[r, 2 + C + j].imshow(overlay_hand(obj_rgb, hand, obj))
             axs[r, 2 + C + j].set_title("hand (recalled)" if j == 0 else "hand (true)", fontsize=7)

@@ -10,8 +10,8 @@ from multigrasp.scanned import find_meshes, render_views, scanned_object
 
 def _open_mug(tmp_path, offset=(0.03, -0.02)):
     """An open cylindrical shell (r 4 cm, h 10 cm, no top: not watertight) with a torus
-    handle whose outer bar is at x = 4 + 1 + 3 + 0.5 = ... computed below, shifted by
-    ``offset`` so the rule must find the axis itself."""
+    handle (loop centre 6 cm from the axis, outer bar at 8.5 cm), all shifted by
+    ``offset`` so that the rule must find the axis itself."""
     shell = trimesh.creation.cylinder(radius=0.04, height=0.1, sections=64)
     shell.apply_translation([0, 0, 0.05])
     keep = shell.face_normals[:, 2] < 0.5  # drop the top cap: an open cup

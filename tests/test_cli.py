@@ -6,12 +6,13 @@ from multigrasp.cli import build_parser, main, train_config
 def test_train_flags_reach_the_config():
     args = build_parser().parse_args(
         "train --data d --out r --position-steps 7 --hand-steps 5 --certainty-steps 3 "
-        "--channels 4 --batch-size 16 --relaxed-wta 0.05 --teacher-forcing".split()
+        "--channels 4 --batch-size 16 --relaxed-wta 0.05 --teacher-forcing --w 0.5 --wta-warmup 7".split()
     )
     cfg = train_config(args)
     assert (cfg.position_steps, cfg.hand_steps, cfg.certainty_steps) == (7, 5, 3)
     assert cfg.position["channels"] == 4 and cfg.batch_size == 16
     assert cfg.relaxed_wta == 0.05 and cfg.teacher_forcing
+    assert cfg.w == 0.5 and cfg.wta_warmup_steps == 7
     cfg = train_config(build_parser().parse_args("train --data d --out r --steps 9".split()))
     assert (cfg.position_steps, cfg.hand_steps, cfg.certainty_steps) == (9, 9, 9)
 

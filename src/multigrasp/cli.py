@@ -83,6 +83,8 @@ def train_config(args):
         checkpoint_every=args.checkpoint_every,
         teacher_forcing=args.teacher_forcing,
         relaxed_wta=args.relaxed_wta,
+        **({"w": args.w} if args.w is not None else {}),
+        **({"wta_warmup_steps": args.wta_warmup} if args.wta_warmup is not None else {}),
         **{
             f"{n}_steps": getattr(args, f"{n}_steps") or args.steps
             for n in ("position", "hand", "certainty")
@@ -311,6 +313,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--channels", type=int, help="heatmap channels C (default 3)")
     s.add_argument("--teacher-forcing", action="store_true", help="psi sees the true heatmap")
     s.add_argument("--relaxed-wta", type=float, default=0.0, help="relaxed WTA epsilon")
+    s.add_argument("--w", type=float, help="weight of Eq. 1's second term (default 1, the paper)")
+    s.add_argument("--wta-warmup", type=int, help="steps with w = 0 first (default 1000)")
     s.add_argument("--stop-after", type=int, help="end this call after N steps (resumable)")
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=_train)

@@ -142,6 +142,6 @@ def test_eval_cli_writes_threshold(tiny_dataset, tmp_path):
     res = json.loads((out / "eval.json").read_text())
     assert set(res["splits"]) == {"training", "validation"}
     t = json.loads((model / "model.json").read_text())["certainty_threshold"]
-    assert t == res["splits"]["validation"]["certainty_best_threshold"]
+    assert t == res["splits"]["training"]["certainty_best_threshold"]
     assert (out / "eval.md").exists() and (out / "eval_validation.png").exists()
     assert Recaller.load(model).threshold == pytest.approx(t)

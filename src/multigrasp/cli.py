@@ -231,7 +231,8 @@ def _eval(args) -> int:
             eval_figure(recs, out / f"eval_{split}.png", f"{split} split")
     print(table)
     if args.write_threshold:
-        split = "validation" if "validation" in results["splits"] else "training"
+        # chosen on the training types: the held-out ones stay unseen
+        split = "training" if "training" in results["splits"] else "validation"
         t = results["splits"][split]["certainty_best_threshold"]
         if args.backend != "torch":
             raise ValueError("--write-threshold needs the torch model directory, not ONNX")

@@ -6,7 +6,8 @@ from multigrasp.cli import build_parser, main, train_config
 def test_train_flags_reach_the_config():
     args = build_parser().parse_args(
         "train --data d --out r --position-steps 7 --hand-steps 5 --certainty-steps 3 "
-        "--channels 4 --batch-size 16 --relaxed-wta 0.05 --teacher-forcing --w 0.5 --wta-warmup 7".split()
+        "--channels 4 --batch-size 16 --relaxed-wta 0.05 --teacher-forcing --w 0.5 "
+        "--wta-warmup 7".split()
     )
     cfg = train_config(args)
     assert (cfg.position_steps, cfg.hand_steps, cfg.certainty_steps) == (7, 5, 3)

@@ -172,3 +172,16 @@ def test_shipped_model_recalls_on_shipped_samples():
             assert r.object_mask[max(v - 8, 0) : v + 9, max(u - 8, 0) : u + 9].any()
             assert m.hand_mask.sum() > 10
             assert 0.3 < m.point_m[2] < 2.0
+
+
+def test_batch_recall_equals_one_by_one(mug_frame, untrained_model):
+    depth, K, _, _ = mug_frame
+    rec = Recaller.load(untrained_model)
+    flipped = depth[:, ::-1].copy()
+    Kf = Intrinsics(K.fx, K.fy, K.width - 1 - K.cx, K.cy, K.width, K.height)
+    many = rec.recall_many([depth, flipped], [K, Kf])
+    for r, (d, k) in zip(many, [(depth, K), (flipped, Kf)]):
+        one = rec.recall(d, k)
+        for a, b in zip(r.methods, one.methods):
+            assert a.channel == b.channel and a.certainty == pytest.approx(b.certainty, abs=1e-5)
+            assert np.allclose(a.uv_frame, b.uv_frame)

@@ -182,6 +182,29 @@ class Recaller:
         return result
 
     @torch.no_grad()
+    def recall_many(
+        self, depths, intrinsics=None, all_channels: bool = False
+    ) -> list[RecallResult]:
+        """Batch recall: every frame's object found and cropped, then the networks once on
+        all crops. ``intrinsics``: one for all frames, or a list with one per frame."""
+        Ks = intrinsics if isinstance(intrinsics, (list, tuple)) else [intrinsics] * len(depths)
+        if len(Ks) != len(depths):
+            raise ValueError(f"{len(depths)} frames but {len(Ks)} intrinsics")
+        t0 = time.perf_counter()
+        cut = [self.crop_frame(d, K) for d, K in zip(depths, Ks)]
+        t1 = time.perf_counter()
+        methods, timings = self.recall_crops([c[1] for c in cut], all_channels)
+        share = {k: v / len(depths) for k, v in {"crop": t1 - t0, **timings}.items()}
+        out = []
+        for (crop, img, mask, K), ms in zip(cut, methods):
+            r = RecallResult(ms, crop, img, mask, K, dict(share))
+            self._to_frame(r)
+            out.append(r)
+        for r in out:
+            r.timings["total"] = (time.perf_counter() - t0) / len(depths)
+        return out
+
+    @torch.no_grad()
     def recall_crops(self, crops_mm: list[np.ndarray], all_channels: bool = False):
         """The networks on a batch of object images (S, S) mm -> methods per image, timings."""
         t0 = time.perf_counter()

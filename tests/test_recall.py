@@ -185,3 +185,29 @@ def test_batch_recall_equals_one_by_one(mug_frame, untrained_model):
         for a, b in zip(r.methods, one.methods):
             assert a.channel == b.channel and a.certainty == pytest.approx(b.certainty, abs=1e-5)
             assert np.allclose(a.uv_frame, b.uv_frame)
+
+
+@pytest.mark.realdata
+@pytest.mark.skipif(not (REALDATA / "depth").exists(), reason="../shared/realdata absent")
+def test_shipped_model_on_real_frames():
+    """What the shipped model recalls on real RealSense frames, asserted where we know the
+    answer: the red mug's handle is on the left in the image, the bowls have none."""
+    root = REALDATA / "depth" / "tabletop_realsense"
+    K = Intrinsics.load(root / "intrinsics.json")
+    rec = Recaller.load()
+    r = rec.recall(load_depth(root / "red_mug_depth.png"), K)
+    us = np.nonzero(r.object_mask)[1]
+    good = [m for m in r.methods if m.graspable]
+    handle = [m for m in good if m.uv_frame[0] < np.percentile(us, 5)]
+    assert handle, "no graspable method on the handle side"
+    # the hand comes onto a left handle from the left: +x in the camera frame
+    assert handle[0].grasp_pose is not None and handle[0].grasp_pose.approach[0] > 0.5
+    rim = [m for m in good if np.percentile(us, 30) < m.uv_frame[0] < np.percentile(us, 70)]
+    assert rim, "no graspable method over the opening"
+    for name in ("white_bowl", "green_bowl"):
+        r = rec.recall(load_depth(root / f"{name}_depth.png"), K)
+        us = np.nonzero(r.object_mask)[1]
+        lo, hi = np.percentile(us, [5, 95])
+        for m in r.methods:
+            if m.graspable:  # no imaginary handle beside a bowl
+                assert lo <= m.uv_frame[0] <= hi, f"{name}: channel {m.channel} off the bowl"

@@ -132,7 +132,7 @@ def best_threshold(cert: np.ndarray, label: np.ndarray) -> tuple[float, float]:
     for t in np.linspace(0.05, 0.95, 91):
         f = _binary_scores(cert > t, label)["f"]
         if f > best[1] + 1e-9:
-            best = (float(t), f)
+            best = (round(float(t), 4), f)
     return best
 
 

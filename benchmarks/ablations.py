@@ -22,11 +22,12 @@ import torch
 
 from multigrasp.conventions import heatmap_from_disk
 from multigrasp.data.dataset import SPLITS, load_arrays
-from multigrasp.evaluate import _mean_std, _peaks, view_measures
+from multigrasp.evaluate import _mean_std, view_measures
 from multigrasp.losses import select_channel
 from multigrasp.models.io import build
 from multigrasp.models.normalise import InputNorm, normalise
-from multigrasp.train import TrainConfig, load_checkpoint, train
+from multigrasp.recall import Recaller
+from multigrasp.train import TrainConfig, heatmap_peaks, load_checkpoint, train
 
 MAX_VIEWS = 600  # object images measured per split (evenly spread), 3x as many observations
 
@@ -65,7 +66,7 @@ def position_measures(net, arrays, split: str, tol: float = 3.0) -> dict:
         vb = views[i : i + 128]
         x, _ = _inputs(arrays, vb)
         phi = net(x)
-        peaks = _peaks(phi)
+        peaks = heatmap_peaks(phi).numpy().astype(np.float64)
         for j, v in enumerate(vb):
             m = view_measures(peaks[j], np.ones(len(peaks[j])), arrays, int(v), 0.5, tol, 2.0)
             cov += m["covered_any"]
@@ -93,7 +94,7 @@ def position_measures(net, arrays, split: str, tol: float = 3.0) -> dict:
 
 
 @torch.no_grad()
-def hand_measures(hand, posnet, arrays, split: str) -> dict:
+def hand_measures(hand: Recaller, posnet, arrays, split: str) -> dict:
     """Hand depth error over the true hand pixels and mask IoU, psi fed phi^k (Eq. 2)."""
     samples = np.nonzero(arrays["split"][arrays["view"]] == SPLITS[split])[0]
     samples = _spread(samples, 3 * MAX_VIEWS)
@@ -104,12 +105,8 @@ def hand_measures(hand, posnet, arrays, split: str) -> dict:
         phi = posnet(x)
         y = torch.from_numpy(heatmap_from_disk(arrays["heatmap"][sb]))
         k = select_channel(phi, y)
-        out = hand(x, phi[torch.arange(len(k)), k][:, None])
-        depth = (ref[:, None, None] + 100.0 * out["depth"]).numpy()
-        if "region_logit" in out:
-            region = (torch.sigmoid(out["region_logit"]) > 0.5).numpy()
-        else:
-            region = depth < 2500.0
+        region, depth = hand.hand_shapes(x, phi[torch.arange(len(k)), k][:, None], ref)
+        region, depth = region.numpy(), depth.numpy()
         t = arrays["hand_mask"][sb] > 0
         td = arrays["hand_depth_mm"][sb].astype(np.float32)
         for n in range(len(sb)):
@@ -179,7 +176,9 @@ def main() -> None:
             shutil.copy(src, run / "checkpoints" / src.name)
         cfg = replace(base, out=str(run), hand={**base.hand, "outputs": outputs})
         _train(cfg, "hand")
-        hand = _net(run, "hand", cfg.hand)
+        hand = Recaller(
+            {"hand": _net(run, "hand", cfg.hand)}, {"norm": InputNorm(), "certainty_threshold": 0.5}
+        )
         res[f"hand_{outputs}_outputs"] = {s: hand_measures(hand, posnet, arrays, s) for s in SPLITS}
     (args.out / "ablations.json").write_text(json.dumps(res, indent=2))
     (args.out / "ablations.md").write_text(table(res))

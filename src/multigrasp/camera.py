@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from multigrasp.conventions import CROP_PX, CROP_SIZE_M
+from multigrasp.conventions import CROP_PX, CROP_SIZE_M, HAND_BACKGROUND_MM
 
 
 @dataclass(frozen=True)
@@ -223,10 +223,10 @@ def object_crop(
 
 def crop_points(depth_mm: np.ndarray, crop: Crop, K: Intrinsics, mask=None) -> np.ndarray:
     """A crop image's pixels as camera-frame points (N, 3): those with ``mask`` (default:
-    valid depth, 0 < d < 5000 mm, so hand images work too), depth in mm."""
+    valid depth below the hand background, so hand images work too), depth in mm."""
     d = np.asarray(depth_mm, dtype=np.float64)
     if mask is None:
-        mask = np.isfinite(d) & (d > 0) & (d < 5000.0)
+        mask = np.isfinite(d) & (d > 0) & (d < HAND_BACKGROUND_MM)
     vs, us = np.nonzero(mask)
     uv = crop.to_frame(np.stack([us, vs], 1).astype(float))
     return unproject(uv, d[vs, us] / 1000.0, K)

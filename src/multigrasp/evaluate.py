@@ -23,7 +23,7 @@ import torch
 from tqdm import tqdm
 
 from multigrasp.camera import Crop, Intrinsics, crop_points, unproject
-from multigrasp.conventions import HAND_BACKGROUND_MM, heatmap_from_disk
+from multigrasp.conventions import heatmap_from_disk
 from multigrasp.data.dataset import SPLITS, load_arrays
 from multigrasp.grasp_pose import angle_deg, estimate_grasp_pose, rotation_angle_deg
 from multigrasp.losses import select_channel
@@ -31,6 +31,7 @@ from multigrasp.models.normalise import normalise
 from multigrasp.recall import Recaller
 from multigrasp.synth.hand import HandPose
 from multigrasp.synth.objects import GRASP_KINDS
+from multigrasp.train import heatmap_peaks
 
 # Fig. 9 of the paper (Sec. 4.2), mean (std); accuracy and precision in per cent.
 PAPER_FIG9 = {
@@ -136,42 +137,6 @@ def best_threshold(cert: np.ndarray, label: np.ndarray) -> tuple[float, float]:
     return best
 
 
-class _Nets:
-    """The three networks of a Recaller on batches of normalised object images."""
-
-    def __init__(self, recaller: Recaller):
-        self.r = recaller
-        self.dev = recaller.device
-
-    @torch.no_grad()
-    def position(self, x):
-        return self.r.nets["position"](x)
-
-    @torch.no_grad()
-    def certainty(self, x, phi):
-        B, C, S, _ = phi.shape
-        xr = x.repeat_interleave(C, 0)
-        return torch.sigmoid(self.r.nets["certainty"](xr, phi.reshape(B * C, 1, S, S))).reshape(
-            B, C
-        )
-
-    @torch.no_grad()
-    def hand(self, x, heat, ref_mm):
-        out = self.r.nets["hand"](x, heat[:, None])
-        depth = ref_mm[:, None, None] + self.r.norm.scale_mm * out["depth"]
-        if "region_logit" in out:
-            region = torch.sigmoid(out["region_logit"]) > self.r.nets["hand"].cfg.region_threshold
-        else:
-            region = depth < 0.5 * HAND_BACKGROUND_MM
-        return region, depth
-
-
-def _peaks(phi: torch.Tensor) -> np.ndarray:
-    S = phi.shape[-1]
-    flat = phi.flatten(2).argmax(-1).cpu().numpy()
-    return np.stack([flat % S, flat // S], -1).astype(np.float64)  # (B, C, 2)
-
-
 def _split_views(arrays, split: str, max_views: int | None) -> np.ndarray:
     views = np.nonzero(arrays["split"] == SPLITS[split])[0]
     if max_views is not None and len(views) > max_views:
@@ -221,9 +186,8 @@ def view_measures(peaks, cert, arrays, v: int, threshold: float, tol: float, cer
     return out
 
 
-def evaluate_split(nets: _Nets, arrays, info, split: str, cfg: EvalConfig, progress=True):
+def evaluate_split(r: Recaller, arrays, info, split: str, cfg: EvalConfig, progress=True):
     """Every measure of one split -> (metrics dict, per-view records for figures)."""
-    r = nets.r
     kinds = info["grasp_kinds"]
     types = [t["name"] for t in info["object_types"]]
     cert_tol = float(r.meta.get("training", {}).get("certainty_tol_px", 2.0))
@@ -250,25 +214,26 @@ def evaluate_split(nets: _Nets, arrays, info, split: str, cfg: EvalConfig, progr
         xs, refs = zip(
             *(normalise(arrays["object_depth_mm"][v].astype(np.float32), r.norm) for v in vb)
         )
-        x = torch.from_numpy(np.stack(xs)[:, None]).to(nets.dev)
-        ref = torch.tensor(refs, dtype=torch.float32, device=nets.dev)
-        phi = nets.position(x)
+        x = torch.from_numpy(np.stack(xs)[:, None]).to(r.device)
+        ref = torch.tensor(refs, dtype=torch.float32, device=r.device)
+        with torch.no_grad():
+            phi = r.nets["position"](x)
         C = phi.shape[1]
         if purity is None:
             purity = np.zeros((C, len(kinds) + 1), np.int64)  # last column: no kind
-        peaks = _peaks(phi)
-        cert = nets.certainty(x, phi).cpu().numpy()
+        peaks = heatmap_peaks(phi).cpu().numpy().astype(np.float64)
+        cert = r.certainties(x, phi).cpu().numpy()
         # samples of these views: Eq. 2 channel against each observed heatmap
         srows = [(j, s) for j, v in enumerate(vb) for s in by_view.get(int(v), [])]
         if srows:
-            js = torch.tensor([j for j, _ in srows], device=nets.dev)
+            js = torch.tensor([j for j, _ in srows], device=r.device)
             ss = np.array([s for _, s in srows])
-            y = torch.from_numpy(heatmap_from_disk(arrays["heatmap"][ss])).to(nets.dev)
+            y = torch.from_numpy(heatmap_from_disk(arrays["heatmap"][ss])).to(r.device)
             k = select_channel(
                 phi[js], y, float(r.meta.get("training", {}).get("binary_threshold", 0.5))
             )
             heat = phi[js, k]
-            region, depth = nets.hand(x[js], heat, ref[js])
+            region, depth = r.hand_shapes(x[js], heat[:, None], ref[js])
             region, depth = region.cpu().numpy(), depth.cpu().numpy()
             kk = k.cpu().numpy()
             guv = arrays["grasp_uv"][ss].astype(np.float64)
@@ -396,11 +361,10 @@ def evaluate(
             f"{info['config'].get('crop_px')} px but the model expects {recaller.crop_size_m} m "
             f"to {recaller.crop_px} px; synthesise data with the model's crop settings"
         )
-    nets = _Nets(recaller)
     out = {"config": asdict(cfg), "data": str(data), "splits": {}}
     figs = {}
     for split in splits:
-        m, rec = evaluate_split(nets, arrays, info, split, cfg, progress)
+        m, rec = evaluate_split(recaller, arrays, info, split, cfg, progress)
         if m is not None:
             out["splits"][split] = m
             figs[split] = rec

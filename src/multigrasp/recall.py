@@ -205,6 +205,26 @@ class Recaller:
         return out
 
     @torch.no_grad()
+    def certainties(self, x: torch.Tensor, phi: torch.Tensor) -> torch.Tensor:
+        """Phi on every channel: normalised images (B, 1, S, S), heatmaps (B, C, S, S) ->
+        certainties (B, C) in (0, 1)."""
+        B, C, S, _ = phi.shape
+        logit = self.nets["certainty"](x.repeat_interleave(C, 0), phi.reshape(B * C, 1, S, S))
+        return torch.sigmoid(logit).reshape(B, C)
+
+    @torch.no_grad()
+    def hand_shapes(self, x: torch.Tensor, heats: torch.Tensor, ref_mm: torch.Tensor):
+        """psi: images (N, 1, S, S), heatmaps (N, 1, S, S), reference depths (N,) mm ->
+        hand region (N, S, S) bool and hand depth (N, S, S) mm."""
+        out = self.nets["hand"](x, heats)
+        depth = ref_mm[:, None, None] + self.norm.scale_mm * out["depth"]
+        if "region_logit" in out:
+            region = torch.sigmoid(out["region_logit"]) > self.nets["hand"].cfg.region_threshold
+        else:  # a depth-only network (the Fig. 4 ablation) draws the background far away
+            region = depth < 0.5 * HAND_BACKGROUND_MM
+        return region, depth
+
+    @torch.no_grad()
     def recall_crops(self, crops_mm: list[np.ndarray], all_channels: bool = False):
         """The networks on a batch of object images (S, S) mm -> methods per image, timings."""
         t0 = time.perf_counter()
@@ -214,21 +234,15 @@ class Recaller:
         phi = self.nets["position"](x)  # (B, C, S, S)
         B, C, S, _ = phi.shape
         t2 = time.perf_counter()
-        xr = x.repeat_interleave(C, 0)
-        heats = phi.reshape(B * C, 1, S, S)
-        cert = torch.sigmoid(self.nets["certainty"](xr, heats)).reshape(B, C)
+        cert = self.certainties(x, phi)
         t3 = time.perf_counter()
         want = torch.ones_like(cert, dtype=torch.bool) if all_channels else cert > self.threshold
         hands = {}
         if want.any():
             sel = want.flatten()
-            out = self.nets["hand"](xr[sel], heats[sel])
             ref = torch.tensor(refs, device=self.device).repeat_interleave(C)[sel]
-            depth = ref[:, None, None] + self.norm.scale_mm * out["depth"]
-            region = (
-                torch.sigmoid(out["region_logit"]) > self.nets["hand"].cfg.region_threshold
-                if "region_logit" in out
-                else depth < 0.5 * HAND_BACKGROUND_MM
+            region, depth = self.hand_shapes(
+                x.repeat_interleave(C, 0)[sel], phi.reshape(B * C, 1, S, S)[sel], ref
             )
             for j, flat in enumerate(torch.nonzero(sel)[:, 0].tolist()):
                 hands[flat] = (region[j].cpu().numpy(), depth[j].cpu().numpy())

@@ -162,11 +162,11 @@ def evaluate_scanned(
     import torch
     from tqdm import tqdm
 
-    from multigrasp.evaluate import _mean_std, _Nets, _peaks, view_measures
+    from multigrasp.evaluate import _mean_std, view_measures
     from multigrasp.models.normalise import normalise
     from multigrasp.synth.objects import GRASP_KINDS
+    from multigrasp.train import heatmap_peaks
 
-    nets = _Nets(recaller)
     cert_tol = float(recaller.meta.get("training", {}).get("certainty_tol_px", 2.0))
     mm_per_px = 1000.0 * recaller.crop_size_m / recaller.crop_px
     per_object, records = {}, []
@@ -178,9 +178,11 @@ def evaluate_scanned(
         xs, refs = zip(
             *(normalise(d.astype(np.float32), recaller.norm) for d in a["object_depth_mm"])
         )
-        x = torch.from_numpy(np.stack(xs)[:, None]).to(nets.dev)
-        phi = nets.position(x)
-        peaks, cert = _peaks(phi), nets.certainty(x, phi).cpu().numpy()
+        x = torch.from_numpy(np.stack(xs)[:, None]).to(recaller.device)
+        with torch.no_grad():
+            phi = recaller.nets["position"](x)
+        peaks = heatmap_peaks(phi).cpu().numpy().astype(np.float64)
+        cert = recaller.certainties(x, phi).cpu().numpy()
         cov, cov_any, near, grasp_n, off, look = [], [], {}, 0, 0, 0
         for v in range(len(x)):
             m = view_measures(peaks[v], cert[v], a, v, recaller.threshold, tol_px, cert_tol)
@@ -191,9 +193,9 @@ def evaluate_scanned(
             grasp_n += int(m["graspable"].sum())
             off += m["off_target"]
             look += m["on_lookalike"]
-        ref = torch.tensor(refs, dtype=torch.float32, device=nets.dev)
+        ref = torch.tensor(refs, dtype=torch.float32, device=recaller.device)
         k = int(np.argmax(cert[0]))
-        region, depth = nets.hand(x[:1], phi[:1, k], ref[:1])
+        region, depth = recaller.hand_shapes(x[:1], phi[:1, k : k + 1], ref[:1])
         records.append(
             {
                 "view": 0,

@@ -22,7 +22,7 @@ import torch
 
 from multigrasp.conventions import heatmap_from_disk
 from multigrasp.data.dataset import SPLITS, load_arrays
-from multigrasp.evaluate import _mean_std, view_measures
+from multigrasp.evaluate import _mean_std, hand_scores, view_measures
 from multigrasp.losses import select_channel
 from multigrasp.models.io import build
 from multigrasp.models.normalise import InputNorm, normalise
@@ -108,12 +108,7 @@ def hand_measures(hand: Recaller, posnet, arrays, split: str) -> dict:
         region, depth = hand.hand_shapes(x, phi[torch.arange(len(k)), k][:, None], ref)
         region, depth = region.numpy(), depth.numpy()
         t = arrays["hand_mask"][sb] > 0
-        td = arrays["hand_depth_mm"][sb].astype(np.float32)
-        for n in range(len(sb)):
-            if t[n].any():
-                err.append(float(np.abs(depth[n][t[n]] - td[n][t[n]]).mean()))
-            u = (t[n] | region[n]).sum()
-            iou.append(float((t[n] & region[n]).sum() / u) if u else 1.0)
+        hand_scores(region, depth, t, arrays["hand_depth_mm"][sb].astype(np.float32), err, iou)
     return {"hand_depth_mm": _mean_std(err), "hand_iou": _mean_std(iou)}
 
 

@@ -116,6 +116,16 @@ def grasp_pose_errors(arrays, v: int, s: int, hand_mm, peak_uv, grasp_xyz=None) 
     }
 
 
+def hand_scores(region, depth_mm, true_mask, true_depth_mm, errors: list, ious: list) -> None:
+    """Per observation (N, S, S): mean absolute depth error over the true hand pixels
+    (none without a visible hand) appended to ``errors``, region IoU to ``ious``."""
+    for r, d, t, td in zip(region, depth_mm, true_mask, true_depth_mm):
+        if t.any():
+            errors.append(float(np.abs(d[t] - td[t]).mean()))
+        union = (t | r).sum()
+        ious.append(float((t & r).sum() / union) if union else 1.0)
+
+
 def _binary_scores(pred: np.ndarray, label: np.ndarray) -> dict:
     tp = float(np.sum(pred & label))
     fp = float(np.sum(pred & ~label))
@@ -243,12 +253,9 @@ def evaluate_split(r: Recaller, arrays, info, split: str, cfg: EvalConfig, progr
             oracle_err += list(np.linalg.norm(peaks[jj] - guv[:, None], axis=2).min(1))
             true_mask = arrays["hand_mask"][ss] > 0
             true_depth = arrays["hand_depth_mm"][ss].astype(np.float32)
+            hand_scores(region, depth, true_mask, true_depth, hand_err, iou)
             for n in range(len(ss)):
                 t = true_mask[n]
-                if t.any():
-                    hand_err.append(float(np.abs(depth[n][t] - true_depth[n][t]).mean()))
-                union = (t | region[n]).sum()
-                iou.append(float((t & region[n]).sum() / union) if union else 1.0)
                 v = int(vb[jj[n]])
                 if cfg.grasp_pose and n % cfg.grasp_pose_every == 0:
                     for key, hand_img, g in (

@@ -122,6 +122,24 @@ def test_measures_worked_by_hand():
     )
 
 
+def test_per_type_labels_scored_when_the_model_has_them():
+    # the paper's rule: mug's chosen channels 0 and 2, cup's channel 1. Predictions are
+    # ch0, ch1 certain in both views: mug (view 0) right on ch0, wrong on ch1 and ch2;
+    # cup (view 1) wrong on ch0, right on ch1 and ch2 -> 3 / 6 accurate, precision 2 / 4,
+    # recall 2 / 3
+    recaller, arrays, info = _case()
+    info["object_types"] = [{"name": "mug", "family": "mugs"}, {"name": "cup", "family": "cups"}]
+    recaller.meta["certainty_channels"] = {"mugs": {"channels": [0, 2]}, "cups": {"channels": [1]}}
+    res, _ = evaluate(
+        recaller, "case", EvalConfig(grasp_pose=False), ("training",), False, (arrays, info)
+    )
+    pt = res["splits"]["training"]["certainty_vs_per_type_labels"]
+    assert pt["accuracy"] == pytest.approx(50.0)
+    assert pt["precision"] == pytest.approx(50.0)
+    assert pt["recall"] == pytest.approx(100 * 2 / 3)
+    assert res["splits"]["training"]["certainty_accuracy"] == pytest.approx(100 * 4 / 6)
+
+
 def test_best_threshold():
     cert = np.array([0.1, 0.3, 0.6, 0.8, 0.9])
     label = np.array([False, True, True, True, True])

@@ -5,7 +5,7 @@ import pytest
 import torch
 from torch import nn
 
-from multigrasp.models._blocks import count_flops, count_parameters
+from multigrasp.models._blocks import count_flops, count_parameters, for_inference
 from multigrasp.models.io import NETWORKS, build
 from multigrasp.models.normalise import InputNorm, fill_invalid, normalise
 
@@ -21,6 +21,31 @@ def test_forward_backward_and_size(name):
     grads = [p.grad for p in net.parameters()]
     assert all(g is not None and torch.isfinite(g).all() for g in grads)
     assert count_parameters(net) <= 500_000  # real time on a CPU (issue budget)
+
+
+@pytest.mark.parametrize("name", NETWORKS)
+def test_inference_form_computes_the_same_function(name):
+    torch.manual_seed(0)
+    net = build(name)
+    for m in net.modules():  # batch norms with statistics far from the identity
+        if isinstance(m, nn.BatchNorm2d):
+            m.running_mean.uniform_(-1, 1)
+            m.running_var.uniform_(0.2, 3)
+            m.weight.data.uniform_(0.5, 2)
+            m.bias.data.uniform_(-1, 1)
+    net.eval()
+    x, h = torch.randn(3, 1, 64, 64), torch.rand(3, 1, 64, 64)
+    args = (x,) if name == "position" else (x, h)
+    with torch.no_grad():
+        want = net(*args)
+        fast = build(name)
+        fast.load_state_dict(net.state_dict())
+        fast = for_inference(fast)
+        fast = for_inference(fast)  # folding again finds nothing left to fold
+        got = fast(*args)
+    assert not any(isinstance(m, nn.BatchNorm2d) for m in fast.modules())
+    for a, b in zip(*(v.values() if isinstance(v, dict) else [v] for v in (want, got))):
+        assert torch.allclose(a, b, atol=1e-4, rtol=1e-4)
 
 
 def test_hand_net_one_channel_variant():

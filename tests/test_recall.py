@@ -74,6 +74,25 @@ def test_object_found_where_it_stands(mug_frame):
     assert masks[0].sum() < 0.1 * depth.size
 
 
+def test_objects_found_exactly_even_at_the_frame_border():
+    # a camera looking straight down at a table 1 m away; two boxes 5 cm tall, one cut
+    # by the frame's corner: each mask is exactly its box, nearest the centre first
+    K = Intrinsics(365.0, 365.0, 256.0, 212.0, 512, 424)
+    depth = np.full((424, 512), 1000.0, np.float32)
+    depth[0:30, 0:40] = 950.0
+    depth[200:240, 250:280] = 950.0
+    depth[100, 100] = 0.0  # a hole in the table is not an object
+    masks = find_objects(depth, K)
+    assert len(masks) == 2
+    want = np.zeros_like(masks[0])
+    want[200:240, 250:280] = True
+    assert np.array_equal(masks[0], want)
+    want[:] = False
+    want[0:30, 0:40] = True
+    assert np.array_equal(masks[1], want)
+    assert find_objects(np.full((424, 512), 1000.0, np.float32), K) == []
+
+
 def test_recall_maps_methods_back_to_the_frame(mug_frame, untrained_model):
     depth, K, _, _ = mug_frame
     r = Recaller.load(untrained_model).recall(depth, K, all_channels=True)

@@ -2,6 +2,7 @@
 
 import json
 import os
+import socket
 import subprocess
 import sys
 
@@ -10,7 +11,7 @@ import torch
 from safetensors.torch import load_file
 
 from multigrasp.models.io import ModelError, load_model_dir
-from multigrasp.train import TrainConfig, certainty_labels, train
+from multigrasp.train import TrainConfig, certainty_labels, shift_heatmaps, train
 
 
 def _cfg(data, out, **kw):
@@ -32,7 +33,7 @@ def _cfg(data, out, **kw):
 
 
 def test_train_writes_a_loadable_model_dir(tiny_dataset, tmp_path):
-    s = train(_cfg(tiny_dataset, tmp_path / "run"), progress=False)
+    s = train(_cfg(tiny_dataset, tmp_path / "run", certainty_shift_px=4), progress=False)
     assert s["model"] and set(s["stages"]) == {"position", "hand", "certainty"}
     nets, meta = load_model_dir(tmp_path / "run" / "model")
     assert set(nets) == {"position", "hand", "certainty"}
@@ -41,6 +42,7 @@ def test_train_writes_a_loadable_model_dir(tiny_dataset, tmp_path):
     assert meta["norm"].scale_mm == 100.0
     log = (tmp_path / "run" / "log.csv").read_text().splitlines()
     assert "win_rate_0" in log[0] and "term2" in log[0] and len(log) > 8
+    assert "shifted_positive_rate" in log[0]
     assert (tmp_path / "run" / "loss.png").exists()
     assert any((tmp_path / "run" / "tensorboard").iterdir())
     x = torch.zeros(1, 1, 64, 64)
@@ -96,6 +98,39 @@ def test_certainty_labels_by_peak_distance():
     assert certainty_labels(peaks, afforded, ok, 2.0).tolist() == [[1.0, 0.0, 0.0]]
 
 
+def test_per_type_certainty_labels_are_chosen_per_family(tiny_dataset, tmp_path):
+    # the paper's Sec. 2.3 rule: channels chosen in advance for each object family
+    cfg = _cfg(tiny_dataset, tmp_path / "run", certainty_labels="per_type", certainty_extra=False)
+    train(cfg, progress=False)
+    _, meta = load_model_dir(tmp_path / "run" / "model")
+    info = json.loads((tiny_dataset / "dataset.json").read_text())
+    families = {t["family"] for t in info["object_types"]}
+    chosen = meta["certainty_channels"]
+    assert set(chosen) == families and any(f["images"] for f in chosen.values())
+    for f in chosen.values():
+        rate = f["hit_rate"]
+        assert len(rate) == 3 and all(0 <= r <= 1 for r in rate)
+        want = {c for c, r in enumerate(rate) if r >= 0.5} | {max(range(3), key=rate.__getitem__)}
+        assert set(f["channels"]) == (want if f["images"] else set())
+    with pytest.raises(ValueError, match="certainty_labels"):
+        train(_cfg(tiny_dataset, tmp_path / "bad", certainty_labels="manual"), progress=False)
+
+
+def test_shift_heatmaps_moves_peaks_and_fills_zeros():
+    h = torch.zeros(2, 6, 6)
+    h[0, 2, 3] = 1.0  # (u, v) = (3, 2)
+    h[1, 0, 0] = 1.0
+    out = shift_heatmaps(h, torch.tensor([[1, -2], [-1, 0]]))
+    assert torch.nonzero(out[0]).tolist() == [[0, 4]]  # (u, v) = (4, 0)
+    assert out[1].sum() == 0  # moved out of the image
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
 def test_two_cpu_ranks_end_with_identical_weights(tiny_dataset, tmp_path):
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     cmd = [
@@ -105,7 +140,7 @@ def test_two_cpu_ranks_end_with_identical_weights(tiny_dataset, tmp_path):
         "--nproc_per_node",
         "2",
         "--master_port",
-        "29533",
+        str(_free_port()),
         "-m",
         "multigrasp",
         "train",

@@ -83,6 +83,9 @@ def train_config(args):
         checkpoint_every=args.checkpoint_every,
         teacher_forcing=args.teacher_forcing,
         relaxed_wta=args.relaxed_wta,
+        certainty_labels=args.certainty_labels,
+        certainty_extra=not args.no_certainty_extra,
+        certainty_shift_px=args.certainty_shift,
         **({"w": args.w} if args.w is not None else {}),
         **({"wta_warmup_steps": args.wta_warmup} if args.wta_warmup is not None else {}),
         **{
@@ -316,6 +319,24 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--relaxed-wta", type=float, default=0.0, help="relaxed WTA epsilon")
     s.add_argument("--w", type=float, help="weight of Eq. 1's second term (default 1, the paper)")
     s.add_argument("--wta-warmup", type=int, help="steps with w = 0 first (default 1000)")
+    s.add_argument(
+        "--certainty-labels",
+        choices=["auto", "per_type"],
+        default="auto",
+        help="auto: a channel is graspable where its peak is near an afforded place; "
+        "per_type: the paper's channels chosen per object family",
+    )
+    s.add_argument(
+        "--no-certainty-extra",
+        action="store_true",
+        help="train Phi on phi's channels only, not also on true afforded / look-alike heatmaps",
+    )
+    s.add_argument(
+        "--certainty-shift",
+        type=int,
+        default=0,
+        help="also train Phi on phi's channels moved by up to N pixels (default 0: off)",
+    )
     s.add_argument("--stop-after", type=int, help="end this call after N steps (resumable)")
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=_train)

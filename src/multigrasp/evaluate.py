@@ -201,6 +201,10 @@ def evaluate_split(r: Recaller, arrays, info, split: str, cfg: EvalConfig, progr
     kinds = info["grasp_kinds"]
     types = [t["name"] for t in info["object_types"]]
     cert_tol = float(r.meta.get("training", {}).get("certainty_tol_px", 2.0))
+    # a model trained on the paper's per-family channel labels is also scored on them
+    chosen = r.meta.get("certainty_channels")
+    family = [t["family"] for t in info["object_types"]] if chosen else []
+    label_pt = []
     mm_per_px = 1000.0 * r.crop_size_m / r.crop_px
     views = _split_views(arrays, split, cfg.max_views)
     if len(views) == 0:
@@ -271,6 +275,9 @@ def evaluate_split(r: Recaller, arrays, info, split: str, cfg: EvalConfig, progr
             vm = view_measures(peaks[j], cert[j], arrays, v, r.threshold, cfg.tol_px, cert_tol)
             cert_all.append(cert[j])
             label_all.append(vm["label"])
+            if chosen:
+                fam = family[arrays["object_type"][v]]
+                label_pt.append(np.isin(np.arange(C), chosen[fam]["channels"]))
             channel_all.append(np.arange(C))
             if vm["covered"]:
                 coverage.append(np.mean(vm["covered"]))
@@ -328,6 +335,15 @@ def evaluate_split(r: Recaller, arrays, info, split: str, cfg: EvalConfig, progr
         **{f"certainty_{k}": v for k, v in scores.items()},
         "certainty_best_threshold": t_best,
         "certainty_best_f": f_best,
+        **(
+            {
+                "certainty_vs_per_type_labels": _binary_scores(
+                    cert_all > r.threshold, np.concatenate(label_pt)
+                )
+            }
+            if chosen
+            else {}
+        ),
         "coverage": 100 * float(np.mean(coverage)) if coverage else None,
         "coverage_any_channel": 100 * float(np.mean(coverage_any)) if coverage_any else None,
         "coverage_per_type": {k: 100 * float(np.mean(v)) for k, v in sorted(per_type.items())},

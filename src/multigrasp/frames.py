@@ -117,8 +117,9 @@ def fit_table(depth_mm: np.ndarray, K: Intrinsics, rng=None, iterations: int = 3
     if not ok.any():
         return None
     n, a = n[ok] / norm[ok, None], tri[ok, 0]
-    sub = p[rng.choice(len(p), min(2000, len(p)), replace=False)]
-    score = (np.abs(sub @ n.T - np.sum(n * a, 1)) < tol).sum(0)
+    sub = p[rng.choice(len(p), min(2000, len(p)), replace=False)].astype(np.float32)
+    off = np.sum(n * a, 1).astype(np.float32)
+    score = (np.abs(sub @ n.T.astype(np.float32) - off) < tol).sum(0)  # float32: 2 x faster
     i = int(np.argmax(score))
     best = np.abs((p - a[i]) @ n[i]) < tol
     if best.sum() < 0.1 * len(p):
@@ -161,25 +162,35 @@ def find_objects(depth_mm: np.ndarray, K: Intrinsics | None, box=None, pixel=Non
         if region.sum() < MIN_OBJECT_PX:
             region = valid & inside
         return [region] if region.any() else []
+    # Everything below sees only the window around the pixels above the table (padded
+    # past the reach of the morphology): the same masks as on the whole frame, at the
+    # cost of the objects' size rather than the frame's.
+    rows, cols = np.flatnonzero(above.any(1)), np.flatnonzero(above.any(0))
+    if len(rows) == 0:
+        return []
+    pad = 4
+    r0, r1 = max(rows[0] - pad, 0), min(rows[-1] + pad + 1, h)
+    c0, c1 = max(cols[0] - pad, 0), min(cols[-1] + pad + 1, w)
+    win = above[r0:r1, c0:c1]
     # find objects on a cleaned mask (noise and thin table edges removed) ...
-    core = ndimage.binary_opening(above, iterations=2)
+    core = ndimage.binary_opening(win, iterations=2)
     labels, n = ndimage.label(core)
     if n == 0:
         return []
     flat = labels.ravel()
-    sizes = np.bincount(flat, minlength=n + 1)[1:]
-    vv, uu = np.divmod(np.arange(flat.size), w)
-    centres = (
-        np.stack([np.bincount(flat, vv, n + 1)[1:], np.bincount(flat, uu, n + 1)[1:]], 1)
-        / np.maximum(sizes, 1)[:, None]
-    )
+    on = np.flatnonzero(flat)
+    lab = flat[on]
+    sizes = np.bincount(lab, minlength=n + 1)[1:]
+    vv, uu = np.divmod(on, c1 - c0)
+    centres = np.stack([np.bincount(lab, vv + r0, n + 1), np.bincount(lab, uu + c0, n + 1)], 1)
+    centres = centres[1:] / np.maximum(sizes, 1)[:, None]
     target = np.array(pixel[::-1] if pixel is not None else (h / 2, w / 2), dtype=float)
     order = np.argsort(np.linalg.norm(centres - target, axis=1))
     # ... then give each back its thin parts (handles, spouts) from the uncleaned mask,
     # bridging the few invalid pixels that sensors leave along depth edges
-    full, n_full = ndimage.label(ndimage.binary_dilation(above, iterations=2))
+    full, n_full = ndimage.label(ndimage.binary_dilation(win, iterations=2))
     # the full-mask regions each cleaned object touches, by one pass over the pixels
-    key = np.unique(flat[flat > 0].astype(np.int64) * (n_full + 1) + full.ravel()[flat > 0])
+    key = np.unique(lab.astype(np.int64) * (n_full + 1) + full.ravel()[on])
     pairs = np.stack(np.divmod(key, n_full + 1), 1)
     masks = []
     for i in order:
@@ -187,7 +198,9 @@ def find_objects(depth_mm: np.ndarray, K: Intrinsics | None, box=None, pixel=Non
             lut = np.zeros(n_full + 1, bool)
             lut[pairs[pairs[:, 0] == i + 1, 1]] = True
             lut[0] = False
-            masks.append(lut[full] & above & ((labels == 0) | (labels == i + 1)))
+            m = np.zeros_like(above)
+            m[r0:r1, c0:c1] = lut[full] & win & ((labels == 0) | (labels == i + 1))
+            masks.append(m)
     if pixel is not None:
         u, v = int(pixel[0]), int(pixel[1])
         hit = [m for m in masks if m[v, u]]

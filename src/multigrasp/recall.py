@@ -18,6 +18,7 @@ from multigrasp.camera import Crop, Intrinsics, crop_points, object_crop, resamp
 from multigrasp.conventions import CROP_PX, CROP_SIZE_M, HAND_BACKGROUND_MM
 from multigrasp.frames import FrameError, find_objects, guess_intrinsics, to_millimetres
 from multigrasp.grasp_pose import GraspPose, estimate_grasp_pose
+from multigrasp.models._blocks import for_inference
 from multigrasp.models.io import load_model_dir
 from multigrasp.models.normalise import normalise
 
@@ -131,7 +132,7 @@ class Recaller:
             raise ValueError(f"backend must be torch or onnx, not {backend!r}")
         path = Path(model_dir) if model_dir is not None else SHIPPED_MODEL
         nets, meta = load_model_dir(path, device)
-        return cls(nets, meta, device)
+        return cls({n: for_inference(net) for n, net in nets.items()}, meta, device)
 
     # ---------------------------------------------------------------- frames
 

@@ -81,6 +81,12 @@ class TrainConfig:
     # Eq. 4
     certainty_tol_px: float = 2.0  # a channel is graspable if its peak is this close
     certainty_extra: bool = True  # also train on true afforded / look-alike heatmaps
+    certainty_shift_px: int = 0  # > 0: also train Phi on phi's channels moved by up to
+    # this many pixels, labelled by where their peak lands: negatives beside the object
+    # and off its parts that phi itself rarely makes on the training types
+    certainty_labels: str = "auto"  # auto: y = 1 where a channel's peak is near an
+    # afforded place; per_type: the paper's Sec. 2.3 rule, y = 1 for the channels chosen
+    # in advance for the object's family (per_type_channels)
     norm: dict = field(default_factory=lambda: InputNorm().to_dict())
     position: dict = field(default_factory=lambda: PositionConfig().to_dict())
     hand: dict = field(default_factory=lambda: HandConfig().to_dict())
@@ -98,6 +104,10 @@ class TrainItems(Dataset):
 
     def __init__(self, ds: GraspDataset, norm: InputNorm):
         self.ds, self.norm = ds, norm
+        self.families = sorted({t["family"] for t in ds.info["object_types"]})
+        self.family_of_type = np.array(
+            [self.families.index(t["family"]) for t in ds.info["object_types"]], np.int64
+        )
 
     def __len__(self) -> int:
         return len(self.ds)
@@ -118,6 +128,7 @@ class TrainItems(Dataset):
             "afforded_ok": s["afforded_kind"] >= 0,
             "lookalike_uv": np.nan_to_num(s["lookalike_uv"], nan=-1e3),
             "lookalike_ok": s["lookalike_kind"] >= 0,
+            "family": self.family_of_type[s["object_type"]],
         }
 
 
@@ -168,6 +179,48 @@ def certainty_labels(peaks, afforded_uv, afforded_ok, tol_px: float) -> torch.Te
     d = torch.linalg.norm(peaks[:, :, None] - afforded_uv[:, None], dim=-1)  # (B, C, A)
     d = torch.where(afforded_ok[:, None], d, torch.full_like(d, float("inf")))
     return (d.min(-1).values <= tol_px).float()
+
+
+@torch.no_grad()
+def per_type_channels(posnet, items: TrainItems, cfg, device, max_samples: int = 3000):
+    """The paper's Sec. 2.3 choice made in advance: for each object family, the channels
+    whose peak lands on an afforded place in at least half of its training images (at
+    least the best one) -> bool (families, C). Measured on an evenly spaced subsample."""
+    idx = np.linspace(0, len(items) - 1, min(max_samples, len(items))).round().astype(int)
+    batches = [[(int(i), 0) for i in idx[j : j + 64]] for j in range(0, len(idx), 64)]
+    loader = DataLoader(items, batch_sampler=batches, num_workers=cfg.workers)
+    C = cfg.position["channels"]
+    hits = np.zeros((len(items.families), C))
+    seen = np.zeros(len(items.families))
+    for b in loader:
+        phi = posnet(b["x"].to(device))
+        y = certainty_labels(
+            heatmap_peaks(phi),
+            b["afforded_uv"].to(device),
+            b["afforded_ok"].to(device),
+            cfg.certainty_tol_px,
+        ).cpu()
+        f = b["family"].numpy()
+        np.add.at(hits, f, y.numpy())
+        np.add.at(seen, f, 1)
+    rate = hits / np.maximum(seen, 1)[:, None]
+    table = rate >= 0.5
+    table[np.arange(len(rate)), rate.argmax(1)] = True
+    table[seen == 0] = False  # a family without training images has no channel chosen
+    return table, rate, seen
+
+
+def shift_heatmaps(h: torch.Tensor, shift: torch.Tensor) -> torch.Tensor:
+    """(N, S, S) maps moved by integer (du, dv) pixels (N, 2), zeros shifted in."""
+    N, S, _ = h.shape
+    g = torch.arange(S, device=h.device)
+    su = g[None, :] - shift[:, 0:1]  # (N, S) source column of each output column
+    sv = g[None, :] - shift[:, 1:2]
+    ok = ((su >= 0) & (su < S))[:, None, :] & ((sv >= 0) & (sv < S))[:, :, None]
+    rows = sv.clamp(0, S - 1)[:, :, None].expand(N, S, S)
+    cols = su.clamp(0, S - 1)[:, None, :].expand(N, S, S)
+    out = h[torch.arange(N, device=h.device)[:, None, None], rows, cols]
+    return torch.where(ok, out, torch.zeros_like(out))
 
 
 # ------------------------------------------------------------ checkpoints
@@ -270,14 +323,17 @@ def _hand_step(cfg, net, batch, posnet, norm: InputNorm):
     return loss, {"region": region.mean(), "depth": depth.mean()}
 
 
-def _certainty_step(cfg, net, batch, posnet):
+def _certainty_step(cfg, net, batch, posnet, table=None, step=0):
     x = batch["x"]
     with torch.no_grad():
         phi = posnet(x)  # (B, C, S, S)
     B, C, S, _ = phi.shape
-    labels = certainty_labels(
-        heatmap_peaks(phi), batch["afforded_uv"], batch["afforded_ok"], cfg.certainty_tol_px
-    )
+    if table is not None:  # the paper's rule: the family's chosen channels
+        labels = table[batch["family"]].float()
+    else:
+        labels = certainty_labels(
+            heatmap_peaks(phi), batch["afforded_uv"], batch["afforded_ok"], cfg.certainty_tol_px
+        )
     logits = net(x.repeat_interleave(C, 0), phi.reshape(B * C, 1, S, S)).reshape(B, C)
     loss = certainty_loss(logits, labels)  # Eq. 4 over the C channels
     terms = {"eq4": loss.detach(), "positive_rate": labels.mean()}
@@ -293,6 +349,18 @@ def _certainty_step(cfg, net, batch, posnet):
         extra = net(x.repeat_interleave(n, 0)[sel], heats.reshape(B * n, 1, S, S)[sel])
         bce = torch.nn.functional.binary_cross_entropy_with_logits(extra, lab.flatten()[sel])
         terms["extra"] = bce.detach()
+        loss = loss + bce
+    if cfg.certainty_shift_px > 0:
+        gen = torch.Generator().manual_seed(cfg.seed * 1_000_003 + step)  # exact on resume
+        m = cfg.certainty_shift_px
+        shift = torch.randint(-m, m + 1, (B * C, 2), generator=gen).to(x.device)
+        moved = shift_heatmaps(phi.reshape(B * C, S, S), shift).reshape(B, C, S, S)
+        lab = certainty_labels(
+            heatmap_peaks(moved), batch["afforded_uv"], batch["afforded_ok"], cfg.certainty_tol_px
+        )
+        out = net(x.repeat_interleave(C, 0), moved.reshape(B * C, 1, S, S)).reshape(B, C)
+        bce = torch.nn.functional.binary_cross_entropy_with_logits(out, lab)
+        terms["shifted"], terms["shifted_positive_rate"] = bce.detach(), lab.mean()
         loss = loss + bce
     acc = ((logits > 0).float() == labels).float().mean()
     terms["accuracy"] = acc
@@ -375,6 +443,8 @@ def train(
     """
     if only is not None and only not in STAGES:
         raise ValueError(f"--only must be one of {STAGES}, not {only!r}")
+    if cfg.certainty_labels not in ("auto", "per_type"):
+        raise ValueError(f"certainty_labels must be auto or per_type, not {cfg.certainty_labels!r}")
     rank, world = _dist_setup()
     device = _device(cfg.device)
     run = Path(cfg.out)
@@ -387,6 +457,7 @@ def train(
                 raise ValueError(
                     f"{run} already holds a run; pass --resume to continue it or choose a new --out"
                 )
+            old = {**asdict(TrainConfig(data="", out="")), **old}  # keys added since
             if {k: v for k, v in old.items() if k != "device"} != {
                 k: v for k, v in asdict(cfg).items() if k != "device"
             }:
@@ -512,6 +583,22 @@ def _train_stage(ctx: _Context, stage: str, si: int) -> dict:
     )
     C = cfg.position["channels"]
     wins = np.array(wins if wins is not None else [0] * C, dtype=np.int64)
+    table = None
+    if stage == "certainty" and cfg.certainty_labels == "per_type":
+        chosen, rate, seen = per_type_channels(posnet, items, cfg, device)
+        table = torch.from_numpy(chosen).to(device)
+        if rank == 0:
+            atomic_write_json(
+                ckpt_dir.parent / "certainty_channels.json",
+                {
+                    f: {
+                        "channels": np.nonzero(chosen[i])[0].tolist(),
+                        "hit_rate": rate[i].tolist(),
+                        "images": int(seen[i]),
+                    }
+                    for i, f in enumerate(items.families)
+                },
+            )
     acc: dict[str, float] = {}
     n_acc, t0, step = 0, time.perf_counter(), start
     net.train()
@@ -525,7 +612,7 @@ def _train_stage(ctx: _Context, stage: str, si: int) -> dict:
         elif stage == "hand":
             loss, terms = _hand_step(cfg, model, batch, posnet, norm)
         else:
-            loss, terms = _certainty_step(cfg, model, batch, posnet)
+            loss, terms = _certainty_step(cfg, model, batch, posnet, table, step)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -597,6 +684,11 @@ def _write_model(cfg, run: Path, ckpt_dir: Path, norm: InputNorm, device) -> str
         },
         "training": asdict(cfg),
         "seed": cfg.seed,
+        **(
+            {"certainty_channels": json.loads((run / "certainty_channels.json").read_text())}
+            if cfg.certainty_labels == "per_type"
+            else {}
+        ),
         "trained_with": f"multigrasp {__version__}, torch {torch.__version__}",
     }
     return str(save_model_dir(run / "model", nets, info))

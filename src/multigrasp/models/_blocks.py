@@ -7,6 +7,7 @@ import itertools
 import torch
 from torch import nn
 from torch.nn import functional as F
+from torch.nn.utils.fusion import fuse_conv_bn_eval
 
 
 class ResBlock(nn.Module):
@@ -67,6 +68,27 @@ class ResUNet(nn.Module):
             h = F.interpolate(h, size=skip.shape[-2:], mode="bilinear", align_corners=False)
             h = block(torch.cat([h, skip], dim=1))
         return self.head(h)
+
+
+def fold_batch_norm(model: nn.Module) -> nn.Module:
+    """Fold every eval-mode batch norm into the convolution before it (in place): the same
+    function with one layer fewer each, for inference only (the statistics are frozen)."""
+    model.eval()
+    for m in list(model.modules()):
+        if isinstance(m, ResBlock) and isinstance(m.bn1, nn.BatchNorm2d):
+            m.conv1, m.bn1 = fuse_conv_bn_eval(m.conv1, m.bn1), nn.Identity()
+            m.conv2, m.bn2 = fuse_conv_bn_eval(m.conv2, m.bn2), nn.Identity()
+        elif isinstance(m, nn.Sequential):
+            for i in range(len(m) - 1):
+                if isinstance(m[i], nn.Conv2d) and isinstance(m[i + 1], nn.BatchNorm2d):
+                    m[i], m[i + 1] = fuse_conv_bn_eval(m[i], m[i + 1]), nn.Identity()
+    return model
+
+
+def for_inference(model: nn.Module) -> nn.Module:
+    """Batch norm folded and channels-last weights: the layout oneDNN runs fastest on CPU
+    (about 2 x on these small networks, measured by ``multigrasp bench``)."""
+    return fold_batch_norm(model).to(memory_format=torch.channels_last)
 
 
 def count_parameters(model: nn.Module) -> int:

@@ -116,6 +116,17 @@ def test_per_type_certainty_labels_are_chosen_per_family(tiny_dataset, tmp_path)
         train(_cfg(tiny_dataset, tmp_path / "bad", certainty_labels="manual"), progress=False)
 
 
+def test_init_starts_every_network_from_a_model(tiny_dataset, tmp_path):
+    a = train(_cfg(tiny_dataset, tmp_path / "a"), progress=False)
+    # learning rate 0: the fine-tuned networks keep exactly the weights they started from
+    b = train(_cfg(tiny_dataset, tmp_path / "b", init=a["model"], lr=0.0), progress=False)
+    for stage in ("position", "hand", "certainty"):
+        assert b["stages"][stage]["weights_sha256"] == a["stages"][stage]["weights_sha256"]
+    two = TrainConfig(data="", out="").position | {"channels": 2}
+    with pytest.raises(ValueError, match="another architecture"):
+        train(_cfg(tiny_dataset, tmp_path / "c", init=a["model"], position=two), progress=False)
+
+
 def test_shift_heatmaps_moves_peaks_and_fills_zeros():
     h = torch.zeros(2, 6, 6)
     h[0, 2, 3] = 1.0  # (u, v) = (3, 2)

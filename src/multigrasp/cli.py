@@ -84,6 +84,7 @@ def train_config(args):
         teacher_forcing=args.teacher_forcing,
         relaxed_wta=args.relaxed_wta,
         certainty_labels=args.certainty_labels,
+        init=str(args.init) if args.init else None,
         certainty_extra=not args.no_certainty_extra,
         certainty_shift_px=args.certainty_shift,
         **({"w": args.w} if args.w is not None else {}),
@@ -307,6 +308,9 @@ def build_parser() -> argparse.ArgumentParser:
     for n in ("position", "hand", "certainty"):
         s.add_argument(f"--{n}-steps", type=int, help=f"steps for the {n} network")
     s.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
+    s.add_argument(
+        "--init", type=Path, help="fine-tune: start every network from this model directory"
+    )
     s.add_argument("--only", choices=["position", "hand", "certainty"])
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])

@@ -72,6 +72,9 @@ class OnnxNet:
         opts = ort.SessionOptions()
         if threads:
             opts.intra_op_num_threads = threads
+        # idle threads sleep instead of spinning: recall interleaves three sessions and
+        # torch's own thread pool, which spinning workers would starve
+        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
         self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
         self.name, self.cfg = name, cfg
 

@@ -42,7 +42,7 @@ from multigrasp.losses import (
 )
 from multigrasp.models.certainty import CertaintyConfig
 from multigrasp.models.hand import HandConfig
-from multigrasp.models.io import build, save_model_dir, state_bytes
+from multigrasp.models.io import build, load_model_dir, save_model_dir, state_bytes
 from multigrasp.models.normalise import InputNorm, normalise
 from multigrasp.models.position import PositionConfig
 
@@ -64,6 +64,7 @@ class TrainConfig:
     weight_decay: float = 1e-4
     warmup_steps: int = 200  # linear learning-rate warm-up, then cosine decay to 5 %
     seed: int = 0
+    init: str | None = None  # a model directory whose weights each network starts from
     device: str = "auto"  # auto | cpu | cuda
     workers: int = 2  # data-loading processes
     checkpoint_every: int = 500
@@ -558,6 +559,14 @@ def _train_stage(ctx: _Context, stage: str, si: int) -> dict:
         meta = load_checkpoint(ckpt, net, opt, device)
         start, wins = meta["step"], meta.get("wins")
         logger.truncate(stage, start)
+    elif cfg.init:  # fine-tuning: this stage starts from the given model's network
+        init_nets, _ = load_model_dir(cfg.init, "cpu")
+        try:
+            net.load_state_dict(init_nets[stage].state_dict())
+        except RuntimeError as e:
+            raise ValueError(
+                f"--init {cfg.init}: its {stage} network has another architecture ({e})"
+            ) from e
     model = net
     if world > 1:
         model = torch.nn.parallel.DistributedDataParallel(

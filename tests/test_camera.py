@@ -7,6 +7,7 @@ from multigrasp.camera import (
     PRESETS,
     Crop,
     Intrinsics,
+    _nanmedian_rows,
     look_at,
     metric_crop,
     object_crop,
@@ -85,3 +86,16 @@ def test_intrinsics_from_dict_errors():
         Intrinsics.from_dict({"fy": 1, "cx": 1, "cy": 1, "width": 2, "height": 2})
     with pytest.raises(ValueError, match="width"):
         Intrinsics.from_dict({"fx": 1, "fy": 1, "cx": 1, "cy": 1})
+
+
+def test_row_median_is_numpys_nanmedian_bit_for_bit():
+    # resample's median feeds the training data: it must not change a single byte
+    rng = np.random.default_rng(0)
+    for m in (1, 4, 9, 16):
+        s = rng.uniform(300, 3000, (400, m)).astype(np.float32)
+        s[: m * 20] = np.round(s[: m * 20])  # ties, as integer millimetres give
+        s[rng.random(s.shape) < 0.4] = np.nan
+        s = s[(~np.isnan(s)).any(1)]
+        got = _nanmedian_rows(s)
+        assert got.dtype == np.float32
+        assert np.array_equal(got, np.nanmedian(s, axis=-1))

@@ -110,6 +110,10 @@ def test_measures_worked_by_hand():
     assert m["certainty_accuracy"] == pytest.approx(100 * 4 / 6)
     assert m["certainty_precision"] == pytest.approx(50.0)
     assert m["certainty_recall"] == pytest.approx(100.0)
+    # AUC: each of the 2 graspable channels (certain) beats the 2 uncertain ungraspable
+    # ones and ties the 2 certain ones: (2 + 2 / 2) / 4
+    assert m["certainty_auc"] == pytest.approx(0.75)
+    assert m["certainty_positive_rate"] == pytest.approx(100 * 2 / 6)
     # coverage: view 0 both kinds, view 1 none -> 50 %
     assert m["coverage"] == pytest.approx(50.0)
     # false recalls: no look-alike in this case; 2 of 4 graspable channels on no afforded place

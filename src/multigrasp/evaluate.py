@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from scipy.stats import rankdata
 from tqdm import tqdm
 
 from multigrasp.camera import Crop, Intrinsics, crop_points, unproject
@@ -135,6 +136,16 @@ def _binary_scores(pred: np.ndarray, label: np.ndarray) -> dict:
     r = tp / (tp + fn) if tp + fn else 0.0
     f = 2 * p * r / (p + r) if p + r else 0.0
     return {"accuracy": 100 * acc, "precision": 100 * p, "recall": 100 * r, "f": 100 * f}
+
+
+def auc(score: np.ndarray, label: np.ndarray) -> float | None:
+    """Area under the ROC curve: the chance that a graspable channel scores above an
+    ungraspable one (ties count half); None without both kinds."""
+    pos, neg = int(label.sum()), int((~label).sum())
+    if pos == 0 or neg == 0:
+        return None
+    r = rankdata(score)
+    return float((r[label].sum() - pos * (pos + 1) / 2) / (pos * neg))
 
 
 def best_threshold(cert: np.ndarray, label: np.ndarray) -> tuple[float, float]:
@@ -332,6 +343,7 @@ def evaluate_split(r: Recaller, arrays, info, split: str, cfg: EvalConfig, progr
         },
         "certainty_abs_error": _mean_std(np.abs(cert_all - label_all)),
         "certainty_positive_rate": 100 * float(label_all.mean()),
+        "certainty_auc": auc(cert_all, label_all),
         **{f"certainty_{k}": v for k, v in scores.items()},
         "certainty_best_threshold": t_best,
         "certainty_best_f": f_best,
@@ -467,6 +479,12 @@ def markdown_table(results: dict, title: str = "multigrasp eval") -> str:
                 "best-F threshold",
                 "-",
                 f"{m['certainty_best_threshold']:.2f} (F {m['certainty_best_f']:.1f})",
+            ),
+            (
+                "certainty AUC / accuracy of always graspable (%)",
+                "-",
+                ("-" if m["certainty_auc"] is None else f"{m['certainty_auc']:.3f}")
+                + f" / {m['certainty_positive_rate']:.1f}",
             ),
             ("oracle position error (px)", "-", _ms(m["oracle_px"])),
             (

@@ -73,7 +73,8 @@ def to_millimetres(
         mm = d.astype(np.float32)
         finite = np.isfinite(mm) & (mm > 0)
         if unit is None:
-            unit = "m" if finite.any() and np.median(mm[finite]) < 20 else "mm"
+            # a strided sample decides as well as every pixel (metres < 20 << millimetres)
+            unit = "m" if finite.any() and np.median(mm[finite][::16]) < 20 else "mm"
         if unit not in ("m", "mm"):
             raise FrameError(f"unit must be 'm' or 'mm', not {unit!r}")
         mm = mm * (1000.0 if unit == "m" else 1.0)
@@ -126,7 +127,8 @@ def fit_table(depth_mm: np.ndarray, K: Intrinsics, rng=None, iterations: int = 3
         return None
     q = p[best]
     centre = q.mean(0)
-    n = np.linalg.eigh(np.cov((q - centre).T))[1][:, 0]  # least-squares refit on the inliers
+    q = q - centre
+    n = np.linalg.eigh(q.T @ q)[1][:, 0]  # least-squares refit on the inliers
     if n @ centre > 0:  # point the normal toward the camera (origin)
         n = -n
     return n, float(n @ centre)

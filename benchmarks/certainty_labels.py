@@ -78,6 +78,7 @@ def main() -> None:
                     "certainty_recall",
                     "certainty_f",
                     "certainty_positive_rate",
+                    "certainty_auc",
                     "certainty_abs_error",
                     "certainty_vs_per_type_labels",
                     "coverage",
@@ -99,9 +100,9 @@ def main() -> None:
 
 def table(res: dict) -> str:
     rows = [
-        "| labels | split | accuracy (%) | precision (%) | recall (%) | "
+        "| labels | split | accuracy (%) | precision (%) | recall (%) | AUC | "
         "always-graspable accuracy (%) | coverage (%) | on the per-type labels: acc. / prec. |",
-        "|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for name, v in res["variants"].items():
         for split in ("training", "validation"):
@@ -112,6 +113,7 @@ def table(res: dict) -> str:
             rows.append(
                 f"| {name} | {split} | {m['certainty_accuracy']:.1f} | "
                 f"{m['certainty_precision']:.1f} | {m['certainty_recall']:.1f} | "
+                f"{m['certainty_auc']:.3f} | "
                 f"{m['certainty_positive_rate']:.1f} | {m['coverage']:.1f} | "
                 + (f"{pt['accuracy']:.1f} / {pt['precision']:.1f} |" if pt else "- |")
             )

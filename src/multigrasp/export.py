@@ -47,7 +47,7 @@ def export_onnx(model_dir: str | Path | None, out: str | Path) -> Path:
     batch = torch.export.Dim("batch")
     for name in NETWORKS:
         net = nets[name].eval()
-        module = _Flat(net) if name == "hand" else net
+        module = (_Flat(net) if name == "hand" else net).eval()
         args = (x,) if name == "position" else (x, heat)
         dims = {"x": {0: batch}} if name == "position" else {"x": {0: batch}, "heat": {0: batch}}
         torch.onnx.export(

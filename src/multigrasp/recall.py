@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from threadpoolctl import ThreadpoolController
 
 from multigrasp.camera import Crop, Intrinsics, crop_points, object_crop, resample, unproject
 from multigrasp.conventions import CROP_PX, CROP_SIZE_M, HAND_BACKGROUND_MM
@@ -105,6 +106,10 @@ class Recaller:
 
     def __init__(self, nets: dict, meta: dict, device: str = "cpu"):
         self.nets, self.meta, self.device = nets, meta, torch.device(device)
+        # numpy's BLAS threads spin after each small product of the object finding and
+        # the grasp pose and starve the networks' threads on a small CPU: recall keeps
+        # them to one (2 x faster networks on 2 cores, `multigrasp bench`)
+        self._blas = ThreadpoolController()
         self.norm = meta["norm"]
         self.threshold = float(meta["certainty_threshold"])
         cfg = meta.get("dataset_config", {})
@@ -173,6 +178,10 @@ class Recaller:
         all_channels: bool = False,
     ) -> RecallResult:
         """Recall every channel's grasping method from one frame, best first."""
+        with self._blas.limit(limits=1, user_api="blas"):
+            return self._recall(depth, intrinsics, object_box, object_pixel, all_channels)
+
+    def _recall(self, depth, intrinsics, object_box, object_pixel, all_channels):
         t0 = time.perf_counter()
         crop, img, mask, K = self.crop_frame(depth, intrinsics, object_box, object_pixel)
         t1 = time.perf_counter()
@@ -191,6 +200,10 @@ class Recaller:
         Ks = intrinsics if isinstance(intrinsics, (list, tuple)) else [intrinsics] * len(depths)
         if len(Ks) != len(depths):
             raise ValueError(f"{len(depths)} frames but {len(Ks)} intrinsics")
+        with self._blas.limit(limits=1, user_api="blas"):
+            return self._recall_many(depths, Ks, all_channels)
+
+    def _recall_many(self, depths, Ks, all_channels):
         t0 = time.perf_counter()
         cut = [self.crop_frame(d, K) for d, K in zip(depths, Ks)]
         t1 = time.perf_counter()
@@ -248,7 +261,7 @@ class Recaller:
             for j, flat in enumerate(torch.nonzero(sel)[:, 0].tolist()):
                 hands[flat] = (region[j].cpu().numpy(), depth[j].cpu().numpy())
         t4 = time.perf_counter()
-        phi_np, cert_np = phi.cpu().numpy(), cert.cpu().numpy()
+        phi_np, cert_np = phi.contiguous().cpu().numpy(), cert.cpu().numpy()
         results = []
         for b in range(B):
             ms = []

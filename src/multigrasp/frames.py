@@ -71,10 +71,13 @@ def to_millimetres(
         mm = d.astype(np.float32) * (1000.0 / (scale or 1000.0))
     elif d.dtype.kind == "f":
         mm = d.astype(np.float32)
-        finite = np.isfinite(mm) & (mm > 0)
         if unit is None:
             # a strided sample decides as well as every pixel (metres < 20 << millimetres)
-            unit = "m" if finite.any() and np.median(mm[finite][::16]) < 20 else "mm"
+            few = mm[::4, ::4]
+            few = few[np.isfinite(few) & (few > 0)]
+            if not len(few):
+                few = mm[np.isfinite(mm) & (mm > 0)]
+            unit = "m" if len(few) and np.median(few) < 20 else "mm"
         if unit not in ("m", "mm"):
             raise FrameError(f"unit must be 'm' or 'mm', not {unit!r}")
         mm = mm * (1000.0 if unit == "m" else 1.0)
@@ -120,7 +123,10 @@ def fit_table(depth_mm: np.ndarray, K: Intrinsics, rng=None, iterations: int = 3
     n, a = n[ok] / norm[ok, None], tri[ok, 0]
     sub = p[rng.choice(len(p), min(2000, len(p)), replace=False)].astype(np.float32)
     off = np.sum(n * a, 1).astype(np.float32)
-    score = (np.abs(sub @ n.T.astype(np.float32) - off) < tol).sum(0)  # float32: 2 x faster
+    d = sub @ n.T.astype(np.float32)  # float32 and in place: 2 x faster
+    np.subtract(d, off, out=d)
+    np.abs(d, out=d)
+    score = np.count_nonzero(d < tol, axis=0)
     i = int(np.argmax(score))
     best = np.abs((p - a[i]) @ n[i]) < tol
     if best.sum() < 0.1 * len(p):

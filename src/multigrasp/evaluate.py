@@ -28,7 +28,6 @@ from multigrasp.conventions import heatmap_from_disk
 from multigrasp.data.dataset import SPLITS, load_arrays
 from multigrasp.grasp_pose import angle_deg, estimate_grasp_pose, rotation_angle_deg
 from multigrasp.losses import select_channel
-from multigrasp.models.normalise import normalise
 from multigrasp.recall import Recaller
 from multigrasp.synth.hand import HandPose
 from multigrasp.synth.objects import GRASP_KINDS
@@ -236,11 +235,7 @@ def evaluate_split(r: Recaller, arrays, info, split: str, cfg: EvalConfig, progr
     bar = tqdm(total=len(views), desc=f"eval {split}", unit="image", disable=not progress)
     for i in range(0, len(views), cfg.batch):
         vb = views[i : i + cfg.batch]
-        xs, refs = zip(
-            *(normalise(arrays["object_depth_mm"][v].astype(np.float32), r.norm) for v in vb)
-        )
-        x = torch.from_numpy(np.stack(xs)[:, None]).to(r.device)
-        ref = torch.tensor(refs, dtype=torch.float32, device=r.device)
+        x, ref = r.inputs(arrays["object_depth_mm"][vb])
         with torch.no_grad():
             phi = r.nets["position"](x)
         C = phi.shape[1]

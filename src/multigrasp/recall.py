@@ -218,6 +218,13 @@ class Recaller:
             r.timings["total"] = (time.perf_counter() - t0) / len(depths)
         return out
 
+    def inputs(self, crops_mm) -> tuple[torch.Tensor, torch.Tensor]:
+        """Object images (S, S) in mm -> the networks' inputs (B, 1, S, S) and each image's
+        reference depth (B,) mm, float32 on the model's device."""
+        xs, refs = zip(*(normalise(np.asarray(c, np.float32), self.norm) for c in crops_mm))
+        x = torch.from_numpy(np.stack(xs)[:, None]).to(self.device)
+        return x, torch.tensor(refs, dtype=torch.float32, device=self.device)
+
     @torch.no_grad()
     def certainties(self, x: torch.Tensor, phi: torch.Tensor) -> torch.Tensor:
         """Phi on every channel: normalised images (B, 1, S, S), heatmaps (B, C, S, S) ->
@@ -242,8 +249,7 @@ class Recaller:
     def recall_crops(self, crops_mm: list[np.ndarray], all_channels: bool = False):
         """The networks on a batch of object images (S, S) mm -> methods per image, timings."""
         t0 = time.perf_counter()
-        xs, refs = zip(*(normalise(c, self.norm) for c in crops_mm))
-        x = torch.from_numpy(np.stack(xs)[:, None]).to(self.device)
+        x, refs = self.inputs(crops_mm)
         t1 = time.perf_counter()
         phi = self.nets["position"](x)  # (B, C, S, S)
         B, C, S, _ = phi.shape
@@ -254,7 +260,7 @@ class Recaller:
         hands = {}
         if want.any():
             sel = want.flatten()
-            ref = torch.tensor(refs, device=self.device).repeat_interleave(C)[sel]
+            ref = refs.repeat_interleave(C)[sel]
             region, depth = self.hand_shapes(
                 x.repeat_interleave(C, 0)[sel], phi.reshape(B * C, 1, S, S)[sel], ref
             )

@@ -163,7 +163,6 @@ def evaluate_scanned(
     from tqdm import tqdm
 
     from multigrasp.evaluate import _mean_std, view_measures
-    from multigrasp.models.normalise import normalise
     from multigrasp.synth.objects import GRASP_KINDS
     from multigrasp.train import heatmap_peaks
 
@@ -175,10 +174,7 @@ def evaluate_scanned(
     for name, path in tqdm(find_meshes(folder).items(), desc="scanned", disable=not progress):
         obj = scanned_object(path, name)
         a = render_views(obj, views)
-        xs, refs = zip(
-            *(normalise(d.astype(np.float32), recaller.norm) for d in a["object_depth_mm"])
-        )
-        x = torch.from_numpy(np.stack(xs)[:, None]).to(recaller.device)
+        x, ref = recaller.inputs(a["object_depth_mm"])
         with torch.no_grad():
             phi = recaller.nets["position"](x)
         peaks = heatmap_peaks(phi).cpu().numpy().astype(np.float64)
@@ -193,7 +189,6 @@ def evaluate_scanned(
             grasp_n += int(m["graspable"].sum())
             off += m["off_target"]
             look += m["on_lookalike"]
-        ref = torch.tensor(refs, dtype=torch.float32, device=recaller.device)
         k = int(np.argmax(cert[0]))
         region, depth = recaller.hand_shapes(x[:1], phi[:1, k : k + 1], ref[:1])
         records.append(

@@ -186,7 +186,8 @@ def certainty_labels(peaks, afforded_uv, afforded_ok, tol_px: float) -> torch.Te
 def per_type_channels(posnet, items: TrainItems, cfg, device, max_samples: int = 3000):
     """The paper's Sec. 2.3 choice made in advance: for each object family, the channels
     whose peak lands on an afforded place in at least half of its training images (at
-    least the best one) -> bool (families, C). Measured on an evenly spaced subsample."""
+    least the best one) -> (chosen: bool (families, C), hit rates (families, C), images
+    per family), measured on an evenly spaced subsample."""
     idx = np.linspace(0, len(items) - 1, min(max_samples, len(items))).round().astype(int)
     batches = [[(int(i), 0) for i in idx[j : j + 64]] for j in range(0, len(idx), 64)]
     loader = DataLoader(items, batch_sampler=batches, num_workers=cfg.workers)
@@ -329,13 +330,19 @@ def _certainty_step(cfg, net, batch, posnet, table=None, step=0):
     with torch.no_grad():
         phi = posnet(x)  # (B, C, S, S)
     B, C, S, _ = phi.shape
-    if table is not None:  # the paper's rule: the family's chosen channels
-        labels = table[batch["family"]].float()
-    else:
-        labels = certainty_labels(
-            heatmap_peaks(phi), batch["afforded_uv"], batch["afforded_ok"], cfg.certainty_tol_px
+    xs = x.repeat_interleave(C, 0)
+
+    def on_afforded(maps):  # (B, C, S, S) -> 1 where a map's peak is on an afforded place
+        return certainty_labels(
+            heatmap_peaks(maps), batch["afforded_uv"], batch["afforded_ok"], cfg.certainty_tol_px
         )
-    logits = net(x.repeat_interleave(C, 0), phi.reshape(B * C, 1, S, S)).reshape(B, C)
+
+    def logits_of(maps):  # Phi on every map of (B, C, S, S) -> (B, C)
+        return net(xs, maps.reshape(B * C, 1, S, S)).reshape(B, C)
+
+    # the paper's rule: the family's chosen channels; else where each peak lies
+    labels = table[batch["family"]].float() if table is not None else on_afforded(phi)
+    logits = logits_of(phi)
     loss = certainty_loss(logits, labels)  # Eq. 4 over the C channels
     terms = {"eq4": loss.detach(), "positive_rate": labels.mean()}
     if cfg.certainty_extra:
@@ -356,11 +363,8 @@ def _certainty_step(cfg, net, batch, posnet, table=None, step=0):
         m = cfg.certainty_shift_px
         shift = torch.randint(-m, m + 1, (B * C, 2), generator=gen).to(x.device)
         moved = shift_heatmaps(phi.reshape(B * C, S, S), shift).reshape(B, C, S, S)
-        lab = certainty_labels(
-            heatmap_peaks(moved), batch["afforded_uv"], batch["afforded_ok"], cfg.certainty_tol_px
-        )
-        out = net(x.repeat_interleave(C, 0), moved.reshape(B * C, 1, S, S)).reshape(B, C)
-        bce = torch.nn.functional.binary_cross_entropy_with_logits(out, lab)
+        lab = on_afforded(moved)
+        bce = torch.nn.functional.binary_cross_entropy_with_logits(logits_of(moved), lab)
         terms["shifted"], terms["shifted_positive_rate"] = bce.detach(), lab.mean()
         loss = loss + bce
     acc = ((logits > 0).float() == labels).float().mean()
@@ -478,6 +482,7 @@ def train(
     summary: dict = {"stages": {}}
     stages = [only] if only else list(STAGES)
     posnet = None
+    init_nets = load_model_dir(cfg.init, "cpu")[0] if cfg.init else None
     try:
         for si, stage in enumerate(STAGES):
             final = ckpt_dir / f"{stage}-final"
@@ -508,6 +513,7 @@ def train(
                 resume,
                 progress,
                 stop_after,
+                init_nets,
             )
             summary["stages"][stage] = _train_stage(ctx, stage, si)
             if summary["stages"][stage]["stopped_early"]:
@@ -542,6 +548,7 @@ class _Context:
     resume: bool
     progress: bool
     stop_after: int | None
+    init_nets: dict | None  # the networks of --init, loaded once
 
 
 def _train_stage(ctx: _Context, stage: str, si: int) -> dict:
@@ -559,10 +566,9 @@ def _train_stage(ctx: _Context, stage: str, si: int) -> dict:
         meta = load_checkpoint(ckpt, net, opt, device)
         start, wins = meta["step"], meta.get("wins")
         logger.truncate(stage, start)
-    elif cfg.init:  # fine-tuning: this stage starts from the given model's network
-        init_nets, _ = load_model_dir(cfg.init, "cpu")
+    elif ctx.init_nets is not None:  # fine-tuning: start from the given model's network
         try:
-            net.load_state_dict(init_nets[stage].state_dict())
+            net.load_state_dict(ctx.init_nets[stage].state_dict())
         except RuntimeError as e:
             raise ValueError(
                 f"--init {cfg.init}: its {stage} network has another architecture ({e})"

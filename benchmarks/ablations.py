@@ -22,12 +22,14 @@ import torch
 
 from multigrasp.conventions import heatmap_from_disk
 from multigrasp.data.dataset import SPLITS, load_arrays
-from multigrasp.evaluate import _mean_std, hand_scores, view_measures
+from multigrasp.evaluation.metrics import hand_scores, mean_std, view_measures
+from multigrasp.heatmaps import peaks as heatmap_peaks
 from multigrasp.losses import select_channel
 from multigrasp.models.io import build
 from multigrasp.models.normalise import InputNorm, normalise
 from multigrasp.recall import Recaller
-from multigrasp.train import TrainConfig, heatmap_peaks, load_checkpoint, train
+from multigrasp.training import TrainConfig, train
+from multigrasp.training.checkpoint import load_checkpoint
 
 MAX_VIEWS = 600  # object images measured per split (evenly spread), 3x as many observations
 
@@ -86,8 +88,8 @@ def position_measures(net, arrays, split: str, tol: float = 3.0) -> dict:
         err += list(np.linalg.norm(pk[np.arange(len(k)), k] - guv, axis=1))
         oracle += list(np.linalg.norm(pk - guv[:, None], axis=2).min(1))
     return {
-        "position_px": _mean_std(err),
-        "oracle_px": _mean_std(oracle),
+        "position_px": mean_std(err),
+        "oracle_px": mean_std(oracle),
         "coverage_any_channel": 100 * float(np.mean(cov)),
         "one_channel_on_all_places": 100 * float(np.mean(two_peak)) if two_peak else None,
     }
@@ -109,7 +111,7 @@ def hand_measures(hand: Recaller, posnet, arrays, split: str) -> dict:
         region, depth = region.numpy(), depth.numpy()
         t = arrays["hand_mask"][sb] > 0
         hand_scores(region, depth, t, arrays["hand_depth_mm"][sb].astype(np.float32), err, iou)
-    return {"hand_depth_mm": _mean_std(err), "hand_iou": _mean_std(iou)}
+    return {"hand_depth_mm": mean_std(err), "hand_iou": mean_std(iou)}
 
 
 def fig3(net1, arrays, out: Path) -> None:

@@ -26,10 +26,10 @@ import shutil
 from dataclasses import replace
 from pathlib import Path
 
-from multigrasp.data.format import atomic_write_json
-from multigrasp.evaluate import EvalConfig, evaluate
+from multigrasp.evaluation.evaluate import EvalConfig, evaluate
+from multigrasp.files import atomic_write_json
 from multigrasp.recall import Recaller
-from multigrasp.train import TrainConfig, train
+from multigrasp.training import TrainConfig, train
 
 VARIANTS = {
     "per_type": {"certainty_labels": "per_type", "certainty_extra": False},

@@ -17,7 +17,8 @@ import statistics
 import tempfile
 import time
 
-from multigrasp.synth.generate import SynthConfig, generate
+from multigrasp.synth.config import SynthConfig
+from multigrasp.synth.generate import generate
 
 
 def measure(objects: int, workers: int, noise: bool, repeats: int) -> dict:

@@ -10,14 +10,13 @@ Parameters and FLOPs per sample are printed alongside.
 from __future__ import annotations
 
 import argparse
-import statistics
 import time
 
 import torch
 
-from multigrasp.bench import train_step
+from multigrasp.evaluation.bench import time_training
 from multigrasp.models._blocks import count_flops, count_parameters
-from multigrasp.models.io import build
+from multigrasp.models.registry import NETWORKS
 
 
 def main() -> None:
@@ -28,28 +27,21 @@ def main() -> None:
     p.add_argument("--data", help="a dataset directory, to time the data pipeline too")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
-    for name in ("position", "hand", "certainty"):
-        net = build(name)
-        opt = torch.optim.AdamW(net.parameters(), 1e-3)
-        x = torch.zeros(1, 1, 64, 64)
-        flops = count_flops(net, x) if name == "position" else count_flops(net, x, x)
-        for _ in range(2):
-            train_step(name, net, opt, args.batch)
-        times = []
-        for _ in range(args.steps):
-            t0 = time.perf_counter()
-            train_step(name, net, opt, args.batch)
-            times.append(time.perf_counter() - t0)
-        med = statistics.median(times)
+    speed = time_training(args.threads, args.batch, args.steps)
+    for name, spec in NETWORKS.items():
+        net = spec.build()
+        flops = count_flops(net, *spec.example_inputs(1))
+        t = speed[name]
         print(
             f"{name:9s} {count_parameters(net) / 1e6:.2f} M params, "
-            f"{flops / 1e9:.3f} GFLOP/forward, {args.batch / med:.0f} samples/s "
-            f"(median step {med * 1000:.0f} ms, batch {args.batch}, {args.threads} threads)"
+            f"{flops / 1e9:.3f} GFLOP/forward, {t['samples_per_s']:.0f} samples/s "
+            f"(median step {t['median_step_ms']:.0f} ms, batch {args.batch}, "
+            f"{args.threads} threads)"
         )
     if args.data:
         from multigrasp.data.dataset import GraspDataset
         from multigrasp.models.normalise import InputNorm
-        from multigrasp.train import TrainItems
+        from multigrasp.training.data import TrainItems
 
         items = TrainItems(GraspDataset(args.data, "training", augment=True), InputNorm())
         t0 = time.perf_counter()

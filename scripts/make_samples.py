@@ -11,7 +11,7 @@ from pathlib import Path
 
 from PIL import Image
 
-from multigrasp.synth.generate import render_frame
+from multigrasp.synth.scene import render_frame
 
 OUT = Path(__file__).resolve().parents[1] / "src" / "multigrasp" / "assets" / "samples"
 SAMPLES = [  # type, seed, distance (m), elevation (deg), azimuth (deg)

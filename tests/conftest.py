@@ -4,7 +4,8 @@ from pathlib import Path
 
 import pytest
 
-from multigrasp.synth.generate import SynthConfig, generate
+from multigrasp.synth.config import SynthConfig
+from multigrasp.synth.generate import generate
 
 REALDATA = Path(__file__).resolve().parents[2] / "shared" / "realdata"
 

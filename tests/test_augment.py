@@ -7,7 +7,7 @@ import torch
 from multigrasp.conventions import HAND_BACKGROUND_MM
 from multigrasp.data.augment import AugmentConfig, random_transform, transform_points, warp
 from multigrasp.data.dataset import GraspDataset
-from multigrasp.synth.labels import heatmap
+from multigrasp.heatmaps import gaussian as heatmap
 
 
 def test_25_translation_patterns_and_ranges():

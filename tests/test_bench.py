@@ -4,8 +4,8 @@ import json
 
 import pytest
 
-from multigrasp import bench
 from multigrasp.cli import main
+from multigrasp.evaluation import bench
 
 
 def test_bench_recall_only(tmp_path):

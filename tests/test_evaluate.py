@@ -8,10 +8,12 @@ import pytest
 import torch
 
 from multigrasp.cli import main
-from multigrasp.evaluate import EvalConfig, best_threshold, evaluate, markdown_table
+from multigrasp.evaluation.evaluate import EvalConfig, evaluate
+from multigrasp.evaluation.metrics import best_threshold
+from multigrasp.evaluation.report import markdown_table
+from multigrasp.heatmaps import gaussian_torch
 from multigrasp.models.normalise import InputNorm
 from multigrasp.recall import Recaller
-from multigrasp.train import gaussian_heatmaps
 
 S = 64
 PEAKS = torch.tensor([[10.0, 10.0], [40.0, 40.0], [5.0, 60.0]])  # (u, v) of channels 0, 1, 2
@@ -21,7 +23,7 @@ class FixedPosition(torch.nn.Module):
     """Three fixed heatmaps whatever the input."""
 
     def forward(self, x):
-        return gaussian_heatmaps(PEAKS[None], S).expand(len(x), -1, -1, -1)
+        return gaussian_torch(PEAKS[None], S).expand(len(x), -1, -1, -1)
 
 
 class PeakCertainty(torch.nn.Module):
@@ -57,7 +59,7 @@ def _case():
     hand_mask = np.zeros((3, S, S), np.uint8)
     hand_mask[:, :10, :5] = 1  # half the predicted region: IoU 50 / 100
     obs_uv = np.array([[12, 10], [40, 44], [30, 30]], np.float32)
-    heat = (gaussian_heatmaps(torch.from_numpy(obs_uv)[:, None], S)[:, 0] * 255).round()
+    heat = (gaussian_torch(torch.from_numpy(obs_uv)[:, None], S)[:, 0] * 255).round()
     arrays = {
         "split": np.zeros(2, np.uint8),
         "object_type": np.array([0, 1], np.int16),
@@ -154,7 +156,7 @@ def test_best_threshold():
 def test_eval_cli_writes_threshold(tiny_dataset, tmp_path):
     import shutil
 
-    from multigrasp.recall import SHIPPED_MODEL
+    from multigrasp.assets import SHIPPED_MODEL
 
     model = tmp_path / "model"
     shutil.copytree(SHIPPED_MODEL, model)

@@ -8,7 +8,9 @@ import pytest
 
 from multigrasp.conventions import HAND_BACKGROUND_MM
 from multigrasp.data import format as fmt
-from multigrasp.synth.generate import SynthConfig, generate, summarise
+from multigrasp.synth.config import SynthConfig
+from multigrasp.synth.generate import generate
+from multigrasp.synth.summary import summarise
 
 
 def test_round_trip_with_plain_numpy(tiny_dataset, tiny_cfg):

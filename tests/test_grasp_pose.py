@@ -5,7 +5,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from multigrasp.data.dataset import load_arrays
-from multigrasp.evaluate import grasp_pose_errors
+from multigrasp.evaluation.metrics import grasp_pose_errors
 from multigrasp.grasp_pose import estimate_grasp_pose, rotation_angle_deg
 from multigrasp.synth.hand import HandPose, capsules
 

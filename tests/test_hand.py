@@ -5,8 +5,8 @@ import pytest
 
 from multigrasp.conventions import PENETRATION_TOL_M
 from multigrasp.synth import hand
+from multigrasp.synth.catalogue import TYPES, make_object
 from multigrasp.synth.grasp import synthesise
-from multigrasp.synth.objects import TYPES, make_object
 
 
 def _flat_pose(scale=1.0):

@@ -6,7 +6,7 @@ import pytest
 from multigrasp.camera import Crop, project
 from multigrasp.conventions import heatmap_from_disk
 from multigrasp.data import format as fmt
-from multigrasp.synth.labels import heatmap
+from multigrasp.heatmaps import gaussian as heatmap
 from multigrasp.synth.objects import GRASP_KINDS, LOOKALIKE_KINDS
 
 

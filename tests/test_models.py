@@ -6,8 +6,8 @@ import torch
 from torch import nn
 
 from multigrasp.models._blocks import count_flops, count_parameters, for_inference
-from multigrasp.models.io import NETWORKS, build
 from multigrasp.models.normalise import InputNorm, fill_invalid, normalise
+from multigrasp.models.registry import NETWORKS, build
 
 
 @pytest.mark.parametrize("name", NETWORKS)

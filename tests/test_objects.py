@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from multigrasp.synth.objects import FAMILIES, GRASP_KINDS, TYPES, make_object
+from multigrasp.synth.catalogue import TYPES, make_object
+from multigrasp.synth.objects import FAMILIES, GRASP_KINDS
 from multigrasp.synth.shapes import OpenBox, Revolved, Tube
 
 OPEN_TOP = {n for n, t in TYPES.items() if t.family in ("cup_with_handle", "cup_without_handle")}

@@ -11,7 +11,7 @@ from multigrasp.frames import FrameError, find_objects, load_depth
 from multigrasp.models.io import build, save_model_dir
 from multigrasp.models.normalise import InputNorm
 from multigrasp.recall import Recaller
-from multigrasp.synth.generate import render_frame
+from multigrasp.synth.scene import render_frame
 
 
 @pytest.fixture(scope="module")
@@ -174,7 +174,7 @@ def test_onnx_backend_matches_pytorch(mug_frame, untrained_model, tmp_path):
 
 
 def test_shipped_model_recalls_on_shipped_samples():
-    from multigrasp.recall import SAMPLES
+    from multigrasp.assets import SAMPLES
 
     rec = Recaller.load()  # the model inside the package
     assert rec.meta["commands"] and len(rec.meta["data"]["sha256"]) == 64

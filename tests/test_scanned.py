@@ -5,7 +5,7 @@ import pytest
 import trimesh
 
 from conftest import REALDATA
-from multigrasp.scanned import find_meshes, render_views, scanned_object
+from multigrasp.evaluation.scanned import find_meshes, render_views, scanned_object
 
 
 def _open_mug(tmp_path, offset=(0.03, -0.02)):

@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 import torch
 
+from multigrasp.heatmaps import gaussian_torch
+from multigrasp.heatmaps import peaks as heatmap_peaks
 from multigrasp.losses import certainty_loss, hand_loss, position_loss
 from multigrasp.models.certainty import CertaintyConfig, CertaintyNet
 from multigrasp.models.hand import HandConfig, HandNet
 from multigrasp.models.position import PositionConfig, PositionNet
-from multigrasp.train import gaussian_heatmaps, heatmap_peaks
 
 S = 32
 MODES = np.array([[16.0, 7.0], [25.0, 17.0], [9.0, 24.0]])  # (u, v) relative to the object
@@ -28,7 +29,7 @@ def _toy_batch(rng, n):
         x[i, 0, int(17 + dv) : int(18 + dv), int(26 + du)] = -0.8  # a side bump
     mode = rng.integers(0, 3, n)
     uv = MODES[mode] + shift
-    y = gaussian_heatmaps(torch.tensor(uv[:, None], dtype=torch.float32), S)[:, 0]
+    y = gaussian_torch(torch.tensor(uv[:, None], dtype=torch.float32), S)[:, 0]
     return torch.tensor(x), y, shift
 
 
@@ -92,7 +93,7 @@ def test_eq1_from_the_first_step_at_the_half_state_collapses():
 def _hand_batch(rng, n):
     x, _, shift = _toy_batch(rng, n)
     uv = torch.tensor(MODES[rng.integers(0, 3, n)] + shift, dtype=torch.float32)
-    heat = gaussian_heatmaps(uv[:, None], S)
+    heat = gaussian_torch(uv[:, None], S)
     # the hand: a disk of radius 5 px centred 4 px left of the grasp point
     g = torch.arange(S, dtype=torch.float32)
     du = g[None, None, :] - (uv[:, 0, None, None] - 4)
@@ -135,7 +136,7 @@ def test_certainty_separates_afforded_from_lookalike():
         on = MODES[r.integers(0, 3, n)] + shift
         off = np.array([[3.0, 3.0]]) + shift  # air above-left of the object
         uv = torch.tensor(np.where(good[:, None], on, off)[:, None], dtype=torch.float32)
-        return x, gaussian_heatmaps(uv, S), torch.tensor(good, dtype=torch.float32)
+        return x, gaussian_torch(uv, S), torch.tensor(good, dtype=torch.float32)
 
     for _ in range(150):
         x, heat, lab = batch(rng, 32)

@@ -10,8 +10,9 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
+from multigrasp.heatmaps import near_labels, shifted
 from multigrasp.models.io import ModelError, load_model_dir
-from multigrasp.train import TrainConfig, certainty_labels, shift_heatmaps, train
+from multigrasp.training import TrainConfig, train
 
 
 def _cfg(data, out, **kw):
@@ -95,7 +96,7 @@ def test_certainty_labels_by_peak_distance():
     peaks = torch.tensor([[[10.0, 10.0], [30.0, 30.0], [50.0, 5.0]]])
     afforded = torch.tensor([[[11.0, 11.0], [0.0, 0.0]]])
     ok = torch.tensor([[True, False]])  # the second afforded slot is padding
-    assert certainty_labels(peaks, afforded, ok, 2.0).tolist() == [[1.0, 0.0, 0.0]]
+    assert near_labels(peaks, afforded, ok, 2.0).tolist() == [[1.0, 0.0, 0.0]]
 
 
 def test_per_type_certainty_labels_are_chosen_per_family(tiny_dataset, tmp_path):
@@ -131,7 +132,7 @@ def test_shift_heatmaps_moves_peaks_and_fills_zeros():
     h = torch.zeros(2, 6, 6)
     h[0, 2, 3] = 1.0  # (u, v) = (3, 2)
     h[1, 0, 0] = 1.0
-    out = shift_heatmaps(h, torch.tensor([[1, -2], [-1, 0]]))
+    out = shifted(h, torch.tensor([[1, -2], [-1, 0]]))
     assert torch.nonzero(out[0]).tolist() == [[0, 4]]  # (u, v) = (4, 0)
     assert out[1].sum() == 0  # moved out of the image
 

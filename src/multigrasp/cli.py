@@ -11,7 +11,8 @@ from multigrasp import __version__
 
 
 def _synth(args) -> int:
-    from multigrasp.synth.generate import SynthConfig, generate
+    from multigrasp.synth.config import SynthConfig
+    from multigrasp.synth.generate import generate
 
     cfg = SynthConfig(
         objects=args.objects,
@@ -52,7 +53,7 @@ def _print_summary(s: dict) -> None:
 
 def _show(args) -> int:
     from multigrasp.data import format as fmt
-    from multigrasp.synth.generate import summarise
+    from multigrasp.synth.summary import summarise
     from multigrasp.viz import dataset_preview
 
     info = fmt.read_dataset_json(args.data)
@@ -70,8 +71,14 @@ def _show(args) -> int:
 
 def train_config(args):
     """The TrainConfig that ``multigrasp train`` arguments describe."""
-    from multigrasp.train import TrainConfig
+    from multigrasp.models.registry import NETWORKS
+    from multigrasp.training import TrainConfig
 
+    steps = {
+        f"{n}_steps": getattr(args, f"{n}_steps") or args.steps
+        for n in NETWORKS
+        if getattr(args, f"{n}_steps") or args.steps
+    }
     return TrainConfig(
         data=str(args.data),
         out=str(args.out),
@@ -83,19 +90,15 @@ def train_config(args):
         checkpoint_every=args.checkpoint_every,
         teacher_forcing=args.teacher_forcing,
         relaxed_wta=args.relaxed_wta,
+        w=args.w,
+        wta_warmup_steps=args.wta_warmup,
         certainty_labels=args.certainty_labels,
         init=str(args.init) if args.init else None,
         certainty_extra=not args.no_certainty_extra,
         certainty_shift_px=args.certainty_shift,
-        **({"w": args.w} if args.w is not None else {}),
-        **({"wta_warmup_steps": args.wta_warmup} if args.wta_warmup is not None else {}),
-        **{
-            f"{n}_steps": getattr(args, f"{n}_steps") or args.steps
-            for n in ("position", "hand", "certainty")
-            if getattr(args, f"{n}_steps") or args.steps
-        },
+        **steps,
         **(
-            {"position": {**TrainConfig(data="", out="").position, "channels": args.channels}}
+            {"position": {**TrainConfig.defaults()["position"], "channels": args.channels}}
             if args.channels
             else {}
         ),
@@ -103,7 +106,7 @@ def train_config(args):
 
 
 def _train(args) -> int:
-    from multigrasp.train import train
+    from multigrasp.training import train
 
     cfg = train_config(args)
     summary = train(
@@ -131,17 +134,15 @@ def _train(args) -> int:
 
 
 def _recall(args) -> int:
-    import json
     import time
 
-    import numpy as np
-    import trimesh
     from tqdm import tqdm
 
+    from multigrasp.assets import SAMPLES
     from multigrasp.camera import Intrinsics
     from multigrasp.frames import load_depth
-    from multigrasp.recall import SAMPLES, Recaller
-    from multigrasp.viz import point_cloud_views, recall_figure
+    from multigrasp.outputs import depth_files, write_recall
+    from multigrasp.recall import Recaller
 
     recaller = Recaller.load(args.model, backend=args.backend)
     if args.samples:
@@ -149,19 +150,7 @@ def _recall(args) -> int:
         args.intrinsics = args.intrinsics or SAMPLES / "intrinsics.json"
     if not args.inputs:
         raise ValueError("give depth frames or folders, or --samples for the shipped ones")
-    frames = []
-    for p in args.inputs:
-        frames += (
-            sorted(
-                x
-                for x in p.iterdir()
-                if x.suffix.lower() in (".png", ".npy", ".tif", ".tiff") and "rgb" not in x.name
-            )
-            if p.is_dir()
-            else [p]
-        )
-    if not frames:
-        raise ValueError("no depth frames found in the inputs")
+    frames = depth_files(args.inputs)
     box = tuple(float(x) for x in args.box.split(",")) if args.box else None
     if box is not None and len(box) != 4:
         raise ValueError("--box takes u0,v0,u1,v1")
@@ -173,20 +162,7 @@ def _recall(args) -> int:
         if args.intrinsics:
             K = Intrinsics.load(args.intrinsics, depth.shape[1], depth.shape[0])
         r = recaller.recall(depth, K, object_box=box, all_channels=args.all_channels)
-        d = out / path.stem
-        d.mkdir(parents=True, exist_ok=True)
-        (d / "recall.json").write_text(json.dumps({"frame": str(path), **r.to_dict()}, indent=2))
-        recall_figure(r, d / "recall.png", depth)
-        obj = recaller.object_points(r)
-        hands = [m.hand_points_m for m in r.methods if m.graspable and m.hand_points_m is not None]
-        if len(obj):
-            pts = np.vstack([obj, *hands]) if hands else obj
-            colours = np.vstack(
-                [np.tile([40, 90, 255, 255], (len(obj), 1))]
-                + [np.tile([255, 210, 0, 255], (len(h), 1)) for h in hands]
-            )
-            trimesh.PointCloud(pts, colors=colours).export(d / "cloud.ply")
-            point_cloud_views(obj, hands, d / "cloud.png")
+        d = write_recall(recaller, r, path, depth, out / path.stem)
         best = ", ".join(
             f"ch{m.channel} {m.certainty:.2f}{'*' if m.graspable else ''}" for m in r.methods
         )
@@ -197,29 +173,32 @@ def _recall(args) -> int:
 
 
 def _eval(args) -> int:
-    import json
-
-    from multigrasp.data.format import atomic_write_json
-    from multigrasp.evaluate import EvalConfig, evaluate, markdown_table
-    from multigrasp.recall import SHIPPED_MODEL, Recaller
-    from multigrasp.viz import eval_figure
+    from multigrasp.assets import SHIPPED_MODEL
+    from multigrasp.evaluation.evaluate import EvalConfig, chosen_threshold, evaluate
+    from multigrasp.evaluation.report import (
+        markdown_table,
+        scanned_table,
+        write_eval,
+        write_scanned,
+    )
+    from multigrasp.models.io import set_threshold
+    from multigrasp.recall import Recaller
 
     if args.data is None and args.scanned is None:
         raise ValueError("give --data DATASET and/or --scanned FOLDER_OF_MESHES")
+    if args.write_threshold and args.backend != "torch":
+        raise ValueError("--write-threshold needs the torch model directory, not ONNX")
     recaller = Recaller.load(args.model, backend=args.backend)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     model = str(args.model or SHIPPED_MODEL)
     if args.scanned is not None:
-        from multigrasp.scanned import evaluate_scanned, scanned_table
+        from multigrasp.evaluation.scanned import evaluate_scanned
 
         res, recs = evaluate_scanned(
             recaller, args.scanned, args.views, args.tol_px, not args.quiet
         )
         res["model"] = model
-        atomic_write_json(out / "eval_scanned.json", res)
-        (out / "eval_scanned.md").write_text(scanned_table(res))
-        eval_figure(recs, out / "eval_scanned.png", "scanned meshes")
+        write_scanned(res, recs, out)
         print(scanned_table(res))
     if args.data is None:
         print(f"wrote {out / 'eval_scanned.json'}, {out / 'eval_scanned.md'} and a figure")
@@ -227,30 +206,18 @@ def _eval(args) -> int:
     cfg = EvalConfig(tol_px=args.tol_px, max_views=args.max_views)
     results, figs = evaluate(recaller, args.data, cfg, progress=not args.quiet)
     results["model"] = model
-    atomic_write_json(out / "eval.json", results)
-    table = markdown_table(results, f"multigrasp eval of {results['model']}")
-    (out / "eval.md").write_text(table)
-    for split, recs in figs.items():
-        if recs:
-            eval_figure(recs, out / f"eval_{split}.png", f"{split} split")
-    print(table)
+    write_eval(results, figs, out)
+    print(markdown_table(results, f"multigrasp eval of {results['model']}"))
     if args.write_threshold:
-        # chosen on the training types: the held-out ones stay unseen
-        split = "training" if "training" in results["splits"] else "validation"
-        t = results["splits"][split]["certainty_best_threshold"]
-        if args.backend != "torch":
-            raise ValueError("--write-threshold needs the torch model directory, not ONNX")
-        meta_path = Path(args.model or SHIPPED_MODEL) / "model.json"
-        meta = json.loads(meta_path.read_text())
-        meta["certainty_threshold"] = t
-        atomic_write_json(meta_path, meta)
-        print(f"certainty threshold {t:.2f} (best F on the {split} split) -> {meta_path}")
+        t, split = chosen_threshold(results)
+        path = set_threshold(args.model or SHIPPED_MODEL, t)
+        print(f"certainty threshold {t:.2f} (best F on the {split} split) -> {path}")
     print(f"wrote {out / 'eval.json'}, {out / 'eval.md'} and figures")
     return 0
 
 
 def _bench(args) -> int:
-    from multigrasp import bench
+    from multigrasp.evaluation import bench
 
     res = bench.run(
         args.model,
@@ -259,6 +226,7 @@ def _bench(args) -> int:
         onnx=not args.no_onnx,
         training=not args.recall_only,
         synthesis=not args.recall_only,
+        log=print,
     )
     print(bench.report(res))
     if args.out:
@@ -274,59 +242,103 @@ def _export(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="multigrasp", description=__doc__)
+    from multigrasp.conventions import HIT_TOL_PX
+    from multigrasp.models.registry import NETWORKS
+    from multigrasp.synth.config import SENSOR_EFFECTS, SynthConfig
+    from multigrasp.training import TrainConfig
+
+    syn, trn = SynthConfig(), TrainConfig.defaults()
+    fmt = argparse.ArgumentDefaultsHelpFormatter
+    p = argparse.ArgumentParser(
+        prog="multigrasp",
+        description="Recall several grasping methods (position, certainty, hand shape) "
+        "from one depth image; make the data, train, measure.",
+    )
     p.add_argument("--version", action="version", version=f"multigrasp {__version__}")
     p.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
     sub = p.add_subparsers(dest="command", required=True)
 
-    s = sub.add_parser("synth", help="generate a synthetic dataset of grasp observations")
+    s = sub.add_parser(
+        "synth", help="generate a synthetic dataset of grasp observations", formatter_class=fmt
+    )
     s.add_argument("--out", required=True, type=Path, help="dataset directory")
-    s.add_argument("--objects", type=int, default=800, help="object instances (8 views each)")
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument(
+        "--objects",
+        type=int,
+        default=syn.objects,
+        help=f"object instances ({syn.views} views each)",
+    )
+    s.add_argument("--seed", type=int, default=syn.seed, help="same seed, same bytes")
     s.add_argument("--workers", type=int, default=1, help="worker processes")
     s.add_argument("--shard", type=int, default=0, help="this job's index in an array job")
     s.add_argument("--num-shards", type=int, default=1, help="jobs in the array job")
     s.add_argument("--no-noise", action="store_true", help="noise-free depth (no sensor model)")
     s.add_argument(
         "--sensor-off",
-        help="comma-separated sensor effects to switch off: "
-        "axial_noise, lateral_noise, quantisation, edges, shadows, grazing",
+        help="comma-separated sensor effects to switch off: " + ", ".join(SENSOR_EFFECTS),
     )
-    s.add_argument("--camera", default="kinect_v2", help="kinect_v2, kinect_v1 or realsense")
-    s.add_argument("--grasps-per-view", type=int, default=3, help="observations per object image")
-    s.add_argument("--split", default="type", choices=["type", "instance"])
+    s.add_argument("--camera", default=syn.camera, help="kinect_v2, kinect_v1 or realsense")
+    s.add_argument(
+        "--grasps-per-view", type=int, default=syn.grasps_per_view, help="observations per image"
+    )
+    s.add_argument(
+        "--split",
+        default=syn.split,
+        choices=["type", "instance"],
+        help="held-out types or instances",
+    )
     s.add_argument("--types", help="comma-separated object types to make (default: all)")
     s.add_argument("--val-types", help="comma-separated validation types (split=type)")
     s.add_argument("--backgrounds", type=Path, help="folder of real 16-bit depth PNGs (mm)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=_synth)
 
-    s = sub.add_parser("train", help="train the position, hand and certainty networks")
+    names = list(NETWORKS)
+    s = sub.add_parser("train", help=f"train the {', '.join(names)} networks", formatter_class=fmt)
     s.add_argument("--data", required=True, type=Path, help="dataset directory")
     s.add_argument("--out", required=True, type=Path, help="run directory")
-    s.add_argument("--steps", type=int, help="steps for each network (default 6000/4000/3000)")
-    for n in ("position", "hand", "certainty"):
+    s.add_argument(
+        "--steps",
+        type=int,
+        help="steps for each network (default "
+        + "/".join(str(trn[f"{n}_steps"]) for n in names)
+        + ")",
+    )
+    for n in names:
         s.add_argument(f"--{n}-steps", type=int, help=f"steps for the {n} network")
     s.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
     s.add_argument(
         "--init", type=Path, help="fine-tune: start every network from this model directory"
     )
-    s.add_argument("--only", choices=["position", "hand", "certainty"])
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
-    s.add_argument("--batch-size", type=int, default=64)
-    s.add_argument("--lr", type=float, default=2e-3)
-    s.add_argument("--workers", type=int, default=2, help="data-loading processes")
-    s.add_argument("--checkpoint-every", type=int, default=500)
-    s.add_argument("--channels", type=int, help="heatmap channels C (default 3)")
+    s.add_argument("--only", choices=names, help="train this network alone")
+    s.add_argument("--seed", type=int, default=trn["seed"], help="same seed, same weights")
+    s.add_argument("--device", default=trn["device"], choices=["auto", "cpu", "cuda"])
+    s.add_argument("--batch-size", type=int, default=trn["batch_size"], help="global batch")
+    s.add_argument("--lr", type=float, default=trn["lr"], help="AdamW peak learning rate")
+    s.add_argument("--workers", type=int, default=trn["workers"], help="data-loading processes")
+    s.add_argument(
+        "--checkpoint-every", type=int, default=trn["checkpoint_every"], help="steps between saves"
+    )
+    s.add_argument(
+        "--channels",
+        type=int,
+        help=f"heatmap channels C (default {trn['position']['channels']})",
+    )
     s.add_argument("--teacher-forcing", action="store_true", help="psi sees the true heatmap")
-    s.add_argument("--relaxed-wta", type=float, default=0.0, help="relaxed WTA epsilon")
-    s.add_argument("--w", type=float, help="weight of Eq. 1's second term (default 1, the paper)")
-    s.add_argument("--wta-warmup", type=int, help="steps with w = 0 first (default 1000)")
+    s.add_argument(
+        "--relaxed-wta",
+        type=float,
+        default=trn["relaxed_wta"],
+        help="relaxed winner-take-all epsilon (0: Eq. 2's hard choice)",
+    )
+    s.add_argument("--w", type=float, default=trn["w"], help="weight of Eq. 1's second term")
+    s.add_argument(
+        "--wta-warmup", type=int, default=trn["wta_warmup_steps"], help="steps with w = 0 first"
+    )
     s.add_argument(
         "--certainty-labels",
         choices=["auto", "per_type"],
-        default="auto",
+        default=trn["certainty_labels"],
         help="auto: a channel is graspable where its peak is near an afforded place; "
         "per_type: the paper's channels chosen per object family",
     )
@@ -338,19 +350,21 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--certainty-shift",
         type=int,
-        default=0,
-        help="also train Phi on phi's channels moved by up to N pixels (default 0: off)",
+        default=trn["certainty_shift_px"],
+        help="also train Phi on phi's channels moved by up to N pixels (0: off)",
     )
     s.add_argument("--stop-after", type=int, help="end this call after N steps (resumable)")
-    s.add_argument("--quiet", action="store_true")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=_train)
 
-    s = sub.add_parser("recall", help="recall grasping methods on depth frames")
+    s = sub.add_parser(
+        "recall", help="recall grasping methods on depth frames", formatter_class=fmt
+    )
     s.add_argument("inputs", nargs="*", type=Path, help="depth frames or folders of them")
     s.add_argument("--samples", action="store_true", help="the sample frames shipped inside")
     s.add_argument("--intrinsics", type=Path, help="JSON with fx, fy, cx, cy [width, height]")
     s.add_argument("--model", type=Path, help="model directory (default: the shipped one)")
-    s.add_argument("--out", type=Path, default=Path("out/recall"))
+    s.add_argument("--out", type=Path, default=Path("out/recall"), help="one folder per frame")
     s.add_argument("--all-channels", action="store_true", help="hand shape for every channel")
     s.add_argument("--box", help="object box u0,v0,u1,v1 in frame pixels")
     s.add_argument("--depth-scale", type=float, help="PNG units per metre (default 1000)")
@@ -362,25 +376,33 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.set_defaults(func=_recall)
 
-    s = sub.add_parser("eval", help="measure a model like the paper's Fig. 9, and more")
+    s = sub.add_parser(
+        "eval", help="measure a model like the paper's Fig. 9, and more", formatter_class=fmt
+    )
     s.add_argument("--data", type=Path, help="dataset directory (multigrasp synth)")
     s.add_argument("--scanned", type=Path, help="folder of scanned-mesh folders to render")
     s.add_argument("--views", type=int, default=8, help="views per scanned mesh")
     s.add_argument("--model", type=Path, help="model directory (default: the shipped one)")
-    s.add_argument("--out", type=Path, default=Path("out/eval"))
-    s.add_argument("--tol-px", type=float, default=3.0, help="hit tolerance for coverage")
+    s.add_argument("--out", type=Path, default=Path("out/eval"), help="results folder")
+    s.add_argument(
+        "--tol-px", type=float, default=HIT_TOL_PX, help="hit tolerance for coverage (crop px)"
+    )
     s.add_argument("--max-views", type=int, help="object images per split (default all)")
     s.add_argument(
         "--write-threshold", action="store_true", help="store the best-F threshold in the model"
     )
-    s.add_argument("--backend", default="torch", choices=["torch", "onnx"])
-    s.add_argument("--quiet", action="store_true")
+    s.add_argument(
+        "--backend", default="torch", choices=["torch", "onnx"], help="networks' runtime"
+    )
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=_eval)
 
-    s = sub.add_parser("bench", help="recall latency, training and synthesis speed")
+    s = sub.add_parser(
+        "bench", help="recall latency, training and synthesis speed", formatter_class=fmt
+    )
     s.add_argument("--out", type=Path, help="write the results as JSON here")
     s.add_argument("--model", type=Path, help="model directory (default: the shipped one)")
-    s.add_argument("--threads", type=int, default=2)
+    s.add_argument("--threads", type=int, default=2, help="torch / ONNX Runtime threads")
     s.add_argument("--frames", type=int, default=100, help="timed recalls after warm-up")
     s.add_argument("--no-onnx", action="store_true", help="skip the ONNX Runtime backend")
     s.add_argument("--recall-only", action="store_true", help="skip training and synthesis")
@@ -391,10 +413,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--model", type=Path, help="model directory (default: the shipped one)")
     s.set_defaults(func=_export)
 
-    s = sub.add_parser("show", help="preview figure and summary of a dataset")
+    s = sub.add_parser("show", help="preview figure and summary of a dataset", formatter_class=fmt)
     s.add_argument("data", type=Path, help="dataset directory")
     s.add_argument("--out", type=Path, help="PNG path (default DATA/preview.png)")
-    s.add_argument("--rows", type=int, default=6)
+    s.add_argument("--rows", type=int, default=6, help="object images in the figure")
     s.set_defaults(func=_show)
     return p
 

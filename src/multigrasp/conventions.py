@@ -25,11 +25,16 @@ CROP_SIZE_M = 0.32  # metric width of the square object crop
 CROP_PX = 64  # network resolution of the crop
 
 CERTAINTY_THRESHOLD = 0.5  # graspable when certainty is above this (paper Sec. 3.3)
+BINARY_THRESHOLD = 0.5  # Binary() of Eq. 2: a heatmap pixel counts where it exceeds this
+CERTAINTY_TOL_PX = 2.0  # a channel is labelled graspable when its peak is this close to an
+# afforded place (crop pixels; training labels and evaluation share it)
+HIT_TOL_PX = 3.0  # evaluation: a recalled peak "hits" a place within this many crop pixels
 
 PENETRATION_TOL_M = 0.002  # hand may sink this far into the object at most
 CONTACT_TOL_M = 0.001  # a capsule this close to the surface touches it
 
 MM_PER_M = 1000.0
+MS_PER_S = 1000.0
 
 
 def depth_to_disk(depth_mm: np.ndarray) -> np.ndarray:

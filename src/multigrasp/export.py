@@ -1,62 +1,52 @@
-"""ONNX export of the three networks, and an ONNX Runtime backend for recall.
+"""ONNX export of the networks, and an ONNX Runtime backend for recall.
 
-``multigrasp export --onnx DIR`` writes ``position.onnx``, ``hand.onnx``,
-``certainty.onnx`` (batch dimension dynamic) and a copy of ``model.json``; recall with
-``--backend onnx`` runs them with ONNX Runtime. Needs the ``onnx`` extra
-(``pip install multigrasp[onnx]``).
+``multigrasp export --onnx DIR`` writes one ``NAME.onnx`` per network of the registry
+(batch dimension dynamic) and a copy of ``model.json``; recall with ``--backend onnx``
+runs them with ONNX Runtime. Needs the ``onnx`` extra (``pip install multigrasp[onnx]``).
 """
 
 from __future__ import annotations
 
-import json
 import shutil
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from multigrasp.models.io import NETWORKS, ModelError, load_model_dir
-
-INPUTS = {"position": ["depth"], "hand": ["depth", "heatmap"], "certainty": ["depth", "heatmap"]}
-OUTPUTS = {"position": ["heatmaps"], "hand": ["region_logit", "hand_depth"], "certainty": ["logit"]}
+from multigrasp.assets import SHIPPED_MODEL
+from multigrasp.models.io import ModelError, load_model_dir, read_model_json
+from multigrasp.models.registry import NETWORKS, NetworkSpec
 
 
 class _Flat(torch.nn.Module):
-    """The hand network's dict output as a tuple, for export."""
+    """A network's output as the tuple ONNX exports."""
 
-    def __init__(self, net):
+    def __init__(self, net, spec: NetworkSpec):
         super().__init__()
-        self.net = net
+        self.net, self.spec = net, spec
 
-    def forward(self, x, heat):
-        out = self.net(x, heat)
-        return out["region_logit"], out["depth"]
+    def forward(self, *inputs):
+        return tuple(self.spec.flatten(self.net(*inputs)).values())
 
 
 def export_onnx(model_dir: str | Path | None, out: str | Path) -> Path:
     """Write the networks of a model directory (None = the shipped one) as ONNX files."""
-    from multigrasp.recall import SHIPPED_MODEL
-
     src = Path(model_dir) if model_dir else SHIPPED_MODEL
     nets, _ = load_model_dir(src)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    gen = torch.Generator().manual_seed(0)
-    x = torch.randn(2, 1, 64, 64, generator=gen)
-    heat = torch.rand(2, 1, 64, 64, generator=gen)
     batch = torch.export.Dim("batch")
-    for name in NETWORKS:
+    for name, spec in NETWORKS.items():
         net = nets[name].eval()
-        module = (_Flat(net) if name == "hand" else net).eval()
-        args = (x,) if name == "position" else (x, heat)
-        dims = {"x": {0: batch}} if name == "position" else {"x": {0: batch}, "heat": {0: batch}}
+        args = spec.example_inputs()
+        names = list(spec.flatten(net(*args)))
         torch.onnx.export(
-            module,
+            _Flat(net, spec).eval(),
             args,
             str(out / f"{name}.onnx"),
-            input_names=INPUTS[name],
-            output_names=OUTPUTS[name],
-            dynamic_shapes=dims,
+            input_names=list(spec.inputs),
+            output_names=names,
+            dynamic_shapes=(tuple({0: batch} for _ in spec.inputs),),  # forward(*inputs)
             verbose=False,
         )
     shutil.copy(src / "model.json", out / "model.json")
@@ -66,7 +56,7 @@ def export_onnx(model_dir: str | Path | None, out: str | Path) -> Path:
 class OnnxNet:
     """An ONNX Runtime session that recall can call like the torch network it replaces."""
 
-    def __init__(self, path: Path, name: str, cfg, threads: int | None = None):
+    def __init__(self, path: Path, spec: NetworkSpec, cfg, threads: int | None = None):
         import onnxruntime as ort
 
         opts = ort.SessionOptions()
@@ -76,24 +66,21 @@ class OnnxNet:
         # torch's own thread pool, which spinning workers would starve
         opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
         self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
-        self.name, self.cfg = name, cfg
+        self.spec, self.cfg = spec, cfg
+        self.output_names = [o.name for o in self.session.get_outputs()]
 
     def __call__(self, *inputs: torch.Tensor):
         feed = {
-            k: v.detach().cpu().numpy().astype(np.float32)
-            for k, v in zip(INPUTS[self.name], inputs)
+            k: v.detach().cpu().numpy().astype(np.float32) for k, v in zip(self.spec.inputs, inputs)
         }
-        outs = [torch.from_numpy(o) for o in self.session.run(None, feed)]
-        if self.name == "hand":
-            return {"region_logit": outs[0], "depth": outs[1]}
-        return outs[0]
+        outs = self.session.run(None, feed)
+        return self.spec.unflatten(
+            {n: torch.from_numpy(o) for n, o in zip(self.output_names, outs)}
+        )
 
 
 def load_onnx_nets(onnx_dir: str | Path, threads: int | None = None):
     """-> (networks as OnnxNet, model.json) from an ``export --onnx`` directory."""
-    from multigrasp.models.io import build
-    from multigrasp.models.normalise import InputNorm
-
     d = Path(onnx_dir)
     missing = [n for n in NETWORKS if not (d / f"{n}.onnx").exists()]
     if missing or not (d / "model.json").exists():
@@ -101,9 +88,9 @@ def load_onnx_nets(onnx_dir: str | Path, threads: int | None = None):
             f"{d} is not an ONNX export (missing {missing or 'model.json'}); "
             "run multigrasp export --onnx DIR first"
         )
-    meta = json.loads((d / "model.json").read_text())
+    meta = read_model_json(d)
     nets = {
-        n: OnnxNet(d / f"{n}.onnx", n, build(n, meta["networks"][n]).cfg, threads) for n in NETWORKS
+        n: OnnxNet(d / f"{n}.onnx", s, s.build(meta["networks"][n]).cfg, threads)
+        for n, s in NETWORKS.items()
     }
-    meta["norm"] = InputNorm(**meta.get("norm", {}))
     return nets, meta

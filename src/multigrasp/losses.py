@@ -9,7 +9,8 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-BINARY_THRESHOLD = 0.5  # Binary(y) = 1 where y > threshold (Eq. 2)
+from multigrasp.conventions import BINARY_THRESHOLD
+
 EQ1_EPS = 1e-6  # epsilon of Eq. 1's second term
 
 

@@ -15,16 +15,15 @@ import numpy as np
 import torch
 from threadpoolctl import ThreadpoolController
 
+from multigrasp.assets import SHIPPED_MODEL
 from multigrasp.camera import Crop, Intrinsics, crop_points, object_crop, resample, unproject
-from multigrasp.conventions import CROP_PX, CROP_SIZE_M, HAND_BACKGROUND_MM
+from multigrasp.conventions import CROP_PX, CROP_SIZE_M, HAND_BACKGROUND_MM, MM_PER_M
 from multigrasp.frames import FrameError, find_objects, guess_intrinsics, to_millimetres
 from multigrasp.grasp_pose import GraspPose, estimate_grasp_pose
+from multigrasp.heatmaps import peaks
 from multigrasp.models._blocks import for_inference
 from multigrasp.models.io import load_model_dir
 from multigrasp.models.normalise import normalise
-
-SHIPPED_MODEL = Path(__file__).parent / "assets" / "model"
-SAMPLES = Path(__file__).parent / "assets" / "samples"  # synthetic frames (scripts/make_samples.py)
 
 
 @dataclass
@@ -77,6 +76,16 @@ class GraspMethod:
                 ok = (fu >= 0) & (fu < shape[1]) & (fv >= 0) & (fv < shape[0])
                 out[fv[ok], fu[ok]] = self.hand_depth_mm[vs[ok], us[ok]]
         return out
+
+
+@dataclass
+class FrameCrop:
+    """The object found in a frame and the network's view of it."""
+
+    crop: Crop  # crop <-> frame pixel mapping
+    depth_mm: np.ndarray  # (S, S) object image, mm (0 = invalid)
+    mask: np.ndarray | None  # frame mask of the object found (None: the frame was a crop)
+    intrinsics: Intrinsics | None
 
 
 @dataclass
@@ -141,13 +150,13 @@ class Recaller:
 
     # ---------------------------------------------------------------- frames
 
-    def crop_frame(self, depth, intrinsics=None, object_box=None, object_pixel=None):
-        """Find the object and cut the network's view: (crop, crop depth mm, mask, K)."""
+    def crop_frame(self, depth, intrinsics=None, object_box=None, object_pixel=None) -> FrameCrop:
+        """Find the object and cut the network's view of it."""
         depth = to_millimetres(np.asarray(depth))
         h, w = depth.shape
         if (h, w) == (self.crop_px, self.crop_px) and object_box is None:
             # already an object image: one crop pixel per pixel
-            return Crop(0.0, 0.0, 1.0, 1.0, self.crop_px), depth, None, intrinsics
+            return FrameCrop(Crop(0.0, 0.0, 1.0, 1.0, self.crop_px), depth, None, intrinsics)
         K = intrinsics or guess_intrinsics((h, w))
         if K is None:
             raise FrameError(
@@ -164,7 +173,7 @@ class Recaller:
         mask = masks[0]
         crop = object_crop(mask, depth, K, self.crop_size_m, self.crop_px)
         img, _ = resample(depth, crop)
-        return crop, img, mask, K
+        return FrameCrop(crop, img, mask, K)
 
     # ---------------------------------------------------------------- recall
 
@@ -183,10 +192,12 @@ class Recaller:
 
     def _recall(self, depth, intrinsics, object_box, object_pixel, all_channels):
         t0 = time.perf_counter()
-        crop, img, mask, K = self.crop_frame(depth, intrinsics, object_box, object_pixel)
+        f = self.crop_frame(depth, intrinsics, object_box, object_pixel)
         t1 = time.perf_counter()
-        methods, timings = self.recall_crops([img], all_channels)
-        result = RecallResult(methods[0], crop, img, mask, K, {"crop": t1 - t0, **timings})
+        methods, timings = self.recall_crops([f.depth_mm], all_channels)
+        result = RecallResult(
+            methods[0], f.crop, f.depth_mm, f.mask, f.intrinsics, {"crop": t1 - t0, **timings}
+        )
         self._to_frame(result)
         result.timings["total"] = time.perf_counter() - t0
         return result
@@ -207,11 +218,11 @@ class Recaller:
         t0 = time.perf_counter()
         cut = [self.crop_frame(d, K) for d, K in zip(depths, Ks)]
         t1 = time.perf_counter()
-        methods, timings = self.recall_crops([c[1] for c in cut], all_channels)
+        methods, timings = self.recall_crops([f.depth_mm for f in cut], all_channels)
         share = {k: v / len(depths) for k, v in {"crop": t1 - t0, **timings}.items()}
         out = []
-        for (crop, img, mask, K), ms in zip(cut, methods):
-            r = RecallResult(ms, crop, img, mask, K, dict(share))
+        for f, ms in zip(cut, methods):
+            r = RecallResult(ms, f.crop, f.depth_mm, f.mask, f.intrinsics, dict(share))
             self._to_frame(r)
             out.append(r)
         for r in out:
@@ -268,20 +279,19 @@ class Recaller:
                 hands[flat] = (region[j].cpu().numpy(), depth[j].cpu().numpy())
         t4 = time.perf_counter()
         phi_np, cert_np = phi.contiguous().cpu().numpy(), cert.cpu().numpy()
+        uv = peaks(phi).cpu().numpy().astype(np.float64)  # (B, C, 2)
         results = []
         for b in range(B):
             ms = []
             for c in range(C):
-                hm = phi_np[b, c]
-                v, u = np.unravel_index(hm.argmax(), hm.shape)
                 m = GraspMethod(
-                    c,
-                    np.array([u, v], float),
-                    np.array([u, v], float),
-                    None,
-                    hm,
-                    float(cert_np[b, c]),
-                    bool(cert_np[b, c] > self.threshold),
+                    channel=c,
+                    uv_crop=uv[b, c].copy(),
+                    uv_frame=uv[b, c].copy(),
+                    point_m=None,
+                    heatmap=phi_np[b, c],
+                    certainty=float(cert_np[b, c]),
+                    graspable=bool(cert_np[b, c] > self.threshold),
                 )
                 if b * C + c in hands:
                     region, dmm = hands[b * C + c]
@@ -305,7 +315,7 @@ class Recaller:
                 vs, us = np.nonzero(r.object_depth_mm > 0)
                 k = np.argmin((vs - v) ** 2 + (us - u) ** 2)
                 z = r.object_depth_mm[vs[k], us[k]]
-            m.point_m = unproject(m.uv_frame, z / 1000.0, r.intrinsics)
+            m.point_m = unproject(m.uv_frame, z / MM_PER_M, r.intrinsics)
             if m.hand_mask is not None and m.hand_mask.any():
                 m.hand_points_m = crop_points(m.hand_depth_mm, r.crop, r.intrinsics, m.hand_mask)
                 if m.graspable:

@@ -157,7 +157,7 @@ def recall_figure(result, out: Path, frame_mm: np.ndarray | None = None) -> Path
         axs[r, c0].set_title(f"channel {m.channel}", fontsize=8)
         axs[r, c0].axis("on")
         if m.hand_mask is not None:
-            hand = np.where(m.hand_mask, m.hand_depth_mm, 5000.0)
+            hand = np.where(m.hand_mask, m.hand_depth_mm, HAND_BACKGROUND_MM)
             axs[r, c0 + 1].imshow(overlay_hand(obj_rgb, hand, obj) * dim)
             axs[r, c0 + 1].set_title("hand", fontsize=8)
         axs[r, c0 + 2].text(

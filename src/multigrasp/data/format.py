@@ -9,14 +9,15 @@ bytes. ``summary.json`` is written when generation ends.
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
-import os
-import tempfile
 import zipfile
 from pathlib import Path
 
 import numpy as np
+
+from multigrasp.files import atomic_write_bytes, check_header, read_json
 
 FORMAT_NAME = "multigrasp-dataset"
 FORMAT_VERSION = 1
@@ -66,27 +67,6 @@ def shard_path(root: Path, index: int) -> Path:
     return Path(root) / SHARD_DIR / f"shard-{index:06d}.npz"
 
 
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write to a temporary file in the same directory, fsync, then rename over ``path``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        os.fchmod(fd, 0o644)
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def atomic_write_json(path: Path, obj) -> None:
-    atomic_write_bytes(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
-
-
 def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
     """An ``.npz`` archive with fixed timestamps and order (same arrays, same bytes)."""
     buf = io.BytesIO()
@@ -130,22 +110,43 @@ def read_shard(path: Path) -> tuple[dict[str, np.ndarray], dict]:
 
 
 def read_dataset_json(root: Path) -> dict:
+    """A dataset directory's ``dataset.json``, its format and version checked."""
     path = Path(root) / "dataset.json"
     if not path.exists():
         raise FormatError(f"{root} has no dataset.json: not a multigrasp dataset directory")
-    try:
-        info = json.loads(path.read_text())
-    except json.JSONDecodeError as e:
-        raise FormatError(f"{path} is not valid JSON ({e})") from e
-    if info.get("format") != FORMAT_NAME:
-        raise FormatError(f"{path}: format {info.get('format')!r}, expected {FORMAT_NAME!r}")
-    if info.get("version") != FORMAT_VERSION:
-        raise FormatError(
-            f"{path}: dataset format version {info.get('version')}, this multigrasp reads "
-            f"version {FORMAT_VERSION}; regenerate the data with this version's synth"
-        )
-    return info
+    return check_header(
+        read_json(path, FormatError),
+        path,
+        FORMAT_NAME,
+        FORMAT_VERSION,
+        FormatError,
+        "regenerate the data with this version's synth",
+    )
 
 
 def complete_shards(root: Path, num_shards: int) -> list[int]:
     return [i for i in range(num_shards) if shard_path(root, i).exists()]
+
+
+def dataset_hash(root: Path) -> str:
+    """sha256 over dataset.json and every shard's bytes."""
+    root = Path(root)
+    h = hashlib.sha256((root / "dataset.json").read_bytes())
+    for p in sorted((root / SHARD_DIR).glob("shard-*.npz")):
+        h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def dataset_provenance(root: str | Path) -> dict:
+    """What a model records of the data it was trained on: the synthesis settings, the
+    path, the hash of every byte and the summary (None before synthesis ended)."""
+    root = Path(root)
+    summary = root / "summary.json"
+    return {
+        "dataset_config": read_dataset_json(root)["config"],
+        "data": {
+            "path": str(root),
+            "sha256": dataset_hash(root),
+            "summary": read_json(summary, FormatError) if summary.exists() else None,
+        },
+    }

@@ -1,43 +1,28 @@
-"""Model directories: ``model.safetensors`` (all three networks) + ``model.json``.
+"""Model directories: ``model.safetensors`` (every network) + ``model.json``.
 
-Nothing is unpickled: weights are safetensors, everything else is JSON.
+Nothing is unpickled: weights are safetensors, everything else is JSON. This module is
+the only one that reads or writes ``model.json``.
 """
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import torch
 from safetensors.torch import load_file, save
 
 from multigrasp import __version__
-from multigrasp.data.format import atomic_write_bytes, atomic_write_json
-from multigrasp.models.certainty import CertaintyConfig, CertaintyNet
-from multigrasp.models.hand import HandConfig, HandNet
+from multigrasp.files import atomic_write_bytes, atomic_write_json, check_header, read_json
 from multigrasp.models.normalise import InputNorm
-from multigrasp.models.position import PositionConfig, PositionNet
+from multigrasp.models.registry import NETWORKS, build
 
 MODEL_FORMAT = "multigrasp-model"
 MODEL_VERSION = 1
-NETWORKS = ("position", "hand", "certainty")
+_ADVICE = "retrain it with multigrasp train, or install the version that made it"
 
 
 class ModelError(ValueError):
     """A model directory that cannot be loaded; the message says why and what to do."""
-
-
-def build(name: str, cfg: dict | None = None) -> torch.nn.Module:
-    cfg = dict(cfg or {})
-    if "widths" in cfg:
-        cfg["widths"] = tuple(cfg["widths"])
-    if name == "position":
-        return PositionNet(PositionConfig(**cfg))
-    if name == "hand":
-        return HandNet(HandConfig(**cfg))
-    if name == "certainty":
-        return CertaintyNet(CertaintyConfig(**cfg))
-    raise ValueError(f"unknown network {name!r}")
 
 
 def state_bytes(tensors: dict[str, torch.Tensor], meta: dict[str, str] | None = None) -> bytes:
@@ -61,28 +46,35 @@ def save_model_dir(path: str | Path, nets: dict[str, torch.nn.Module], info: dic
     return path
 
 
-def load_model_dir(path: str | Path, device: str = "cpu"):
-    """-> (dict of eval-mode networks, model.json dict). Raises ModelError with advice."""
-    path = Path(path)
-    mj, mw = path / "model.json", path / "model.safetensors"
-    if not mj.exists() or not mw.exists():
+def read_model_json(path: str | Path) -> dict:
+    """A model directory's (or ONNX export's) ``model.json``, its format and version
+    checked, with ``norm`` as an InputNorm. Raises ModelError with advice."""
+    mj = Path(path) / "model.json"
+    if not mj.exists():
         raise ModelError(
             f"{path} is not a model directory (needs model.json and "
             "model.safetensors, written by multigrasp train)"
         )
-    try:
-        meta = json.loads(mj.read_text())
-    except json.JSONDecodeError as e:
-        raise ModelError(f"{mj} is not valid JSON ({e})") from e
-    if meta.get("format") != MODEL_FORMAT:
-        raise ModelError(f"{mj}: format {meta.get('format')!r}, expected {MODEL_FORMAT!r}")
-    if meta.get("version") != MODEL_VERSION:
+    meta = check_header(
+        read_json(mj, ModelError), mj, MODEL_FORMAT, MODEL_VERSION, ModelError, _ADVICE
+    )
+    unknown = [n for n in meta.get("networks", {}) if n not in NETWORKS]
+    if unknown:
+        raise ModelError(f"{mj}: unknown network(s) {unknown}; known: {', '.join(NETWORKS)}")
+    meta["norm"] = InputNorm(**meta.get("norm", {}))
+    return meta
+
+
+def load_model_dir(path: str | Path, device: str = "cpu"):
+    """-> (dict of eval-mode networks, model.json dict). Raises ModelError with advice."""
+    path = Path(path)
+    mw = path / "model.safetensors"
+    if not mw.exists():
         raise ModelError(
-            f"{path} is a version {meta.get('version')} model (multigrasp "
-            f"{meta.get('package_version')}); this multigrasp {__version__} reads version "
-            f"{MODEL_VERSION}: retrain it with multigrasp train, or install the version that "
-            "made it"
+            f"{path} is not a model directory (needs model.json and "
+            "model.safetensors, written by multigrasp train)"
         )
+    meta = read_model_json(path)
     try:
         tensors = load_file(str(mw), device=device)
     except Exception as e:  # safetensors raises its own error types
@@ -96,8 +88,17 @@ def load_model_dir(path: str | Path, device: str = "cpu"):
         except RuntimeError as e:
             raise ModelError(f"{mw}: weights of {name} do not match its config ({e})") from e
         nets[name] = net.to(device).eval()
-    meta["norm"] = InputNorm(**meta.get("norm", {}))
     return nets, meta
 
 
-__all__ = ["ModelError", "build", "load_model_dir", "save_model_dir"]
+def set_threshold(path: str | Path, threshold: float) -> Path:
+    """Store a new certainty threshold in a model directory's ``model.json``."""
+    meta = read_model_json(path)
+    meta["norm"] = meta["norm"].to_dict()
+    meta["certainty_threshold"] = float(threshold)
+    out = Path(path) / "model.json"
+    atomic_write_json(out, meta)
+    return out
+
+
+__all__ = ["ModelError", "build", "load_model_dir", "read_model_json", "save_model_dir"]

@@ -1,25 +1,17 @@
-"""Labels of one view: grasp-position heatmaps, afforded and look-alike positions."""
+"""Labels of one view: afforded and look-alike positions in the crop (the heatmaps of
+those positions are made by ``multigrasp.heatmaps``)."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from multigrasp.camera import Crop, Intrinsics, project, transform
-from multigrasp.conventions import HEATMAP_SIGMA_PX
 from multigrasp.synth.objects import GRASP_KINDS, LOOKALIKE_KINDS, SynthObject
 
 MAX_AFFORDED = len(GRASP_KINDS)  # one nominal position per grasp kind at most
 MAX_LOOKALIKES = 8
 LOOKALIKE_MIN_DIST_M = 0.01  # a look-alike must be this far from every afforded position
 LOOKALIKE_MIN_DIST_PX = 2.0  # ... and this far in crop pixels
-
-
-def heatmap(uv: np.ndarray, size: int, sigma: float = HEATMAP_SIGMA_PX) -> np.ndarray:
-    """Gaussian heatmap (size, size), peak 1 at crop pixel ``uv`` = (u, v)."""
-    g = np.arange(size, dtype=np.float32)
-    gu = np.exp(-0.5 * ((g - uv[0]) / sigma) ** 2)
-    gv = np.exp(-0.5 * ((g - uv[1]) / sigma) ** 2)
-    return (gv[:, None] * gu[None, :]).astype(np.float32)
 
 
 def to_crop(points_obj: np.ndarray, T_cw: np.ndarray, K: Intrinsics, crop: Crop):

@@ -1,14 +1,15 @@
-"""Procedural hollow objects of the paper's five categories, with grasp regions.
+"""Procedural hollow objects of the paper's five categories, built from named parts,
+with grasp regions.
 
 Every object stands on the table (base at z = 0, axis = z, metres). Handles,
 spouts and arch handles lie in the x-z plane: a side handle points to +x, a
-spout to -x. Each type draws continuous parameters from its own ranges; the
-catalogue ``TYPES`` holds 22 named types (the paper used 19).
+spout to -x. A builder (``BUILDERS``) draws an object's parameters from the ranges
+it is given and returns its ``Body``; ``catalogue`` names the types (builder +
+ranges) and makes instances of them.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -64,6 +65,18 @@ class SynthObject:
     @property
     def affords(self) -> tuple[str, ...]:
         return tuple(self.regions)
+
+
+@dataclass
+class Body:
+    """What a builder makes: the parts and places of one object instance."""
+
+    params: dict[str, float]  # the drawn parameters (m, rad)
+    parts: list[Shape]  # solids whose union is the object
+    regions: dict[str, GraspRegion]  # afforded grasp kinds
+    lookalikes: dict[str, list[np.ndarray]]  # look-alike kind -> points (object frame)
+    height: float  # overall height of the body (m)
+    radius: float  # body radius at mid height (m)
 
 
 # ---------------------------------------------------------------- profiles
@@ -156,7 +169,7 @@ def _rim(top: float, r_top: float) -> GraspRegion:
 SIDE_MIN_Z = 0.055  # a side wrap's centre must be this high for the hand to clear the table
 
 
-def _side(height: float, radius: float) -> GraspRegion:
+def side_region(height: float, radius: float) -> GraspRegion:
     """Wrap of the body at 45 % of its height (at least SIDE_MIN_Z), +-10 % of it."""
     mid = float(np.clip(0.45 * height, SIDE_MIN_Z, 0.75 * height))
     return GraspRegion(
@@ -183,7 +196,7 @@ def _u(rng: np.random.Generator, lo: float, hi: float) -> float:
     return float(rng.uniform(lo, hi))
 
 
-def _make_vessel(rng, p: dict, handle: bool, spout: bool = False) -> SynthObject:
+def _vessel_body(p: dict, handle: bool, spout: bool = False) -> Body:
     """Cups, mugs, pitchers, containers: an open hollow vessel, maybe with a handle."""
     body = _vessel_profile(p["r_bot"], p["r_top"], p["height"], p["wall"], p["bottom"], p["bulge"])
     parts: list[Shape] = [Revolved(body)]
@@ -201,11 +214,11 @@ def _make_vessel(rng, p: dict, handle: bool, spout: bool = False) -> SynthObject
         looks["handle_inside"] = [inside]
         looks["side_blocked"] = [np.array([0.0, 0.0, 0.45 * H])]
     else:
-        regions["side"] = _side(H, r_mid)
+        regions["side"] = side_region(H, r_mid)
     if spout:
         z0 = 0.88 * H
         parts.append(_spout(body, z0, p["spout_len"], p["spout_angle"], 0.012, 0.008))
-    return p, parts, regions, looks, H, r_mid
+    return Body(p, parts, regions, looks, H, r_mid)
 
 
 def _mug_params(
@@ -247,7 +260,7 @@ def _cup_params(rng, r=(0.03, 0.04), h=(0.07, 0.1), taper=(0.0, 0.0), bottom=(0.
     }
 
 
-def _teapot(rng, squat: bool = False, top_handle: bool = False) -> tuple:
+def teapot(rng, squat: bool = False, top_handle: bool = False) -> Body:
     H = _u(rng, 0.065, 0.08) if squat else _u(rng, 0.08, 0.11)
     r_max = _u(rng, 0.052, 0.06) if squat else _u(rng, 0.045, 0.056)
     p = {
@@ -295,10 +308,10 @@ def _teapot(rng, squat: bool = False, top_handle: bool = False) -> tuple:
         parts.append(tube)
         regions["handle"] = _handle(grip, p["loop_h"], p["handle_r"])
         looks["handle_inside"] = [inside]
-    return p, parts, regions, looks, H, _radius_at(body, 0.5 * H)
+    return Body(p, parts, regions, looks, H, _radius_at(body, 0.5 * H))
 
 
-def _watering_can(rng, top_handle: bool, round_body: bool = False) -> tuple:
+def watering_can(rng, top_handle: bool = False, round_body: bool = False) -> Body:
     H = _u(rng, 0.1, 0.14)
     r = _u(rng, 0.042, 0.05) if round_body else _u(rng, 0.045, 0.06)
     p = {
@@ -345,10 +358,10 @@ def _watering_can(rng, top_handle: bool, round_body: bool = False) -> tuple:
         parts.append(tube)
         regions = {"handle": _handle(grip, p["loop_h"], p["handle_r"])}
         looks["handle_inside"] = [inside]
-    return p, parts, regions, looks, H, _radius_at(body, 0.5 * H)
+    return Body(p, parts, regions, looks, H, _radius_at(body, 0.5 * H))
 
 
-def _rect_container(rng) -> tuple:
+def rect_container(rng) -> Body:
     p = {
         "half_x": _u(rng, 0.04, 0.06),
         "half_y": _u(rng, 0.03, 0.05),
@@ -360,13 +373,13 @@ def _rect_container(rng) -> tuple:
     H = p["height"]
     regions = {
         "rim": _rim(H, min(p["half_x"], p["half_y"])),
-        "side": _side(H, p["half_y"]),
+        "side": side_region(H, p["half_y"]),
     }
     looks = {"air": [np.array([0.0, 0.0, H + 0.05])]}
-    return p, [box], regions, looks, H, p["half_y"]
+    return Body(p, [box], regions, looks, H, p["half_y"])
 
 
-def _bucket(rng) -> tuple:
+def bucket(rng) -> Body:
     p = _cup_params(rng, r=(0.045, 0.058), h=(0.08, 0.12), taper=(0.1, 0.2))
     body = _vessel_profile(p["r_bot"], p["r_top"], p["height"], p["wall"], p["bottom"])
     H = p["height"]
@@ -375,164 +388,29 @@ def _bucket(rng) -> tuple:
     p["handle_r"] = tr
     regions = {"rim": _rim(H, p["r_top"]), "top_handle": _top_handle(apex, p["r_top"], tr)}
     looks = {"air": [np.array([0.0, 0.0, H + 0.1])]}
-    return p, [Revolved(body), tube], regions, looks, H, _radius_at(body, 0.5 * H)
+    return Body(p, [Revolved(body), tube], regions, looks, H, _radius_at(body, 0.5 * H))
 
 
-def _vessel(params_fn, handle: bool, spout: bool = False):
-    def make(rng):
-        p = params_fn(rng)
-        if spout:
-            p["spout_len"] = _u(rng, 0.02, 0.03)
-            p["spout_angle"] = np.deg2rad(_u(rng, 20, 40))
-        return _make_vessel(rng, p, handle, spout)
-
-    return make
-
-
-@dataclass(frozen=True)
-class TypeSpec:
-    """One named object type: its family and its parameter sampler."""
-
-    name: str
-    family: str
-    make: Callable
+def mug(rng, spout: bool = False, **ranges) -> Body:
+    """A vessel with a side handle (cups with a handle, pitchers); ``ranges`` override
+    ``_mug_params``'s; a spout draws its length and angle after the body's parameters."""
+    p = _mug_params(rng, **ranges)
+    if spout:
+        p["spout_len"] = _u(rng, 0.02, 0.03)
+        p["spout_angle"] = np.deg2rad(_u(rng, 20, 40))
+    return _vessel_body(p, handle=True, spout=spout)
 
 
-def _spec(name, family, make) -> tuple[str, TypeSpec]:
-    return name, TypeSpec(name, family, make)
+def cup(rng, **ranges) -> Body:
+    """A vessel without a handle (cups, tumblers, glasses, round containers, bowls)."""
+    return _vessel_body(_cup_params(rng, **ranges), handle=False)
 
 
-TYPES: dict[str, TypeSpec] = dict(
-    [
-        # cups with a handle
-        _spec("cylinder_mug", "cup_with_handle", _vessel(_mug_params, True)),
-        _spec(
-            "tapered_mug",
-            "cup_with_handle",
-            _vessel(lambda g: _mug_params(g, taper=(0.15, 0.3)), True),
-        ),
-        _spec(
-            "small_loop_mug",
-            "cup_with_handle",
-            _vessel(
-                lambda g: _mug_params(g, loop=(0.03, 0.04), reach=(0.025, 0.03), hr=(0.004, 0.005)),
-                True,
-            ),
-        ),
-        _spec(
-            "large_loop_mug",
-            "cup_with_handle",
-            _vessel(
-                lambda g: _mug_params(
-                    g, r=(0.04, 0.05), h=(0.09, 0.12), loop=(0.06, 0.08), reach=(0.034, 0.045)
-                ),
-                True,
-            ),
-        ),
-        _spec(
-            "espresso_cup",
-            "cup_with_handle",
-            _vessel(
-                lambda g: _mug_params(
-                    g,
-                    r=(0.026, 0.032),
-                    h=(0.05, 0.065),
-                    loop=(0.033, 0.038),
-                    reach=(0.026, 0.03),
-                    hr=(0.004, 0.005),
-                ),
-                True,
-            ),
-        ),
-        _spec(
-            "barrel_mug",
-            "cup_with_handle",
-            _vessel(lambda g: _mug_params(g, bulge=(0.004, 0.008)), True),
-        ),
-        _spec(
-            "pitcher",
-            "cup_with_handle",
-            _vessel(
-                lambda g: _mug_params(
-                    g,
-                    r=(0.045, 0.058),
-                    h=(0.12, 0.14),
-                    taper=(-0.15, 0.0),
-                    loop=(0.07, 0.09),
-                    reach=(0.035, 0.045),
-                ),
-                True,
-                spout=True,
-            ),
-        ),
-        # cups without a handle
-        _spec("straight_cup", "cup_without_handle", _vessel(_cup_params, False)),
-        _spec(
-            "tapered_cup",
-            "cup_without_handle",
-            _vessel(lambda g: _cup_params(g, r=(0.035, 0.045), taper=(0.2, 0.35)), False),
-        ),
-        _spec(
-            "tumbler",
-            "cup_without_handle",
-            _vessel(lambda g: _cup_params(g, h=(0.08, 0.11), bottom=(0.01, 0.02)), False),
-        ),
-        _spec(
-            "tall_glass",
-            "cup_without_handle",
-            _vessel(lambda g: _cup_params(g, r=(0.025, 0.032), h=(0.11, 0.14)), False),
-        ),
-        _spec(
-            "wide_cup",
-            "cup_without_handle",
-            _vessel(lambda g: _cup_params(g, r=(0.045, 0.055), h=(0.05, 0.07)), False),
-        ),
-        # teapots
-        _spec("round_teapot", "teapot", _teapot),
-        _spec("squat_teapot", "teapot", lambda g: _teapot(g, squat=True)),
-        _spec("kettle", "teapot", lambda g: _teapot(g, top_handle=True)),
-        # watering cans
-        _spec("back_handle_can", "watering_can", lambda g: _watering_can(g, False)),
-        _spec("top_handle_can", "watering_can", lambda g: _watering_can(g, True)),
-        _spec("round_can", "watering_can", lambda g: _watering_can(g, False, round_body=True)),
-        # containers
-        _spec(
-            "round_container",
-            "container",
-            _vessel(lambda g: _cup_params(g, r=(0.05, 0.06), h=(0.05, 0.08)), False),
-        ),
-        _spec("rect_container", "container", _rect_container),
-        _spec(
-            "bowl",
-            "container",
-            _vessel(
-                lambda g: _cup_params(g, r=(0.05, 0.06), h=(0.045, 0.07), taper=(0.35, 0.5)), False
-            ),
-        ),
-        _spec("bucket", "container", _bucket),
-    ]
-)
-
-# The paper's split: 15 training and 4 validation types; one held out per family
-# where the family has enough types.
-DEFAULT_VAL_TYPES = ("tapered_mug", "tumbler", "squat_teapot", "rect_container")
-
-
-def make_object(type_name: str, rng: np.random.Generator) -> SynthObject:
-    """Draw one instance of a named type."""
-    if type_name not in TYPES:
-        raise ValueError(f"unknown object type {type_name!r}; known: {', '.join(TYPES)}")
-    spec = TYPES[type_name]
-    p, parts, regions, looks, H, r_mid = spec.make(rng)
-    params = {k: float(v) for k, v in p.items()}
-    return SynthObject(
-        type_name,
-        spec.family,
-        parts,
-        regions,
-        looks,
-        params,
-        float(H),
-        float(r_mid),
-        handle_side="handle" in regions,
-    )
+BUILDERS = {
+    "mug": mug,
+    "cup": cup,
+    "teapot": teapot,
+    "watering_can": watering_can,
+    "rect_container": rect_container,
+    "bucket": bucket,
+}

@@ -10,6 +10,7 @@ rate measured in the same run, so the ratio says how far the code is from the ha
 
 from __future__ import annotations
 
+import logging
 import os
 import platform
 import resource
@@ -23,10 +24,15 @@ import numpy as np
 import torch
 
 from multigrasp import __version__
+from multigrasp.conventions import MS_PER_S
+from multigrasp.files import atomic_write_json
+from multigrasp.models.registry import NETWORKS
+
+logger = logging.getLogger(__name__)
 
 # Anchors the issue asks to compare with (per frame).
 ANCHORS_MS = {
-    "paper (GTX 1080, real time at 15 fps)": 1000.0 / 15.0,
+    "paper (GTX 1080, real time at 15 fps)": MS_PER_S / 15.0,
     "GG-CNN (Morrison et al. 2018, 19 ms per frame)": 19.0,
 }
 GOAL_MS = 10.0  # the whole recall, median, 2 CPU cores
@@ -59,13 +65,13 @@ def machine(threads: int) -> dict:
 
 
 def _stats(times_s: list[float]) -> dict:
-    t = np.asarray(times_s) * 1000.0
+    t = np.asarray(times_s) * MS_PER_S
     return {
         "median_ms": float(np.median(t)),
         "p95_ms": float(np.percentile(t, 95)),
         "mean_ms": float(t.mean()),
         "n": int(t.size),
-        "fps": float(1000.0 / np.median(t)),
+        "fps": float(MS_PER_S / np.median(t)),
     }
 
 
@@ -86,22 +92,19 @@ def _timed(fn) -> float:
 
 
 def network_flops(recaller) -> dict:
-    """FLOPs of one forward pass of each network on one 64 x 64 crop (torch models only)."""
+    """FLOPs of one forward pass of each network on one crop (torch models only)."""
     from multigrasp.models._blocks import count_flops
 
-    S = recaller.crop_px
-    x = torch.zeros(1, 1, S, S)
     return {
-        "position": count_flops(recaller.nets["position"], x),
-        "certainty": count_flops(recaller.nets["certainty"], x, x),
-        "hand": count_flops(recaller.nets["hand"], x, x),
+        name: count_flops(recaller.nets[name], *spec.example_inputs(1, recaller.crop_px))
+        for name, spec in NETWORKS.items()
     }
 
 
 def sample_frames():
+    from multigrasp.assets import SAMPLES
     from multigrasp.camera import Intrinsics
     from multigrasp.frames import load_depth
-    from multigrasp.recall import SAMPLES
 
     frames = []
     for p in sorted(SAMPLES.glob("*.png")):
@@ -143,40 +146,57 @@ def time_recall(recaller, frames, iters: int, warmup: int = 5, batch: int = 16) 
     }
 
 
-def train_step(name: str, net, opt, batch: int, S: int = 64, C: int = 3, extra: int = 8):
-    """One training step of a network on random inputs: forward, its loss, backward, AdamW."""
-    from multigrasp.losses import certainty_loss, hand_loss, position_loss
-
-    x, h = torch.randn(batch, 1, S, S), torch.rand(batch, 1, S, S)
-    if name == "position":
-        loss, *_ = position_loss(net(x), torch.rand(batch, S, S))
-    elif name == "hand":
-        o = net(x, h)
-        mask = (torch.rand(batch, S, S) > 0.9).float()
-        loss, *_ = hand_loss(
-            o["region_logit"], 800 + 100 * o["depth"], mask, torch.full((batch, S, S), 800.0)
-        )
-    else:  # every channel plus the afforded / look-alike heatmaps of each sample
-        n = batch * (C + extra)
-        logit = net(x.repeat_interleave(C + extra, 0), torch.rand(n, 1, S, S))
-        loss = certainty_loss(logit[:, None], (torch.rand(n, 1) > 0.5).float())
-    opt.zero_grad()
-    loss.backward()
-    opt.step()
+def random_batch(batch: int, S: int = 64, places: int = 8, seed: int = 0) -> dict:
+    """A training batch of random inputs with every field a stage reads (compute alone:
+    the values mean nothing)."""
+    gen = torch.Generator().manual_seed(seed)
+    A = places // 2
+    return {
+        "x": torch.randn(batch, 1, S, S, generator=gen),
+        "ref_mm": torch.full((batch,), 800.0),
+        "heatmap": torch.rand(batch, S, S, generator=gen),
+        "hand_mask": (torch.rand(batch, S, S, generator=gen) > 0.9).float(),
+        "hand_depth_mm": torch.full((batch, S, S), 800.0),
+        "grasp_uv": S * torch.rand(batch, 2, generator=gen),
+        "afforded_uv": S * torch.rand(batch, A, 2, generator=gen),
+        "afforded_ok": torch.ones(batch, A, dtype=torch.bool),
+        "lookalike_uv": S * torch.rand(batch, places - A, 2, generator=gen),
+        "lookalike_ok": torch.ones(batch, places - A, dtype=torch.bool),
+        "family": torch.zeros(batch, dtype=torch.int64),
+    }
 
 
 def time_training(threads: int, batch: int = 32, steps: int = 3) -> dict:
-    """Training samples per second of each network on random inputs (compute alone)."""
-    from multigrasp.models.io import build
+    """Training samples per second of each network's own stage step (forward, loss,
+    backward, AdamW) on a random batch: compute alone, no data loading."""
+    from multigrasp.models.normalise import InputNorm
+    from multigrasp.training.config import TrainConfig
+    from multigrasp.training.stages import STAGES
 
     torch.set_num_threads(threads)
+    cfg = TrainConfig(data="", out="")
+    data = random_batch(batch)
+    trained = {n: s.build(cfg.network(n)).eval() for n, s in NETWORKS.items()}
     out = {}
-    for name in ("position", "hand", "certainty"):
-        net = build(name)
-        step = partial(train_step, name, net, torch.optim.AdamW(net.parameters(), 1e-3), batch)
+    for name, spec in NETWORKS.items():
+        net = spec.build(cfg.network(name))
+        opt = torch.optim.AdamW(net.parameters(), 1e-3)
+        up = {n: trained[n] for n in spec.needs}
+        stage = STAGES[name](cfg, None, up, torch.device("cpu"), InputNorm())
+
+        def step(net=net, opt=opt, stage=stage):
+            loss, _ = stage.loss(net, data, 0)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+
         step()
         med = statistics.median(_timed(step) for _ in range(steps))
-        out[name] = {"samples_per_s": batch / med, "batch": batch, "median_step_ms": 1000 * med}
+        out[name] = {
+            "samples_per_s": batch / med,
+            "batch": batch,
+            "median_step_ms": MS_PER_S * med,
+        }
     return out
 
 
@@ -204,10 +224,13 @@ def run(
     onnx: bool = True,
     training: bool = True,
     synthesis: bool = True,
-    log=print,
+    log=None,
 ) -> dict:
+    """Every measurement; ``log(message)`` is told what is being timed (default: the
+    module's logger at INFO)."""
     from multigrasp.recall import Recaller
 
+    log = log or logger.info
     torch.set_num_threads(threads)
     res = {"machine": machine(threads), "anchors_ms": ANCHORS_MS, "goal_ms": GOAL_MS}
     frames = sample_frames()
@@ -230,7 +253,7 @@ def run(
         C = rec.meta.get("channels", 3)
         per_frame = flops["position"] + C * flops["certainty"]
         per_frame += t["graspable_per_frame"] * flops["hand"]
-        floor_ms = per_frame / (rate * 1e9) * 1000.0
+        floor_ms = per_frame / (rate * 1e9) * MS_PER_S
         t["network_gflop_per_frame"] = per_frame / 1e9
         t["compute_floor_ms"] = floor_ms
         t["networks_over_floor"] = t["networks_one_crop"]["median_ms"] / floor_ms
@@ -288,8 +311,6 @@ def report(res: dict) -> str:
 
 
 def write(res: dict, out: str | Path) -> Path:
-    from multigrasp.data.format import atomic_write_json
-
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_json(out, res)

@@ -26,9 +26,16 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import torch
 import trimesh
+from tqdm import tqdm
 
-from multigrasp.synth.objects import GraspRegion, SynthObject, X, Z, _side
+from multigrasp.conventions import CERTAINTY_TOL_PX, HIT_TOL_PX, MM_PER_M
+from multigrasp.evaluation.evaluate import training_setting
+from multigrasp.evaluation.metrics import mean_std, view_measures
+from multigrasp.heatmaps import peaks as heatmap_peaks
+from multigrasp.heatmaps import places
+from multigrasp.synth.objects import GRASP_KINDS, GraspRegion, SynthObject, X, Z, side_region
 
 HANDLE_MARGIN_M = 0.008
 SURFACE_POINTS = 20000
@@ -115,7 +122,7 @@ def scanned_object(path: str | Path, name: str | None = None) -> SynthObject:
         looks["handle_inside"] = [np.append(bar[:2] * (0.5 * (r_mid + reach) / reach), bar[2])]
         looks["side_blocked"] = [np.array([0.0, 0.0, 0.45 * H])]
     else:
-        regions["side"] = _side(H, r_mid)
+        regions["side"] = side_region(H, r_mid)
     obj = SynthObject(
         type_name=name or Path(path).parent.name,
         family="scanned",
@@ -134,8 +141,9 @@ def scanned_object(path: str | Path, name: str | None = None) -> SynthObject:
 def render_views(obj: SynthObject, views: int = 8, seed: int = 0, cfg=None) -> dict:
     """``views`` object images with their afforded and look-alike places, stacked like a
     dataset's view arrays (``object_type`` 0, ``split`` 1)."""
-    from multigrasp.synth.generate import SynthConfig, render_view
+    from multigrasp.synth.config import SynthConfig
     from multigrasp.synth.render import SURFACE_OBJECT, Scene
+    from multigrasp.synth.scene import render_view
 
     cfg = cfg or SynthConfig(views=views)
     rng = np.random.default_rng([seed, 104729])
@@ -145,7 +153,7 @@ def render_views(obj: SynthObject, views: int = 8, seed: int = 0, cfg=None) -> d
     for k in range(cfg.views):
         seen = render_view(cfg, obj, scene, k, az0, rng)
         if seen is not None:
-            rows.append(seen[0])
+            rows.append(seen.arrays)
     if not rows:
         raise ValueError(f"{obj.type_name}: not seen in any view")
     out = {k: np.stack([r[k] for r in rows]) for k in rows[0]}
@@ -155,19 +163,12 @@ def render_views(obj: SynthObject, views: int = 8, seed: int = 0, cfg=None) -> d
 
 
 def evaluate_scanned(
-    recaller, folder: str | Path, views: int = 8, tol_px: float = 3.0, progress: bool = True
+    recaller, folder: str | Path, views: int = 8, tol_px: float = HIT_TOL_PX, progress: bool = True
 ) -> tuple[dict, list[dict]]:
     """Recall on every view of every scan: coverage, the nearest channel's distance to each
     afforded place (px, mm), its certainty, and what the graspable channels hit."""
-    import torch
-    from tqdm import tqdm
-
-    from multigrasp.evaluate import _mean_std, view_measures
-    from multigrasp.synth.objects import GRASP_KINDS
-    from multigrasp.train import heatmap_peaks
-
-    cert_tol = float(recaller.meta.get("training", {}).get("certainty_tol_px", 2.0))
-    mm_per_px = 1000.0 * recaller.crop_size_m / recaller.crop_px
+    cert_tol = training_setting(recaller.meta, "certainty_tol_px", CERTAINTY_TOL_PX)
+    mm_per_px = MM_PER_M * recaller.crop_size_m / recaller.crop_px
     per_object, records = {}, []
     all_cov, all_any, all_grasp, all_off, all_look = [], [], 0, 0, 0
     all_near: dict[str, list] = {}
@@ -199,7 +200,7 @@ def evaluate_scanned(
                 "heatmaps": phi[0].cpu().numpy(),
                 "certainty": cert[0],
                 "selected": k,
-                "true_heatmap": _places_heatmap(a["afforded_uv"][0], recaller.crop_px),
+                "true_heatmap": places(a["afforded_uv"][0], recaller.crop_px),
                 "hand_pred_mm": np.where(region[0].cpu().numpy(), depth[0].cpu().numpy(), np.nan),
                 "hand_true_mm": None,
             }
@@ -209,10 +210,10 @@ def evaluate_scanned(
             d = np.array([r[0] for r in rows])
             c = np.array([r[1] for r in rows])
             kinds[kind] = {
-                "nearest_channel_px": _mean_std(d),
-                "nearest_channel_mm": _mean_std(d * mm_per_px),
+                "nearest_channel_px": mean_std(d),
+                "nearest_channel_mm": mean_std(d * mm_per_px),
                 "within_tol": 100 * float(np.mean(d <= tol_px)),
-                "certainty_of_nearest": _mean_std(c),
+                "certainty_of_nearest": mean_std(c),
                 "graspable_and_within_tol": 100
                 * float(np.mean((d <= tol_px) & (c > recaller.threshold))),
             }
@@ -234,8 +235,8 @@ def evaluate_scanned(
     overall = {
         "coverage": 100 * float(np.mean(all_cov)),
         "coverage_any_channel": 100 * float(np.mean(all_any)),
-        "nearest_channel_px": _mean_std(d_all),
-        "nearest_channel_mm": _mean_std(d_all * mm_per_px),
+        "nearest_channel_px": mean_std(d_all),
+        "nearest_channel_mm": mean_std(d_all * mm_per_px),
         "off_target_recalls": 100 * all_off / all_grasp if all_grasp else 0.0,
         "false_recalls": 100 * all_look / all_grasp if all_grasp else 0.0,
     }
@@ -246,47 +247,3 @@ def evaluate_scanned(
         "overall": overall,
         "objects": per_object,
     }, records
-
-
-def _places_heatmap(uv: np.ndarray, size: int) -> np.ndarray:
-    from multigrasp.synth.labels import heatmap
-
-    ok = np.isfinite(uv).all(1)
-    return (
-        np.max([heatmap(p, size) for p in uv[ok]], axis=0) if ok.any() else np.zeros((size, size))
-    )
-
-
-def scanned_table(res: dict) -> str:
-    """The scanned-mesh results as Markdown."""
-    o = res["overall"]
-    lines = [
-        "# Scanned meshes (Google Scanned Objects), rendered like the training data",
-        "",
-        f"{res['views']} views each; a place is recalled when a channel peak is within "
-        f"{res['tol_px']} px of it.",
-        "",
-        "| object | afforded (rule) | coverage % (any channel) | nearest channel px / mm "
-        "| certainty of nearest | off-target / on look-alike % |",
-        "|---|---|---|---|---|---|",
-    ]
-    for name, m in res["objects"].items():
-        near = "; ".join(
-            f"{k} {v['nearest_channel_px']['mean']:.1f} / {v['nearest_channel_mm']['mean']:.0f}"
-            for k, v in m["kinds"].items()
-        )
-        certs = "; ".join(
-            f"{k} {v['certainty_of_nearest']['mean']:.2f}" for k, v in m["kinds"].items()
-        )
-        lines.append(
-            f"| {name} | {', '.join(m['afforded'])} | {m['coverage']:.0f} "
-            f"({m['coverage_any_channel']:.0f}) "
-            f"| {near} | {certs} | {m['off_target_recalls']:.0f} / {m['false_recalls']:.0f} |"
-        )
-    lines.append(
-        f"| **all** | | {o['coverage']:.1f} ({o['coverage_any_channel']:.1f}) | "
-        f"{o['nearest_channel_px']['mean']:.2f} ± {o['nearest_channel_px']['std']:.2f} px / "
-        f"{o['nearest_channel_mm']['mean']:.1f} mm | | {o['off_target_recalls']:.1f} / "
-        f"{o['false_recalls']:.1f} |"
-    )
-    return "\n".join(lines) + "\n"

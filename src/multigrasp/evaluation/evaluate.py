@@ -1,0 +1,311 @@
+"""Measure a model like the paper's Fig. 9, and the things Fig. 9 does not show.
+
+Per split (training / validation object types), on the object images of a dataset:
+
+- position: the peak of the channel that Eq. 2 selects against the observed grasp
+  (pixels, and millimetres at the crop's metric scale), and the oracle (best channel);
+- hand: depth error over the true hand pixels and mask IoU, psi fed the selected channel;
+- certainty: Phi on every channel against the automatic label used in training (a
+  channel is graspable when its peak lies within the training tolerance of an afforded
+  position), absolute error, accuracy / precision / recall / F and the best-F threshold;
+- modes: coverage (share of afforded grasp kinds that some graspable channel recalls
+  within ``tol_px``), false recalls (graspable channels on look-alike places, and on no
+  afforded place at all) and channel purity (which kinds each channel holds).
+
+The scorers are in ``metrics``, the Markdown in ``report``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from multigrasp.conventions import (
+    BINARY_THRESHOLD,
+    CERTAINTY_TOL_PX,
+    HIT_TOL_PX,
+    MM_PER_M,
+    heatmap_from_disk,
+)
+from multigrasp.data.dataset import SPLITS, load_arrays
+from multigrasp.evaluation.metrics import (
+    auc,
+    best_threshold,
+    binary_scores,
+    grasp_pose_errors,
+    hand_scores,
+    mean_std,
+    median_mean,
+    view_measures,
+)
+from multigrasp.evaluation.report import goal_check
+from multigrasp.heatmaps import peaks as heatmap_peaks
+from multigrasp.losses import select_channel
+from multigrasp.recall import Recaller
+
+
+@dataclass
+class EvalConfig:
+    tol_px: float = HIT_TOL_PX  # a recalled peak "hits" a place within this many crop px
+    max_views: int | None = None  # per split; evenly spread over the split's object images
+    batch: int = 64
+    figure_views: int = 6  # object images per split in the figure
+    grasp_pose: bool = True  # wrist pose, approach and width against the true hand
+    grasp_pose_every: int = 1  # of the observations (the rule costs ~5 ms each)
+
+
+def training_setting(meta: dict, key: str, default):
+    """A setting the model was trained with (model.json ``training``), else ``default``."""
+    return type(default)(meta.get("training", {}).get(key, default))
+
+
+def _split_views(arrays, split: str, max_views: int | None) -> np.ndarray:
+    views = np.nonzero(arrays["split"] == SPLITS[split])[0]
+    if max_views is not None and len(views) > max_views:
+        views = views[np.linspace(0, len(views) - 1, max_views).round().astype(int)]
+    return views
+
+
+@dataclass
+class _Tally:
+    """What one split accumulates: per observation (position, hand, grasp pose) and per
+    object image and channel (certainty, coverage, purity, false recalls)."""
+
+    C: int
+    kinds: list[str]
+    pos_err: list = field(default_factory=list)
+    oracle_err: list = field(default_factory=list)
+    hand_err: list = field(default_factory=list)
+    iou: list = field(default_factory=list)
+    pose_err: dict = field(default_factory=lambda: {"recalled": {}, "true": {}})
+    cert: list = field(default_factory=list)
+    label: list = field(default_factory=list)
+    label_per_type: list = field(default_factory=list)
+    coverage: list = field(default_factory=list)
+    coverage_any: list = field(default_factory=list)
+    per_type: dict = field(default_factory=dict)
+    graspable: int = 0
+    on_lookalike: int = 0
+    off_target: int = 0
+    purity: np.ndarray = None  # (C, kinds + 1) images whose channel peak is on each kind
+
+    def __post_init__(self):
+        self.purity = np.zeros((self.C, len(self.kinds) + 1), np.int64)  # last: no kind
+
+    def add_pose_errors(self, key: str, errors: dict | None) -> None:
+        for name, val in (errors or {}).items():
+            self.pose_err[key].setdefault(name, []).append(val)
+
+    def add_view(self, vm: dict, cert: np.ndarray, type_name: str, per_type_label=None):
+        self.cert.append(cert)
+        self.label.append(vm["label"])
+        if per_type_label is not None:
+            self.label_per_type.append(per_type_label)
+        if vm["covered"]:
+            self.coverage.append(np.mean(vm["covered"]))
+            self.coverage_any.append(np.mean(vm["covered_any"]))
+            self.per_type.setdefault(type_name, []).append(np.mean(vm["covered"]))
+        for c in range(self.C):
+            self.purity[c, vm["channel_kind"][c]] += 1
+        self.graspable += int(vm["graspable"].sum())
+        self.off_target += vm["off_target"]
+        self.on_lookalike += vm["on_lookalike"]
+
+    def metrics(self, views: int, threshold: float, tol_px: float, mm_per_px: float) -> dict:
+        cert = np.concatenate(self.cert)
+        label = np.concatenate(self.label)
+        channel = np.tile(np.arange(self.C), len(self.cert))
+        pos_err = np.asarray(self.pos_err)
+        t_best, f_best = best_threshold(cert, label)
+        names = [*self.kinds, "none"]
+        n = self.graspable
+        out = {
+            "object_images": views,
+            "observations": len(self.pos_err),
+            "position_px": mean_std(self.pos_err),
+            "position_mm": mean_std(pos_err * mm_per_px),
+            "position_within_tol": 100 * float(np.mean(pos_err <= tol_px)),
+            "oracle_px": mean_std(self.oracle_err),
+            "hand_depth_mm": mean_std(self.hand_err),
+            "hand_iou": mean_std(self.iou),
+            "grasp_pose": {
+                f"from_{k}_hand": {name: median_mean(v) for name, v in d.items()}
+                for k, d in self.pose_err.items()
+            },
+            "certainty_abs_error": mean_std(np.abs(cert - label)),
+            "certainty_positive_rate": 100 * float(label.mean()),
+            "certainty_auc": auc(cert, label),
+            **{f"certainty_{k}": v for k, v in binary_scores(cert > threshold, label).items()},
+            "certainty_best_threshold": t_best,
+            "certainty_best_f": f_best,
+            "coverage": 100 * float(np.mean(self.coverage)) if self.coverage else None,
+            "coverage_any_channel": (
+                100 * float(np.mean(self.coverage_any)) if self.coverage_any else None
+            ),
+            "coverage_per_type": {
+                k: 100 * float(np.mean(v)) for k, v in sorted(self.per_type.items())
+            },
+            "graspable_channels": n,
+            "false_recalls": 100 * self.on_lookalike / n if n else 0.0,
+            "off_target_recalls": 100 * self.off_target / n if n else 0.0,
+            "channel_purity": {
+                f"channel_{c}": {
+                    k: int(self.purity[c, i]) for i, k in enumerate(names) if self.purity[c, i]
+                }
+                for c in range(self.C)
+            },
+            "certainty_per_channel": {
+                f"channel_{c}": binary_scores(cert[channel == c] > threshold, label[channel == c])
+                for c in range(self.C)
+            },
+        }
+        if self.label_per_type:
+            out["certainty_vs_per_type_labels"] = binary_scores(
+                cert > threshold, np.concatenate(self.label_per_type)
+            )
+        return out
+
+
+def _by_view(arrays, views: np.ndarray) -> dict[int, list[int]]:
+    """Object image -> its observations (sample indices)."""
+    out: dict[int, list[int]] = {}
+    for s in np.nonzero(np.isin(arrays["view"], views))[0]:
+        out.setdefault(int(arrays["view"][s]), []).append(int(s))
+    return out
+
+
+def evaluate_split(r: Recaller, arrays, info, split: str, cfg: EvalConfig, progress=True):
+    """Every measure of one split -> (metrics dict, per-view records for figures)."""
+    types = [t["name"] for t in info["object_types"]]
+    cert_tol = training_setting(r.meta, "certainty_tol_px", CERTAINTY_TOL_PX)
+    binary = training_setting(r.meta, "binary_threshold", BINARY_THRESHOLD)
+    # a model trained on the paper's per-family channel labels is also scored on them
+    chosen = r.meta.get("certainty_channels")
+    family = [t["family"] for t in info["object_types"]] if chosen else []
+    mm_per_px = MM_PER_M * r.crop_size_m / r.crop_px
+    views = _split_views(arrays, split, cfg.max_views)
+    if len(views) == 0:
+        return None, []
+    by_view = _by_view(arrays, views)
+    tally, records = None, []
+    bar = tqdm(total=len(views), desc=f"eval {split}", unit="image", disable=not progress)
+    for i in range(0, len(views), cfg.batch):
+        vb = views[i : i + cfg.batch]
+        x, ref = r.inputs(arrays["object_depth_mm"][vb])
+        with torch.no_grad():
+            phi = r.nets["position"](x)
+        C = phi.shape[1]
+        tally = tally or _Tally(C, info["grasp_kinds"])
+        peaks = heatmap_peaks(phi).cpu().numpy().astype(np.float64)
+        cert = r.certainties(x, phi).cpu().numpy()
+        # observations of these views: Eq. 2 channel against each observed heatmap
+        srows = [(j, s) for j, v in enumerate(vb) for s in by_view.get(int(v), [])]
+        obs = _observations(r, arrays, vb, srows, x, ref, phi, peaks, binary, cfg, tally)
+        for j, v in enumerate(vb):
+            v = int(v)
+            vm = view_measures(peaks[j], cert[j], arrays, v, r.threshold, cfg.tol_px, cert_tol)
+            per_type = None
+            if chosen:
+                fam = family[arrays["object_type"][v]]
+                per_type = np.isin(np.arange(C), chosen[fam]["channels"])
+            tally.add_view(vm, cert[j], types[arrays["object_type"][v]], per_type)
+            vtype = types[arrays["object_type"][v]]
+            seen = {rec["type"] for rec in records}
+            if len(records) < cfg.figure_views and by_view.get(v) and vtype not in seen:
+                n = next(n for n, (_, sn) in enumerate(srows) if sn == by_view[v][0])
+                records.append(_record(arrays, v, vtype, phi[j], cert[j], obs, n))
+        bar.update(len(vb))
+    bar.close()
+    return tally.metrics(len(views), r.threshold, cfg.tol_px, mm_per_px), records
+
+
+def _observations(r, arrays, vb, srows, x, ref, phi, peaks, binary, cfg, tally) -> dict:
+    """Position, hand and grasp-pose errors of the observations ``srows`` (image in the
+    batch, sample) into ``tally``; returns what the figure records need."""
+    if not srows:
+        return {}
+    js = torch.tensor([j for j, _ in srows], device=r.device)
+    ss = np.array([s for _, s in srows])
+    y = torch.from_numpy(heatmap_from_disk(arrays["heatmap"][ss])).to(r.device)
+    k = select_channel(phi[js], y, binary)
+    region, depth = r.hand_shapes(x[js], phi[js, k][:, None], ref[js])
+    region, depth = region.cpu().numpy(), depth.cpu().numpy()
+    kk, jj = k.cpu().numpy(), js.cpu().numpy()
+    guv = arrays["grasp_uv"][ss].astype(np.float64)
+    pk = peaks[jj, kk]
+    tally.pos_err += list(np.linalg.norm(pk - guv, axis=1))
+    tally.oracle_err += list(np.linalg.norm(peaks[jj] - guv[:, None], axis=2).min(1))
+    true_mask = arrays["hand_mask"][ss] > 0
+    true_depth = arrays["hand_depth_mm"][ss].astype(np.float32)
+    hand_scores(region, depth, true_mask, true_depth, tally.hand_err, tally.iou)
+    for n in range(len(ss)) if cfg.grasp_pose else ():
+        if n % cfg.grasp_pose_every:
+            continue
+        v, s = int(vb[jj[n]]), int(ss[n])
+        recalled = np.where(region[n], depth[n], 0.0)
+        tally.add_pose_errors("recalled", grasp_pose_errors(arrays, v, s, recalled, pk[n]))
+        true = np.where(true_mask[n], true_depth[n], 0.0)
+        g = arrays["grasp_xyz"][s]
+        tally.add_pose_errors("true", grasp_pose_errors(arrays, v, s, true, pk[n], g))
+    return {"selected": kk, "samples": ss, "region": region, "depth": depth}
+
+
+def _record(arrays, v: int, vtype: str, phi, cert, obs: dict, n: int) -> dict:
+    """One object image for the figure: its heatmaps, certainties, one observation's
+    selected channel and recalled against true hand."""
+    s = obs["samples"][n]
+    true_mask = arrays["hand_mask"][s] > 0
+    return {
+        "view": v,
+        "type": vtype,
+        "depth_mm": arrays["object_depth_mm"][v],
+        "heatmaps": phi.cpu().numpy(),
+        "certainty": cert,
+        "selected": int(obs["selected"][n]),
+        "true_heatmap": heatmap_from_disk(arrays["heatmap"][s]),
+        "hand_pred_mm": np.where(obs["region"][n], obs["depth"][n], np.nan),
+        "hand_true_mm": np.where(true_mask, arrays["hand_depth_mm"][s].astype(np.float32), np.nan),
+    }
+
+
+def evaluate(
+    recaller: Recaller,
+    data: str | Path,
+    cfg: EvalConfig | None = None,
+    splits=("training", "validation"),
+    progress: bool = True,
+    arrays=None,
+) -> tuple[dict, dict]:
+    """All measures for each split -> (results dict for eval.json, figure records)."""
+    cfg = cfg or EvalConfig()
+    arrays, info = arrays if arrays is not None else load_arrays(data)
+    if (
+        info["config"].get("crop_px") != recaller.crop_px
+        or abs(float(info["config"].get("crop_size_m", 0)) - recaller.crop_size_m) > 1e-9
+    ):
+        raise ValueError(
+            f"{data} crops {info['config'].get('crop_size_m')} m to "
+            f"{info['config'].get('crop_px')} px but the model expects {recaller.crop_size_m} m "
+            f"to {recaller.crop_px} px; synthesise data with the model's crop settings"
+        )
+    out = {"config": asdict(cfg), "data": str(data), "splits": {}}
+    figs = {}
+    for split in splits:
+        m, rec = evaluate_split(recaller, arrays, info, split, cfg, progress)
+        if m is not None:
+            out["splits"][split] = m
+            figs[split] = rec
+    out["threshold"] = recaller.threshold
+    out["goals"] = goal_check(out["splits"].get("validation"))
+    return out, figs
+
+
+def chosen_threshold(results: dict) -> tuple[float, str]:
+    """The best-F certainty threshold and the split it was chosen on: the training types
+    when they were measured, so the held-out ones stay unseen."""
+    split = "training" if "training" in results["splits"] else "validation"
+    return results["splits"][split]["certainty_best_threshold"], split

@@ -1,0 +1,207 @@
+"""Reports: the measures as Markdown, beside the paper's Fig. 9 and the project's goals."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from multigrasp.files import atomic_write_json
+
+# Fig. 9 of the paper (Sec. 4.2), mean (std); accuracy and precision in per cent.
+PAPER_FIG9 = {
+    "training": {
+        "position_px": (0.53, 0.55),
+        "hand_depth_mm": (21.7, 10.4),
+        "certainty_abs_error": (0.03, 0.13),
+        "certainty_accuracy": 97.8,
+        "certainty_precision": 99.1,
+    },
+    "validation": {
+        "position_px": (2.04, 1.80),
+        "hand_depth_mm": (33.3, 21.1),
+        "certainty_abs_error": (0.07, 0.20),
+        "certainty_accuracy": 93.8,
+        "certainty_precision": 96.5,
+    },
+}
+# The goals for the shipped model on held-out types (issue 5).
+GOALS = {
+    "position_px": 2.04,
+    "position_mm": 10.0,
+    "hand_depth_mm": 25.0,
+    "certainty_accuracy": 95.0,
+    "certainty_precision": 97.0,
+    "coverage": 95.0,
+    "false_recalls": 5.0,
+}
+
+
+def goal_check(m: dict | None) -> dict:
+    """Each issue-5 goal on one split's metrics: value, goal, met."""
+    if m is None:
+        return {}
+    val = {
+        "position_px": m["position_px"]["mean"],
+        "position_mm": m["position_mm"]["mean"],
+        "hand_depth_mm": m["hand_depth_mm"]["mean"],
+        "certainty_accuracy": m["certainty_accuracy"],
+        "certainty_precision": m["certainty_precision"],
+        "coverage": m["coverage"],
+        "false_recalls": m["false_recalls"],
+    }
+    higher = {"certainty_accuracy", "certainty_precision", "coverage"}
+    res = {}
+    for k, goal in GOALS.items():
+        v = val[k]
+        met = v is not None and (v >= goal if k in higher else v <= goal)
+        res[k] = {"value": v, "goal": goal, "met": bool(met)}
+    return res
+
+
+def _ms(d: dict, digits: int = 2) -> str:
+    if d["mean"] is None:
+        return "-"
+    return f"{d['mean']:.{digits}f} ± {d['std']:.{digits}f}"
+
+
+def markdown_table(results: dict, title: str = "multigrasp eval") -> str:
+    """Fig. 9 side by side with the paper, then the measures beyond it."""
+    lines = [f"# {title}", "", f"data: `{results['data']}`, threshold {results['threshold']:.2f}"]
+    lines += ["", "| measure | split | paper | this model |", "|---|---|---|---|"]
+    for split, m in results["splits"].items():
+        p = PAPER_FIG9[split]
+        rows = [
+            (
+                "position error (px)",
+                f"{p['position_px'][0]} ± {p['position_px'][1]}",
+                _ms(m["position_px"]),
+            ),
+            ("position error (mm)", "-", _ms(m["position_mm"], 1)),
+            (
+                "hand depth error (mm)",
+                f"{p['hand_depth_mm'][0]} ± {p['hand_depth_mm'][1]}",
+                _ms(m["hand_depth_mm"], 1),
+            ),
+            ("hand region IoU", "-", _ms(m["hand_iou"])),
+            (
+                "certainty abs. error",
+                f"{p['certainty_abs_error'][0]} ± {p['certainty_abs_error'][1]}",
+                _ms(m["certainty_abs_error"]),
+            ),
+            (
+                "certainty accuracy (%)",
+                f"{p['certainty_accuracy']}",
+                f"{m['certainty_accuracy']:.1f}",
+            ),
+            (
+                "certainty precision (%)",
+                f"{p['certainty_precision']}",
+                f"{m['certainty_precision']:.1f}",
+            ),
+            (
+                "certainty recall / F (%)",
+                "-",
+                f"{m['certainty_recall']:.1f} / {m['certainty_f']:.1f}",
+            ),
+            (
+                "best-F threshold",
+                "-",
+                f"{m['certainty_best_threshold']:.2f} (F {m['certainty_best_f']:.1f})",
+            ),
+            (
+                "certainty AUC / accuracy of always graspable (%)",
+                "-",
+                ("-" if m["certainty_auc"] is None else f"{m['certainty_auc']:.3f}")
+                + f" / {m['certainty_positive_rate']:.1f}",
+            ),
+            ("oracle position error (px)", "-", _ms(m["oracle_px"])),
+            (
+                "mode coverage (%)",
+                "-",
+                f"{m['coverage']:.1f} (any channel, ignoring "
+                f"certainty: {m['coverage_any_channel']:.1f})",
+            ),
+            ("false recalls on look-alikes (%)", "-", f"{m['false_recalls']:.1f}"),
+            ("graspable but on no afforded place (%)", "-", f"{m['off_target_recalls']:.1f}"),
+        ]
+        lines += [f"| {a} | {split} | {b} | {c} |" for a, b, c in rows]
+    lines += ["", "## Channel purity (object images whose channel peak is on each kind)", ""]
+    for split, m in results["splits"].items():
+        for ch, counts in m["channel_purity"].items():
+            total = sum(counts.values())
+            share = ", ".join(
+                f"{k} {100 * v / total:.0f} %"
+                for k, v in sorted(counts.items(), key=lambda kv: -kv[1])
+            )
+            lines.append(f"- {split} {ch}: {share}")
+    if results.get("goals"):
+        lines += [
+            "",
+            "## Goals (validation split)",
+            "",
+            "| goal | value | target | met |",
+            "|---|---|---|---|",
+        ]
+        for k, g in results["goals"].items():
+            v = "-" if g["value"] is None else f"{g['value']:.2f}"
+            lines.append(f"| {k} | {v} | {g['goal']} | {'yes' if g['met'] else 'no'} |")
+    return "\n".join(lines) + "\n"
+
+
+def scanned_table(res: dict) -> str:
+    """The scanned-mesh results as Markdown."""
+    o = res["overall"]
+    lines = [
+        "# Scanned meshes (Google Scanned Objects), rendered like the training data",
+        "",
+        f"{res['views']} views each; a place is recalled when a channel peak is within "
+        f"{res['tol_px']} px of it.",
+        "",
+        "| object | afforded (rule) | coverage % (any channel) | nearest channel px / mm "
+        "| certainty of nearest | off-target / on look-alike % |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, m in res["objects"].items():
+        near = "; ".join(
+            f"{k} {v['nearest_channel_px']['mean']:.1f} / {v['nearest_channel_mm']['mean']:.0f}"
+            for k, v in m["kinds"].items()
+        )
+        certs = "; ".join(
+            f"{k} {v['certainty_of_nearest']['mean']:.2f}" for k, v in m["kinds"].items()
+        )
+        lines.append(
+            f"| {name} | {', '.join(m['afforded'])} | {m['coverage']:.0f} "
+            f"({m['coverage_any_channel']:.0f}) "
+            f"| {near} | {certs} | {m['off_target_recalls']:.0f} / {m['false_recalls']:.0f} |"
+        )
+    lines.append(
+        f"| **all** | | {o['coverage']:.1f} ({o['coverage_any_channel']:.1f}) | "
+        f"{o['nearest_channel_px']['mean']:.2f} ± {o['nearest_channel_px']['std']:.2f} px / "
+        f"{o['nearest_channel_mm']['mean']:.1f} mm | | {o['off_target_recalls']:.1f} / "
+        f"{o['false_recalls']:.1f} |"
+    )
+    return "\n".join(lines) + "\n"
+
+
+def write_eval(results: dict, figs: dict, out: Path) -> list[Path]:
+    """``eval.json``, ``eval.md`` and one figure per split into ``out``."""
+    from multigrasp.viz import eval_figure
+
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(out / "eval.json", results)
+    (out / "eval.md").write_text(markdown_table(results, f"multigrasp eval of {results['model']}"))
+    written = [out / "eval.json", out / "eval.md"]
+    for split, recs in figs.items():
+        if recs:
+            written.append(eval_figure(recs, out / f"eval_{split}.png", f"{split} split"))
+    return written
+
+
+def write_scanned(res: dict, records: list, out: Path) -> list[Path]:
+    """``eval_scanned.json``, ``eval_scanned.md`` and a figure into ``out``."""
+    from multigrasp.viz import eval_figure
+
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(out / "eval_scanned.json", res)
+    (out / "eval_scanned.md").write_text(scanned_table(res))
+    fig = eval_figure(records, out / "eval_scanned.png", "scanned meshes")
+    return [out / "eval_scanned.json", out / "eval_scanned.md", fig]

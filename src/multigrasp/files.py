@@ -1,0 +1,59 @@
+"""Atomic writes, and the header check every versioned file format of the project shares.
+
+A writer never leaves a half-written file: bytes go to a temporary file in the same
+directory, are flushed to disk, then renamed over the target. Each format's JSON
+header carries ``format`` and ``version``; ``check_header`` refuses a foreign or
+another version's file with a message that names the file and what to do.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write to a temporary file in the same directory, fsync, then rename over ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        os.fchmod(fd, 0o644)
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_json(path: Path, obj) -> None:
+    atomic_write_bytes(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
+
+
+def read_json(path: Path, error: type[Exception]) -> dict:
+    """A JSON file's contents, or ``error`` naming the file when it is not valid JSON."""
+    try:
+        return json.loads(Path(path).read_text())
+    except json.JSONDecodeError as e:
+        raise error(f"{path} is not valid JSON ({e})") from e
+
+
+def check_header(
+    meta: dict, path: Path, name: str, version: int, error: type[Exception], advice: str
+) -> dict:
+    """``meta`` when its ``format`` is ``name`` and its ``version`` is ``version``; else
+    ``error`` that names ``path``, what it found, and ``advice`` (what to do)."""
+    if meta.get("format") != name:
+        raise error(f"{path}: format {meta.get('format')!r}, expected {name!r}")
+    if meta.get("version") != version:
+        made_by = f" (multigrasp {meta['package_version']})" if "package_version" in meta else ""
+        raise error(
+            f"{path}: {name} version {meta.get('version')}{made_by}, this multigrasp reads "
+            f"version {version}; {advice}"
+        )
+    return meta

@@ -1,0 +1,56 @@
+"""What recall writes for each frame: ``recall.json`` (numbers), ``recall.png`` (the
+paper's Fig. 10 / 14), ``cloud.ply`` and ``cloud.png`` (object blue, hands yellow)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from multigrasp.recall import Recaller, RecallResult
+
+OBJECT_RGBA = (40, 90, 255, 255)
+HAND_RGBA = (255, 210, 0, 255)
+DEPTH_SUFFIXES = (".png", ".npy", ".tif", ".tiff")
+
+
+def depth_files(inputs: list[Path]) -> list[Path]:
+    """The depth frames named by ``inputs``: files as given, and in each folder its depth
+    files (sorted; colour images named ``*rgb*`` left out)."""
+    frames: list[Path] = []
+    for p in inputs:
+        if p.is_dir():
+            frames += sorted(
+                x for x in p.iterdir() if x.suffix.lower() in DEPTH_SUFFIXES and "rgb" not in x.name
+            )
+        else:
+            frames.append(p)
+    if not frames:
+        raise ValueError("no depth frames found in the inputs")
+    return frames
+
+
+def write_recall(
+    recaller: Recaller, result: RecallResult, frame: Path, depth_mm: np.ndarray, out: Path
+) -> Path:
+    """Every file of one frame's recall into folder ``out``."""
+    import trimesh
+
+    from multigrasp.viz import point_cloud_views, recall_figure
+
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "recall.json").write_text(
+        json.dumps({"frame": str(frame), **result.to_dict()}, indent=2)
+    )
+    recall_figure(result, out / "recall.png", depth_mm)
+    obj = recaller.object_points(result)
+    hands = [m.hand_points_m for m in result.methods if m.graspable and m.hand_points_m is not None]
+    if len(obj):
+        pts = np.vstack([obj, *hands]) if hands else obj
+        colours = np.vstack(
+            [np.tile(OBJECT_RGBA, (len(obj), 1))] + [np.tile(HAND_RGBA, (len(h), 1)) for h in hands]
+        )
+        trimesh.PointCloud(pts, colors=colours).export(out / "cloud.ply")
+        point_cloud_views(obj, hands, out / "cloud.png")
+    return out

@@ -1,0 +1,87 @@
+"""The settings that determine a dataset's bytes (stored in dataset.json)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, replace
+
+import numpy as np
+
+from multigrasp.camera import PRESETS, Intrinsics
+from multigrasp.conventions import CROP_PX, CROP_SIZE_M, HEATMAP_SIGMA_PX
+from multigrasp.synth.catalogue import DEFAULT_VAL_TYPES, TYPES
+from multigrasp.synth.render import SENSOR_PRESETS, SensorConfig
+
+SENSOR_EFFECTS = ("axial_noise", "lateral_noise", "quantisation", "edges", "shadows", "grazing")
+
+
+@dataclass
+class SynthConfig:
+    """Everything that determines a dataset's bytes (stored in dataset.json)."""
+
+    objects: int = 800  # object instances; 800 x 8 views x 3 grasps ~ 19,000 observations
+    seed: int = 0
+    views: int = 8  # viewing angles per object (paper Sec. 3.2)
+    grasps_per_view: int = 3  # observations (one grasp each) per object image
+    camera: str = "kinect_v2"  # intrinsics preset (camera.PRESETS)
+    distance_m: tuple[float, float] = (0.6, 1.5)
+    elevation_deg: tuple[float, float] = (20.0, 65.0)
+    crop_size_m: float = CROP_SIZE_M
+    crop_px: int = CROP_PX
+    heatmap_sigma_px: float = HEATMAP_SIGMA_PX
+    noise: bool = True  # the sensor model; False = noise-free depth
+    sensor_off: tuple[str, ...] = ()  # sensor effects to switch off, e.g. ("shadows",)
+    clutter: float = 0.5  # probability that an object gets 1-3 clutter items
+    wall: float = 0.3  # probability of a wall behind the object
+    backgrounds: str | None = None  # folder of real 16-bit depth PNGs (mm) to overlay on
+    types: tuple[str, ...] = tuple(TYPES)
+    val_types: tuple[str, ...] = DEFAULT_VAL_TYPES
+    split: str = "type"  # "type" (held-out types) or "instance" (held-out instances)
+    val_fraction: float = 0.2  # for split = "instance"
+    objects_per_shard: int = 8
+    max_attempts: int = 8  # grasp attempts per observation before giving up
+
+    def __post_init__(self):
+        if self.objects < 1:
+            raise ValueError("objects must be at least 1")
+        unknown = [t for t in (*self.types, *self.val_types) if t not in TYPES]
+        if unknown:
+            raise ValueError(f"unknown object type(s) {unknown}; known: {', '.join(TYPES)}")
+        if self.camera not in PRESETS:
+            raise ValueError(f"unknown camera {self.camera!r}; known: {', '.join(PRESETS)}")
+        if self.split not in ("type", "instance"):
+            raise ValueError("split must be 'type' or 'instance'")
+        bad = [k for k in self.sensor_off if k not in SENSOR_EFFECTS]
+        if bad:
+            raise ValueError(f"unknown sensor effect(s) {bad}; known: {', '.join(SENSOR_EFFECTS)}")
+        if self.views < 1 or self.grasps_per_view < 1:
+            raise ValueError("views and grasps_per_view must be at least 1")
+
+    @property
+    def num_shards(self) -> int:
+        return math.ceil(self.objects / self.objects_per_shard)
+
+    @property
+    def intrinsics(self) -> Intrinsics:
+        return PRESETS[self.camera]
+
+    @property
+    def sensor(self) -> SensorConfig:
+        if not self.noise:
+            return SensorConfig.noise_free()
+        return replace(SENSOR_PRESETS[self.camera], **{k: False for k in self.sensor_off})
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+
+
+def object_type(cfg: SynthConfig, j: int) -> str:
+    return cfg.types[j % len(cfg.types)]  # round robin: every type equally often
+
+
+def object_split(cfg: SynthConfig, j: int, rng: np.random.Generator) -> int:
+    """0 = training, 1 = validation."""
+    if cfg.split == "type":
+        return int(object_type(cfg, j) in cfg.val_types)
+    return int(rng.random() < cfg.val_fraction)

@@ -1,0 +1,197 @@
+"""A scene and its views: the object with clutter, a wall, real backgrounds; a camera
+pose per view; the rendered frame cut to the object's metric crop and labelled."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import trimesh
+from PIL import Image
+
+from multigrasp.camera import (
+    PRESETS,
+    Crop,
+    Intrinsics,
+    look_at,
+    metric_crop,
+    object_crop,
+    project,
+    resample,
+    transform,
+)
+from multigrasp.conventions import MM_PER_M, depth_to_disk
+from multigrasp.synth.catalogue import make_object
+from multigrasp.synth.config import SynthConfig
+from multigrasp.synth.labels import view_positions
+from multigrasp.synth.objects import SynthObject
+from multigrasp.synth.render import (
+    SENSOR_PRESETS,
+    SURFACE_CLUTTER,
+    SURFACE_OBJECT,
+    DepthRender,
+    Scene,
+    SensorConfig,
+    render_depth,
+)
+
+
+def clutter_items(rng: np.random.Generator, obj: SynthObject) -> list[trimesh.Trimesh]:
+    items = []
+    for _ in range(rng.integers(1, 4)):
+        d = rng.uniform(obj.radius + 0.15, 0.4)
+        a = rng.uniform(0, 2 * np.pi)
+        h = rng.uniform(0.03, 0.2)
+        if rng.random() < 0.5:
+            m = trimesh.creation.box([rng.uniform(0.04, 0.15), rng.uniform(0.04, 0.15), h])
+        else:
+            m = trimesh.creation.cylinder(rng.uniform(0.02, 0.06), h, sections=24)
+        T = trimesh.transformations.rotation_matrix(rng.uniform(0, np.pi), [0, 0, 1])
+        T[:3, 3] = [d * np.cos(a), d * np.sin(a), h / 2]
+        items.append(m.apply_transform(T))
+    return items
+
+
+def _view_pose(cfg: SynthConfig, obj: SynthObject, k: int, az0: float, rng):
+    az = az0 + 2 * np.pi * k / cfg.views + rng.uniform(-1, 1) * np.pi / cfg.views / 2
+    el = np.deg2rad(rng.uniform(*cfg.elevation_deg))
+    dist = rng.uniform(*cfg.distance_m)
+    target = np.array([0.0, 0.0, 0.5 * obj.height]) + rng.normal(0, [0.03, 0.03, 0.01])
+    eye = target + dist * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    return look_at(eye, target, roll=np.deg2rad(rng.uniform(-3, 3))), az
+
+
+class Backgrounds:
+    """Real depth frames (16-bit PNG, mm) to put behind the rendered object."""
+
+    def __init__(self, folder: str | None):
+        self.files = sorted(Path(folder).glob("*.png")) if folder else []
+        if folder and not self.files:
+            raise ValueError(f"no .png depth frames in backgrounds folder {folder}")
+
+    def overlay(self, render, K: Intrinsics, rng) -> None:
+        if not self.files:
+            return
+        bg = np.asarray(Image.open(self.files[rng.integers(len(self.files))]), dtype=np.float32)
+        if bg.ndim != 2:
+            raise ValueError("background frames must be single-channel 16-bit depth PNGs")
+        v0 = rng.integers(0, max(1, bg.shape[0] - K.height + 1))
+        u0 = rng.integers(0, max(1, bg.shape[1] - K.width + 1))
+        bg = np.pad(
+            bg[v0 : v0 + K.height, u0 : u0 + K.width],
+            ((0, max(0, K.height - bg.shape[0])), (0, max(0, K.width - bg.shape[1]))),
+        )
+        behind = (render.label != SURFACE_OBJECT) & (render.depth_mm > 0)
+        if not behind.any() or not (bg[behind] > 0).any():
+            return
+        shift = np.median(render.depth_mm[behind]) - np.median(bg[behind][bg[behind] > 0])
+        render.depth_mm[behind] = np.where(bg[behind] > 0, bg[behind] + shift, 0.0)
+
+
+def make_scene(cfg: SynthConfig, obj: SynthObject, rng: np.random.Generator) -> Scene:
+    """The object, maybe with 1-3 clutter items beside it and a wall behind it."""
+    meshes, labels = [obj.mesh], [SURFACE_OBJECT]
+    if rng.random() < cfg.clutter:
+        items = clutter_items(rng, obj)
+        meshes += items
+        labels += [SURFACE_CLUTTER] * len(items)
+    return Scene(meshes, labels, None)
+
+
+def add_wall(scene: Scene, cfg: SynthConfig, rng: np.random.Generator) -> None:
+    """With probability ``cfg.wall``, a vertical plane n.x = c behind the object."""
+    if rng.random() < cfg.wall:
+        a = rng.uniform(0, 2 * np.pi)
+        n = np.array([np.cos(a), np.sin(a), 0.0])
+        scene.wall = (n, -rng.uniform(0.3, 1.0))  # seen from +n
+
+
+@dataclass
+class View:
+    """One rendered view of an object: the view's arrays (as stored in a shard, less the
+    object's index, type and split), the whole render, camera-from-world, the crop."""
+
+    arrays: dict[str, np.ndarray]
+    render: DepthRender
+    T_cw: np.ndarray
+    crop: Crop
+
+    @property
+    def window(self) -> tuple[int, int, int, int]:
+        """The frame pixels the crop covers (where the hand is rendered)."""
+        return self.crop.frame_bounds()
+
+
+def render_view(
+    cfg: SynthConfig,
+    obj: SynthObject,
+    scene: Scene,
+    k: int,
+    az0: float,
+    rng,
+    backgrounds: Backgrounds | None = None,
+) -> View | None:
+    """View ``k`` of an object, or None when the object is hardly seen."""
+    K = cfg.intrinsics
+    sensor = cfg.sensor
+    centre_obj = obj.mesh.bounds.mean(axis=0)
+    T_wc, az = _view_pose(cfg, obj, k, az0, rng)
+    T_cw = np.linalg.inv(T_wc)
+    c_cam = transform(T_cw, centre_obj)
+    guess = metric_crop(project(c_cam, K), c_cam[2], K, 1.3 * cfg.crop_size_m, cfg.crop_px)
+    window = guess.frame_bounds()
+    render = render_depth(scene, K, T_wc, window, sensor, rng)
+    if backgrounds is not None:
+        backgrounds.overlay(render, K, rng)
+    mask = render.label == SURFACE_OBJECT
+    if mask.sum() < 20:
+        return None
+    crop = object_crop(mask, render.clean_mm, K, cfg.crop_size_m, cfg.crop_px)
+    if rng.random() < sensor.far_cut_prob:  # many captures mask the far range
+        far = np.median(render.clean_mm[mask]) + MM_PER_M * rng.uniform(*sensor.far_cut_m)
+        render.depth_mm[render.depth_mm > far] = 0.0
+    obj_depth, _ = resample(render.depth_mm, crop)
+    obj_mask, _ = resample(mask.astype(np.float32), crop, invalid=-1.0)
+    object_mask = (obj_mask > 0.5).astype(np.uint8)
+    view = {
+        "object_depth_mm": depth_to_disk(obj_depth),
+        "object_mask": object_mask,
+        "crop": crop.as_array(),
+        "intrinsics": np.array([K.fx, K.fy, K.cx, K.cy, K.width, K.height], np.float64),
+        "camera_pose": T_wc,
+        "view_azimuth": np.float32(az),
+        **view_positions(obj, T_cw, K, crop, az, object_mask),
+    }
+    return View(view, render, T_cw, crop)
+
+
+def render_frame(
+    type_name: str,
+    seed: int = 0,
+    camera: str = "kinect_v2",
+    noise: bool = True,
+    distance_m: float = 0.9,
+    elevation_deg: float = 40.0,
+    azimuth_deg: float = 30.0,
+):
+    """One whole depth frame of an object on the table, as a user's camera would give it.
+
+    Returns (depth uint16 mm (H, W), intrinsics, world-from-camera pose, the object).
+    Used for the shipped sample frames and for tests with known geometry.
+    """
+    rng = np.random.default_rng([seed, 7919])
+    obj = make_object(type_name, rng)
+    K = PRESETS[camera]
+    az, el = np.deg2rad(azimuth_deg), np.deg2rad(elevation_deg)
+    target = np.array([0.0, 0.0, 0.5 * obj.height])
+    eye = target + distance_m * np.array(
+        [np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)]
+    )
+    T_wc = look_at(eye, target)
+    sensor = SENSOR_PRESETS[camera] if noise else SensorConfig.noise_free()
+    sensor = replace(sensor, far_cut_prob=0.0)
+    r = render_depth(
+        Scene([obj.mesh], [SURFACE_OBJECT]), K, T_wc, (0, 0, K.width, K.height), sensor, rng
+    )
+    return depth_to_disk(r.depth_mm), K, T_wc, obj

@@ -1,0 +1,63 @@
+"""What a dataset holds: counts per type, split and grasp kind, rejections, ranges."""
+
+from __future__ import annotations
+
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from multigrasp.data import format as fmt
+
+
+def summarise(root: str | Path) -> dict:
+    """Counts per type, split and grasp kind, rejections and depth ranges of a dataset."""
+    root = Path(root)
+    info = fmt.read_dataset_json(root)
+    names = [t["name"] for t in info["object_types"]]
+    done = fmt.complete_shards(root, info["num_shards"])
+    per_type, per_split, per_kind, rejections = Counter(), Counter(), Counter(), Counter()
+    views = samples = visible = 0
+    depth_lo, depth_hi, hand_px = [], [], []
+    for i in done:
+        a, meta = fmt.read_shard(fmt.shard_path(root, i))
+        rejections.update(meta["rejections"])
+        views += len(a["split"])
+        samples += len(a["view"])
+        visible += int(a["visible"].sum())
+        sv = a["split"][a["view"]]
+        for t, s in zip(a["object_type"][a["view"]], sv):
+            per_type[names[t]] += 1
+            per_split["validation" if s else "training"] += 1
+        for k in a["grasp_kind"]:
+            per_kind[info["grasp_kinds"][k]] += 1
+        d = a["object_depth_mm"].astype(np.float32)
+        d[d == 0] = np.nan
+        if len(d):
+            depth_lo.append(np.nanmin(d))
+            depth_hi.append(np.nanmax(d))
+        hand_px.append(a["hand_mask"].reshape(len(a["view"]), -1).sum(1))
+    hp = np.concatenate(hand_px) if hand_px else np.zeros(0)
+    attempts = sum(v for k, v in rejections.items())
+    accepted = sum(v for k, v in rejections.items() if k.endswith(":ok"))
+    return {
+        "complete": len(done) == info["num_shards"],
+        "shards": {"done": len(done), "total": info["num_shards"]},
+        "views": views,
+        "observations": samples,
+        "observations_per_type": dict(sorted(per_type.items())),
+        "observations_per_split": dict(sorted(per_split.items())),
+        "observations_per_grasp_kind": dict(sorted(per_kind.items())),
+        "grasp_attempts": attempts,
+        "grasp_acceptance": accepted / attempts if attempts else 0.0,
+        "rejections": {k: v for k, v in sorted(rejections.items()) if not k.endswith(":ok")},
+        "object_depth_mm": {
+            "min": float(min(depth_lo)) if depth_lo else None,
+            "max": float(max(depth_hi)) if depth_hi else None,
+        },
+        "hand_pixels": {
+            "mean": float(hp.mean()) if len(hp) else 0.0,
+            "min": int(hp.min()) if len(hp) else 0,
+        },
+        "contacts_visible_fraction": visible / samples if samples else 0.0,
+    }

@@ -1,0 +1,82 @@
+"""The settings of a training run (saved in RUN/config.json and in model.json)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields
+
+from multigrasp.conventions import BINARY_THRESHOLD, CERTAINTY_TOL_PX
+from multigrasp.models.normalise import InputNorm
+from multigrasp.models.registry import NETWORKS
+
+CERTAINTY_LABELS = ("auto", "per_type")
+
+
+@dataclass
+class TrainConfig:
+    """Everything that determines a training run. Each network of the registry has a
+    ``NAME_steps`` field and a ``NAME`` config dict."""
+
+    data: str
+    out: str
+    # steps of each network; the measured best recipe (docs/training.md)
+    position_steps: int = 6000
+    hand_steps: int = 4000
+    certainty_steps: int = 3000
+    batch_size: int = 64  # global batch (split over ranks under torchrun)
+    lr: float = 2e-3  # AdamW peak learning rate
+    weight_decay: float = 1e-4
+    warmup_steps: int = 200  # linear learning-rate warm-up, then cosine decay to 5 %
+    seed: int = 0
+    init: str | None = None  # a model directory whose weights each network starts from
+    device: str = "auto"  # auto | cpu | cuda
+    workers: int = 2  # data-loading processes
+    checkpoint_every: int = 500
+    log_every: int = 25
+    augment: bool = True  # paper Sec. 3.2 augmentation of training samples
+    # Eq. 1 and 2
+    w: float = 1.0  # weight of Eq. 1's second term (the paper: 1)
+    eps: float = 1e-6
+    binary_threshold: float = BINARY_THRESHOLD  # Binary() of Eq. 2
+    wta_warmup_steps: int = 1000  # w = 0 for these first steps: the channels become
+    # distinct by Eq. 2 alone before the second term acts (docs/training.md)
+    relaxed_wta: float = 0.0  # > 0: relaxed winner-take-all epsilon (not the paper's rule)
+    # Eq. 3
+    teacher_forcing: bool = False  # psi sees the true heatmap instead of phi(x)^k
+    # Eq. 4
+    certainty_tol_px: float = CERTAINTY_TOL_PX  # graspable if its peak is this close
+    certainty_extra: bool = True  # also train on true afforded / look-alike heatmaps
+    certainty_shift_px: int = 0  # > 0: also train Phi on phi's channels moved by up to
+    # this many pixels, labelled by where their peak lands: negatives beside the object
+    # and off its parts that phi itself rarely makes on the training types
+    certainty_labels: str = "auto"  # auto: y = 1 where a channel's peak is near an
+    # afforded place; per_type: the paper's Sec. 2.3 rule, y = 1 for the channels chosen
+    # in advance for the object's family (stages.per_type_channels)
+    norm: dict = field(default_factory=lambda: InputNorm().to_dict())
+    position: dict = field(default_factory=lambda: NETWORKS["position"].config().to_dict())
+    hand: dict = field(default_factory=lambda: NETWORKS["hand"].config().to_dict())
+    certainty: dict = field(default_factory=lambda: NETWORKS["certainty"].config().to_dict())
+
+    def __post_init__(self):
+        if self.certainty_labels not in CERTAINTY_LABELS:
+            raise ValueError(
+                f"certainty_labels must be auto or per_type, not {self.certainty_labels!r}"
+            )
+
+    def steps(self, network: str) -> int:
+        return getattr(self, f"{network}_steps")
+
+    def network(self, name: str) -> dict:
+        """The config dict of network ``name``."""
+        return getattr(self, name)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def defaults(cls) -> dict:
+        """Every field's default (``data`` and ``out`` empty), for --help and old runs."""
+        return asdict(cls(data="", out=""))
+
+    @classmethod
+    def field_names(cls) -> list[str]:
+        return [f.name for f in fields(cls)]

@@ -1,0 +1,72 @@
+"""Training batches: observations as network-ready arrays, addressed by (index, epoch),
+in an order that depends only on (seed, network, step), so resuming is exact."""
+
+from __future__ import annotations
+
+import numpy as np
+from torch.utils.data import Dataset, Sampler
+
+from multigrasp.data.dataset import GraspDataset
+from multigrasp.models.normalise import InputNorm, normalise
+
+NO_PLACE_PX = -1e3  # where a padded (absent) afforded / look-alike place is put
+
+
+class TrainItems(Dataset):
+    """Observations as network-ready arrays; items are addressed by (index, epoch)."""
+
+    def __init__(self, ds: GraspDataset, norm: InputNorm):
+        self.ds, self.norm = ds, norm
+        self.families = sorted({t["family"] for t in ds.info["object_types"]})
+        self.family_of_type = np.array(
+            [self.families.index(t["family"]) for t in ds.info["object_types"]], np.int64
+        )
+
+    def __len__(self) -> int:
+        return len(self.ds)
+
+    def __getitem__(self, key):
+        i, epoch = key
+        self.ds.set_epoch(epoch)
+        s = self.ds[i]
+        x, ref = normalise(s["depth_mm"], self.norm)
+        return {
+            "x": x[None],
+            "ref_mm": np.float32(ref),
+            "heatmap": s["heatmap"],
+            "hand_mask": s["hand_mask"],
+            "hand_depth_mm": s["hand_depth_mm"],
+            "grasp_uv": s["grasp_uv"],
+            "afforded_uv": np.nan_to_num(s["afforded_uv"], nan=NO_PLACE_PX),
+            "afforded_ok": s["afforded_kind"] >= 0,
+            "lookalike_uv": np.nan_to_num(s["lookalike_uv"], nan=NO_PLACE_PX),
+            "lookalike_ok": s["lookalike_kind"] >= 0,
+            "family": self.family_of_type[s["object_type"]],
+        }
+
+
+class StepBatches(Sampler):
+    """Batches of (index, epoch) for steps [start, stop): each epoch is a permutation
+    drawn from (seed, stage, epoch); a rank takes its slice of each global batch."""
+
+    def __init__(self, n, batch, seed, stage, start, stop, rank=0, world=1):
+        if n == 0:
+            raise ValueError("no training observations in the dataset")
+        self.n, self.batch = n, min(batch, n)
+        self.seed, self.stage, self.start, self.stop = seed, stage, start, stop
+        self.rank, self.world = rank, world
+        self.per_epoch = max(1, n // self.batch)
+
+    def __len__(self) -> int:
+        return self.stop - self.start
+
+    def __iter__(self):
+        perm, perm_epoch = None, -1
+        for step in range(self.start, self.stop):
+            epoch, b = divmod(step, self.per_epoch)
+            if epoch != perm_epoch:
+                perm = np.random.default_rng([self.seed, self.stage, epoch]).permutation(self.n)
+                perm_epoch = epoch
+            idx = perm[b * self.batch : (b + 1) * self.batch]
+            mine = np.array_split(idx, self.world)[self.rank]
+            yield [(int(i), epoch) for i in mine]

@@ -1,0 +1,308 @@
+"""The one training loop, the same for every network of the registry: AdamW with a
+warm-up and cosine schedule, checkpoints, exact resume, logging, DistributedDataParallel.
+
+Networks are trained in registry order, each after the networks it ``needs``. Batches
+depend only on (seed, network, step), so a run resumed from its last checkpoint ends
+exactly where an uninterrupted one does.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import math
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+import torch.distributed as dist
+from torch.utils.data import DataLoader
+from tqdm import tqdm
+
+from multigrasp import __version__
+from multigrasp.conventions import CERTAINTY_THRESHOLD, HAND_BACKGROUND_MM
+from multigrasp.data.dataset import GraspDataset, load_arrays
+from multigrasp.data.format import dataset_provenance
+from multigrasp.files import atomic_write_json, read_json
+from multigrasp.models.io import load_model_dir, save_model_dir
+from multigrasp.models.normalise import InputNorm
+from multigrasp.models.registry import NETWORKS
+from multigrasp.training import checkpoint as ckpt
+from multigrasp.training.config import TrainConfig
+from multigrasp.training.data import StepBatches, TrainItems
+from multigrasp.training.log import RunLog
+from multigrasp.training.stages import STAGES, Stage
+
+log = logging.getLogger(__name__)
+
+
+def _lr(cfg: TrainConfig, step: int, total: int) -> float:
+    if step < cfg.warmup_steps:
+        return cfg.lr * (step + 1) / cfg.warmup_steps
+    t = (step - cfg.warmup_steps) / max(1, total - cfg.warmup_steps)
+    return cfg.lr * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(t, 1.0))))
+
+
+def _device(name: str) -> torch.device:
+    if name == "auto":
+        name = "cuda" if torch.cuda.is_available() else "cpu"
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ValueError("--device cuda asked for, but no CUDA device is available")
+    if name not in ("cpu", "cuda"):
+        raise ValueError(f"--device must be auto, cpu or cuda, not {name!r}")
+    if name == "cuda" and dist.is_initialized():
+        return torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
+    return torch.device(name)
+
+
+def _dist_setup():
+    if int(os.environ.get("WORLD_SIZE", "1")) > 1 and not dist.is_initialized():
+        dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+    if dist.is_initialized():
+        return dist.get_rank(), dist.get_world_size()
+    return 0, 1
+
+
+@dataclass
+class _Run:
+    """What every network of one training call shares."""
+
+    cfg: TrainConfig
+    items: TrainItems
+    norm: InputNorm
+    device: torch.device
+    rank: int
+    world: int
+    dir: Path
+    log: RunLog
+    resume: bool
+    progress: bool
+    stop_after: int | None
+    init_nets: dict | None  # the networks of --init, loaded once
+
+    @property
+    def ckpt_dir(self) -> Path:
+        return self.dir / "checkpoints"
+
+
+def _check_run_dir(cfg: TrainConfig, run: Path, resume: bool) -> None:
+    """Refuse to start over an existing run, or to resume one with other settings."""
+    cfg_path = run / "config.json"
+    if not cfg_path.exists():
+        return
+    if not resume:
+        raise ValueError(
+            f"{run} already holds a run; pass --resume to continue it or choose a new --out"
+        )
+    old = {**TrainConfig.defaults(), **read_json(cfg_path, ValueError)}  # keys added since
+    if {k: v for k, v in old.items() if k != "device"} != {
+        k: v for k, v in cfg.to_dict().items() if k != "device"
+    }:
+        raise ValueError(
+            f"{run} was started with other settings; resume with the "
+            "same ones or choose a new --out"
+        )
+
+
+def train(
+    cfg: TrainConfig,
+    only: str | None = None,
+    resume: bool = False,
+    progress: bool = True,
+    stop_after: int | None = None,
+) -> dict:
+    """Train every network of the registry (or ``only`` one); returns a summary dict.
+
+    ``stop_after`` ends this call after that many steps (with a checkpoint), so a long
+    training can run in sittings: call again with ``resume=True``.
+    """
+    if only is not None and only not in NETWORKS:
+        raise ValueError(f"--only must be one of {tuple(NETWORKS)}, not {only!r}")
+    rank, world = _dist_setup()
+    device = _device(cfg.device)
+    run_dir = Path(cfg.out)
+    if rank == 0:
+        _check_run_dir(cfg, run_dir, resume)
+        (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
+        atomic_write_json(run_dir / "config.json", cfg.to_dict())
+    if world > 1:
+        dist.barrier()
+    norm = InputNorm(**cfg.norm)
+    arrays = load_arrays(cfg.data)
+    ds = GraspDataset(cfg.data, "training", augment=cfg.augment, seed=cfg.seed, arrays=arrays)
+    run = _Run(
+        cfg,
+        TrainItems(ds, norm),
+        norm,
+        device,
+        rank,
+        world,
+        run_dir,
+        RunLog(run_dir, enabled=rank == 0),
+        resume,
+        progress,
+        stop_after,
+        load_model_dir(cfg.init, "cpu")[0] if cfg.init else None,
+    )
+    summary: dict = {"stages": {}}
+    try:
+        for si, (name, spec) in enumerate(NETWORKS.items()):
+            if only not in (None, name):
+                continue
+            upstream = {n: _trained(run, n) for n in spec.needs}
+            if resume and ckpt.exists(run.ckpt_dir / f"{name}-final"):
+                summary["stages"][name] = "already trained"
+                continue
+            summary["stages"][name] = _train_network(run, name, si, upstream)
+            if summary["stages"][name]["stopped_early"]:
+                break
+    finally:
+        run.log.close()
+    summary["rank"], summary["world"] = rank, world
+    if rank == 0:
+        summary["model"] = _write_model(cfg, run_dir, norm)
+        if (run_dir / "log.csv").exists():
+            from multigrasp.viz import loss_figure
+
+            loss_figure(run_dir / "log.csv", run_dir / "loss.png")
+    if world > 1:
+        dist.barrier()
+    return summary
+
+
+def _trained(run: _Run, name: str) -> torch.nn.Module:
+    """The final weights of an earlier network of this run, in eval mode."""
+    path = run.ckpt_dir / f"{name}-final"
+    net = NETWORKS[name].build(run.cfg.network(name)).to(run.device)
+    if not ckpt.exists(path):
+        raise ValueError(
+            f"training needs the trained {name} network: run --only {name} first (no {path})"
+        )
+    ckpt.load_checkpoint(path, net, None, run.device)
+    return net.eval()
+
+
+def _train_network(run: _Run, name: str, si: int, upstream: dict) -> dict:
+    """Train one network for its steps (from its last checkpoint when resuming)."""
+    cfg, device = run.cfg, run.device
+    torch.manual_seed(cfg.seed * 10 + si)
+    net = NETWORKS[name].build(cfg.network(name)).to(device)
+    opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    stage: Stage = STAGES[name](cfg, run.items, upstream, device, run.norm)
+    total = cfg.steps(name)
+    last = run.ckpt_dir / f"{name}-last"
+    start = 0
+    if run.resume and last.with_suffix(".json").exists():
+        meta = ckpt.load_checkpoint(last, net, opt, device)
+        start = meta["step"]
+        stage.load_state(meta)
+        run.log.truncate(name, start)
+    elif run.init_nets is not None:  # fine-tuning: start from the given model's network
+        try:
+            net.load_state_dict(run.init_nets[name].state_dict())
+        except RuntimeError as e:
+            raise ValueError(
+                f"--init {cfg.init}: its {name} network has another architecture ({e})"
+            ) from e
+    model = net
+    if run.world > 1:
+        model = torch.nn.parallel.DistributedDataParallel(
+            net, device_ids=[device.index] if device.type == "cuda" else None
+        )
+    stop = total if run.stop_after is None else min(total, start + run.stop_after)
+    sampler = StepBatches(
+        len(run.items), cfg.batch_size, cfg.seed, si, start, stop, run.rank, run.world
+    )
+    loader = DataLoader(
+        run.items,
+        batch_sampler=sampler,
+        num_workers=cfg.workers,
+        persistent_workers=False,
+        pin_memory=device.type == "cuda",
+    )
+    bar = tqdm(
+        total=total,
+        initial=start,
+        desc=f"train {name}",
+        unit="step",
+        disable=not run.progress or run.rank != 0,
+    )
+    stage.begin(run.rank == 0, run.dir)
+    acc: dict[str, float] = {}
+    n_acc, t0 = 0, time.perf_counter()
+    net.train()
+    for step, batch in enumerate(loader, start=start):
+        batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+        for g in opt.param_groups:
+            g["lr"] = _lr(cfg, step, total)
+        loss, terms = stage.loss(model, batch, step)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        if not torch.isfinite(loss):
+            raise FloatingPointError(f"{name} loss became {float(loss)} at step {step}")
+        for k, v in {"loss": loss, **terms}.items():
+            acc[k] = acc.get(k, 0.0) + float(v.detach() if torch.is_tensor(v) else v)
+        n_acc += 1
+        bar.update(1)
+        if (step + 1) % cfg.log_every == 0 or step + 1 == total:
+            values = stage.window({k: v / n_acc for k, v in acc.items()})
+            values["lr"] = opt.param_groups[0]["lr"]
+            values["seconds"] = time.perf_counter() - t0
+            bar.set_postfix(loss=f"{values['loss']:.4g}")
+            run.log.row(name, step + 1, values)
+            acc, n_acc = {}, 0
+        if run.rank == 0 and ((step + 1) % cfg.checkpoint_every == 0 or step + 1 in (stop, total)):
+            ckpt.save_checkpoint(last, net, opt, step + 1, {"stage": name, **stage.state()})
+    bar.close()
+    done = stop == total
+    if run.rank == 0 and done:
+        ckpt.save_checkpoint(
+            run.ckpt_dir / f"{name}-final", net, opt, total, {"stage": name, **stage.state()}
+        )
+    digest = hashlib.sha256()
+    for p in net.parameters():
+        digest.update(p.detach().cpu().numpy().tobytes())
+    seconds = time.perf_counter() - t0
+    return {
+        "steps": stop,
+        "resumed_from": start,
+        "stopped_early": not done,
+        "weights_sha256": digest.hexdigest(),
+        "seconds": seconds,
+        "samples_per_s": (stop - start) * cfg.batch_size / max(seconds, 1e-9),
+        **stage.summary(),
+    }
+
+
+def _write_model(cfg: TrainConfig, run: Path, norm: InputNorm) -> str | None:
+    """The model directory RUN/model, once every network has its final checkpoint."""
+    finals = {n: run / "checkpoints" / f"{n}-final" for n in NETWORKS}
+    if not all(ckpt.exists(p) for p in finals.values()):
+        return None
+    nets = {}
+    for n, path in finals.items():
+        nets[n] = NETWORKS[n].build(cfg.network(n))
+        ckpt.load_checkpoint(path, nets[n], None, "cpu")
+    channels = run / "certainty_channels.json"
+    info = {
+        "norm": norm.to_dict(),
+        "channels": cfg.position["channels"],
+        "certainty_threshold": CERTAINTY_THRESHOLD,
+        "hand_background_mm": HAND_BACKGROUND_MM,
+        **dataset_provenance(cfg.data),
+        "training": cfg.to_dict(),
+        "seed": cfg.seed,
+        **(
+            {"certainty_channels": read_json(channels, ValueError)}
+            if cfg.certainty_labels == "per_type"
+            else {}
+        ),
+        "trained_with": f"multigrasp {__version__}, torch {torch.__version__}",
+    }
+    return str(save_model_dir(run / "model", nets, info))
+
+
+__all__ = ["TrainConfig", "train"]

@@ -6,7 +6,7 @@ VENV ?= .venv
 TORCH ?= torch==2.13.0
 BIN := $(VENV)/bin
 
-.PHONY: help setup demo synth-demo test test-all lint format
+.PHONY: help setup demo synth-demo test test-slow test-all lint format
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' Makefile | awk -F':.*## ' '{printf "  %-10s %s\n", $$1, $$2}'
@@ -29,6 +29,9 @@ synth-demo: setup  ## synthesise a small dataset and write its preview figure
 
 test: setup  ## run the test suite (slow tests excluded)
 	$(BIN)/python -m pytest -q
+
+test-slow: setup  ## run only the slow tests (toy learning, two-rank DDP, fine-tuning)
+	$(BIN)/python -m pytest -q -m slow
 
 test-all: setup  ## run every test, the slow ones too
 	$(BIN)/python -m pytest -q -m "slow or not slow"

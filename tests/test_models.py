@@ -1,4 +1,5 @@
-"""Every network: shapes, gradients, size budget; FLOP counting and input normalisation."""
+"""Every network of the registry: shapes, gradients, size budget, its training stage;
+FLOP counting and input normalisation."""
 
 import numpy as np
 import pytest
@@ -8,14 +9,13 @@ from torch import nn
 from multigrasp.models._blocks import count_flops, count_parameters, for_inference
 from multigrasp.models.normalise import InputNorm, fill_invalid, normalise
 from multigrasp.models.registry import NETWORKS, build
+from multigrasp.training.stages import STAGES
 
 
 @pytest.mark.parametrize("name", NETWORKS)
 def test_forward_backward_and_size(name):
     net = build(name)
-    x = torch.randn(2, 1, 64, 64)
-    h = torch.rand(2, 1, 64, 64)
-    out = net(x) if name == "position" else net(x, h)
+    out = net(*NETWORKS[name].example_inputs(2, 64))
     loss = sum(v.sum() for v in (out.values() if isinstance(out, dict) else [out]))
     loss.backward()
     grads = [p.grad for p in net.parameters()]
@@ -34,8 +34,7 @@ def test_inference_form_computes_the_same_function(name):
             m.weight.data.uniform_(0.5, 2)
             m.bias.data.uniform_(-1, 1)
     net.eval()
-    x, h = torch.randn(3, 1, 64, 64), torch.rand(3, 1, 64, 64)
-    args = (x,) if name == "position" else (x, h)
+    args = NETWORKS[name].example_inputs(3, 64)
     with torch.no_grad():
         want = net(*args)
         fast = build(name)
@@ -46,6 +45,24 @@ def test_inference_form_computes_the_same_function(name):
     assert not any(isinstance(m, nn.BatchNorm2d) for m in fast.modules())
     for a, b in zip(*(v.values() if isinstance(v, dict) else [v] for v in (want, got))):
         assert torch.allclose(a, b, atol=1e-4, rtol=1e-4)
+
+
+def test_every_network_has_a_training_stage_after_the_ones_it_needs():
+    assert list(STAGES) == list(NETWORKS)
+    order = list(NETWORKS)
+    for name, spec in NETWORKS.items():
+        assert all(order.index(n) < order.index(name) for n in spec.needs)
+
+
+@pytest.mark.parametrize("name", NETWORKS)
+def test_flatten_and_unflatten_are_inverse(name):
+    spec = NETWORKS[name]
+    out = build(name).eval()(*spec.example_inputs(1, 64))
+    flat = spec.flatten(out)
+    assert list(flat) == list(spec.outputs)
+    back = spec.unflatten(flat)
+    for a, b in zip(*(v.values() if isinstance(v, dict) else [v] for v in (out, back))):
+        assert a is b
 
 
 def test_hand_net_one_channel_variant():

@@ -18,6 +18,8 @@ from multigrasp.models.position import PositionConfig, PositionNet
 S = 32
 MODES = np.array([[16.0, 7.0], [25.0, 17.0], [9.0, 24.0]])  # (u, v) relative to the object
 
+pytestmark = pytest.mark.slow  # toy learning: ~1 minute on 2 cores
+
 
 def _toy_batch(rng, n):
     """A square 'object' at a random shift; the observed grasp: one of three places on it."""

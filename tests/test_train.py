@@ -117,6 +117,7 @@ def test_per_type_certainty_labels_are_chosen_per_family(tiny_dataset, tmp_path)
         train(_cfg(tiny_dataset, tmp_path / "bad", certainty_labels="manual"), progress=False)
 
 
+@pytest.mark.slow
 def test_init_starts_every_network_from_a_model(tiny_dataset, tmp_path):
     a = train(_cfg(tiny_dataset, tmp_path / "a"), progress=False)
     # learning rate 0: the fine-tuned networks keep exactly the weights they started from
@@ -143,6 +144,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.slow
 def test_two_cpu_ranks_end_with_identical_weights(tiny_dataset, tmp_path):
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     cmd = [

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from multigrasp.conventions import CROP_PX, CROP_SIZE_M, HAND_BACKGROUND_MM
+from multigrasp.conventions import CROP_PX, CROP_SIZE_M, HAND_BACKGROUND_MM, MM_PER_M
 
 
 @dataclass(frozen=True)
@@ -228,7 +228,7 @@ def object_crop(
     if len(z) == 0:
         raise ValueError("object mask has no valid depth")
     centre = np.array([0.5 * (us.min() + us.max()), 0.5 * (vs.min() + vs.max())])
-    return metric_crop(centre, float(np.median(z)) / 1000.0, K, size_m, size_px)
+    return metric_crop(centre, float(np.median(z)) / MM_PER_M, K, size_m, size_px)
 
 
 def crop_points(depth_mm: np.ndarray, crop: Crop, K: Intrinsics, mask=None) -> np.ndarray:
@@ -239,4 +239,4 @@ def crop_points(depth_mm: np.ndarray, crop: Crop, K: Intrinsics, mask=None) -> n
         mask = np.isfinite(d) & (d > 0) & (d < HAND_BACKGROUND_MM)
     vs, us = np.nonzero(mask)
     uv = crop.to_frame(np.stack([us, vs], 1).astype(float))
-    return unproject(uv, d[vs, us] / 1000.0, K)
+    return unproject(uv, d[vs, us] / MM_PER_M, K)

@@ -13,6 +13,7 @@ from multigrasp import __version__
 def _synth(args) -> int:
     from multigrasp.synth.config import SynthConfig
     from multigrasp.synth.generate import generate
+    from multigrasp.synth.summary import summary_text
 
     cfg = SynthConfig(
         objects=args.objects,
@@ -27,33 +28,16 @@ def _synth(args) -> int:
         **({"val_types": tuple(args.val_types.split(","))} if args.val_types else {}),
     )
     summary = generate(cfg, args.out, args.workers, args.shard, args.num_shards, not args.quiet)
-    _print_summary(summary)
+    print(summary_text(summary))
     if not summary["complete"]:
         done = summary["shards"]
         print(f"{done['done']}/{done['total']} shards exist; summary.json is written when all do")
     return 0
 
 
-def _print_summary(s: dict) -> None:
-    print(f"observations: {s['observations']} from {s['views']} object images")
-    for key in ("observations_per_split", "observations_per_grasp_kind", "observations_per_type"):
-        print(f"{key.replace('_', ' ')}: " + ", ".join(f"{k} {v}" for k, v in s[key].items()))
-    print(f"grasp attempts: {s['grasp_attempts']}, accepted {100 * s['grasp_acceptance']:.1f} %")
-    if s["rejections"]:
-        print("rejections: " + ", ".join(f"{k} {v}" for k, v in s["rejections"].items()))
-    d = s["object_depth_mm"]
-    print(f"object depth range: {d['min']} - {d['max']} mm")
-    run = s.get("this_run")
-    if run and run["seconds"] > 0:
-        print(
-            f"this run: {run['observations']} observations in {run['seconds']:.1f} s "
-            f"({run['observations'] / run['seconds']:.1f} / s, {run['workers']} workers)"
-        )
-
-
 def _show(args) -> int:
     from multigrasp.data import format as fmt
-    from multigrasp.synth.summary import summarise
+    from multigrasp.synth.summary import summarise, summary_text
     from multigrasp.viz import dataset_preview
 
     info = fmt.read_dataset_json(args.data)
@@ -64,8 +48,7 @@ def _show(args) -> int:
     out = Path(args.out) if args.out else Path(args.data) / "preview.png"
     dataset_preview(arrays, info, out, rows=args.rows)
     print(f"wrote {out}")
-    s = summarise(args.data)
-    _print_summary(s)
+    print(summary_text(summarise(args.data)))
     return 0
 
 
@@ -107,29 +90,13 @@ def train_config(args):
 
 def _train(args) -> int:
     from multigrasp.training import train
+    from multigrasp.training.loop import summary_text
 
     cfg = train_config(args)
     summary = train(
         cfg, only=args.only, resume=args.resume, progress=not args.quiet, stop_after=args.stop_after
     )
-    who = f"[rank {summary['rank']}] " if summary["world"] > 1 else ""
-    for stage, s in summary["stages"].items():
-        if isinstance(s, dict):
-            extra = f", channel wins {s['wins']}" if "wins" in s else ""
-            print(
-                f"{who}{stage}: {s['steps']} steps, {s['samples_per_s']:.0f} samples/s{extra}, "
-                f"weights {s['weights_sha256'][:16]}"
-            )
-            if s["stopped_early"]:
-                print(f"{who}stopped after --stop-after steps; continue with --resume")
-            if s.get("dead_channels"):
-                print(f"warning: position channels {s['dead_channels']} never won (dead)")
-        else:
-            print(f"{stage}: {s}")
-    if summary.get("model"):
-        print(f"model written to {summary['model']}")
-    elif summary["rank"] == 0:
-        print("model directory is written once all three networks are trained")
+    print(summary_text(summary))
     return 0
 
 
@@ -140,6 +107,7 @@ def _recall(args) -> int:
 
     from multigrasp.assets import SAMPLES
     from multigrasp.camera import Intrinsics
+    from multigrasp.conventions import MS_PER_S
     from multigrasp.frames import load_depth
     from multigrasp.outputs import depth_files, write_recall
     from multigrasp.recall import Recaller
@@ -166,7 +134,7 @@ def _recall(args) -> int:
         best = ", ".join(
             f"ch{m.channel} {m.certainty:.2f}{'*' if m.graspable else ''}" for m in r.methods
         )
-        print(f"{path.name}: {best}  ({1000 * r.timings['total']:.0f} ms) -> {d}")
+        print(f"{path.name}: {best}  ({MS_PER_S * r.timings['total']:.0f} ms) -> {d}")
     dt = time.perf_counter() - t0
     print(f"{len(frames)} frame(s) in {dt:.2f} s ({len(frames) / dt:.1f} frames/s); * = graspable")
     return 0
@@ -239,6 +207,17 @@ def _export(args) -> int:
 
     print(f"wrote {export_onnx(args.model, args.onnx)}")
     return 0
+
+
+def _model_options(s, backend: bool = True) -> None:
+    s.add_argument("--model", type=Path, help="model directory (default: the shipped one)")
+    if backend:
+        s.add_argument(
+            "--backend",
+            default="torch",
+            choices=["torch", "onnx"],
+            help="onnx: --model is a directory written by multigrasp export --onnx",
+        )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -363,17 +342,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("inputs", nargs="*", type=Path, help="depth frames or folders of them")
     s.add_argument("--samples", action="store_true", help="the sample frames shipped inside")
     s.add_argument("--intrinsics", type=Path, help="JSON with fx, fy, cx, cy [width, height]")
-    s.add_argument("--model", type=Path, help="model directory (default: the shipped one)")
+    _model_options(s)
     s.add_argument("--out", type=Path, default=Path("out/recall"), help="one folder per frame")
     s.add_argument("--all-channels", action="store_true", help="hand shape for every channel")
     s.add_argument("--box", help="object box u0,v0,u1,v1 in frame pixels")
     s.add_argument("--depth-scale", type=float, help="PNG units per metre (default 1000)")
-    s.add_argument(
-        "--backend",
-        default="torch",
-        choices=["torch", "onnx"],
-        help="onnx: --model is a directory written by multigrasp export --onnx",
-    )
     s.set_defaults(func=_recall)
 
     s = sub.add_parser(
@@ -382,7 +355,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--data", type=Path, help="dataset directory (multigrasp synth)")
     s.add_argument("--scanned", type=Path, help="folder of scanned-mesh folders to render")
     s.add_argument("--views", type=int, default=8, help="views per scanned mesh")
-    s.add_argument("--model", type=Path, help="model directory (default: the shipped one)")
+    _model_options(s)
     s.add_argument("--out", type=Path, default=Path("out/eval"), help="results folder")
     s.add_argument(
         "--tol-px", type=float, default=HIT_TOL_PX, help="hit tolerance for coverage (crop px)"
@@ -391,9 +364,6 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--write-threshold", action="store_true", help="store the best-F threshold in the model"
     )
-    s.add_argument(
-        "--backend", default="torch", choices=["torch", "onnx"], help="networks' runtime"
-    )
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=_eval)
 
@@ -401,7 +371,7 @@ def build_parser() -> argparse.ArgumentParser:
         "bench", help="recall latency, training and synthesis speed", formatter_class=fmt
     )
     s.add_argument("--out", type=Path, help="write the results as JSON here")
-    s.add_argument("--model", type=Path, help="model directory (default: the shipped one)")
+    _model_options(s, backend=False)
     s.add_argument("--threads", type=int, default=2, help="torch / ONNX Runtime threads")
     s.add_argument("--frames", type=int, default=100, help="timed recalls after warm-up")
     s.add_argument("--no-onnx", action="store_true", help="skip the ONNX Runtime backend")
@@ -410,7 +380,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("export", help="write the networks as ONNX")
     s.add_argument("--onnx", required=True, type=Path, help="output directory")
-    s.add_argument("--model", type=Path, help="model directory (default: the shipped one)")
+    _model_options(s, backend=False)
     s.set_defaults(func=_export)
 
     s = sub.add_parser("show", help="preview figure and summary of a dataset", formatter_class=fmt)

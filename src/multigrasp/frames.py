@@ -15,6 +15,7 @@ from PIL import Image, UnidentifiedImageError
 from scipy import ndimage
 
 from multigrasp.camera import Intrinsics, unproject
+from multigrasp.conventions import MM_PER_M
 
 TABLE_TOL_MM = 8.0  # a point this close to the fitted plane belongs to the table
 MIN_OBJECT_PX = 150  # smallest object region (pixels) recall accepts
@@ -68,7 +69,7 @@ def to_millimetres(
     if d.dtype.kind in "ui":
         if d.dtype.itemsize < 2:
             raise FrameError(f"{name}: 8-bit data cannot hold depth; give 16-bit millimetres")
-        mm = d.astype(np.float32) * (1000.0 / (scale or 1000.0))
+        mm = d.astype(np.float32) * (MM_PER_M / (scale or MM_PER_M))
     elif d.dtype.kind == "f":
         mm = d.astype(np.float32)
         if unit is None:
@@ -80,7 +81,7 @@ def to_millimetres(
             unit = "m" if len(few) and np.median(few) < 20 else "mm"
         if unit not in ("m", "mm"):
             raise FrameError(f"unit must be 'm' or 'mm', not {unit!r}")
-        mm = mm * (1000.0 if unit == "m" else 1.0)
+        mm = mm * (MM_PER_M if unit == "m" else 1.0)
     else:
         raise FrameError(f"{name}: depth of dtype {d.dtype} is not supported (use uint16 or float)")
     mm = np.where(np.isfinite(mm) & (mm > 0), mm, 0.0).astype(np.float32)
@@ -112,8 +113,8 @@ def fit_table(depth_mm: np.ndarray, K: Intrinsics, rng=None, iterations: int = 3
     if len(us) < 50:
         return None
     us, vs = us * step, vs * step
-    p = unproject(np.stack([us, vs], 1), depth_mm[vs, us] / 1000.0, K)
-    tol = TABLE_TOL_MM / 1000.0
+    p = unproject(np.stack([us, vs], 1), depth_mm[vs, us] / MM_PER_M, K)
+    tol = TABLE_TOL_MM / MM_PER_M
     tri = p[rng.integers(0, len(p), (iterations, 3))]  # (I, 3 points, 3)
     n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     norm = np.linalg.norm(n, axis=1)
@@ -156,8 +157,8 @@ def find_objects(depth_mm: np.ndarray, K: Intrinsics | None, box=None, pixel=Non
         ray = (n[0] * (np.arange(w) - K.cx) / K.fx)[None, :] + (
             n[1] * (np.arange(h) - K.cy) / K.fy
         )[:, None]
-        height = depth_mm / 1000.0 * (ray + n[2]) - c  # metres above the table
-        above = valid & (height > TABLE_TOL_MM / 1000.0 * 1.5) & (height < 0.5)
+        height = depth_mm / MM_PER_M * (ray + n[2]) - c  # metres above the table
+        above = valid & (height > TABLE_TOL_MM / MM_PER_M * 1.5) & (height < 0.5)
     else:
         above = valid.copy()
     if box is not None:

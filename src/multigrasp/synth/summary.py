@@ -61,3 +61,26 @@ def summarise(root: str | Path) -> dict:
         },
         "contacts_visible_fraction": visible / samples if samples else 0.0,
     }
+
+
+def summary_text(s: dict) -> str:
+    """A summary (``summarise``, or ``generate``'s with ``this_run``) as lines to print."""
+    lines = [f"observations: {s['observations']} from {s['views']} object images"]
+    for key in ("observations_per_split", "observations_per_grasp_kind", "observations_per_type"):
+        lines.append(
+            f"{key.replace('_', ' ')}: " + ", ".join(f"{k} {v}" for k, v in s[key].items())
+        )
+    lines.append(
+        f"grasp attempts: {s['grasp_attempts']}, accepted {100 * s['grasp_acceptance']:.1f} %"
+    )
+    if s["rejections"]:
+        lines.append("rejections: " + ", ".join(f"{k} {v}" for k, v in s["rejections"].items()))
+    d = s["object_depth_mm"]
+    lines.append(f"object depth range: {d['min']} - {d['max']} mm")
+    run = s.get("this_run")
+    if run and run["seconds"] > 0:
+        lines.append(
+            f"this run: {run['observations']} observations in {run['seconds']:.1f} s "
+            f"({run['observations'] / run['seconds']:.1f} / s, {run['workers']} workers)"
+        )
+    return "\n".join(lines)

@@ -29,7 +29,7 @@ from multigrasp.files import atomic_write_json, read_json
 from multigrasp.models.io import load_model_dir, save_model_dir
 from multigrasp.models.normalise import InputNorm
 from multigrasp.models.registry import NETWORKS
-from multigrasp.training import checkpoint as ckpt
+from multigrasp.training.checkpoint import exists, load_checkpoint, save_checkpoint
 from multigrasp.training.config import TrainConfig
 from multigrasp.training.data import StepBatches, TrainItems
 from multigrasp.training.log import RunLog
@@ -152,7 +152,7 @@ def train(
             if only not in (None, name):
                 continue
             upstream = {n: _trained(run, n) for n in spec.needs}
-            if resume and ckpt.exists(run.ckpt_dir / f"{name}-final"):
+            if resume and exists(run.ckpt_dir / f"{name}-final"):
                 summary["stages"][name] = "already trained"
                 continue
             summary["stages"][name] = _train_network(run, name, si, upstream)
@@ -176,11 +176,11 @@ def _trained(run: _Run, name: str) -> torch.nn.Module:
     """The final weights of an earlier network of this run, in eval mode."""
     path = run.ckpt_dir / f"{name}-final"
     net = NETWORKS[name].build(run.cfg.network(name)).to(run.device)
-    if not ckpt.exists(path):
+    if not exists(path):
         raise ValueError(
             f"training needs the trained {name} network: run --only {name} first (no {path})"
         )
-    ckpt.load_checkpoint(path, net, None, run.device)
+    load_checkpoint(path, net, None, run.device)
     return net.eval()
 
 
@@ -195,7 +195,7 @@ def _train_network(run: _Run, name: str, si: int, upstream: dict) -> dict:
     last = run.ckpt_dir / f"{name}-last"
     start = 0
     if run.resume and last.with_suffix(".json").exists():
-        meta = ckpt.load_checkpoint(last, net, opt, device)
+        meta = load_checkpoint(last, net, opt, device)
         start = meta["step"]
         stage.load_state(meta)
         run.log.truncate(name, start)
@@ -255,11 +255,11 @@ def _train_network(run: _Run, name: str, si: int, upstream: dict) -> dict:
             run.log.row(name, step + 1, values)
             acc, n_acc = {}, 0
         if run.rank == 0 and ((step + 1) % cfg.checkpoint_every == 0 or step + 1 in (stop, total)):
-            ckpt.save_checkpoint(last, net, opt, step + 1, {"stage": name, **stage.state()})
+            save_checkpoint(last, net, opt, step + 1, {"stage": name, **stage.state()})
     bar.close()
     done = stop == total
     if run.rank == 0 and done:
-        ckpt.save_checkpoint(
+        save_checkpoint(
             run.ckpt_dir / f"{name}-final", net, opt, total, {"stage": name, **stage.state()}
         )
     digest = hashlib.sha256()
@@ -280,12 +280,12 @@ def _train_network(run: _Run, name: str, si: int, upstream: dict) -> dict:
 def _write_model(cfg: TrainConfig, run: Path, norm: InputNorm) -> str | None:
     """The model directory RUN/model, once every network has its final checkpoint."""
     finals = {n: run / "checkpoints" / f"{n}-final" for n in NETWORKS}
-    if not all(ckpt.exists(p) for p in finals.values()):
+    if not all(exists(p) for p in finals.values()):
         return None
     nets = {}
     for n, path in finals.items():
         nets[n] = NETWORKS[n].build(cfg.network(n))
-        ckpt.load_checkpoint(path, nets[n], None, "cpu")
+        load_checkpoint(path, nets[n], None, "cpu")
     channels = run / "certainty_channels.json"
     info = {
         "norm": norm.to_dict(),
@@ -305,4 +305,28 @@ def _write_model(cfg: TrainConfig, run: Path, norm: InputNorm) -> str | None:
     return str(save_model_dir(run / "model", nets, info))
 
 
-__all__ = ["TrainConfig", "train"]
+def summary_text(summary: dict) -> str:
+    """``train``'s summary as lines to print."""
+    who = f"[rank {summary['rank']}] " if summary["world"] > 1 else ""
+    lines = []
+    for name, s in summary["stages"].items():
+        if not isinstance(s, dict):
+            lines.append(f"{name}: {s}")
+            continue
+        extra = f", channel wins {s['wins']}" if "wins" in s else ""
+        lines.append(
+            f"{who}{name}: {s['steps']} steps, {s['samples_per_s']:.0f} samples/s{extra}, "
+            f"weights {s['weights_sha256'][:16]}"
+        )
+        if s["stopped_early"]:
+            lines.append(f"{who}stopped after --stop-after steps; continue with --resume")
+        if s.get("dead_channels"):
+            lines.append(f"warning: position channels {s['dead_channels']} never won (dead)")
+    if summary.get("model"):
+        lines.append(f"model written to {summary['model']}")
+    elif summary["rank"] == 0:
+        lines.append("the model directory is written once every network is trained")
+    return "\n".join(lines)
+
+
+__all__ = ["TrainConfig", "summary_text", "train"]

@@ -75,9 +75,9 @@ def test_one_channel_spreads_over_the_modes():
 
 
 def test_eq1_from_the_first_step_at_the_half_state_collapses():
-    # the failure measured in shared/notes/eq1-behaviour.md: w = 1 from step 0 with the
-    # channels starting alike at 0.5 drives them to saturation; the recipe (warm-up,
-    # output bias) is what avoids it
+    # the failure docs/training.md describes: w = 1 from step 0 with the channels
+    # starting alike at 0.5 drives them to saturation; the recipe (warm-up, output bias)
+    # is what avoids it
     net = _train_position(3, steps=150, warmup=0, init_bias=0.0, head_init_std=0.01)
     x, _, shift = _toy_batch(np.random.default_rng(99), 8)
     with torch.no_grad():

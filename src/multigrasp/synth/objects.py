@@ -14,7 +14,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from multigrasp.synth.shapes import OpenBox, Revolved, Shape, Tube, union_mesh, union_sdf
+from multigrasp.synth.shapes import (
+    OpenBox,
+    Revolved,
+    Shape,
+    Tube,
+    closed_profile,
+    radius_at,
+    union_mesh,
+    union_sdf,
+    vessel_profile,
+)
 
 FAMILIES = ("cup_with_handle", "cup_without_handle", "teapot", "watering_can", "container")
 GRASP_KINDS = ("rim", "side", "handle", "knob", "top_handle")
@@ -79,45 +89,6 @@ class Body:
     radius: float  # body radius at mid height (m)
 
 
-# ---------------------------------------------------------------- profiles
-
-
-def _vessel_profile(
-    r_bot: float,
-    r_top: float,
-    height: float,
-    wall: float,
-    bottom: float,
-    bulge: float = 0.0,
-    n: int = 10,
-) -> np.ndarray:
-    """Open-top hollow vessel: outer wall up, rim, inner wall down to the inner bottom."""
-    z = np.linspace(0.0, height, n)
-    r = r_bot + (r_top - r_bot) * z / height + bulge * np.sin(np.pi * z / height)
-    zi = np.linspace(height, bottom, n)
-    ri = r_bot + (r_top - r_bot) * zi / height + bulge * np.sin(np.pi * zi / height) - wall
-    outer = np.stack([r, z], 1)
-    inner = np.stack([ri, zi], 1)
-    return np.vstack([[0.0, 0.0], outer, inner, [0.0, bottom]])
-
-
-def _closed_profile(r_bot: float, r_max: float, height: float, dome: float, n: int = 14):
-    """Closed body (teapot): a bulged wall up to a shoulder, then a lid dome to the axis."""
-    z = np.linspace(0.0, height, n)
-    r = r_bot + (r_max - r_bot) * np.sin(np.pi * z / height * 0.75) ** 0.8
-    t = np.linspace(0.0, np.pi / 2, 7)[1:]
-    dome_r = r[-1] * np.cos(t)
-    dome_z = height + dome * np.sin(t)
-    return np.vstack([[0.0, 0.0], np.stack([r, z], 1), np.stack([dome_r, dome_z], 1)])
-
-
-def _radius_at(profile: np.ndarray, z: float) -> float:
-    """Outer radius of a vessel profile at height z (first monotone half of the profile)."""
-    top = int(np.argmax(profile[:, 1]))
-    zs, rs = profile[1 : top + 1, 1], profile[1 : top + 1, 0]
-    return float(np.interp(z, zs, rs))
-
-
 def _side_handle(
     body: np.ndarray, z_centre: float, loop_h: float, reach: float, tube_r: float, square: float
 ) -> tuple[Tube, np.ndarray, np.ndarray]:
@@ -129,11 +100,11 @@ def _side_handle(
     c, s = np.cos(th), np.sin(th)
     ce = np.sign(c) * np.abs(c) ** square
     z = z_centre + 0.5 * loop_h * s
-    r_wall = np.array([_radius_at(body, zz) for zz in z])
+    r_wall = np.array([radius_at(body, zz) for zz in z])
     x = r_wall - 0.003 + (reach + 0.003) * ce
     path = np.stack([x, np.zeros_like(x), z], 1)
-    grip = np.array([_radius_at(body, z_centre) + reach, 0.0, z_centre])
-    inside = np.array([_radius_at(body, z_centre) + 0.5 * (reach - tube_r), 0.0, z_centre])
+    grip = np.array([radius_at(body, z_centre) + reach, 0.0, z_centre])
+    inside = np.array([radius_at(body, z_centre) + 0.5 * (reach - tube_r), 0.0, z_centre])
     return Tube(path, tube_r), grip, inside
 
 
@@ -148,7 +119,7 @@ def _arch_handle(half_span: float, z_attach: float, rise: float, tube_r: float):
 
 def _spout(body, z0: float, length: float, angle: float, r0: float, r1: float) -> Tube:
     """A tapered spout leaving the body at -x, rising at ``angle`` (rad)."""
-    x0 = -_radius_at(body, z0) + 0.006
+    x0 = -radius_at(body, z0) + 0.006
     t = np.linspace(0.0, 1.0, 8)
     d = np.array([-np.cos(angle), 0.0, np.sin(angle)])
     path = np.array([x0, 0.0, z0]) + (length * t)[:, None] * d
@@ -198,10 +169,10 @@ def _u(rng: np.random.Generator, lo: float, hi: float) -> float:
 
 def _vessel_body(p: dict, handle: bool, spout: bool = False) -> Body:
     """Cups, mugs, pitchers, containers: an open hollow vessel, maybe with a handle."""
-    body = _vessel_profile(p["r_bot"], p["r_top"], p["height"], p["wall"], p["bottom"], p["bulge"])
+    body = vessel_profile(p["r_bot"], p["r_top"], p["height"], p["wall"], p["bottom"], p["bulge"])
     parts: list[Shape] = [Revolved(body)]
     H = p["height"]
-    r_mid = _radius_at(body, 0.5 * H)
+    r_mid = radius_at(body, 0.5 * H)
     regions = {"rim": _rim(H, p["r_top"])}
     looks: dict[str, list[np.ndarray]] = {"air": [np.array([0.0, 0.0, H + 0.05])]}
     if handle:
@@ -276,7 +247,7 @@ def teapot(rng, squat: bool = False, top_handle: bool = False) -> Body:
         "handle_r": _u(rng, 0.005, 0.008),
         "square": _u(rng, 0.5, 0.9),
     }
-    body = _closed_profile(p["r_bot"], r_max, H, p["dome"])
+    body = closed_profile(p["r_bot"], r_max, H, p["dome"])
     top = H + p["dome"]
     kr = p["knob_r"]
     knob = Revolved(
@@ -308,7 +279,7 @@ def teapot(rng, squat: bool = False, top_handle: bool = False) -> Body:
         parts.append(tube)
         regions["handle"] = _handle(grip, p["loop_h"], p["handle_r"])
         looks["handle_inside"] = [inside]
-    return Body(p, parts, regions, looks, H, _radius_at(body, 0.5 * H))
+    return Body(p, parts, regions, looks, H, radius_at(body, 0.5 * H))
 
 
 def watering_can(rng, top_handle: bool = False, round_body: bool = False) -> Body:
@@ -358,7 +329,7 @@ def watering_can(rng, top_handle: bool = False, round_body: bool = False) -> Bod
         parts.append(tube)
         regions = {"handle": _handle(grip, p["loop_h"], p["handle_r"])}
         looks["handle_inside"] = [inside]
-    return Body(p, parts, regions, looks, H, _radius_at(body, 0.5 * H))
+    return Body(p, parts, regions, looks, H, radius_at(body, 0.5 * H))
 
 
 def rect_container(rng) -> Body:
@@ -381,14 +352,14 @@ def rect_container(rng) -> Body:
 
 def bucket(rng) -> Body:
     p = _cup_params(rng, r=(0.045, 0.058), h=(0.08, 0.12), taper=(0.1, 0.2))
-    body = _vessel_profile(p["r_bot"], p["r_top"], p["height"], p["wall"], p["bottom"])
+    body = vessel_profile(p["r_bot"], p["r_top"], p["height"], p["wall"], p["bottom"])
     H = p["height"]
     tr = _u(rng, 0.003, 0.005)
     tube, apex = _arch_handle(p["r_top"] + 0.002, 0.92 * H, _u(rng, 0.05, 0.08), tr)
     p["handle_r"] = tr
     regions = {"rim": _rim(H, p["r_top"]), "top_handle": _top_handle(apex, p["r_top"], tr)}
     looks = {"air": [np.array([0.0, 0.0, H + 0.1])]}
-    return Body(p, [Revolved(body), tube], regions, looks, H, _radius_at(body, 0.5 * H))
+    return Body(p, [Revolved(body), tube], regions, looks, H, radius_at(body, 0.5 * H))
 
 
 def mug(rng, spout: bool = False, **ranges) -> Body:

@@ -217,3 +217,42 @@ def union_sdf(shapes: list[Shape], p: np.ndarray) -> np.ndarray:
 def union_mesh(shapes: list[Shape]) -> trimesh.Trimesh:
     """All parts in one mesh (overlapping solids; the first ray hit is still right)."""
     return trimesh.util.concatenate([s.mesh() for s in shapes])
+
+
+# ------------------------------------------------- (r, z) profiles of vessels
+
+
+def vessel_profile(
+    r_bot: float,
+    r_top: float,
+    height: float,
+    wall: float,
+    bottom: float,
+    bulge: float = 0.0,
+    n: int = 10,
+) -> np.ndarray:
+    """Open-top hollow vessel: outer wall up, rim, inner wall down to the inner bottom."""
+    z = np.linspace(0.0, height, n)
+    r = r_bot + (r_top - r_bot) * z / height + bulge * np.sin(np.pi * z / height)
+    zi = np.linspace(height, bottom, n)
+    ri = r_bot + (r_top - r_bot) * zi / height + bulge * np.sin(np.pi * zi / height) - wall
+    outer = np.stack([r, z], 1)
+    inner = np.stack([ri, zi], 1)
+    return np.vstack([[0.0, 0.0], outer, inner, [0.0, bottom]])
+
+
+def closed_profile(r_bot: float, r_max: float, height: float, dome: float, n: int = 14):
+    """Closed body (teapot): a bulged wall up to a shoulder, then a lid dome to the axis."""
+    z = np.linspace(0.0, height, n)
+    r = r_bot + (r_max - r_bot) * np.sin(np.pi * z / height * 0.75) ** 0.8
+    t = np.linspace(0.0, np.pi / 2, 7)[1:]
+    dome_r = r[-1] * np.cos(t)
+    dome_z = height + dome * np.sin(t)
+    return np.vstack([[0.0, 0.0], np.stack([r, z], 1), np.stack([dome_r, dome_z], 1)])
+
+
+def radius_at(profile: np.ndarray, z: float) -> float:
+    """Outer radius of a vessel profile at height z (first monotone half of the profile)."""
+    top = int(np.argmax(profile[:, 1]))
+    zs, rs = profile[1 : top + 1, 1], profile[1 : top + 1, 0]
+    return float(np.interp(z, zs, rs))

@@ -209,6 +209,15 @@ def _export(args) -> int:
     return 0
 
 
+class _Help(argparse.ArgumentDefaultsHelpFormatter):
+    """--help shows each option's default, where it has one worth showing."""
+
+    def _get_help_string(self, action):
+        if action.default is None or action.default is False or action.default is argparse.SUPPRESS:
+            return action.help
+        return super()._get_help_string(action)
+
+
 def _model_options(s, backend: bool = True) -> None:
     s.add_argument("--model", type=Path, help="model directory (default: the shipped one)")
     if backend:
@@ -227,7 +236,7 @@ def build_parser() -> argparse.ArgumentParser:
     from multigrasp.training import TrainConfig
 
     syn, trn = SynthConfig(), TrainConfig.defaults()
-    fmt = argparse.ArgumentDefaultsHelpFormatter
+    fmt = _Help
     p = argparse.ArgumentParser(
         prog="multigrasp",
         description="Recall several grasping methods (position, certainty, hand shape) "

@@ -1,9 +1,13 @@
 # multigrasp: `make help` lists the targets.
 PY ?= python3
 VENV ?= .venv
-# A CPU build of torch keeps the install small on CPU machines; on a GPU machine run
-# `make setup TORCH=torch` (or any torch >= 2.1 you already have).
+# torch is installed first, on its own: TORCH names it and TORCH_INDEX where to take it
+# from. The default takes torch 2.13.0 from the configured index (on the project's CI
+# machines a CPU build of it is on disk). On an ordinary CPU machine PyPI's torch is a
+# CUDA build of several GB: `make setup TORCH=torch TORCH_INDEX=https://download.pytorch.org/whl/cpu`
+# takes PyTorch's own CPU build instead; on a GPU machine `make setup TORCH=torch`.
 TORCH ?= torch==2.13.0
+TORCH_INDEX ?=
 BIN := $(VENV)/bin
 
 .PHONY: help setup demo synth-demo test test-slow test-all lint format
@@ -14,7 +18,7 @@ help:  ## list the targets
 $(BIN)/multigrasp: pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q "$(TORCH)"
+	$(BIN)/pip install -q "$(TORCH)" $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX))
 	$(BIN)/pip install -q -e ".[dev]"
 	@touch $@
 

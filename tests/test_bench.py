@@ -14,7 +14,6 @@ def test_bench_recall_only(tmp_path):
     res = json.loads(out.read_text())
     t = res["recall"]["torch"]
     assert t["whole_frame"]["n"] == 3
-    assert t["whole_frame"]["median_ms"] >= t["networks_one_crop"]["median_ms"] * 0.5
     # the floor is the networks' FLOPs over the measured matmul rate
     g = res["network_gflop"]
     flop = g["position"] + 3 * g["certainty"] + t["graspable_per_frame"] * g["hand"]

@@ -16,6 +16,16 @@ from pathlib import Path
 import numpy as np
 
 from multigrasp.conventions import CROP_PX, CROP_SIZE_M, HAND_BACKGROUND_MM, MM_PER_M
+from multigrasp.errors import MultigraspError
+
+# A focal length outside this many frame sides is a field of view under ~1 or over ~170
+# degrees: a unit or typing mistake, not a depth camera.
+FOCAL_RANGE_SIDES = (0.05, 50.0)
+MAX_FRAME_SIDE = 16384  # pixels; a larger frame is refused (frames.MAX_FRAME_PIXELS)
+
+
+class IntrinsicsError(MultigraspError):
+    """Intrinsics that cannot describe a depth camera."""
 
 
 @dataclass(frozen=True)
@@ -29,6 +39,29 @@ class Intrinsics:
     width: int
     height: int
 
+    def __post_init__(self):
+        for k in ("fx", "fy", "cx", "cy"):
+            if not math.isfinite(getattr(self, k)):
+                raise IntrinsicsError(f"intrinsics {k} = {getattr(self, k)} is not a finite number")
+        for k in ("width", "height"):
+            v = getattr(self, k)
+            if not 1 <= v <= MAX_FRAME_SIDE:
+                raise IntrinsicsError(f"intrinsics {k} = {v} px is not in 1..{MAX_FRAME_SIDE}")
+        side = max(self.width, self.height)
+        lo, hi = FOCAL_RANGE_SIDES[0] * side, FOCAL_RANGE_SIDES[1] * side
+        for k in ("fx", "fy"):
+            f = getattr(self, k)
+            if not lo <= f <= hi:
+                raise IntrinsicsError(
+                    f"intrinsics {k} = {f} px is not a focal length of a {self.width}x"
+                    f"{self.height} camera (expected {lo:.0f}-{hi:.0f} px); give fx, fy in pixels"
+                )
+        if not (0 <= self.cx <= self.width and 0 <= self.cy <= self.height):
+            raise IntrinsicsError(
+                f"principal point ({self.cx}, {self.cy}) lies outside the {self.width}x"
+                f"{self.height} frame; give cx, cy in pixels of this frame"
+            )
+
     def matrix(self) -> np.ndarray:
         return np.array([[self.fx, 0, self.cx], [0, self.fy, self.cy], [0, 0, 1.0]])
 
@@ -36,23 +69,47 @@ class Intrinsics:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict, width: int | None = None, height: int | None = None) -> Intrinsics:
+    def from_dict(
+        cls, d: dict, width: int | None = None, height: int | None = None, name: str = "intrinsics"
+    ) -> Intrinsics:
+        """From ``{fx, fy, cx, cy[, width, height]}``; a frame's size fills in a missing
+        width / height and must agree with a given one."""
+        if not isinstance(d, dict):
+            raise IntrinsicsError(
+                f"{name}: expected a JSON object with fx, fy, cx, cy, got {type(d).__name__}"
+            )
         missing = [k for k in ("fx", "fy", "cx", "cy") if k not in d]
         if missing:
-            raise ValueError(f"intrinsics lack {missing}; give fx, fy, cx, cy in pixels")
-        w = d.get("width", width)
-        h = d.get("height", height)
-        if w is None or h is None:
-            raise ValueError("intrinsics need width and height (in the JSON or from the frame)")
-        return cls(float(d["fx"]), float(d["fy"]), float(d["cx"]), float(d["cy"]), int(w), int(h))
+            raise IntrinsicsError(f"{name} lacks {missing}; give fx, fy, cx, cy in pixels")
+        vals = {}
+        for k in ("fx", "fy", "cx", "cy", "width", "height"):
+            v = d.get(k, {"width": width, "height": height}.get(k))
+            if v is None:
+                raise IntrinsicsError(
+                    f"{name} needs width and height (in the JSON or from the frame)"
+                )
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise IntrinsicsError(f"{name}: {k} = {v!r} is not a number")
+            vals[k] = v
+        for k in ("width", "height"):
+            if vals[k] != int(vals[k]):
+                raise IntrinsicsError(f"{name}: {k} = {vals[k]} is not a whole number of pixels")
+        try:
+            return cls(
+                *(float(vals[k]) for k in ("fx", "fy", "cx", "cy")),
+                int(vals["width"]),
+                int(vals["height"]),
+            )
+        except IntrinsicsError as e:
+            raise IntrinsicsError(f"{name}: {e}") from None
 
     @classmethod
     def load(cls, path: str | Path, width: int | None = None, height: int | None = None):
         try:
             d = json.loads(Path(path).read_text())
-        except (OSError, json.JSONDecodeError) as e:
-            raise ValueError(f"cannot read intrinsics JSON {path}: {e}") from e
-        return cls.from_dict(d, width, height)
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+            raise IntrinsicsError(f"cannot read intrinsics JSON {path}: {e}") from e
+        return cls.from_dict(d, width, height, name=str(path))
 
 
 # Published / SDK default depth intrinsics.

@@ -56,12 +56,16 @@ def train_config(args):
     """The TrainConfig that ``multigrasp train`` arguments describe."""
     from multigrasp.models.registry import NETWORKS
     from multigrasp.training import TrainConfig
+    from multigrasp.training.config import PAPER_RECIPE
 
     steps = {
         f"{n}_steps": getattr(args, f"{n}_steps") or args.steps
         for n in NETWORKS
         if getattr(args, f"{n}_steps") or args.steps
     }
+    recipe = {"w": args.w, "relaxed_wta": args.relaxed_wta}
+    if args.paper:
+        recipe = dict(PAPER_RECIPE)
     return TrainConfig(
         data=str(args.data),
         out=str(args.out),
@@ -72,8 +76,7 @@ def train_config(args):
         lr=args.lr,
         checkpoint_every=args.checkpoint_every,
         teacher_forcing=args.teacher_forcing,
-        relaxed_wta=args.relaxed_wta,
-        w=args.w,
+        **recipe,
         wta_warmup_steps=args.wta_warmup,
         certainty_labels=args.certainty_labels,
         init=str(args.init) if args.init else None,
@@ -89,9 +92,12 @@ def train_config(args):
 
 
 def _train(args) -> int:
+    import torch
+
     from multigrasp.training import train
     from multigrasp.training.loop import summary_text
 
+    torch.set_num_threads(args.threads)
     cfg = train_config(args)
     summary = train(
         cfg, only=args.only, resume=args.resume, progress=not args.quiet, stop_after=args.stop_after
@@ -108,40 +114,62 @@ def _recall(args) -> int:
     from multigrasp.assets import SAMPLES
     from multigrasp.camera import Intrinsics
     from multigrasp.conventions import MS_PER_S
-    from multigrasp.frames import load_depth
-    from multigrasp.outputs import depth_files, write_recall
-    from multigrasp.recall import Recaller
+    from multigrasp.errors import MultigraspError
+    from multigrasp.frames import check_size, load_depth
+    from multigrasp.outputs import depth_files, output_names, write_recall
+    from multigrasp.recall import Recaller, set_threads
 
-    recaller = Recaller.load(args.model, backend=args.backend)
+    threads = set_threads(args.threads)
+    recaller = Recaller.load(args.model, backend=args.backend, threads=threads)
+    recaller.max_pixels = args.max_pixels
     if args.samples:
         args.inputs = [*args.inputs, SAMPLES]
         args.intrinsics = args.intrinsics or SAMPLES / "intrinsics.json"
     if not args.inputs:
-        raise ValueError("give depth frames or folders, or --samples for the shipped ones")
+        raise MultigraspError("give depth frames or folders, or --samples for the shipped ones")
     frames = depth_files(args.inputs)
-    box = tuple(float(x) for x in args.box.split(",")) if args.box else None
-    if box is not None and len(box) != 4:
-        raise ValueError("--box takes u0,v0,u1,v1")
+    box = None
+    if args.box:
+        box = tuple(args.box.split(","))
+        if len(box) != 4:
+            raise MultigraspError(f"--box {args.box!r}: give four numbers u0,v0,u1,v1")
     out = Path(args.out)
+    failed = []
     t0 = time.perf_counter()
-    for path in tqdm(frames, desc="recall", unit="frame", disable=len(frames) < 2):
-        depth = load_depth(path, scale=args.depth_scale)
-        K = None
-        if args.intrinsics:
-            K = Intrinsics.load(args.intrinsics, depth.shape[1], depth.shape[0])
-        r = recaller.recall(depth, K, object_box=box, all_channels=args.all_channels)
-        d = write_recall(recaller, r, path, depth, out / path.stem)
+    bar = tqdm(frames, desc="recall", unit="frame", disable=len(frames) < 2)
+    for path, name in zip(bar, output_names(frames)):
+        try:
+            depth = load_depth(path, scale=args.depth_scale, max_pixels=args.max_pixels)
+            check_size(depth.shape, str(path), args.max_pixels)
+            K = None
+            if args.intrinsics:
+                K = Intrinsics.load(args.intrinsics, depth.shape[1], depth.shape[0])
+            r = recaller.recall(depth, K, object_box=box, all_channels=args.all_channels)
+            d = write_recall(recaller, r, path, depth, out / name)
+        except MultigraspError as e:
+            failed.append(path)
+            tqdm.write(f"{path}: skipped: {e}", file=sys.stderr)
+            continue
         best = ", ".join(
             f"ch{m.channel} {m.certainty:.2f}{'*' if m.graspable else ''}" for m in r.methods
         )
-        print(f"{path.name}: {best}  ({MS_PER_S * r.timings['total']:.0f} ms) -> {d}")
+        tqdm.write(f"{path.name}: {best}  ({MS_PER_S * r.timings['total']:.0f} ms) -> {d}")
+    bar.close()
     dt = time.perf_counter() - t0
-    print(f"{len(frames)} frame(s) in {dt:.2f} s ({len(frames) / dt:.1f} frames/s); * = graspable")
+    done = len(frames) - len(failed)
+    print(f"{done} frame(s) in {dt:.2f} s ({done / dt:.1f} frames/s); * = graspable")
+    if failed:
+        print(
+            f"{len(failed)} of {len(frames)} frame(s) failed: see the messages above",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 
 def _eval(args) -> int:
     from multigrasp.assets import SHIPPED_MODEL
+    from multigrasp.errors import MultigraspError
     from multigrasp.evaluation.evaluate import EvalConfig, chosen_threshold, evaluate
     from multigrasp.evaluation.report import (
         markdown_table,
@@ -150,13 +178,19 @@ def _eval(args) -> int:
         write_scanned,
     )
     from multigrasp.models.io import set_threshold
-    from multigrasp.recall import Recaller
+    from multigrasp.recall import Recaller, set_threads
 
     if args.data is None and args.scanned is None:
         raise ValueError("give --data DATASET and/or --scanned FOLDER_OF_MESHES")
     if args.write_threshold and args.backend != "torch":
-        raise ValueError("--write-threshold needs the torch model directory, not ONNX")
-    recaller = Recaller.load(args.model, backend=args.backend)
+        raise MultigraspError("--write-threshold needs the torch model directory, not ONNX")
+    if args.write_threshold and args.model is None:
+        raise MultigraspError(
+            "--write-threshold changes the model it measures: give that model's directory "
+            "with --model (the shipped model is never modified)"
+        )
+    threads = set_threads(args.threads)
+    recaller = Recaller.load(args.model, backend=args.backend, threads=threads)
     out = Path(args.out)
     model = str(args.model or SHIPPED_MODEL)
     if args.scanned is not None:
@@ -178,7 +212,7 @@ def _eval(args) -> int:
     print(markdown_table(results, f"multigrasp eval of {results['model']}"))
     if args.write_threshold:
         t, split = chosen_threshold(results)
-        path = set_threshold(args.model or SHIPPED_MODEL, t)
+        path = set_threshold(args.model, t)
         print(f"certainty threshold {t:.2f} (best F on the {split} split) -> {path}")
     print(f"wrote {out / 'eval.json'}, {out / 'eval.md'} and figures")
     return 0
@@ -218,6 +252,16 @@ class _Help(argparse.ArgumentDefaultsHelpFormatter):
         return super()._get_help_string(action)
 
 
+def _threads_option(s, default, what: str) -> None:
+    s.add_argument(
+        "--threads",
+        type=int,
+        default=default,
+        help=f"threads of {what} (1 holds up best when other programs keep a core busy: "
+        "docs/recall.md)",
+    )
+
+
 def _model_options(s, backend: bool = True) -> None:
     s.add_argument("--model", type=Path, help="model directory (default: the shipped one)")
     if backend:
@@ -231,9 +275,12 @@ def _model_options(s, backend: bool = True) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     from multigrasp.conventions import HIT_TOL_PX
+    from multigrasp.frames import MAX_FRAME_PIXELS
     from multigrasp.models.registry import NETWORKS
+    from multigrasp.recall import RECALL_THREADS
     from multigrasp.synth.config import SENSOR_EFFECTS, SynthConfig
     from multigrasp.training import TrainConfig
+    from multigrasp.training.loop import TRAIN_THREADS
 
     syn, trn = SynthConfig(), TrainConfig.defaults()
     fmt = _Help
@@ -321,6 +368,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument("--w", type=float, default=trn["w"], help="weight of Eq. 1's second term")
     s.add_argument(
+        "--paper",
+        action="store_true",
+        help="the paper's setting: w = 1 after the warm-up, hard winner-take-all "
+        "(overrides --w and --relaxed-wta; docs/training.md shows what it costs)",
+    )
+    s.add_argument(
         "--wta-warmup", type=int, default=trn["wta_warmup_steps"], help="steps with w = 0 first"
     )
     s.add_argument(
@@ -342,6 +395,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="also train Phi on phi's channels moved by up to N pixels (0: off)",
     )
     s.add_argument("--stop-after", type=int, help="end this call after N steps (resumable)")
+    _threads_option(s, TRAIN_THREADS, "the training process (data workers are extra processes)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=_train)
 
@@ -356,6 +410,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--all-channels", action="store_true", help="hand shape for every channel")
     s.add_argument("--box", help="object box u0,v0,u1,v1 in frame pixels")
     s.add_argument("--depth-scale", type=float, help="PNG units per metre (default 1000)")
+    s.add_argument(
+        "--max-pixels", type=int, default=MAX_FRAME_PIXELS, help="refuse frames larger than this"
+    )
+    _threads_option(s, RECALL_THREADS, "the networks")
     s.set_defaults(func=_recall)
 
     s = sub.add_parser(
@@ -373,6 +431,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--write-threshold", action="store_true", help="store the best-F threshold in the model"
     )
+    _threads_option(s, RECALL_THREADS, "the networks")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=_eval)
 

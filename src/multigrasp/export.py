@@ -7,14 +7,17 @@ runs them with ONNX Runtime. Needs the ``onnx`` extra (``pip install multigrasp[
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import shutil
+import warnings
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from multigrasp.assets import SHIPPED_MODEL
-from multigrasp.models.io import ModelError, load_model_dir, read_model_json
+from multigrasp.models.io import ModelError, build_checked, load_model_dir, read_model_json
 from multigrasp.models.registry import NETWORKS, NetworkSpec
 
 
@@ -36,21 +39,40 @@ def export_onnx(model_dir: str | Path | None, out: str | Path) -> Path:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     batch = torch.export.Dim("batch")
-    for name, spec in NETWORKS.items():
-        net = nets[name].eval()
-        args = spec.example_inputs()
-        names = list(spec.flatten(net(*args)))
-        torch.onnx.export(
-            _Flat(net, spec).eval(),
-            args,
-            str(out / f"{name}.onnx"),
-            input_names=list(spec.inputs),
-            output_names=names,
-            dynamic_shapes=(tuple({0: batch} for _ in spec.inputs),),  # forward(*inputs)
-            verbose=False,
-        )
+    with _quiet_exporter():
+        for name, spec in NETWORKS.items():
+            _export_one(nets[name].eval(), spec, out / f"{name}.onnx", batch)
     shutil.copy(src / "model.json", out / "model.json")
     return out
+
+
+@contextlib.contextmanager
+def _quiet_exporter():
+    """The exporter's notes (torchvision absent, deprecations, axis renames) are not the
+    user's business: silenced while exporting, errors still raised."""
+    logger = logging.getLogger("torch.onnx")
+    level = logger.level
+    logger.setLevel(logging.ERROR)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            yield
+    finally:
+        logger.setLevel(level)
+
+
+def _export_one(net, spec: NetworkSpec, path: Path, batch) -> None:
+    """One network as ONNX, its batch dimension dynamic."""
+    args = spec.example_inputs()
+    torch.onnx.export(
+        _Flat(net, spec).eval(),
+        args,
+        str(path),
+        input_names=list(spec.inputs),
+        output_names=list(spec.flatten(net(*args))),
+        dynamic_shapes=(tuple({0: batch} for _ in spec.inputs),),  # forward(*inputs)
+        verbose=False,
+    )
 
 
 class OnnxNet:
@@ -90,7 +112,7 @@ def load_onnx_nets(onnx_dir: str | Path, threads: int | None = None):
         )
     meta = read_model_json(d)
     nets = {
-        n: OnnxNet(d / f"{n}.onnx", s, s.build(meta["networks"][n]).cfg, threads)
+        n: OnnxNet(d / f"{n}.onnx", s, build_checked(n, meta["networks"][n], d).cfg, threads)
         for n, s in NETWORKS.items()
     }
     return nets, meta

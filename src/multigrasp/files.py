@@ -9,6 +9,7 @@ another version's file with a message that names the file and what to do.
 from __future__ import annotations
 
 import json
+import math
 import os
 import tempfile
 from pathlib import Path
@@ -31,8 +32,38 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
         raise
 
 
+def non_finite(obj, where: str = "") -> str | None:
+    """The key path of the first NaN or infinity in a JSON-able object, or None."""
+    if isinstance(obj, float):
+        return None if math.isfinite(obj) else where or "(the value)"
+    if isinstance(obj, dict):
+        items = obj.items()
+    elif isinstance(obj, (list, tuple)):
+        items = enumerate(obj)
+    else:
+        return None
+    for k, v in items:
+        bad = non_finite(v, f"{where}.{k}" if where else str(k))
+        if bad is not None:
+            return bad
+    return None
+
+
+def json_text(obj) -> str:
+    """Strict JSON (no NaN or Infinity, which JSON does not have), keys sorted."""
+    bad = non_finite(obj)
+    if bad is not None:
+        raise ValueError(f"{bad} is not a finite number, which JSON cannot hold")
+    return json.dumps(obj, indent=2, sort_keys=True, allow_nan=False) + "\n"
+
+
 def atomic_write_json(path: Path, obj) -> None:
-    atomic_write_bytes(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
+    """Strict JSON written atomically; a NaN or infinity is refused with its key path."""
+    try:
+        text = json_text(obj)
+    except ValueError as e:
+        raise ValueError(f"refusing to write {path}: {e}") from e
+    atomic_write_bytes(path, text.encode())
 
 
 def read_json(path: Path, error: type[Exception]) -> dict:

@@ -16,36 +16,75 @@ from scipy import ndimage
 
 from multigrasp.camera import Intrinsics, unproject
 from multigrasp.conventions import MM_PER_M
+from multigrasp.errors import MultigraspError
 
 TABLE_TOL_MM = 8.0  # a point this close to the fitted plane belongs to the table
 MIN_OBJECT_PX = 150  # smallest object region (pixels) recall accepts
+MAX_FRAME_PIXELS = 4096 * 4096  # larger frames are refused (raise it with max_pixels)
+PLAUSIBLE_DEPTH_M = (0.1, 10.0)  # the median valid depth of a frame must lie in this range
 
 
-class FrameError(ValueError):
+class FrameError(MultigraspError):
     """A frame that cannot be used; the message says why and what to do."""
 
 
-def load_depth(path: str | Path, scale: float | None = None, unit: str | None = None):
+def check_size(shape, name: str, max_pixels: int) -> None:
+    n = int(np.prod(shape)) if len(shape) else 0
+    if n > max_pixels:
+        raise FrameError(
+            f"{name}: a frame of {'x'.join(map(str, shape[::-1]))} pixels is larger than the "
+            f"limit of {max_pixels:,}; raise it with --max-pixels if that is really a depth frame"
+        )
+
+
+def check_box(box, width: int, height: int) -> tuple[float, float, float, float]:
+    """An object box (u0, v0, u1, v1) in frame pixels, checked: four finite numbers with
+    u0 < u1 and v0 < v1, inside the frame."""
+    try:
+        u0, v0, u1, v1 = (float(x) for x in box)
+    except (TypeError, ValueError):
+        raise FrameError(f"box {box!r} must be four numbers u0, v0, u1, v1") from None
+    if not all(np.isfinite([u0, v0, u1, v1])):
+        raise FrameError(f"box {box} has a non-finite corner")
+    if not (0 <= u0 < u1 <= width and 0 <= v0 < v1 <= height):
+        raise FrameError(
+            f"box {box} is not inside the {width}x{height} frame with u0 < u1 and v0 < v1"
+        )
+    return u0, v0, u1, v1
+
+
+def load_depth(
+    path: str | Path,
+    scale: float | None = None,
+    unit: str | None = None,
+    max_pixels: int = MAX_FRAME_PIXELS,
+):
     """Read a depth file -> float32 millimetres, 0 = invalid.
 
     ``scale``: units per metre of an integer PNG (default 1000, i.e. millimetres).
     ``unit``: "m" or "mm" for float files (default: metres if the median is below 20).
+    Frames over ``max_pixels`` are refused before they are decoded.
     """
     path = Path(path)
-    if not path.exists():
+    if not path.is_file():
         raise FrameError(f"{path}: no such file")
     suffix = path.suffix.lower()
     if suffix == ".npy":
         try:
-            d = np.load(path, allow_pickle=False)
-        except ValueError as e:
+            head = np.load(path, mmap_mode="r", allow_pickle=False)
+            check_size(head.shape, str(path), max_pixels)
+            d = np.array(head)
+        except (ValueError, EOFError, OSError) as e:
             raise FrameError(f"{path}: not a plain numeric .npy array ({e})") from e
         return to_millimetres(d, unit=unit, scale=scale, name=str(path))
     try:
         with Image.open(path) as im:
+            check_size(im.size[::-1], str(path), max_pixels)
             mode = im.mode
             d = np.asarray(im)
-    except (UnidentifiedImageError, OSError) as e:
+    except (UnidentifiedImageError, OSError, Image.DecompressionBombError, ValueError) as e:
+        if isinstance(e, FrameError):
+            raise
         raise FrameError(f"{path}: not a readable image ({e})") from e
     if mode in ("RGB", "RGBA", "P", "L", "LA"):
         raise FrameError(
@@ -60,6 +99,11 @@ def to_millimetres(
 ) -> np.ndarray:
     """An in-memory depth array -> float32 mm with 0 = invalid (NaN, inf, <= 0 are invalid)."""
     d = np.asarray(d)
+    if scale is not None and not (np.isfinite(scale) and scale > 0):
+        raise FrameError(
+            f"{name}: depth scale {scale} must be a positive number of units per metre "
+            "(1000 for millimetre PNGs)"
+        )
     if d.ndim == 3 and d.shape[-1] == 1:
         d = d[..., 0]
     if d.ndim != 2:
@@ -69,7 +113,7 @@ def to_millimetres(
     if d.dtype.kind in "ui":
         if d.dtype.itemsize < 2:
             raise FrameError(f"{name}: 8-bit data cannot hold depth; give 16-bit millimetres")
-        mm = d.astype(np.float32) * (MM_PER_M / (scale or MM_PER_M))
+        mm = d.astype(np.float32) * (MM_PER_M / (MM_PER_M if scale is None else scale))
     elif d.dtype.kind == "f":
         mm = d.astype(np.float32)
         if unit is None:
@@ -87,7 +131,24 @@ def to_millimetres(
     mm = np.where(np.isfinite(mm) & (mm > 0), mm, 0.0).astype(np.float32)
     if not (mm > 0).any():
         raise FrameError(f"{name}: every pixel is invalid (0 or NaN)")
+    check_plausible(mm, name)
     return mm
+
+
+def check_plausible(mm: np.ndarray, name: str = "frame") -> None:
+    """Refuse a frame (mm, 0 = invalid) whose median valid depth is no depth camera's:
+    the sign of a wrong unit or depth scale."""
+    few = mm[::4, ::4]
+    few = few[few > 0]
+    if not len(few):
+        few = mm[mm > 0]
+    med = float(np.median(few)) / MM_PER_M
+    lo, hi = PLAUSIBLE_DEPTH_M
+    if not lo <= med <= hi:
+        raise FrameError(
+            f"{name}: the median depth would be {med:.4g} m, outside {lo}-{hi} m; "
+            "check the unit (--depth-scale: PNG units per metre, 1000 for millimetres)"
+        )
 
 
 def guess_intrinsics(shape: tuple[int, int]) -> Intrinsics | None:
@@ -168,9 +229,11 @@ def find_objects(depth_mm: np.ndarray, K: Intrinsics | None, box=None, pixel=Non
         inside = np.zeros_like(valid)
         inside[v0:v1, u0:u1] = True
         region = above & inside
+        if plane is None and region.sum() < MIN_OBJECT_PX:
+            region = valid & inside  # no table found: the box is the object
         if region.sum() < MIN_OBJECT_PX:
-            region = valid & inside
-        return [region] if region.any() else []
+            return []  # only table in the box: nothing to grasp there
+        return [region]
     # Everything below sees only the window around the pixels above the table (padded
     # past the reach of the morphology): the same masks as on the whole frame, at the
     # cost of the objects' size rather than the frame's.

@@ -3,11 +3,11 @@ paper's Fig. 10 / 14), ``cloud.ply`` and ``cloud.png`` (object blue, hands yello
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
+from multigrasp.files import atomic_write_json
 from multigrasp.recall import Recaller, RecallResult
 
 OBJECT_RGBA = (40, 90, 255, 255)
@@ -31,6 +31,28 @@ def depth_files(inputs: list[Path]) -> list[Path]:
     return frames
 
 
+def output_names(frames: list[Path]) -> list[str]:
+    """One distinct folder name per frame: its stem, and where two frames share a stem
+    (``a/frame.png`` and ``b/frame.png``, or ``x.png`` and ``x.npy``) the path below their
+    common folder with the suffix, so no frame's results overwrite another's."""
+    stems = [f.stem for f in frames]
+    if len(set(stems)) == len(stems):
+        return stems
+    parts = [f.resolve().parts for f in frames]
+    common = 0
+    while all(len(p) > common + 1 and p[common] == parts[0][common] for p in parts):
+        common += 1
+    names = []
+    for f, p in zip(frames, parts):
+        if stems.count(f.stem) == 1:
+            names.append(f.stem)
+        else:
+            names.append("__".join([*p[common:-1], f.stem + "_" + f.suffix.lstrip(".")]))
+    if len(set(names)) < len(names):  # a name made above equals another frame's stem
+        names = [f"{i:04d}_{n}" for i, n in enumerate(names)]
+    return names
+
+
 def write_recall(
     recaller: Recaller, result: RecallResult, frame: Path, depth_mm: np.ndarray, out: Path
 ) -> Path:
@@ -40,8 +62,8 @@ def write_recall(
     from multigrasp.viz import point_cloud_views, recall_figure
 
     out.mkdir(parents=True, exist_ok=True)
-    (out / "recall.json").write_text(
-        json.dumps({"frame": str(frame), **result.to_dict()}, indent=2)
+    atomic_write_json(
+        out / "recall.json", {"frame": str(frame), "model": recaller.identity, **result.to_dict()}
     )
     recall_figure(result, out / "recall.png", depth_mm)
     obj = recaller.object_points(result)

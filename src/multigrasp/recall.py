@@ -7,6 +7,7 @@ everything mapped back to the frame, and to 3-D when the intrinsics are known.
 
 from __future__ import annotations
 
+import hashlib
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -15,10 +16,20 @@ import numpy as np
 import torch
 from threadpoolctl import ThreadpoolController
 
+from multigrasp import __version__
 from multigrasp.assets import SHIPPED_MODEL
 from multigrasp.camera import Crop, Intrinsics, crop_points, object_crop, resample, unproject
 from multigrasp.conventions import CROP_PX, CROP_SIZE_M, HAND_BACKGROUND_MM, MM_PER_M
-from multigrasp.frames import FrameError, find_objects, guess_intrinsics, to_millimetres
+from multigrasp.errors import MultigraspError
+from multigrasp.frames import (
+    MAX_FRAME_PIXELS,
+    FrameError,
+    check_box,
+    check_size,
+    find_objects,
+    guess_intrinsics,
+    to_millimetres,
+)
 from multigrasp.grasp_pose import GraspPose, estimate_grasp_pose
 from multigrasp.heatmaps import peaks
 from multigrasp.models._blocks import for_inference
@@ -110,11 +121,53 @@ class RecallResult:
         }
 
 
+RECALL_THREADS = 1  # measured: benchmarks/threads.py, docs/recall.md
+
+
+def set_threads(threads: int | None) -> int:
+    """torch's intra-op threads for recall (None: ``RECALL_THREADS``); returns the count.
+
+    One thread is the default: with two, a frame takes no less time on a quiet 2-core
+    machine and many times longer when another process keeps a core busy (the thread
+    barrier waits for a descheduled thread)."""
+    n = RECALL_THREADS if threads is None else int(threads)
+    if n < 1:
+        raise MultigraspError(f"threads must be at least 1, not {threads}")
+    torch.set_num_threads(n)
+    return n
+
+
+def model_identity(path: str | Path, backend: str, meta: dict) -> dict:
+    """What identifies a model in results: its path, the sha256 of its weight files, its
+    certainty threshold, the backend and this package's version."""
+    path = Path(path)
+    files = sorted(path.glob("*.onnx")) if backend == "onnx" else [path / "model.safetensors"]
+    h = hashlib.sha256()
+    for f in files:
+        h.update(f.read_bytes())
+    return {
+        "path": str(path),
+        "weights_sha256": h.hexdigest(),
+        "certainty_threshold": float(meta["certainty_threshold"]),
+        "backend": backend,
+        "multigrasp": __version__,
+    }
+
+
 class Recaller:
     """Load a model directory once, then recall on as many frames as you like."""
 
-    def __init__(self, nets: dict, meta: dict, device: str = "cpu"):
+    def __init__(
+        self,
+        nets: dict,
+        meta: dict,
+        device: str = "cpu",
+        identity: dict | None = None,
+        max_pixels: int = MAX_FRAME_PIXELS,
+    ):
         self.nets, self.meta, self.device = nets, meta, torch.device(device)
+        self.identity = identity or {}  # which model made the results (recall.json)
+        self.max_pixels = max_pixels
         # numpy's BLAS threads spin after each small product of the object finding and
         # the grasp pose and starve the networks' threads on a small CPU: recall keeps
         # them to one (2 x faster networks on 2 cores, `multigrasp bench`)
@@ -134,26 +187,34 @@ class Recaller:
         threads: int | None = None,
     ) -> Recaller:
         """``model_dir=None`` loads the model shipped inside the package. With
-        ``backend="onnx"``, ``model_dir`` is a directory written by ``export --onnx``."""
+        ``backend="onnx"``, ``model_dir`` is a directory written by ``export --onnx``.
+        ``threads``: the networks' threads (ONNX Runtime's; torch's are process-wide:
+        ``set_threads``)."""
         if backend == "onnx":
             from multigrasp.export import load_onnx_nets
 
             if model_dir is None:
-                raise ValueError("--backend onnx needs --model pointing at an ONNX export")
+                raise MultigraspError("--backend onnx needs --model pointing at an ONNX export")
             nets, meta = load_onnx_nets(model_dir, threads)
-            return cls(nets, meta, "cpu")
+            return cls(nets, meta, "cpu", model_identity(model_dir, "onnx", meta))
         if backend != "torch":
-            raise ValueError(f"backend must be torch or onnx, not {backend!r}")
+            raise MultigraspError(f"backend must be torch or onnx, not {backend!r}")
         path = Path(model_dir) if model_dir is not None else SHIPPED_MODEL
         nets, meta = load_model_dir(path, device)
-        return cls({n: for_inference(net) for n, net in nets.items()}, meta, device)
+        nets = {n: for_inference(net) for n, net in nets.items()}
+        return cls(nets, meta, device, model_identity(path, "torch", meta))
 
     # ---------------------------------------------------------------- frames
 
     def crop_frame(self, depth, intrinsics=None, object_box=None, object_pixel=None) -> FrameCrop:
-        """Find the object and cut the network's view of it."""
-        depth = to_millimetres(np.asarray(depth))
+        """Find the object and cut the network's view of it. ``depth``: millimetres
+        (uint16 or float, 0 / NaN = invalid; ``frames.to_millimetres`` converts others)."""
+        depth = np.asarray(depth)
+        check_size(depth.shape, "frame", self.max_pixels)
+        depth = to_millimetres(depth, unit="mm", name="frame")
         h, w = depth.shape
+        if object_box is not None:
+            object_box = check_box(object_box, w, h)
         if (h, w) == (self.crop_px, self.crop_px) and object_box is None:
             # already an object image: one crop pixel per pixel
             return FrameCrop(Crop(0.0, 0.0, 1.0, 1.0, self.crop_px), depth, None, intrinsics)
@@ -168,6 +229,8 @@ class Recaller:
                 f"intrinsics are for {K.width}x{K.height} frames, this frame is {w}x{h}"
             )
         masks = find_objects(depth, K, box=object_box, pixel=object_pixel)
+        if not masks and object_box is not None:
+            raise FrameError(f"nothing stands above the table inside the box {object_box}")
         if not masks:
             raise FrameError("no object found above the table; give --box u0,v0,u1,v1")
         mask = masks[0]
@@ -266,6 +329,12 @@ class Recaller:
         B, C, S, _ = phi.shape
         t2 = time.perf_counter()
         cert = self.certainties(x, phi)
+        if not (torch.isfinite(phi).all() and torch.isfinite(cert).all()):
+            raise MultigraspError(
+                f"the model {self.identity.get('path', '')} gave non-finite heatmaps or "
+                "certainties on this frame; its weights or normalisation are broken: retrain "
+                "it or use another model"
+            )
         t3 = time.perf_counter()
         want = torch.ones_like(cert, dtype=torch.bool) if all_channels else cert > self.threshold
         hands = {}

@@ -101,17 +101,18 @@ def loss_figure(csv_path: Path, out: Path) -> Path:
 
     plt = _plt()
     rows = list(csv.DictReader(Path(csv_path).open()))
-    stages = [s for s in ("position", "hand", "certainty") if any(r["stage"] == s for r in rows)]
+    stages = list(dict.fromkeys(r["stage"] for r in rows))  # in training order
     fig, axs = plt.subplots(
         1, max(len(stages), 1), figsize=(4 * max(len(stages), 1), 3), squeeze=False
     )
     for ax, stage in zip(axs[0], stages):
         rs = [r for r in rows if r["stage"] == stage]
         steps = [int(r["step"]) for r in rs]
-        ax.plot(steps, [float(r["loss"]) for r in rs], label="loss")
+        mark = "o" if len(rs) < 3 else None  # a line of one point draws nothing
+        ax.plot(steps, [float(r["loss"]) for r in rs], label="loss", marker=mark)
         for key in ("term1", "region", "depth", "eq4"):
             if rs and rs[0].get(key):
-                ax.plot(steps, [float(r[key]) for r in rs], label=key, lw=0.8)
+                ax.plot(steps, [float(r[key]) for r in rs], label=key, lw=0.8, marker=mark)
         ax.set_title(stage)
         ax.set_xlabel("step")
         ax.set_yscale("log")

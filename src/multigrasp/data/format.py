@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from multigrasp.errors import MultigraspError
 from multigrasp.files import atomic_write_bytes, check_header, read_json
 
 FORMAT_NAME = "multigrasp-dataset"
@@ -59,7 +60,7 @@ SAMPLE_FIELDS = {
 }
 
 
-class FormatError(ValueError):
+class FormatError(MultigraspError):
     """A dataset file that this version cannot read; the message says why and what to do."""
 
 
@@ -106,7 +107,54 @@ def read_shard(path: Path) -> tuple[dict[str, np.ndarray], dict]:
     if missing:
         raise FormatError(f"{path} lacks {missing}: not a multigrasp v{FORMAT_VERSION} shard")
     meta = json.loads(arrays.pop("meta_json").item())
+    check_values(arrays, path)
     return arrays, meta
+
+
+# Float fields that must be finite (padded places are NaN where their kind is -1), and a
+# bound on their magnitude: a value beyond it is corruption, not geometry.
+FINITE_FIELDS = {
+    "crop": 1e5,
+    "intrinsics": 1e5,
+    "camera_pose": 1e3,
+    "grasp_uv": 1e4,
+    "grasp_xyz": 1e3,
+    "contact_centroid_xyz": 1e3,
+    "approach": 1e3,
+    "wrist_pose": 1e3,
+    "hand_scale": 1e3,
+    "joints": 1e3,
+}
+PADDED_FIELDS = {"afforded": ("uv", "xyz"), "lookalike": ("uv", "xyz")}
+
+
+def check_values(arrays: dict[str, np.ndarray], path) -> None:
+    """Refuse a shard whose labels are NaN, infinite or absurd (poisoned or corrupt data
+    would otherwise train without a word), naming the field and the first bad row."""
+
+    def refuse(name, rows):
+        raise FormatError(
+            f"{path}: {name} holds non-finite or out-of-range values (first at row "
+            f"{int(rows[0])}); delete the shard and run synth again to remake it"
+        )
+
+    for name, bound in FINITE_FIELDS.items():
+        a = arrays[name].reshape(len(arrays[name]), -1).astype(np.float64)
+        bad = ~(np.isfinite(a) & (np.abs(a) <= bound)).all(1)
+        if bad.any():
+            refuse(name, np.flatnonzero(bad))
+    for group, fields in PADDED_FIELDS.items():
+        real = arrays[f"{group}_kind"] >= 0
+        for f in fields:
+            a = arrays[f"{group}_{f}"].astype(np.float64)
+            ok = np.isfinite(a).all(-1) & (np.abs(a) <= 1e4).all(-1)
+            bad = (real & ~ok).any(1)
+            if bad.any():
+                refuse(f"{group}_{f}", np.flatnonzero(bad))
+    if len(arrays["view"]) and not (
+        0 <= arrays["view"].min() and arrays["view"].max() < len(arrays["split"])
+    ):
+        raise FormatError(f"{path}: observations point at views that are not in the shard")
 
 
 def read_dataset_json(root: Path) -> dict:

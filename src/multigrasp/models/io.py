@@ -6,12 +6,14 @@ the only one that reads or writes ``model.json``.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import torch
 from safetensors.torch import load_file, save
 
 from multigrasp import __version__
+from multigrasp.errors import MultigraspError
 from multigrasp.files import atomic_write_bytes, atomic_write_json, check_header, read_json
 from multigrasp.models.normalise import InputNorm
 from multigrasp.models.registry import NETWORKS, build
@@ -21,7 +23,7 @@ MODEL_VERSION = 1
 _ADVICE = "retrain it with multigrasp train, or install the version that made it"
 
 
-class ModelError(ValueError):
+class ModelError(MultigraspError):
     """A model directory that cannot be loaded; the message says why and what to do."""
 
 
@@ -55,14 +57,53 @@ def read_model_json(path: str | Path) -> dict:
             f"{path} is not a model directory (needs model.json and "
             "model.safetensors, written by multigrasp train)"
         )
-    meta = check_header(
-        read_json(mj, ModelError), mj, MODEL_FORMAT, MODEL_VERSION, ModelError, _ADVICE
-    )
-    unknown = [n for n in meta.get("networks", {}) if n not in NETWORKS]
-    if unknown:
-        raise ModelError(f"{mj}: unknown network(s) {unknown}; known: {', '.join(NETWORKS)}")
-    meta["norm"] = InputNorm(**meta.get("norm", {}))
+    meta = read_json(mj, ModelError)
+    if not isinstance(meta, dict):
+        raise ModelError(f"{mj}: expected a JSON object, got {type(meta).__name__}")
+    check_header(meta, mj, MODEL_FORMAT, MODEL_VERSION, ModelError, _ADVICE)
+    nets = meta.get("networks")
+    if not isinstance(nets, dict) or not all(isinstance(c, dict) for c in nets.values()):
+        raise ModelError(f"{mj}: 'networks' must map each network's name to its config")
+    unknown = [n for n in nets if n not in NETWORKS]
+    missing = [n for n in NETWORKS if n not in nets]
+    if unknown or missing:
+        raise ModelError(
+            f"{mj}: networks {sorted(nets)}; expected {list(NETWORKS)} "
+            f"(missing {missing}, unknown {unknown}); {_ADVICE}"
+        )
+    t = meta.get("certainty_threshold")
+    if isinstance(t, bool) or not isinstance(t, (int, float)) or not 0 < t < 1:
+        raise ModelError(
+            f"{mj}: certainty_threshold {t!r} must be a number between 0 and 1 "
+            "(multigrasp eval --write-threshold --model DIR chooses one)"
+        )
+    meta["norm"] = _norm(meta.get("norm", {}), mj)
     return meta
+
+
+def _norm(d, where) -> InputNorm:
+    """The input normalisation of model.json, checked."""
+    try:
+        norm = InputNorm(**d)
+    except TypeError as e:
+        raise ModelError(f"{where}: 'norm' {d!r} is not an input normalisation ({e})") from e
+    ok = all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0
+        for v in (norm.scale_mm, norm.clip, norm.centre_px)
+    )
+    if not ok:
+        raise ModelError(f"{where}: 'norm' {d} needs positive scale_mm, clip and centre_px")
+    return norm
+
+
+def build_checked(name: str, cfg: dict, where) -> torch.nn.Module:
+    """A network from its model.json config; a config it does not take is a ModelError."""
+    try:
+        return build(name, cfg)
+    except (TypeError, ValueError) as e:
+        raise ModelError(
+            f"{where}: the {name} config {cfg} is not one this version builds ({e})"
+        ) from e
 
 
 def load_model_dir(path: str | Path, device: str = "cpu"):
@@ -79,9 +120,12 @@ def load_model_dir(path: str | Path, device: str = "cpu"):
         tensors = load_file(str(mw), device=device)
     except Exception as e:  # safetensors raises its own error types
         raise ModelError(f"{mw} is not a readable safetensors file ({e})") from e
+    bad = [k for k, v in tensors.items() if v.is_floating_point() and not torch.isfinite(v).all()]
+    if bad:
+        raise ModelError(f"{mw}: weights {bad[:3]} hold NaN or infinity; retrain the model")
     nets = {}
     for name, cfg in meta["networks"].items():
-        net = build(name, cfg)
+        net = build_checked(name, cfg, path / "model.json")
         sub = {k[len(name) + 1 :]: v for k, v in tensors.items() if k.startswith(name + ".")}
         try:
             net.load_state_dict(sub)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import sys
 import time
 from collections import Counter
 from pathlib import Path
@@ -103,6 +104,19 @@ def dataset_info(cfg: SynthConfig) -> dict:
     }
 
 
+def _die_with_parent() -> None:
+    """In a worker process: be sent SIGTERM when the parent dies (Linux), so a killed
+    ``synth`` leaves no workers behind (elsewhere the pool's own cleanup applies)."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+        import signal
+
+        PR_SET_PDEATHSIG = 1
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+        if os.getppid() == 1:  # the parent died before the call
+            os._exit(1)
+
+
 def _worker(args):
     cfg, root, index = args
     return make_shard(cfg, root, index)
@@ -158,7 +172,7 @@ def generate(
     else:
         for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
             os.environ.setdefault(var, "1")  # one core per worker; workers give the parallelism
-        pool = mp.get_context("spawn").Pool(workers)
+        pool = mp.get_context("spawn").Pool(workers, initializer=_die_with_parent)
         results = pool.imap_unordered(_worker, jobs)
     try:
         for meta in results:

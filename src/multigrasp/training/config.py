@@ -5,10 +5,12 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field, fields
 
 from multigrasp.conventions import BINARY_THRESHOLD, CERTAINTY_TOL_PX
+from multigrasp.errors import MultigraspError
 from multigrasp.models.normalise import InputNorm
 from multigrasp.models.registry import NETWORKS
 
 CERTAINTY_LABELS = ("auto", "per_type")
+PAPER_RECIPE = {"w": 1.0, "relaxed_wta": 0.0}  # Eq. 1 with w = 1 (after the warm-up), hard Eq. 2
 
 
 @dataclass
@@ -33,13 +35,14 @@ class TrainConfig:
     checkpoint_every: int = 500
     log_every: int = 25
     augment: bool = True  # paper Sec. 3.2 augmentation of training samples
-    # Eq. 1 and 2
-    w: float = 1.0  # weight of Eq. 1's second term (the paper: 1)
+    # Eq. 1 and 2. The defaults are the measured best recipe (docs/training.md): relaxed
+    # winner-take-all and no second term; PAPER_RECIPE is the paper's setting
+    w: float = 0.0  # weight of Eq. 1's second term (the paper: 1)
     eps: float = 1e-6
     binary_threshold: float = BINARY_THRESHOLD  # Binary() of Eq. 2
     wta_warmup_steps: int = 1000  # w = 0 for these first steps: the channels become
     # distinct by Eq. 2 alone before the second term acts (docs/training.md)
-    relaxed_wta: float = 0.0  # > 0: relaxed winner-take-all epsilon (not the paper's rule)
+    relaxed_wta: float = 0.05  # > 0: relaxed winner-take-all epsilon (the paper: 0, hard)
     # Eq. 3
     teacher_forcing: bool = False  # psi sees the true heatmap instead of phi(x)^k
     # Eq. 4
@@ -58,7 +61,7 @@ class TrainConfig:
 
     def __post_init__(self):
         if self.certainty_labels not in CERTAINTY_LABELS:
-            raise ValueError(
+            raise MultigraspError(
                 f"certainty_labels must be auto or per_type, not {self.certainty_labels!r}"
             )
 

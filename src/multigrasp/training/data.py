@@ -7,6 +7,7 @@ import numpy as np
 from torch.utils.data import Dataset, Sampler
 
 from multigrasp.data.dataset import GraspDataset
+from multigrasp.errors import MultigraspError
 from multigrasp.models.normalise import InputNorm, normalise
 
 NO_PLACE_PX = -1e3  # where a padded (absent) afforded / look-alike place is put
@@ -51,7 +52,7 @@ class StepBatches(Sampler):
 
     def __init__(self, n, batch, seed, stage, start, stop, rank=0, world=1):
         if n == 0:
-            raise ValueError("no training observations in the dataset")
+            raise MultigraspError("no training observations in the dataset")
         self.n, self.batch = n, min(batch, n)
         self.seed, self.stage, self.start, self.stop = seed, stage, start, stop
         self.rank, self.world = rank, world

@@ -25,6 +25,7 @@ from multigrasp import __version__
 from multigrasp.conventions import CERTAINTY_THRESHOLD, HAND_BACKGROUND_MM
 from multigrasp.data.dataset import GraspDataset, load_arrays
 from multigrasp.data.format import dataset_provenance
+from multigrasp.errors import MultigraspError
 from multigrasp.files import atomic_write_json, read_json
 from multigrasp.models.io import load_model_dir, save_model_dir
 from multigrasp.models.normalise import InputNorm
@@ -36,6 +37,11 @@ from multigrasp.training.log import RunLog
 from multigrasp.training.stages import STAGES, Stage
 
 log = logging.getLogger(__name__)
+TRAIN_THREADS = 1  # torch threads of `multigrasp train`: measured, docs/training.md
+
+
+class TrainingError(MultigraspError):
+    """A run that cannot go on; the message says why and what to do."""
 
 
 def _lr(cfg: TrainConfig, step: int, total: int) -> float:
@@ -49,9 +55,9 @@ def _device(name: str) -> torch.device:
     if name == "auto":
         name = "cuda" if torch.cuda.is_available() else "cpu"
     if name == "cuda" and not torch.cuda.is_available():
-        raise ValueError("--device cuda asked for, but no CUDA device is available")
+        raise TrainingError("--device cuda asked for, but no CUDA device is available")
     if name not in ("cpu", "cuda"):
-        raise ValueError(f"--device must be auto, cpu or cuda, not {name!r}")
+        raise TrainingError(f"--device must be auto, cpu or cuda, not {name!r}")
     if name == "cuda" and dist.is_initialized():
         return torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
     return torch.device(name)
@@ -93,16 +99,21 @@ def _check_run_dir(cfg: TrainConfig, run: Path, resume: bool) -> None:
     if not cfg_path.exists():
         return
     if not resume:
-        raise ValueError(
+        raise TrainingError(
             f"{run} already holds a run; pass --resume to continue it or choose a new --out"
         )
-    old = {**TrainConfig.defaults(), **read_json(cfg_path, ValueError)}  # keys added since
-    if {k: v for k, v in old.items() if k != "device"} != {
-        k: v for k, v in cfg.to_dict().items() if k != "device"
-    }:
-        raise ValueError(
-            f"{run} was started with other settings; resume with the "
-            "same ones or choose a new --out"
+    old = read_json(cfg_path, TrainingError)
+    if not isinstance(old, dict):
+        raise TrainingError(f"{cfg_path}: expected a JSON object of settings")
+    old = {**TrainConfig.defaults(), **old}  # keys added since
+    new = cfg.to_dict()
+    # the device may change between sittings, and a moved run directory is the same run
+    differ = sorted(k for k in {*old, *new} - {"device", "out"} if old.get(k) != new.get(k))
+    if differ:
+        raise TrainingError(
+            f"{run} was started with other settings ({', '.join(differ)}: "
+            + "; ".join(f"{k} {old.get(k)!r} then, {new.get(k)!r} now" for k in differ[:3])
+            + "); resume with the same ones or choose a new --out"
         )
 
 
@@ -119,7 +130,7 @@ def train(
     training can run in sittings: call again with ``resume=True``.
     """
     if only is not None and only not in NETWORKS:
-        raise ValueError(f"--only must be one of {tuple(NETWORKS)}, not {only!r}")
+        raise TrainingError(f"--only must be one of {tuple(NETWORKS)}, not {only!r}")
     rank, world = _dist_setup()
     device = _device(cfg.device)
     run_dir = Path(cfg.out)
@@ -177,7 +188,7 @@ def _trained(run: _Run, name: str) -> torch.nn.Module:
     path = run.ckpt_dir / f"{name}-final"
     net = NETWORKS[name].build(run.cfg.network(name)).to(run.device)
     if not exists(path):
-        raise ValueError(
+        raise TrainingError(
             f"training needs the trained {name} network: run --only {name} first (no {path})"
         )
     load_checkpoint(path, net, None, run.device)
@@ -194,7 +205,7 @@ def _train_network(run: _Run, name: str, si: int, upstream: dict) -> dict:
     total = cfg.steps(name)
     last = run.ckpt_dir / f"{name}-last"
     start = 0
-    if run.resume and last.with_suffix(".json").exists():
+    if run.resume and exists(last):
         meta = load_checkpoint(last, net, opt, device)
         start = meta["step"]
         stage.load_state(meta)
@@ -203,7 +214,7 @@ def _train_network(run: _Run, name: str, si: int, upstream: dict) -> dict:
         try:
             net.load_state_dict(run.init_nets[name].state_dict())
         except RuntimeError as e:
-            raise ValueError(
+            raise TrainingError(
                 f"--init {cfg.init}: its {name} network has another architecture ({e})"
             ) from e
     model = net
@@ -242,7 +253,11 @@ def _train_network(run: _Run, name: str, si: int, upstream: dict) -> dict:
         loss.backward()
         opt.step()
         if not torch.isfinite(loss):
-            raise FloatingPointError(f"{name} loss became {float(loss)} at step {step}")
+            raise TrainingError(
+                f"the {name} loss became {float(loss)} at step {step}; the run stopped "
+                f"(its last checkpoint is {last}.safetensors): check the data "
+                "(multigrasp show) or lower --lr, then --resume"
+            )
         for k, v in {"loss": loss, **terms}.items():
             acc[k] = acc.get(k, 0.0) + float(v.detach() if torch.is_tensor(v) else v)
         n_acc += 1
@@ -296,7 +311,7 @@ def _write_model(cfg: TrainConfig, run: Path, norm: InputNorm) -> str | None:
         "training": cfg.to_dict(),
         "seed": cfg.seed,
         **(
-            {"certainty_channels": read_json(channels, ValueError)}
+            {"certainty_channels": read_json(channels, TrainingError)}
             if cfg.certainty_labels == "per_type"
             else {}
         ),

@@ -99,3 +99,36 @@ def test_row_median_is_numpys_nanmedian_bit_for_bit():
         got = _nanmedian_rows(s)
         assert got.dtype == np.float32
         assert np.array_equal(got, np.nanmedian(s, axis=-1))
+
+
+@pytest.mark.parametrize(
+    "d, match",
+    [
+        ({"fx": 0, "fy": 365, "cx": 256, "cy": 212}, "fx = 0.0 px is not a focal length"),
+        ({"fx": -365, "fy": 365, "cx": 256, "cy": 212}, "fx = -365.0"),
+        ({"fx": 0.01, "fy": 365, "cx": 256, "cy": 212}, "not a focal length"),
+        ({"fx": 365, "fy": 365, "cx": 9000, "cy": 212}, "principal point"),
+        ({"fx": 365, "fy": 365, "cx": 256, "cy": float("nan")}, "not a finite number"),
+        ({"fx": "abc", "fy": 365, "cx": 256, "cy": 212}, "fx = 'abc' is not a number"),
+        ({"fx": 365, "fy": 365, "cx": 256}, "lacks \\['cy'\\]"),
+        ({"fx": 365, "fy": 365, "cx": 256, "cy": 212, "width": 512.5}, "whole number"),
+        (None, "expected a JSON object"),
+        (3.5, "expected a JSON object"),
+    ],
+)
+def test_intrinsics_that_no_camera_has_are_refused(tmp_path, d, match):
+    import json
+
+    from multigrasp.camera import IntrinsicsError
+
+    path = tmp_path / "K.json"
+    path.write_text(json.dumps(d))
+    with pytest.raises(IntrinsicsError, match=match) as e:
+        Intrinsics.load(path, 512, 424)
+    assert str(path) in str(e.value)  # the message names the file
+
+
+def test_presets_and_plausible_intrinsics_load(tmp_path):
+    path = tmp_path / "K.json"
+    path.write_text('{"fx": 616.4, "fy": 616.2, "cx": 310.3, "cy": 236.6}')
+    assert Intrinsics.load(path, 640, 480) == PRESETS["realsense"]

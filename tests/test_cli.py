@@ -49,3 +49,48 @@ def test_errors_are_messages(tmp_path, capsys):
     assert "no dataset.json" in capsys.readouterr().err
     assert main(["recall", str(tmp_path / "x.png"), "--model", str(tmp_path)]) == 2
     assert "not a model directory" in capsys.readouterr().err
+
+
+def test_recall_over_many_frames_keeps_every_result_and_skips_bad_ones(tmp_path, capsys):
+    import json
+
+    import numpy as np
+    from PIL import Image
+
+    from multigrasp.assets import SAMPLES
+
+    frames = tmp_path / "frames"
+    for sub in ("a", "b"):  # the same file name in two folders
+        (frames / sub).mkdir(parents=True)
+        (frames / sub / "mug.png").write_bytes((SAMPLES / "cylinder_mug_depth.png").read_bytes())
+    Image.new("RGB", (8, 8)).save(frames / "a" / "photo.png")  # not depth
+    np.save(frames / "a" / "mug.npy", np.zeros((0,)))  # same stem as a/mug.png, and empty
+    inputs = [str(p) for p in sorted(frames.rglob("*.*"))]
+    out = tmp_path / "out"
+    code = main(
+        ["recall", *inputs, "--intrinsics", str(SAMPLES / "intrinsics.json"), "--out", str(out)]
+    )
+    err = capsys.readouterr().err
+    assert code == 1 and "2 of 4 frame(s) failed" in err and "photo.png: skipped" in err
+    made = sorted(p.name for p in out.iterdir())
+    assert made == ["a__mug_png", "b__mug_png"]  # neither overwrote the other
+    for d in made:
+        rec = json.loads((out / d / "recall.json").read_text())
+        assert len(rec["model"]["weights_sha256"]) == 64 and rec["frame"].endswith("mug.png")
+
+
+def test_bad_flags_are_messages(tmp_path, capsys):
+    from multigrasp.assets import SAMPLES
+
+    frame = str(SAMPLES / "cylinder_mug_depth.png")
+    k = str(SAMPLES / "intrinsics.json")
+    assert main(["recall", frame, "--intrinsics", k, "--box", "1,2,3"]) == 2
+    assert "four numbers" in capsys.readouterr().err
+    assert main(["recall", frame, "--intrinsics", k, "--threads", "0"]) == 2
+    assert "threads must be at least 1" in capsys.readouterr().err
+    (tmp_path / "K.json").write_text("null")
+    assert (
+        main(["recall", frame, "--intrinsics", str(tmp_path / "K.json"), "--out", str(tmp_path)])
+        == 1
+    )
+    assert "expected a JSON object" in capsys.readouterr().err

@@ -169,3 +169,8 @@ def test_eval_cli_writes_threshold(tiny_dataset, tmp_path):
     assert t == res["splits"]["training"]["certainty_best_threshold"]
     assert (out / "eval.md").exists() and (out / "eval_validation.png").exists()
     assert Recaller.load(model).threshold == pytest.approx(t)
+    # the shipped model is never rewritten: --write-threshold needs --model
+    shipped = SHIPPED_MODEL / "model.json"
+    before = shipped.read_bytes()
+    assert main(["eval", "--data", str(tiny_dataset), "--out", str(out), "--write-threshold"]) == 2
+    assert shipped.read_bytes() == before

@@ -89,6 +89,23 @@ def test_corrupt_and_foreign_files_get_clear_errors(tmp_path, tiny_dataset):
 
 
 @pytest.mark.parametrize(
+    "field, value",
+    [("grasp_uv", np.nan), ("grasp_xyz", 1e38), ("joints", np.inf), ("afforded_uv", np.nan)],
+)
+def test_poisoned_labels_are_refused(tmp_path, tiny_dataset, field, value):
+    arrays, meta = fmt.read_shard(fmt.shard_path(tiny_dataset, 0))
+    arrays[field] = arrays[field].copy()
+    if field == "afforded_uv":  # a real afforded place (kind >= 0) must be finite
+        v, a = np.argwhere(arrays["afforded_kind"] >= 0)[0]
+        arrays[field][v, a, 0] = value
+    else:
+        arrays[field].reshape(len(arrays[field]), -1)[2, 0] = value
+    fmt.write_shard(tmp_path, 0, arrays, meta)
+    with pytest.raises(fmt.FormatError, match=f"{field} holds non-finite or out-of-range"):
+        fmt.read_shard(fmt.shard_path(tmp_path, 0))
+
+
+@pytest.mark.parametrize(
     "kwargs, match",
     [
         ({"objects": 0}, "at least 1"),

@@ -63,6 +63,33 @@ def test_bad_frames_get_clear_errors(tmp_path, make, match):
         load_depth(f)
 
 
+def test_depth_scale_and_unit_mistakes_are_refused(tmp_path):
+    mm = np.full((40, 50), 800, np.uint16)
+    Image.fromarray(mm).save(tmp_path / "a.png")
+    # a millimetre PNG read as metres would put the object 800 m away
+    with pytest.raises(FrameError, match="median depth would be 800 m"):
+        load_depth(tmp_path / "a.png", scale=1)
+    for bad in (0, -5, float("nan")):
+        with pytest.raises(FrameError, match="depth scale"):
+            load_depth(tmp_path / "a.png", scale=bad)
+    np.save(tmp_path / "empty.npy", np.zeros((0,), np.float32))
+    with pytest.raises(FrameError, match="2-D image"):
+        load_depth(tmp_path / "empty.npy")
+    (tmp_path / "truncated.npy").write_bytes(b"")
+    with pytest.raises(FrameError, match="not a plain numeric"):
+        load_depth(tmp_path / "truncated.npy")
+
+
+def test_frames_over_the_size_limit_are_refused_before_decoding(tmp_path):
+    Image.fromarray(np.full((300, 400), 800, np.uint16)).save(tmp_path / "big.png")
+    with pytest.raises(FrameError, match="400x300 pixels is larger than the limit"):
+        load_depth(tmp_path / "big.png", max_pixels=100_000)
+    np.save(tmp_path / "big.npy", np.full((300, 400), 0.8, np.float32))
+    with pytest.raises(FrameError, match="--max-pixels"):
+        load_depth(tmp_path / "big.npy", max_pixels=100_000)
+    assert load_depth(tmp_path / "big.png").shape == (300, 400)
+
+
 def test_object_found_where_it_stands(mug_frame):
     depth, K, T_wc, obj = mug_frame
     masks = find_objects(depth.astype(np.float32), K)
@@ -125,6 +152,59 @@ def test_recall_errors(mug_frame, untrained_model, tmp_path):
         rec.recall(flat, K, object_box=(0, 0, 9999, 10))
     with pytest.raises(FrameError, match="every pixel"):
         rec.recall(np.zeros_like(depth), K)
+    # a box on bare table holds nothing to grasp (it used to take the table for the object)
+    assert (table[330:380, 10:60] > 0).mean() > 0.9  # the box sees the table itself
+    with pytest.raises(FrameError, match="nothing stands above the table inside the box"):
+        rec.recall(table, K, object_box=(10, 330, 60, 380))
+    for box in [(5, 5, 1, 1), (0, 0, float("inf"), 9), ("a", 0, 1, 1)]:
+        with pytest.raises(FrameError, match="box"):
+            rec.recall(depth, K, object_box=box)
+    # metres given where recall takes millimetres: refused, not converted behind one's back
+    with pytest.raises(FrameError, match="median depth"):
+        rec.recall(depth.astype(np.float32) / 1000.0, K)
+
+
+def test_broken_models_are_refused_with_the_reason(untrained_model, tmp_path):
+    import json
+    import shutil
+
+    from multigrasp.models.io import ModelError, load_model_dir
+
+    def broken(edit):
+        d = tmp_path / f"m{len(list(tmp_path.iterdir()))}"
+        shutil.copytree(untrained_model, d)
+        meta = json.loads((d / "model.json").read_text())
+        meta = edit(meta)
+        (d / "model.json").write_text(json.dumps(meta))
+        return d
+
+    cases = [
+        (lambda m: [m], "expected a JSON object"),
+        (lambda m: {k: v for k, v in m.items() if k != "networks"}, "'networks' must map"),
+        (lambda m: {**m, "networks": {"position": m["networks"]["position"]}}, "missing"),
+        (lambda m: {**m, "certainty_threshold": float("nan")}, "certainty_threshold"),
+        (lambda m: {k: v for k, v in m.items() if k != "certainty_threshold"}, "threshold"),
+        (lambda m: {**m, "norm": {"scale_mm": 0.0}}, "positive scale_mm"),
+        (
+            lambda m: {
+                **m,
+                "networks": {**m["networks"], "hand": {**m["networks"]["hand"], "extra": 1}},
+            },
+            "hand config",
+        ),
+    ]
+    for edit, match in cases:
+        with pytest.raises(ModelError, match=match):
+            load_model_dir(broken(edit))
+    # NaN weights: refused at load, not answered with NaN certainties
+    from safetensors.torch import load_file, save_file
+
+    d = broken(lambda m: m)
+    w = load_file(d / "model.safetensors")
+    w["certainty.head.0.weight"][0, 0] = float("nan")
+    save_file(w, d / "model.safetensors")
+    with pytest.raises(ModelError, match="NaN"):
+        load_model_dir(d)
 
 
 @pytest.mark.realdata

@@ -67,12 +67,33 @@ def test_run_directory_guards(tiny_dataset, tmp_path):
     train(_cfg(tiny_dataset, tmp_path / "r"), only="position", progress=False)
     with pytest.raises(ValueError, match="--resume"):
         train(_cfg(tiny_dataset, tmp_path / "r"), only="position", progress=False)
-    with pytest.raises(ValueError, match="other settings"):
+    with pytest.raises(ValueError, match=r"other settings \(lr: lr"):
         train(
             _cfg(tiny_dataset, tmp_path / "r", lr=1.0), only="position", resume=True, progress=False
         )
     with pytest.raises(ValueError, match="position network"):
         train(_cfg(tiny_dataset, tmp_path / "fresh"), only="hand", progress=False)
+
+
+def test_checkpoints_are_one_file_and_a_damaged_one_is_named(tiny_dataset, tmp_path):
+    from multigrasp.training.checkpoint import CheckpointError
+
+    train(_cfg(tiny_dataset, tmp_path / "r"), only="position", progress=False, stop_after=3)
+    ckpts = sorted(p.name for p in (tmp_path / "r" / "checkpoints").iterdir())
+    assert ckpts == ["position-last.safetensors"]  # weights, optimiser and step together
+    last = tmp_path / "r" / "checkpoints" / "position-last.safetensors"
+    last.write_bytes(last.read_bytes()[:1000])  # killed mid-copy by something else
+    with pytest.raises(CheckpointError, match=r"position-last\.safetensors is not a readable"):
+        train(_cfg(tiny_dataset, tmp_path / "r"), only="position", resume=True, progress=False)
+
+
+def test_a_moved_run_directory_resumes(tiny_dataset, tmp_path):
+    a = train(_cfg(tiny_dataset, tmp_path / "a"), only="position", progress=False)
+    train(_cfg(tiny_dataset, tmp_path / "b"), only="position", progress=False, stop_after=3)
+    (tmp_path / "b").rename(tmp_path / "moved")
+    b = train(_cfg(tiny_dataset, tmp_path / "moved"), only="position", progress=False, resume=True)
+    assert b["stages"]["position"]["resumed_from"] == 3
+    assert b["stages"]["position"]["weights_sha256"] == a["stages"]["position"]["weights_sha256"]
 
 
 def test_model_dir_errors(tmp_path, tiny_dataset):

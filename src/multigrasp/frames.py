@@ -113,7 +113,8 @@ def to_millimetres(
     if d.dtype.kind in "ui":
         if d.dtype.itemsize < 2:
             raise FrameError(f"{name}: 8-bit data cannot hold depth; give 16-bit millimetres")
-        mm = d.astype(np.float32) * (MM_PER_M / (MM_PER_M if scale is None else scale))
+        with np.errstate(over="ignore"):  # an absurd scale overflows: refused below
+            mm = d.astype(np.float32) * (MM_PER_M / (MM_PER_M if scale is None else scale))
     elif d.dtype.kind == "f":
         mm = d.astype(np.float32)
         if unit is None:
@@ -125,7 +126,8 @@ def to_millimetres(
             unit = "m" if len(few) and np.median(few) < 20 else "mm"
         if unit not in ("m", "mm"):
             raise FrameError(f"unit must be 'm' or 'mm', not {unit!r}")
-        mm = mm * (MM_PER_M if unit == "m" else 1.0)
+        with np.errstate(over="ignore"):
+            mm = mm * (MM_PER_M if unit == "m" else 1.0)
     else:
         raise FrameError(f"{name}: depth of dtype {d.dtype} is not supported (use uint16 or float)")
     mm = np.where(np.isfinite(mm) & (mm > 0), mm, 0.0).astype(np.float32)

@@ -13,6 +13,7 @@ import hashlib
 import io
 import json
 import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -99,16 +100,43 @@ def read_shard(path: Path) -> tuple[dict[str, np.ndarray], dict]:
     try:
         with np.load(path, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError, zlib.error, KeyError) as e:
         raise FormatError(
             f"{path} is not a readable shard ({e}); delete it and run synth again to remake it"
         ) from e
     missing = [k for k in (*VIEW_FIELDS, *SAMPLE_FIELDS, "meta_json") if k not in arrays]
     if missing:
         raise FormatError(f"{path} lacks {missing}: not a multigrasp v{FORMAT_VERSION} shard")
-    meta = json.loads(arrays.pop("meta_json").item())
+    try:
+        meta = json.loads(arrays.pop("meta_json").item())
+    except (ValueError, TypeError) as e:
+        raise FormatError(f"{path}: its meta_json is not JSON ({e})") from e
+    if not isinstance(meta, dict):
+        raise FormatError(f"{path}: its meta_json is not a JSON object")
+    check_layout(arrays, path)
     check_values(arrays, path)
     return arrays, meta
+
+
+def check_layout(arrays: dict[str, np.ndarray], path) -> None:
+    """Every field has its declared dtype and shape: one row per view or observation,
+    and the same crop size S, place counts A and L and joint count J throughout."""
+    sizes: dict[str, int] = {}
+    for fields, rows in ((VIEW_FIELDS, "views"), (SAMPLE_FIELDS, "samples")):
+        for name, (dtype, shape) in fields.items():
+            a = arrays[name]
+            if a.dtype != np.dtype(dtype) or a.ndim != 1 + len(shape):
+                raise FormatError(
+                    f"{path}: {name} is {a.dtype} {a.shape}, expected {dtype} with "
+                    f"{1 + len(shape)} dimensions; not a multigrasp v{FORMAT_VERSION} shard"
+                )
+            for dim, n in zip((rows, *shape), a.shape):
+                want = sizes.setdefault(dim, n) if isinstance(dim, str) else dim
+                if n != want:
+                    raise FormatError(
+                        f"{path}: {name} has {n} along {dim}, elsewhere {want}; the shard is "
+                        "corrupt: delete it and run synth again"
+                    )
 
 
 # Float fields that must be finite (padded places are NaN where their kind is -1), and a

@@ -71,7 +71,9 @@ def test_recall_over_many_frames_keeps_every_result_and_skips_bad_ones(tmp_path,
         ["recall", *inputs, "--intrinsics", str(SAMPLES / "intrinsics.json"), "--out", str(out)]
     )
     err = capsys.readouterr().err
-    assert code == 1 and "2 of 4 frame(s) failed" in err and "photo.png: skipped" in err
+    assert (
+        code == 1 and "2 of 4 frame(s) failed" in err and "skipped: " in err and "photo.png" in err
+    )
     made = sorted(p.name for p in out.iterdir())
     assert made == ["a__mug_png", "b__mug_png"]  # neither overwrote the other
     for d in made:

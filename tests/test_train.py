@@ -87,6 +87,27 @@ def test_checkpoints_are_one_file_and_a_damaged_one_is_named(tiny_dataset, tmp_p
         train(_cfg(tiny_dataset, tmp_path / "r"), only="position", resume=True, progress=False)
 
 
+def test_a_diverging_run_stops_with_a_message_not_a_traceback(tiny_dataset, tmp_path):
+    from multigrasp.training.loop import TrainingError
+
+    with pytest.raises(TrainingError, match=r"position loss became nan at step \d+; the run"):
+        train(_cfg(tiny_dataset, tmp_path / "r", lr=1e30), only="position", progress=False)
+
+
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        ({"position_steps": -1}, "position_steps"),
+        ({"batch_size": 0}, "batch_size"),
+        ({"lr": float("nan")}, "lr must be"),
+        ({"binary_threshold": 1.5}, "binary_threshold"),
+    ],
+)
+def test_impossible_settings_are_refused(tiny_dataset, tmp_path, kw, match):
+    with pytest.raises(ValueError, match=match):
+        _cfg(tiny_dataset, tmp_path / "r", **kw)
+
+
 def test_a_moved_run_directory_resumes(tiny_dataset, tmp_path):
     a = train(_cfg(tiny_dataset, tmp_path / "a"), only="position", progress=False)
     train(_cfg(tiny_dataset, tmp_path / "b"), only="position", progress=False, stop_after=3)

@@ -148,7 +148,8 @@ def _recall(args) -> int:
             d = write_recall(recaller, r, path, depth, out / name)
         except MultigraspError as e:
             failed.append(path)
-            tqdm.write(f"{path}: skipped: {e}", file=sys.stderr)
+            msg = str(e) if str(path) in str(e) else f"{path}: {e}"
+            tqdm.write(f"skipped: {msg}", file=sys.stderr)
             continue
         best = ", ".join(
             f"ch{m.channel} {m.certainty:.2f}{'*' if m.graspable else ''}" for m in r.methods

@@ -8,6 +8,7 @@ with ``allow_pickle=False``.
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -78,10 +79,13 @@ def load_depth(
             raise FrameError(f"{path}: not a plain numeric .npy array ({e})") from e
         return to_millimetres(d, unit=unit, scale=scale, name=str(path))
     try:
-        with Image.open(path) as im:
-            check_size(im.size[::-1], str(path), max_pixels)
-            mode = im.mode
-            d = np.asarray(im)
+        with warnings.catch_warnings():
+            # PIL's own bomb warning: the size is checked here, against max_pixels
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            with Image.open(path) as im:
+                check_size(im.size[::-1], str(path), max_pixels)
+                mode = im.mode
+                d = np.asarray(im)
     except (UnidentifiedImageError, OSError, Image.DecompressionBombError, ValueError) as e:
         if isinstance(e, FrameError):
             raise

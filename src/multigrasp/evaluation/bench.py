@@ -25,6 +25,7 @@ import torch
 
 from multigrasp import __version__
 from multigrasp.conventions import MS_PER_S
+from multigrasp.errors import MultigraspError
 from multigrasp.files import atomic_write_json
 from multigrasp.models.registry import NETWORKS
 
@@ -231,6 +232,8 @@ def run(
     from multigrasp.recall import Recaller
 
     log = log or logger.info
+    if threads < 1 or iters < 1:
+        raise MultigraspError(f"bench needs threads >= 1 and frames >= 1, not {threads}, {iters}")
     torch.set_num_threads(threads)
     res = {"machine": machine(threads), "anchors_ms": ANCHORS_MS, "goal_ms": GOAL_MS}
     frames = sample_frames()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field, fields
 
 from multigrasp.conventions import BINARY_THRESHOLD, CERTAINTY_TOL_PX
@@ -60,6 +61,24 @@ class TrainConfig:
     certainty: dict = field(default_factory=lambda: NETWORKS["certainty"].config().to_dict())
 
     def __post_init__(self):
+        for name in [f"{n}_steps" for n in NETWORKS] + ["warmup_steps", "wta_warmup_steps"]:
+            if not isinstance(getattr(self, name), int) or getattr(self, name) < 0:
+                raise MultigraspError(
+                    f"{name} must be a whole number >= 0, not {getattr(self, name)}"
+                )
+        for name in ("batch_size", "checkpoint_every", "log_every"):
+            if getattr(self, name) < 1:
+                raise MultigraspError(f"{name} must be at least 1, not {getattr(self, name)}")
+        if self.workers < 0:
+            raise MultigraspError(f"workers must be >= 0, not {self.workers}")
+        for name in ("lr", "weight_decay", "w", "eps", "relaxed_wta", "certainty_tol_px"):
+            v = getattr(self, name)
+            if not math.isfinite(v) or v < 0:
+                raise MultigraspError(f"{name} must be a finite number >= 0, not {v}")
+        if not 0 < self.binary_threshold < 1:
+            raise MultigraspError(
+                f"binary_threshold must lie in (0, 1), not {self.binary_threshold}"
+            )
         if self.certainty_labels not in CERTAINTY_LABELS:
             raise MultigraspError(
                 f"certainty_labels must be auto or per_type, not {self.certainty_labels!r}"

@@ -253,10 +253,11 @@ def _train_network(run: _Run, name: str, si: int, upstream: dict) -> dict:
         loss.backward()
         opt.step()
         if not torch.isfinite(loss):
+            kept = f"its last checkpoint, {last}, is kept" if exists(last) else "no checkpoint yet"
             raise TrainingError(
-                f"the {name} loss became {float(loss)} at step {step}; the run stopped "
-                f"(its last checkpoint is {last}.safetensors): check the data "
-                "(multigrasp show) or lower --lr, then --resume"
+                f"the {name} loss became {loss.detach().item()} at step {step}; the run "
+                f"stopped ({kept}): check the data (multigrasp show), or train again with a "
+                "lower --lr in a new --out"
             )
         for k, v in {"loss": loss, **terms}.items():
             acc[k] = acc.get(k, 0.0) + float(v.detach() if torch.is_tensor(v) else v)

@@ -88,6 +88,19 @@ def test_corrupt_and_foreign_files_get_clear_errors(tmp_path, tiny_dataset):
         fmt.read_dataset_json(tmp_path / "nowhere")
 
 
+def test_any_five_objects_cover_the_five_families():
+    from multigrasp.synth.catalogue import TYPES
+    from multigrasp.synth.config import object_type, type_cycle
+
+    cfg = SynthConfig(objects=5)
+    assert {TYPES[object_type(cfg, j)].family for j in range(5)} == {
+        t.family for t in TYPES.values()
+    }
+    assert sorted(type_cycle(cfg)) == sorted(TYPES)  # every type once per cycle
+    old = SynthConfig(objects=5, type_order="catalogue")
+    assert [object_type(old, j) for j in range(3)] == list(TYPES)[:3]
+
+
 @pytest.mark.parametrize(
     "field, value",
     [("grasp_uv", np.nan), ("grasp_xyz", 1e38), ("joints", np.inf), ("afforded_uv", np.nan)],

@@ -164,6 +164,21 @@ def test_recall_errors(mug_frame, untrained_model, tmp_path):
         rec.recall(depth.astype(np.float32) / 1000.0, K)
 
 
+def test_a_region_wider_than_the_view_is_reported(untrained_model):
+    # two 5 cm boxes touching side by side: 280 px at 0.95 m = 280 / 365 * 0.95 = 0.73 m
+    # as one region (the crop sees 0.32 m)
+    K = Intrinsics(365.0, 365.0, 256.0, 212.0, 512, 424)
+    depth = np.full((424, 512), 1000.0, np.float32)
+    depth[150:260, 120:260] = 950.0
+    depth[150:260, 260:400] = 950.0
+    r = Recaller.load(untrained_model).recall(depth, K)
+    assert len(r.warnings) == 1 and "0.73 m" in r.warnings[0] and "--box" in r.warnings[0]
+    assert r.to_dict()["warnings"] == r.warnings
+    one = np.full((424, 512), 1000.0, np.float32)
+    one[200:240, 250:290] = 950.0
+    assert Recaller.load(untrained_model).recall(one, K).warnings == []
+
+
 def test_broken_models_are_refused_with_the_reason(untrained_model, tmp_path):
     import json
     import shutil

@@ -23,6 +23,7 @@ def _synth(args) -> int:
         camera=args.camera,
         grasps_per_view=args.grasps_per_view,
         split=args.split,
+        type_order=args.type_order,
         backgrounds=str(args.backgrounds) if args.backgrounds else None,
         **({"types": tuple(args.types.split(","))} if args.types else {}),
         **({"val_types": tuple(args.val_types.split(","))} if args.val_types else {}),
@@ -155,6 +156,8 @@ def _recall(args) -> int:
             f"ch{m.channel} {m.certainty:.2f}{'*' if m.graspable else ''}" for m in r.methods
         )
         tqdm.write(f"{path.name}: {best}  ({MS_PER_S * r.timings['total']:.0f} ms) -> {d}")
+        for w in r.warnings:
+            tqdm.write(f"warning: {path.name}: {w}", file=sys.stderr)
     bar.close()
     dt = time.perf_counter() - t0
     done = len(frames) - len(failed)
@@ -324,6 +327,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="held-out types or instances",
     )
     s.add_argument("--types", help="comma-separated object types to make (default: all)")
+    s.add_argument(
+        "--type-order",
+        default=syn.type_order,
+        choices=["families", "catalogue"],
+        help="families: objects take the families in turn; catalogue: the types as listed",
+    )
     s.add_argument("--val-types", help="comma-separated validation types (split=type)")
     s.add_argument("--backgrounds", type=Path, help="folder of real 16-bit depth PNGs (mm)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -97,6 +97,7 @@ class FrameCrop:
     depth_mm: np.ndarray  # (S, S) object image, mm (0 = invalid)
     mask: np.ndarray | None  # frame mask of the object found (None: the frame was a crop)
     intrinsics: Intrinsics | None
+    warnings: list[str] = field(default_factory=list)  # what the user should know
 
 
 @dataclass
@@ -109,6 +110,7 @@ class RecallResult:
     object_mask: np.ndarray | None  # frame mask of the object found
     intrinsics: Intrinsics | None
     timings: dict[str, float] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)  # e.g. objects that may be merged
 
     def to_dict(self) -> dict:
         return {
@@ -118,6 +120,7 @@ class RecallResult:
             "crop_size_px": self.crop.size,
             "intrinsics": None if self.intrinsics is None else self.intrinsics.to_dict(),
             "timings_s": self.timings,
+            "warnings": self.warnings,
         }
 
 
@@ -236,7 +239,21 @@ class Recaller:
         mask = masks[0]
         crop = object_crop(mask, depth, K, self.crop_size_m, self.crop_px)
         img, _ = resample(depth, crop)
-        return FrameCrop(crop, img, mask, K)
+        return FrameCrop(crop, img, mask, K, self._size_warnings(mask, depth, K))
+
+    def _size_warnings(self, mask: np.ndarray, depth_mm: np.ndarray, K: Intrinsics) -> list:
+        """A region wider than the crop is several touching objects or one larger than
+        any the model was trained on: say so rather than recall on a cut view."""
+        vs, us = np.nonzero(mask)
+        z_m = float(np.median(depth_mm[vs, us])) / MM_PER_M
+        extent = max((np.ptp(us) + 1) / K.fx, (np.ptp(vs) + 1) / K.fy) * z_m
+        if extent <= self.crop_size_m:
+            return []
+        return [
+            f"the object found spans {extent:.2f} m, more than the model's "
+            f"{self.crop_size_m:.2f} m view: touching objects may have been merged, or it "
+            "is larger than any training object; give --box around one object"
+        ]
 
     # ---------------------------------------------------------------- recall
 
@@ -259,7 +276,13 @@ class Recaller:
         t1 = time.perf_counter()
         methods, timings = self.recall_crops([f.depth_mm], all_channels)
         result = RecallResult(
-            methods[0], f.crop, f.depth_mm, f.mask, f.intrinsics, {"crop": t1 - t0, **timings}
+            methods[0],
+            f.crop,
+            f.depth_mm,
+            f.mask,
+            f.intrinsics,
+            {"crop": t1 - t0, **timings},
+            f.warnings,
         )
         self._to_frame(result)
         result.timings["total"] = time.perf_counter() - t0
@@ -285,7 +308,7 @@ class Recaller:
         share = {k: v / len(depths) for k, v in {"crop": t1 - t0, **timings}.items()}
         out = []
         for f, ms in zip(cut, methods):
-            r = RecallResult(ms, f.crop, f.depth_mm, f.mask, f.intrinsics, dict(share))
+            r = RecallResult(ms, f.crop, f.depth_mm, f.mask, f.intrinsics, dict(share), f.warnings)
             self._to_frame(r)
             out.append(r)
         for r in out:

@@ -13,6 +13,8 @@ from multigrasp.synth.catalogue import DEFAULT_VAL_TYPES, TYPES
 from multigrasp.synth.render import SENSOR_PRESETS, SensorConfig
 
 SENSOR_EFFECTS = ("axial_noise", "lateral_noise", "quantisation", "edges", "shadows", "grazing")
+TYPE_ORDERS = ("families", "catalogue")
+LEGACY = {"type_order": "catalogue"}  # what datasets made before a field existed used
 
 
 @dataclass
@@ -40,6 +42,9 @@ class SynthConfig:
     val_fraction: float = 0.2  # for split = "instance"
     objects_per_shard: int = 8
     max_attempts: int = 8  # grasp attempts per observation before giving up
+    type_order: str = "families"  # object j's type: "families" takes the families in
+    # turn, so any 5 objects cover all five; "catalogue" cycles through ``types`` as
+    # listed (multigrasp before this field: the shipped model's data)
 
     def __post_init__(self):
         if self.objects < 1:
@@ -54,6 +59,8 @@ class SynthConfig:
         bad = [k for k in self.sensor_off if k not in SENSOR_EFFECTS]
         if bad:
             raise ValueError(f"unknown sensor effect(s) {bad}; known: {', '.join(SENSOR_EFFECTS)}")
+        if self.type_order not in TYPE_ORDERS:
+            raise ValueError(f"type_order must be one of {TYPE_ORDERS}, not {self.type_order!r}")
         if self.views < 1 or self.grasps_per_view < 1:
             raise ValueError("views and grasps_per_view must be at least 1")
 
@@ -76,8 +83,21 @@ class SynthConfig:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
 
 
+def type_cycle(cfg: SynthConfig) -> tuple[str, ...]:
+    """The order in which objects take their types (every type equally often)."""
+    if cfg.type_order == "catalogue":
+        return cfg.types
+    by_family: dict[str, list[str]] = {}
+    for t in cfg.types:
+        by_family.setdefault(TYPES[t].family, []).append(t)
+    rounds = max(len(v) for v in by_family.values())
+    turns = [fam[r] for r in range(rounds) for fam in by_family.values() if r < len(fam)]
+    return tuple(turns)
+
+
 def object_type(cfg: SynthConfig, j: int) -> str:
-    return cfg.types[j % len(cfg.types)]  # round robin: every type equally often
+    cycle = type_cycle(cfg)
+    return cycle[j % len(cycle)]
 
 
 def object_split(cfg: SynthConfig, j: int, rng: np.random.Generator) -> int:

@@ -22,7 +22,7 @@ from multigrasp.data import format as fmt
 from multigrasp.files import atomic_write_json
 from multigrasp.synth import hand as handmod
 from multigrasp.synth.catalogue import TYPES
-from multigrasp.synth.config import SynthConfig
+from multigrasp.synth.config import LEGACY, SynthConfig
 from multigrasp.synth.labels import MAX_AFFORDED, MAX_LOOKALIKES
 from multigrasp.synth.objects import GRASP_KINDS, LOOKALIKE_KINDS
 from multigrasp.synth.observe import make_object_samples
@@ -152,7 +152,7 @@ def generate(
     existing = root / "dataset.json"
     if existing.exists():
         old = fmt.read_dataset_json(root)
-        if old["config"] != info["config"]:
+        if {**LEGACY, **old["config"]} != info["config"]:
             raise ValueError(
                 f"{root} holds a dataset made with other settings; resume with the same "
                 "settings or choose a new --out"

@@ -120,6 +120,41 @@ def test_objects_found_exactly_even_at_the_frame_border():
     assert find_objects(np.full((424, 512), 1000.0, np.float32), K) == []
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_opencv_morphology_and_labelling_equal_scipys(seed):
+    from scipy import ndimage
+
+    from multigrasp.frames import dilated, label4, opened
+
+    rng = np.random.default_rng(seed)
+    m = rng.random((61, 83)) < (0.3 + 0.1 * seed)  # noisy blobs touching every border
+    m[:, :3] = seed % 2 == 0
+    assert np.array_equal(opened(m), ndimage.binary_opening(m, iterations=2))
+    assert np.array_equal(dilated(m), ndimage.binary_dilation(m, iterations=2))
+    labels, n = label4(m)
+    ref, n_ref = ndimage.label(m)
+    assert n == n_ref
+    # the same regions, whatever their numbers: a one-to-one map between the labels
+    pairs = np.unique(np.stack([labels[m], ref[m]], 1), axis=0)
+    assert len(pairs) == n and len(np.unique(pairs[:, 0])) == n == len(np.unique(pairs[:, 1]))
+
+
+def test_the_table_is_kept_while_the_camera_has_not_moved():
+    from multigrasp.frames import fit_table, table_share
+
+    K = Intrinsics(365.0, 365.0, 256.0, 212.0, 512, 424)
+    depth = np.full((424, 512), 1000.0, np.float32)  # a table 1 m below a camera facing it
+    depth[200:240, 250:280] = 950.0
+    plane = fit_table(depth, K)
+    assert plane[0] == pytest.approx([0, 0, -1], abs=1e-6) and plane[1] == pytest.approx(-1.0)
+    kept = fit_table(depth, K, previous=(plane, table_share(depth, K, plane)))
+    assert kept[1] == pytest.approx(plane[1], abs=1e-6)
+    # the camera moved 10 cm: the old plane holds none of the points; a new one is fitted
+    moved = depth + 100.0
+    refit = fit_table(moved, K, previous=(plane, table_share(depth, K, plane)))
+    assert table_share(moved, K, plane) == 0.0 and refit[1] == pytest.approx(-1.1, abs=1e-4)
+
+
 def test_recall_maps_methods_back_to_the_frame(mug_frame, untrained_model):
     depth, K, _, _ = mug_frame
     r = Recaller.load(untrained_model).recall(depth, K, all_channels=True)

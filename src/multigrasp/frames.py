@@ -11,9 +11,9 @@ from __future__ import annotations
 import warnings
 from pathlib import Path
 
+import cv2
 import numpy as np
 from PIL import Image, UnidentifiedImageError
-from scipy import ndimage
 
 from multigrasp.camera import Intrinsics, unproject
 from multigrasp.conventions import MM_PER_M
@@ -21,6 +21,7 @@ from multigrasp.errors import MultigraspError
 
 TABLE_TOL_MM = 8.0  # a point this close to the fitted plane belongs to the table
 MIN_OBJECT_PX = 150  # smallest object region (pixels) recall accepts
+MAX_HEIGHT_M = 0.5  # what stands higher above the table is not an object on it
 MAX_FRAME_PIXELS = 4096 * 4096  # larger frames are refused (raise it with max_pixels)
 PLAUSIBLE_DEPTH_M = (0.1, 10.0)  # the median valid depth of a frame must lie in this range
 
@@ -167,21 +168,49 @@ def guess_intrinsics(shape: tuple[int, int]) -> Intrinsics | None:
     return None
 
 
-def fit_table(depth_mm: np.ndarray, K: Intrinsics, rng=None, iterations: int = 300):
+TABLE_POINTS = 6000  # the frame's points the table is fitted to (a strided subsample)
+KEEP_PLANE_SHARE = 0.9  # a previous plane is kept while it holds this share of its inliers
+
+
+def _points(depth_mm: np.ndarray, K: Intrinsics, n: int) -> np.ndarray:
+    """About ``n`` valid points of the frame on a regular grid (camera frame, m)."""
+    step = max(1, int(np.sqrt(depth_mm.size / n)))
+    vs, us = np.nonzero(depth_mm[::step, ::step] > 0)
+    us, vs = us * step, vs * step
+    return unproject(np.stack([us, vs], 1), depth_mm[vs, us] / MM_PER_M, K)
+
+
+def _refit(p: np.ndarray, inliers: np.ndarray):
+    """The least-squares plane through ``p[inliers]``, its normal toward the camera."""
+    q = p[inliers]
+    centre = q.mean(0)
+    q = q - centre
+    n = np.linalg.eigh(q.T @ q)[1][:, 0]
+    if n @ centre > 0:  # point the normal toward the camera (origin)
+        n = -n
+    return n, float(n @ centre)
+
+
+def fit_table(depth_mm: np.ndarray, K: Intrinsics, rng=None, iterations: int = 300, previous=None):
     """RANSAC plane through the frame's points (camera frame, m): (normal n, offset c) with
     n . p = c for points p on the plane and n pointing toward the camera. None if no plane.
 
     All hypotheses are scored at once on a 2,000-point subsample (one matrix product); the
-    winner's inliers among all points are then refitted by least squares.
+    winner's inliers among ``TABLE_POINTS`` points are then refitted by least squares.
+    With ``previous`` (a plane and its inlier share from an earlier frame), that plane is
+    checked first and, while it still holds ``KEEP_PLANE_SHARE`` of its inliers (the
+    camera has not moved), refitted on them instead of searched for again.
     """
-    rng = rng or np.random.default_rng(0)
-    step = max(1, int(np.sqrt(depth_mm.size / 20000)))
-    vs, us = np.nonzero(depth_mm[::step, ::step] > 0)
-    if len(us) < 50:
+    p = _points(depth_mm, K, TABLE_POINTS)
+    if len(p) < 50:
         return None
-    us, vs = us * step, vs * step
-    p = unproject(np.stack([us, vs], 1), depth_mm[vs, us] / MM_PER_M, K)
     tol = TABLE_TOL_MM / MM_PER_M
+    if previous is not None:
+        (n0, c0), share0 = previous
+        inl = np.abs(p @ n0 - c0) < tol
+        if inl.mean() >= KEEP_PLANE_SHARE * share0:
+            return _refit(p, inl)
+    rng = rng or np.random.default_rng(0)
     tri = p[rng.integers(0, len(p), (iterations, 3))]  # (I, 3 points, 3)
     n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     norm = np.linalg.norm(n, axis=1)
@@ -199,33 +228,82 @@ def fit_table(depth_mm: np.ndarray, K: Intrinsics, rng=None, iterations: int = 3
     best = np.abs((p - a[i]) @ n[i]) < tol
     if best.sum() < 0.1 * len(p):
         return None
-    q = p[best]
-    centre = q.mean(0)
-    q = q - centre
-    n = np.linalg.eigh(q.T @ q)[1][:, 0]  # least-squares refit on the inliers
-    if n @ centre > 0:  # point the normal toward the camera (origin)
-        n = -n
-    return n, float(n @ centre)
+    return _refit(p, best)
 
 
-def find_objects(depth_mm: np.ndarray, K: Intrinsics | None, box=None, pixel=None):
+def table_share(depth_mm: np.ndarray, K: Intrinsics, plane) -> float:
+    """The share of the frame's points within the table tolerance of ``plane``."""
+    p = _points(depth_mm, K, TABLE_POINTS)
+    n, c = plane
+    return float(np.mean(np.abs(p @ n - c) < TABLE_TOL_MM / MM_PER_M)) if len(p) else 0.0
+
+
+_CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))  # 4-connectivity, as scipy's
+
+
+def opened(mask: np.ndarray, iterations: int = 2) -> np.ndarray:
+    """Binary opening with the 3 x 3 cross, ``iterations`` erosions then dilations, the
+    outside of the frame empty (scipy.ndimage.binary_opening's result, by OpenCV)."""
+    out = cv2.morphologyEx(
+        mask.astype(np.uint8),
+        cv2.MORPH_OPEN,
+        _CROSS,
+        iterations=iterations,
+        borderType=cv2.BORDER_CONSTANT,
+        borderValue=0,
+    )
+    return out.astype(bool)
+
+
+def dilated(mask: np.ndarray, iterations: int = 2) -> np.ndarray:
+    """Binary dilation with the 3 x 3 cross (scipy.ndimage.binary_dilation's result)."""
+    out = cv2.dilate(
+        mask.astype(np.uint8),
+        _CROSS,
+        iterations=iterations,
+        borderType=cv2.BORDER_CONSTANT,
+        borderValue=0,
+    )
+    return out.astype(bool)
+
+
+def label4(mask: np.ndarray) -> tuple[np.ndarray, int]:
+    """4-connected regions of a mask: labels (H, W) int32, 0 = background, and their
+    count (the regions scipy.ndimage.label finds)."""
+    n, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=4, ltype=cv2.CV_32S)
+    return labels, n - 1
+
+
+def _regions(mask: np.ndarray):
+    """4-connected regions with their statistics: (count, labels (H, W), stats (count + 1,
+    5) left, top, width, height, area, centroids (count + 1, 2) as (u, v)); row 0 is the
+    background."""
+    n, labels, stats, centroids = cv2.connectedComponentsWithStats(
+        mask.astype(np.uint8), connectivity=4, ltype=cv2.CV_32S
+    )
+    return n - 1, labels, stats, centroids
+
+
+def find_objects(depth_mm: np.ndarray, K: Intrinsics | None, box=None, pixel=None, plane="fit"):
     """Masks of the objects standing on the table, nearest the image centre first.
 
     With ``box`` (u0, v0, u1, v1) or ``pixel`` (u, v), only the region there is kept.
     Without intrinsics or a table, the object is the valid region of the box, or the
-    connected depth region around the pixel / the image centre.
+    connected depth region around the pixel / the image centre. ``plane``: the table
+    (n, c) if known already, None for none, "fit" to fit it here.
     """
     h, w = depth_mm.shape
     valid = depth_mm > 0
-    plane = fit_table(depth_mm, K) if K is not None else None
+    if isinstance(plane, str):
+        plane = fit_table(depth_mm, K) if K is not None else None
     if plane is not None:
         # n . unproject(u, v, z) - c, separably: z (n0 (u - cx) / fx + n1 (v - cy) / fy + n2)
         n, c = plane
-        ray = (n[0] * (np.arange(w) - K.cx) / K.fx)[None, :] + (
-            n[1] * (np.arange(h) - K.cy) / K.fy
-        )[:, None]
-        height = depth_mm / MM_PER_M * (ray + n[2]) - c  # metres above the table
-        above = valid & (height > TABLE_TOL_MM / MM_PER_M * 1.5) & (height < 0.5)
+        cols = (n[0] * (np.arange(w) - K.cx) / K.fx / MM_PER_M).astype(np.float32)
+        rows = ((n[1] * (np.arange(h) - K.cy) / K.fy + n[2]) / MM_PER_M).astype(np.float32)
+        along = depth_mm * (rows[:, None] + cols[None, :])  # n . p: c + metres above
+        lo, hi = c + TABLE_TOL_MM / MM_PER_M * 1.5, c + MAX_HEIGHT_M
+        above = valid & (cv2.inRange(along, lo, hi) > 0)
     else:
         above = valid.copy()
     if box is not None:
@@ -240,45 +318,28 @@ def find_objects(depth_mm: np.ndarray, K: Intrinsics | None, box=None, pixel=Non
         if region.sum() < MIN_OBJECT_PX:
             return []  # only table in the box: nothing to grasp there
         return [region]
-    # Everything below sees only the window around the pixels above the table (padded
-    # past the reach of the morphology): the same masks as on the whole frame, at the
-    # cost of the objects' size rather than the frame's.
-    rows, cols = np.flatnonzero(above.any(1)), np.flatnonzero(above.any(0))
-    if len(rows) == 0:
-        return []
-    pad = 4
-    r0, r1 = max(rows[0] - pad, 0), min(rows[-1] + pad + 1, h)
-    c0, c1 = max(cols[0] - pad, 0), min(cols[-1] + pad + 1, w)
-    win = above[r0:r1, c0:c1]
     # find objects on a cleaned mask (noise and thin table edges removed) ...
-    core = ndimage.binary_opening(win, iterations=2)
-    labels, n = ndimage.label(core)
+    n, labels, stats, centroids = _regions(opened(above))
     if n == 0:
         return []
-    flat = labels.ravel()
-    on = np.flatnonzero(flat)
-    lab = flat[on]
-    sizes = np.bincount(lab, minlength=n + 1)[1:]
-    vv, uu = np.divmod(on, c1 - c0)
-    centres = np.stack([np.bincount(lab, vv + r0, n + 1), np.bincount(lab, uu + c0, n + 1)], 1)
-    centres = centres[1:] / np.maximum(sizes, 1)[:, None]
-    target = np.array(pixel[::-1] if pixel is not None else (h / 2, w / 2), dtype=float)
-    order = np.argsort(np.linalg.norm(centres - target, axis=1))
+    target = np.array(pixel if pixel is not None else (w / 2, h / 2), dtype=float)
+    order = np.argsort(np.linalg.norm(centroids[1:] - target, axis=1), kind="stable") + 1
     # ... then give each back its thin parts (handles, spouts) from the uncleaned mask,
-    # bridging the few invalid pixels that sensors leave along depth edges
-    full, n_full = ndimage.label(ndimage.binary_dilation(win, iterations=2))
-    # the full-mask regions each cleaned object touches, by one pass over the pixels
-    key = np.unique(lab.astype(np.int64) * (n_full + 1) + full.ravel()[on])
-    pairs = np.stack(np.divmod(key, n_full + 1), 1)
+    # bridging the few invalid pixels that sensors leave along depth edges: a cleaned
+    # region is connected and inside the dilated mask, so it lies in one of its regions
+    _, full, full_stats, _ = _regions(dilated(above))
     masks = []
     for i in order:
-        if sizes[i] >= MIN_OBJECT_PX:
-            lut = np.zeros(n_full + 1, bool)
-            lut[pairs[pairs[:, 0] == i + 1, 1]] = True
-            lut[0] = False
-            m = np.zeros_like(above)
-            m[r0:r1, c0:c1] = lut[full] & win & ((labels == 0) | (labels == i + 1))
-            masks.append(m)
+        x, y, bw, _ = stats[i, :4]
+        if stats[i, cv2.CC_STAT_AREA] < MIN_OBJECT_PX:
+            continue
+        first = x + int(np.argmax(labels[y, x : x + bw] == i))  # a pixel of region i
+        f = full[y, first]
+        fx, fy, fw, fh = full_stats[f, :4]
+        win = np.s_[fy : fy + fh, fx : fx + fw]
+        m = np.zeros_like(above)
+        m[win] = (full[win] == f) & above[win] & ((labels[win] == 0) | (labels[win] == i))
+        masks.append(m)
     if pixel is not None:
         u, v = int(pixel[0]), int(pixel[1])
         hit = [m for m in masks if m[v, u]]

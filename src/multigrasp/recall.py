@@ -27,7 +27,9 @@ from multigrasp.frames import (
     check_box,
     check_size,
     find_objects,
+    fit_table,
     guess_intrinsics,
+    table_share,
     to_millimetres,
 )
 from multigrasp.grasp_pose import GraspPose, estimate_grasp_pose
@@ -171,6 +173,7 @@ class Recaller:
         self.nets, self.meta, self.device = nets, meta, torch.device(device)
         self.identity = identity or {}  # which model made the results (recall.json)
         self.max_pixels = max_pixels
+        self._table = None  # (intrinsics, (plane, inlier share)) of the last frame
         # numpy's BLAS threads spin after each small product of the object finding and
         # the grasp pose and starve the networks' threads on a small CPU: recall keeps
         # them to one (2 x faster networks on 2 cores, `multigrasp bench`)
@@ -231,7 +234,9 @@ class Recaller:
             raise FrameError(
                 f"intrinsics are for {K.width}x{K.height} frames, this frame is {w}x{h}"
             )
-        masks = find_objects(depth, K, box=object_box, pixel=object_pixel)
+        masks = find_objects(
+            depth, K, box=object_box, pixel=object_pixel, plane=self._table_plane(depth, K)
+        )
         if not masks and object_box is not None:
             raise FrameError(f"nothing stands above the table inside the box {object_box}")
         if not masks:
@@ -240,6 +245,14 @@ class Recaller:
         crop = object_crop(mask, depth, K, self.crop_size_m, self.crop_px)
         img, _ = resample(depth, crop)
         return FrameCrop(crop, img, mask, K, self._size_warnings(mask, depth, K))
+
+    def _table_plane(self, depth_mm: np.ndarray, K: Intrinsics):
+        """The table, fitted; or the previous frame's, checked and refitted, while the
+        camera has not moved (same intrinsics, and the plane still holds its points)."""
+        prev = self._table if self._table is not None and self._table[0] == K else None
+        plane = fit_table(depth_mm, K, previous=prev[1] if prev else None)
+        self._table = None if plane is None else (K, (plane, table_share(depth_mm, K, plane)))
+        return plane
 
     def _size_warnings(self, mask: np.ndarray, depth_mm: np.ndarray, K: Intrinsics) -> list:
         """A region wider than the crop is several touching objects or one larger than

@@ -303,6 +303,22 @@ def test_onnx_backend_matches_pytorch(mug_frame, untrained_model, tmp_path):
             assert np.abs(a.hand_depth_mm[both] - b.hand_depth_mm[both]).max() < 1e-2
 
 
+def test_the_shipped_onnx_files_compute_the_shipped_weights_function():
+    # guards against ONNX files left behind by a retrained model: same outputs, both ways
+    torch_rec, onnx_rec = Recaller.load(backend="torch"), Recaller.load(backend="onnx")
+    assert onnx_rec.identity["backend"] == "onnx" and Recaller.load().identity["backend"] == "onnx"
+    from multigrasp.assets import SAMPLES
+
+    for f in sorted(SAMPLES.glob("*.png")):
+        d = load_depth(f)
+        K = Intrinsics.load(SAMPLES / "intrinsics.json", d.shape[1], d.shape[0])
+        a, b = torch_rec.recall(d, K), onnx_rec.recall(d, K)
+        for ma, mb in zip(a.methods, b.methods):
+            assert ma.channel == mb.channel and ma.uv_crop.tolist() == mb.uv_crop.tolist()
+            assert abs(ma.certainty - mb.certainty) < 1e-4
+            assert np.abs(ma.heatmap - mb.heatmap).max() < 1e-4
+
+
 def test_shipped_model_recalls_on_shipped_samples():
     from multigrasp.assets import SAMPLES
 

@@ -186,8 +186,6 @@ def _eval(args) -> int:
 
     if args.data is None and args.scanned is None:
         raise ValueError("give --data DATASET and/or --scanned FOLDER_OF_MESHES")
-    if args.write_threshold and args.backend != "torch":
-        raise MultigraspError("--write-threshold needs the torch model directory, not ONNX")
     if args.write_threshold and args.model is None:
         raise MultigraspError(
             "--write-threshold changes the model it measures: give that model's directory "
@@ -271,9 +269,10 @@ def _model_options(s, backend: bool = True) -> None:
     if backend:
         s.add_argument(
             "--backend",
-            default="torch",
-            choices=["torch", "onnx"],
-            help="onnx: --model is a directory written by multigrasp export --onnx",
+            default="auto",
+            choices=["auto", "onnx", "torch"],
+            help="auto: ONNX Runtime where the model directory has ONNX files (the shipped "
+            "one does; multigrasp export --onnx DIR), else PyTorch",
         )
 
 

@@ -1,8 +1,10 @@
 """ONNX export of the networks, and an ONNX Runtime backend for recall.
 
 ``multigrasp export --onnx DIR`` writes one ``NAME.onnx`` per network of the registry
-(batch dimension dynamic) and a copy of ``model.json``; recall with ``--backend onnx``
-runs them with ONNX Runtime. Needs the ``onnx`` extra (``pip install multigrasp[onnx]``).
+(batch dimension dynamic) and a copy of ``model.json``; ``--onnx`` the model directory
+itself puts them beside its weights, as the shipped model has them. Recall runs them with
+ONNX Runtime (``--backend onnx``, or ``auto`` where they exist). Exporting needs the
+``onnx`` extra (``pip install multigrasp[onnx]``); running them only ``onnxruntime``.
 """
 
 from __future__ import annotations
@@ -42,7 +44,8 @@ def export_onnx(model_dir: str | Path | None, out: str | Path) -> Path:
     with _quiet_exporter():
         for name, spec in NETWORKS.items():
             _export_one(nets[name].eval(), spec, out / f"{name}.onnx", batch)
-    shutil.copy(src / "model.json", out / "model.json")
+    if (out / "model.json").resolve() != (src / "model.json").resolve():
+        shutil.copy(src / "model.json", out / "model.json")
     return out
 
 
@@ -71,6 +74,7 @@ def _export_one(net, spec: NetworkSpec, path: Path, batch) -> None:
         input_names=list(spec.inputs),
         output_names=list(spec.flatten(net(*args))),
         dynamic_shapes=(tuple({0: batch} for _ in spec.inputs),),  # forward(*inputs)
+        external_data=False,  # one self-contained file per network
         verbose=False,
     )
 

@@ -8,6 +8,7 @@ everything mapped back to the frame, and to 3-D when the intrinsics are known.
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,6 +38,7 @@ from multigrasp.heatmaps import peaks
 from multigrasp.models._blocks import for_inference
 from multigrasp.models.io import load_model_dir
 from multigrasp.models.normalise import normalise
+from multigrasp.models.registry import NETWORKS
 
 
 @dataclass
@@ -127,6 +129,14 @@ class RecallResult:
 
 
 RECALL_THREADS = 1  # measured: benchmarks/threads.py, docs/recall.md
+BACKENDS = ("auto", "onnx", "torch")
+
+
+def onnx_ready(model_dir: Path) -> bool:
+    """Whether ONNX Runtime is installed and ``model_dir`` holds every network as ONNX."""
+    if importlib.util.find_spec("onnxruntime") is None:
+        return False
+    return all((Path(model_dir) / f"{n}.onnx").exists() for n in NETWORKS)
 
 
 def set_threads(threads: int | None) -> int:
@@ -146,7 +156,8 @@ def model_identity(path: str | Path, backend: str, meta: dict) -> dict:
     """What identifies a model in results: its path, the sha256 of its weight files, its
     certainty threshold, the backend and this package's version."""
     path = Path(path)
-    files = sorted(path.glob("*.onnx")) if backend == "onnx" else [path / "model.safetensors"]
+    names = [f"{n}.onnx" for n in NETWORKS] if backend == "onnx" else ["model.safetensors"]
+    files = [path / n for n in names]
     h = hashlib.sha256()
     for f in files:
         h.update(f.read_bytes())
@@ -189,23 +200,27 @@ class Recaller:
         cls,
         model_dir: str | Path | None = None,
         device: str = "cpu",
-        backend: str = "torch",
+        backend: str = "auto",
         threads: int | None = None,
     ) -> Recaller:
-        """``model_dir=None`` loads the model shipped inside the package. With
-        ``backend="onnx"``, ``model_dir`` is a directory written by ``export --onnx``.
-        ``threads``: the networks' threads (ONNX Runtime's; torch's are process-wide:
-        ``set_threads``)."""
+        """``model_dir=None`` loads the model shipped inside the package.
+
+        ``backend``: "onnx" runs the ``NAME.onnx`` files of the directory (written by
+        ``multigrasp export --onnx``; the shipped model has them) with ONNX Runtime,
+        "torch" its safetensors weights with PyTorch, "auto" (the default) ONNX Runtime
+        where it is installed and the files are there, else PyTorch: both compute the
+        same function (tested). ``threads``: ONNX Runtime's threads (torch's are
+        process-wide: ``set_threads``)."""
+        if backend not in BACKENDS:
+            raise MultigraspError(f"backend must be one of {BACKENDS}, not {backend!r}")
+        path = Path(model_dir) if model_dir is not None else SHIPPED_MODEL
+        if backend == "auto":
+            backend = "onnx" if device == "cpu" and onnx_ready(path) else "torch"
         if backend == "onnx":
             from multigrasp.export import load_onnx_nets
 
-            if model_dir is None:
-                raise MultigraspError("--backend onnx needs --model pointing at an ONNX export")
-            nets, meta = load_onnx_nets(model_dir, threads)
-            return cls(nets, meta, "cpu", model_identity(model_dir, "onnx", meta))
-        if backend != "torch":
-            raise MultigraspError(f"backend must be torch or onnx, not {backend!r}")
-        path = Path(model_dir) if model_dir is not None else SHIPPED_MODEL
+            nets, meta = load_onnx_nets(path, threads)
+            return cls(nets, meta, "cpu", model_identity(path, "onnx", meta))
         nets, meta = load_model_dir(path, device)
         nets = {n: for_inference(net) for n, net in nets.items()}
         return cls(nets, meta, device, model_identity(path, "torch", meta))

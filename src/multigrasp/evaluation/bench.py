@@ -238,17 +238,21 @@ def run(
     res = {"machine": machine(threads), "anchors_ms": ANCHORS_MS, "goal_ms": GOAL_MS}
     frames = sample_frames()
     res["frames"] = {"count": len(frames), "size": list(frames[0][0].shape[::-1])}
-    rec = Recaller.load(model)
+    rec = Recaller.load(model, backend="torch")
     rate = matmul_gflops(threads)
     flops = network_flops(rec)
     log(f"matmul rate {rate:.1f} GFLOP/s on {threads} threads")
     backends = {"torch": rec}
     if onnx:
+        from multigrasp.assets import SHIPPED_MODEL
         from multigrasp.export import export_onnx
+        from multigrasp.recall import onnx_ready
 
-        tmp = tempfile.mkdtemp(prefix="multigrasp-bench-")
-        export_onnx(model, tmp)
-        backends["onnx"] = Recaller.load(tmp, backend="onnx", threads=threads)
+        src = Path(model) if model else SHIPPED_MODEL
+        if not onnx_ready(src):  # a model directory without its ONNX files: export them
+            src = Path(tempfile.mkdtemp(prefix="multigrasp-bench-"))
+            export_onnx(model, src)
+        backends["onnx"] = Recaller.load(src, backend="onnx", threads=threads)
     res["recall"] = {}
     for name, r in backends.items():
         log(f"timing recall, {name} backend ({iters} frames after warm-up)")

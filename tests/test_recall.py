@@ -319,6 +319,45 @@ def test_the_shipped_onnx_files_compute_the_shipped_weights_function():
             assert np.abs(ma.heatmap - mb.heatmap).max() < 1e-4
 
 
+def test_onnx_files_of_other_weights_are_refused(untrained_model, tmp_path):
+    import shutil
+
+    from multigrasp.export import export_onnx
+    from multigrasp.models.io import ModelError
+
+    d = tmp_path / "m"
+    shutil.copytree(untrained_model, d)
+    export_onnx(d, d)  # ONNX beside the weights, as the shipped model has them
+    assert Recaller.load(d).identity["backend"] == "onnx"
+    from safetensors.torch import load_file, save_file
+
+    w = load_file(d / "model.safetensors")
+    w["certainty.head.2.bias"] += 1.0  # retrained, ONNX files left as they were
+    save_file(w, d / "model.safetensors")
+    with pytest.raises(ModelError, match="exported from other weights"):
+        Recaller.load(d)
+    assert Recaller.load(d, backend="torch").identity["backend"] == "torch"
+
+
+def test_stream_gives_the_one_by_one_results_in_order(mug_frame, untrained_model):
+    from multigrasp.errors import MultigraspError
+
+    depth, K, _, _ = mug_frame
+    rec = Recaller.load(untrained_model)
+    frames = [depth, (depth[:, ::-1].copy(), K), np.zeros_like(depth), depth]
+    got = list(rec.stream(frames, K, errors="yield"))
+    assert isinstance(got[2], MultigraspError)  # the empty frame, in its place
+    for g, f in zip([got[0], got[1], got[3]], [frames[0], frames[1][0], frames[3]]):
+        want = rec.recall(f, K)
+        assert [m.channel for m in g.methods] == [m.channel for m in want.methods]
+        assert [m.uv_frame.tolist() for m in g.methods] == [
+            m.uv_frame.tolist() for m in want.methods
+        ]
+        assert g.timings["total"] >= g.timings["crop"]
+    with pytest.raises(MultigraspError):
+        list(rec.stream(frames, K))
+
+
 def test_shipped_model_recalls_on_shipped_samples():
     from multigrasp.assets import SAMPLES
 

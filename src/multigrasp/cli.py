@@ -116,7 +116,7 @@ def _recall(args) -> int:
     from multigrasp.camera import Intrinsics
     from multigrasp.conventions import MS_PER_S
     from multigrasp.errors import MultigraspError
-    from multigrasp.frames import check_size, load_depth
+    from multigrasp.frames import load_depth
     from multigrasp.outputs import depth_files, output_names, write_recall
     from multigrasp.recall import Recaller, set_threads
 
@@ -136,20 +136,38 @@ def _recall(args) -> int:
             raise MultigraspError(f"--box {args.box!r}: give four numbers u0,v0,u1,v1")
     out = Path(args.out)
     failed = []
+    depths: list = []  # the frames read and not yet written, in order
+
+    def read():  # on the stream's second thread: reading overlaps the networks
+        for path in frames:
+            try:
+                depth = load_depth(path, scale=args.depth_scale, max_pixels=args.max_pixels)
+                K = None
+                if args.intrinsics:
+                    K = Intrinsics.load(args.intrinsics, depth.shape[1], depth.shape[0])
+            except MultigraspError as e:
+                depths.append(None)
+                yield e
+                continue
+            depths.append(depth)
+            yield depth, K
+
     t0 = time.perf_counter()
-    bar = tqdm(frames, desc="recall", unit="frame", disable=len(frames) < 2)
-    for path, name in zip(bar, output_names(frames)):
-        try:
-            depth = load_depth(path, scale=args.depth_scale, max_pixels=args.max_pixels)
-            check_size(depth.shape, str(path), args.max_pixels)
-            K = None
-            if args.intrinsics:
-                K = Intrinsics.load(args.intrinsics, depth.shape[1], depth.shape[0])
-            r = recaller.recall(depth, K, object_box=box, all_channels=args.all_channels)
-            d = write_recall(recaller, r, path, depth, out / name)
-        except MultigraspError as e:
+    bar = tqdm(total=len(frames), desc="recall", unit="frame", disable=len(frames) < 2)
+    results = recaller.stream(
+        read(), object_box=box, all_channels=args.all_channels, errors="yield"
+    )
+    for path, name, r in zip(frames, output_names(frames), results):
+        depth = depths.pop(0)
+        bar.update(1)
+        if not isinstance(r, Exception):
+            try:
+                d = write_recall(recaller, r, path, depth, out / name, figures=not args.json_only)
+            except MultigraspError as e:
+                r = e
+        if isinstance(r, Exception):
             failed.append(path)
-            msg = str(e) if str(path) in str(e) else f"{path}: {e}"
+            msg = str(r) if str(path) in str(r) else f"{path}: {r}"
             tqdm.write(f"skipped: {msg}", file=sys.stderr)
             continue
         best = ", ".join(
@@ -423,6 +441,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--max-pixels", type=int, default=MAX_FRAME_PIXELS, help="refuse frames larger than this"
     )
     _threads_option(s, RECALL_THREADS, "the networks")
+    s.add_argument(
+        "--json-only", action="store_true", help="write recall.json alone (no figures, no PLY)"
+    )
     s.set_defaults(func=_recall)
 
     s = sub.add_parser(

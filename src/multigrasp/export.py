@@ -10,6 +10,7 @@ ONNX Runtime (``--backend onnx``, or ``auto`` where they exist). Exporting needs
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import logging
 import shutil
 import warnings
@@ -19,8 +20,13 @@ import numpy as np
 import torch
 
 from multigrasp.assets import SHIPPED_MODEL
+from multigrasp.files import atomic_write_json, check_header, read_json
 from multigrasp.models.io import ModelError, build_checked, load_model_dir, read_model_json
 from multigrasp.models.registry import NETWORKS, NetworkSpec
+
+MANIFEST = "onnx.json"  # which ONNX files, exported from which weights
+MANIFEST_FORMAT = "multigrasp-onnx"
+MANIFEST_VERSION = 1
 
 
 class _Flat(torch.nn.Module):
@@ -46,7 +52,47 @@ def export_onnx(model_dir: str | Path | None, out: str | Path) -> Path:
             _export_one(nets[name].eval(), spec, out / f"{name}.onnx", batch)
     if (out / "model.json").resolve() != (src / "model.json").resolve():
         shutil.copy(src / "model.json", out / "model.json")
+    manifest = {
+        "format": MANIFEST_FORMAT,
+        "version": MANIFEST_VERSION,
+        "weights_sha256": sha256(src / "model.safetensors"),
+        "networks": {n: sha256(out / f"{n}.onnx") for n in NETWORKS},
+    }
+    atomic_write_json(out / MANIFEST, manifest)
     return out
+
+
+def sha256(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def check_manifest(d: Path) -> None:
+    """The ONNX files of ``d`` are the ones its manifest lists, exported from the weights
+    beside them (when there are any): else a ModelError, so that ONNX Runtime never runs
+    networks other than the model's."""
+    path = d / MANIFEST
+    if not path.exists():
+        raise ModelError(f"{d} has no {MANIFEST}; run multigrasp export --onnx {d} again")
+    m = check_header(
+        read_json(path, ModelError),
+        path,
+        MANIFEST_FORMAT,
+        MANIFEST_VERSION,
+        ModelError,
+        f"run multigrasp export --onnx {d} again",
+    )
+    try:
+        changed = [n for n in NETWORKS if sha256(d / f"{n}.onnx") != m["networks"][n]]
+        weights = d / "model.safetensors"
+        stale = weights.exists() and sha256(weights) != m["weights_sha256"]
+    except (KeyError, TypeError) as e:
+        raise ModelError(f"{path} is not an ONNX manifest ({e})") from e
+    if changed or stale:
+        what = f"{changed} changed since the export" if changed else "exported from other weights"
+        raise ModelError(
+            f"{d}: the ONNX files are {what}; run multigrasp export --onnx {d} again, "
+            "or use --backend torch"
+        )
 
 
 @contextlib.contextmanager
@@ -115,6 +161,7 @@ def load_onnx_nets(onnx_dir: str | Path, threads: int | None = None):
             "run multigrasp export --onnx DIR first"
         )
     meta = read_model_json(d)
+    check_manifest(d)
     nets = {
         n: OnnxNet(d / f"{n}.onnx", s, build_checked(n, meta["networks"][n], d).cfg, threads)
         for n, s in NETWORKS.items()

@@ -54,9 +54,15 @@ def output_names(frames: list[Path]) -> list[str]:
 
 
 def write_recall(
-    recaller: Recaller, result: RecallResult, frame: Path, depth_mm: np.ndarray, out: Path
+    recaller: Recaller,
+    result: RecallResult,
+    frame: Path,
+    depth_mm: np.ndarray,
+    out: Path,
+    figures: bool = True,
 ) -> Path:
-    """Every file of one frame's recall into folder ``out``."""
+    """Every file of one frame's recall into folder ``out`` (``figures=False``: the
+    JSON alone)."""
     import trimesh
 
     from multigrasp.viz import point_cloud_views, recall_figure
@@ -65,6 +71,8 @@ def write_recall(
     atomic_write_json(
         out / "recall.json", {"frame": str(frame), "model": recaller.identity, **result.to_dict()}
     )
+    if not figures:
+        return out
     recall_figure(result, out / "recall.png", depth_mm)
     obj = recaller.object_points(result)
     hands = [m.hand_points_m for m in result.methods if m.graspable and m.hand_points_m is not None]

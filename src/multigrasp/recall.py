@@ -136,7 +136,8 @@ def onnx_ready(model_dir: Path) -> bool:
     """Whether ONNX Runtime is installed and ``model_dir`` holds every network as ONNX."""
     if importlib.util.find_spec("onnxruntime") is None:
         return False
-    return all((Path(model_dir) / f"{n}.onnx").exists() for n in NETWORKS)
+    d = Path(model_dir)
+    return (d / "onnx.json").exists() and all((d / f"{n}.onnx").exists() for n in NETWORKS)
 
 
 def set_threads(threads: int | None) -> int:
@@ -301,20 +302,69 @@ class Recaller:
     def _recall(self, depth, intrinsics, object_box, object_pixel, all_channels):
         t0 = time.perf_counter()
         f = self.crop_frame(depth, intrinsics, object_box, object_pixel)
-        t1 = time.perf_counter()
-        methods, timings = self.recall_crops([f.depth_mm], all_channels)
+        return self._finish(f, {"crop": time.perf_counter() - t0}, all_channels, t0)
+
+    def _finish(self, f: FrameCrop, timings: dict, all_channels: bool, t0: float):
+        """The networks on a cropped frame, and everything mapped back to the frame."""
+        methods, net_timings = self.recall_crops([f.depth_mm], all_channels)
         result = RecallResult(
             methods[0],
             f.crop,
             f.depth_mm,
             f.mask,
             f.intrinsics,
-            {"crop": t1 - t0, **timings},
+            {**timings, **net_timings},
             f.warnings,
         )
+        t1 = time.perf_counter()
         self._to_frame(result)
+        result.timings["to_frame"] = time.perf_counter() - t1
         result.timings["total"] = time.perf_counter() - t0
         return result
+
+    @torch.no_grad()
+    def stream(self, frames, intrinsics=None, object_box=None, all_channels=False, errors="raise"):
+        """Recall on a sequence of frames, in order, two at a time: the object of frame
+        n + 1 is found and cropped (and, for a lazy iterable, the frame read) on a
+        second thread while the networks run on frame n.
+
+        ``frames``: depth arrays (mm), or (depth, intrinsics) pairs; ``intrinsics`` is
+        used where a frame brings none. With ``errors="yield"``, a frame that fails (or
+        an exception the iterable yields in its place) is yielded as its
+        ``MultigraspError`` and the stream goes on; with "raise", it is raised.
+        Each result's ``timings["total"]`` is its own latency, from the start of its
+        cropping to its end; the stream's rate is frames over wall time.
+        """
+        from concurrent.futures import ThreadPoolExecutor
+
+        it = iter(frames)
+        end = object()
+
+        def prepare():
+            t0 = time.perf_counter()
+            item = next(it, end)
+            if item is end or isinstance(item, Exception):
+                return item, t0
+            depth, K = item if isinstance(item, tuple) else (item, intrinsics)
+            try:
+                return self.crop_frame(depth, K, object_box), t0
+            except MultigraspError as e:
+                return e, t0
+
+        with ThreadPoolExecutor(1) as pool, self._blas.limit(limits=1, user_api="blas"):
+            pending = pool.submit(prepare)
+            while True:
+                f, t0 = pending.result()
+                if f is end:
+                    return
+                pending = pool.submit(prepare)  # the next frame, while this one runs
+                if isinstance(f, Exception):
+                    if errors == "raise":
+                        raise f
+                    yield f
+                    continue
+                crop_s = time.perf_counter() - t0
+                yield self._finish(f, {"crop": crop_s}, all_channels, t0)
 
     @torch.no_grad()
     def recall_many(

@@ -470,7 +470,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument("--out", type=Path, help="write the results as JSON here")
     _model_options(s, backend=False)
-    s.add_argument("--threads", type=int, default=2, help="torch / ONNX Runtime threads")
+    s.add_argument(
+        "--threads",
+        type=lambda v: tuple(int(x) for x in v.split(",")),
+        default=(1, 2),
+        help="thread counts to time, comma-separated (default: 1,2)",
+    )
     s.add_argument("--frames", type=int, default=100, help="timed recalls after warm-up")
     s.add_argument("--no-onnx", action="store_true", help="skip the ONNX Runtime backend")
     s.add_argument("--recall-only", action="store_true", help="skip training and synthesis")

@@ -201,6 +201,15 @@ def fit_table(depth_mm: np.ndarray, K: Intrinsics, rng=None, iterations: int = 3
     checked first and, while it still holds ``KEEP_PLANE_SHARE`` of its inliers (the
     camera has not moved), refitted on them instead of searched for again.
     """
+    fit = fit_table_share(depth_mm, K, rng, iterations, previous)
+    return None if fit is None else fit[0]
+
+
+def fit_table_share(
+    depth_mm: np.ndarray, K: Intrinsics, rng=None, iterations: int = 300, previous=None
+):
+    """``fit_table``'s plane and the share of the frame's points on it (its inliers), or
+    None: what ``previous`` takes on the next frame."""
     p = _points(depth_mm, K, TABLE_POINTS)
     if len(p) < 50:
         return None
@@ -209,7 +218,7 @@ def fit_table(depth_mm: np.ndarray, K: Intrinsics, rng=None, iterations: int = 3
         (n0, c0), share0 = previous
         inl = np.abs(p @ n0 - c0) < tol
         if inl.mean() >= KEEP_PLANE_SHARE * share0:
-            return _refit(p, inl)
+            return _with_share(_refit(p, inl), p, tol)
     rng = rng or np.random.default_rng(0)
     tri = p[rng.integers(0, len(p), (iterations, 3))]  # (I, 3 points, 3)
     n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
@@ -228,7 +237,12 @@ def fit_table(depth_mm: np.ndarray, K: Intrinsics, rng=None, iterations: int = 3
     best = np.abs((p - a[i]) @ n[i]) < tol
     if best.sum() < 0.1 * len(p):
         return None
-    return _refit(p, best)
+    return _with_share(_refit(p, best), p, tol)
+
+
+def _with_share(plane, p: np.ndarray, tol: float):
+    n, c = plane
+    return plane, float(np.mean(np.abs(p @ n - c) < tol))
 
 
 def table_share(depth_mm: np.ndarray, K: Intrinsics, plane) -> float:

@@ -28,9 +28,8 @@ from multigrasp.frames import (
     check_box,
     check_size,
     find_objects,
-    fit_table,
+    fit_table_share,
     guess_intrinsics,
-    table_share,
     to_millimetres,
 )
 from multigrasp.grasp_pose import GraspPose, estimate_grasp_pose
@@ -266,9 +265,9 @@ class Recaller:
         """The table, fitted; or the previous frame's, checked and refitted, while the
         camera has not moved (same intrinsics, and the plane still holds its points)."""
         prev = self._table if self._table is not None and self._table[0] == K else None
-        plane = fit_table(depth_mm, K, previous=prev[1] if prev else None)
-        self._table = None if plane is None else (K, (plane, table_share(depth_mm, K, plane)))
-        return plane
+        fit = fit_table_share(depth_mm, K, previous=prev[1] if prev else None)
+        self._table = None if fit is None else (K, fit)
+        return None if fit is None else fit[0]
 
     def _size_warnings(self, mask: np.ndarray, depth_mm: np.ndarray, K: Intrinsics) -> list:
         """A region wider than the crop is several touching objects or one larger than

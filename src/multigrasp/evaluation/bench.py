@@ -137,14 +137,27 @@ def time_recall(recaller, frames, iters: int, warmup: int = 5, batch: int = 16) 
     per = [_timed(lambda: recaller.recall_crops(many)) / batch for _ in range(max(3, iters // 8))]
     total = float(np.median(stages["total"]))
     share = {k: float(np.median(v)) / total for k, v in stages.items() if k != "total"}
-    share["frame mapping and grasp pose"] = max(0.0, 1.0 - sum(share.values()))
+    share["other"] = max(0.0, 1.0 - sum(share.values()))  # Python between the stages
+    stream = _time_stream(recaller, frames, iters)
     return {
         "whole_frame": _stats(whole),
+        "stage_ms": {k: float(np.median(v)) * MS_PER_S for k, v in stages.items()},
+        "stream_fps": stream,
         "networks_one_crop": _stats(nets),
         f"networks_per_crop_in_batch_{batch}": _stats(per),
         "stage_share": share,
         "graspable_per_frame": float(np.mean(graspable)),
     }
+
+
+def _time_stream(recaller, frames, iters: int) -> float:
+    """Frames per second of ``Recaller.stream`` over ``iters`` frames."""
+    seq = [frames[i % len(frames)] for i in range(iters)]
+    for _ in recaller.stream(seq[: min(5, iters)]):
+        pass
+    t0 = time.perf_counter()
+    n = sum(1 for _ in recaller.stream(seq))
+    return n / (time.perf_counter() - t0)
 
 
 def random_batch(batch: int, S: int = 64, places: int = 8, seed: int = 0) -> dict:
@@ -220,29 +233,39 @@ def time_synthesis(objects: int = 4, workers: int = 2) -> dict:
 
 def run(
     model=None,
-    threads: int = 2,
+    threads=(1, 2),
     iters: int = 100,
     onnx: bool = True,
     training: bool = True,
     synthesis: bool = True,
     log=None,
 ) -> dict:
-    """Every measurement; ``log(message)`` is told what is being timed (default: the
-    module's logger at INFO)."""
-    from multigrasp.recall import Recaller
+    """Every measurement, for each thread count in ``threads``; ``log(message)`` is told
+    what is being timed (default: the module's logger at INFO)."""
+    from multigrasp.recall import Recaller, set_threads
 
     log = log or logger.info
-    if threads < 1 or iters < 1:
+    threads = (threads,) if isinstance(threads, int) else tuple(threads)
+    if not threads or min(threads) < 1 or iters < 1:
         raise MultigraspError(f"bench needs threads >= 1 and frames >= 1, not {threads}, {iters}")
-    torch.set_num_threads(threads)
-    res = {"machine": machine(threads), "anchors_ms": ANCHORS_MS, "goal_ms": GOAL_MS}
+    load = os.getloadavg()
+    res = {
+        "machine": machine(max(threads)),
+        "load_average_before": list(load),
+        "anchors_ms": ANCHORS_MS,
+        "goal_ms": GOAL_MS,
+    }
+    if load[0] > 0.5 * (os.cpu_count() or 1):
+        res["warning"] = (
+            f"the load average was {load[0]:.2f} on {os.cpu_count()} cores before the run: "
+            "other programs share the CPU, so the timings are high and noisy"
+        )
+        log(res["warning"])
     frames = sample_frames()
     res["frames"] = {"count": len(frames), "size": list(frames[0][0].shape[::-1])}
     rec = Recaller.load(model, backend="torch")
-    rate = matmul_gflops(threads)
     flops = network_flops(rec)
-    log(f"matmul rate {rate:.1f} GFLOP/s on {threads} threads")
-    backends = {"torch": rec}
+    src = None
     if onnx:
         from multigrasp.assets import SHIPPED_MODEL
         from multigrasp.export import export_onnx
@@ -252,26 +275,36 @@ def run(
         if not onnx_ready(src):  # a model directory without its ONNX files: export them
             src = Path(tempfile.mkdtemp(prefix="multigrasp-bench-"))
             export_onnx(model, src)
-        backends["onnx"] = Recaller.load(src, backend="onnx", threads=threads)
-    res["recall"] = {}
-    for name, r in backends.items():
-        log(f"timing recall, {name} backend ({iters} frames after warm-up)")
-        t = time_recall(r, frames, iters)
-        C = rec.meta.get("channels", 3)
-        per_frame = flops["position"] + C * flops["certainty"]
-        per_frame += t["graspable_per_frame"] * flops["hand"]
-        floor_ms = per_frame / (rate * 1e9) * MS_PER_S
-        t["network_gflop_per_frame"] = per_frame / 1e9
-        t["compute_floor_ms"] = floor_ms
-        t["networks_over_floor"] = t["networks_one_crop"]["median_ms"] / floor_ms
-        t["whole_over_floor"] = t["whole_frame"]["median_ms"] / floor_ms
-        res["recall"][name] = t
-    res["matmul_gflops"] = rate
+    res["recall"], res["matmul_gflops"] = {}, {}
+    for n in threads:
+        set_threads(n)
+        rate = matmul_gflops(n)
+        backends = {"torch": rec}
+        if src is not None:
+            backends["onnx"] = Recaller.load(src, backend="onnx", threads=n)
+        for name, r in backends.items():
+            log(f"timing recall, {name} backend, {n} thread(s) ({iters} frames after warm-up)")
+            t = time_recall(r, frames, iters)
+            C = rec.meta.get("channels", 3)
+            per_frame = flops["position"] + C * flops["certainty"]
+            per_frame += t["graspable_per_frame"] * flops["hand"]
+            rate = max(rate, matmul_gflops(n, repeats=3))  # the best seen in this run
+            t["network_gflop_per_frame"] = per_frame / 1e9
+            t["threads"] = n
+            res["recall"][f"{name}, {n} thread(s)"] = t
+        res["matmul_gflops"][str(n)] = rate
+        for t in res["recall"].values():  # the floor from the best rate of this count
+            if t["threads"] == n:
+                floor_ms = t["network_gflop_per_frame"] * 1e9 / (rate * 1e9) * MS_PER_S
+                t["compute_floor_ms"] = floor_ms
+                t["networks_over_floor"] = t["networks_one_crop"]["median_ms"] / floor_ms
+                t["whole_over_floor"] = t["whole_frame"]["median_ms"] / floor_ms
     res["network_gflop"] = {k: v / 1e9 for k, v in flops.items()}
     res["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    res["load_average_after"] = list(os.getloadavg())
     if training:
         log("timing training steps")
-        res["training"] = time_training(threads)
+        res["training"] = time_training(max(threads))
     if synthesis:
         log("timing synthesis")
         res["synthesis"] = time_synthesis()
@@ -280,31 +313,41 @@ def run(
 
 def report(res: dict) -> str:
     m = res["machine"]
+    rates = ", ".join(f"{v:.1f} on {k}" for k, v in res["matmul_gflops"].items())
     lines = [
-        f"machine: {m['cpu']}, {m['cores']} cores, {m['threads']} threads; "
+        f"machine: {m['cpu']}, {m['cores']} cores; "
         + ", ".join(f"{k} {v}" for k, v in m["versions"].items()),
-        f"matmul {res['matmul_gflops']:.1f} GFLOP/s; networks "
+        "load average before / after: "
+        + " / ".join(
+            ", ".join(f"{x:.2f}" for x in res[k])
+            for k in ("load_average_before", "load_average_after")
+        ),
+        f"matmul GFLOP/s (best seen) by threads: {rates}; networks "
         + ", ".join(f"{k} {v:.3f}" for k, v in res["network_gflop"].items())
         + " GFLOP per crop",
         f"frames: {res['frames']['count']} shipped samples, {res['frames']['size']} px",
+        "",
+        f"| backend, threads | whole recall median / p95 ms | stream frames/s | networks on "
+        f"one crop ms | compute floor ms | whole / floor | goal {res['goal_ms']} ms |",
+        "|---|---|---|---|---|---|---|",
     ]
     for name, t in res["recall"].items():
         w, n = t["whole_frame"], t["networks_one_crop"]
-        b = next(v for k, v in t.items() if k.startswith("networks_per_crop_in_batch"))
-        lines += [
-            f"[{name}] whole recall of a frame: median {w['median_ms']:.1f} ms, "
-            f"p95 {w['p95_ms']:.1f} ms ({w['fps']:.1f} frames/s); goal {res['goal_ms']} ms: "
-            + ("met" if w["median_ms"] <= res["goal_ms"] else "missed"),
-            f"[{name}] networks on one crop: median {n['median_ms']:.2f} ms, p95 "
-            f"{n['p95_ms']:.2f} ms; in a batch: {b['median_ms']:.2f} ms per crop",
-            f"[{name}] compute floor {t['compute_floor_ms']:.2f} ms "
-            f"({t['network_gflop_per_frame']:.3f} GFLOP): networks {t['networks_over_floor']:.1f}x,"
-            f" whole recall {t['whole_over_floor']:.1f}x the floor",
-            f"[{name}] stage shares: "
-            + ", ".join(f"{k} {100 * v:.0f} %" for k, v in t["stage_share"].items()),
-        ]
+        lines.append(
+            f"| {name} | {w['median_ms']:.1f} / {w['p95_ms']:.1f} | {t['stream_fps']:.0f} | "
+            f"{n['median_ms']:.2f} | {t['compute_floor_ms']:.2f} | {t['whole_over_floor']:.1f}x"
+            f" | {'met' if w['median_ms'] <= res['goal_ms'] else 'missed'} |"
+        )
+    lines.append("")
+    for name, t in res["recall"].items():
+        lines.append(
+            f"[{name}] stage ms: "
+            + ", ".join(f"{k} {v:.2f}" for k, v in t["stage_ms"].items() if k != "total")
+        )
     for k, v in res["anchors_ms"].items():
         lines.append(f"anchor: {k}: {v:.1f} ms")
+    if res.get("warning"):
+        lines.append(f"warning: {res['warning']}")
     lines.append(f"peak resident memory {res['peak_rss_mb']:.0f} MB")
     for name, t in res.get("training", {}).items():
         lines.append(f"training {name}: {t['samples_per_s']:.0f} samples/s (batch {t['batch']})")

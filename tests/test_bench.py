@@ -3,6 +3,7 @@
 import json
 
 import pytest
+import torch
 
 from multigrasp.cli import main
 from multigrasp.evaluation import bench
@@ -10,7 +11,7 @@ from multigrasp.evaluation import bench
 
 def test_bench_recall_only(tmp_path):
     out = tmp_path / "bench.json"
-    args = ["bench", "--frames", "3", "--no-onnx", "--recall-only", "--threads", "2"]
+    args = ["bench", "--frames", "3", "--no-onnx", "--recall-only", "--threads", "2", "--no-peers"]
     assert main([*args, "--out", str(out)]) == 0
     res = json.loads(out.read_text())
     t = res["recall"]["torch, 2 thread(s)"]
@@ -29,3 +30,20 @@ def test_training_step_speed_is_measured():
     t = bench.time_training(threads=1, batch=2, steps=1)
     assert set(t) == {"position", "hand", "certainty"}
     assert all(v["samples_per_s"] > 0 for v in t.values())
+
+
+def test_the_peers_are_the_published_architectures():
+    from multigrasp.evaluation.peers import peer_networks
+
+    nets = peer_networks()
+    ggcnn, x = nets["GG-CNN (Morrison et al. 2018)"]
+    with torch.no_grad():
+        out = ggcnn(x)
+    # four maps at the input's 300 x 300; the paper's 62,420 parameters (conv + heads)
+    assert [tuple(o.shape) for o in out] == [(1, 1, 300, 300)] * 4
+    assert sum(p.numel() for p in ggcnn.parameters()) == 62_420
+    grc, x = nets["GR-ConvNet (Kumra et al. 2020)"]
+    with torch.no_grad():
+        out = grc(x)
+    assert [tuple(o.shape) for o in out] == [(1, 1, 224, 224)] * 4
+    assert round(sum(p.numel() for p in grc.parameters()) / 1e6, 1) == 1.9  # "1.9 M"

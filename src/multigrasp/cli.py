@@ -249,6 +249,7 @@ def _bench(args) -> int:
         training=not args.recall_only,
         synthesis=not args.recall_only,
         log=print,
+        peers=not args.no_peers,
     )
     print(bench.report(res))
     if args.out:
@@ -479,6 +480,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--frames", type=int, default=100, help="timed recalls after warm-up")
     s.add_argument("--no-onnx", action="store_true", help="skip the ONNX Runtime backend")
     s.add_argument("--recall-only", action="store_true", help="skip training and synthesis")
+    s.add_argument(
+        "--no-peers", action="store_true", help="skip timing GG-CNN and GR-ConvNet beside it"
+    )
     s.set_defaults(func=_bench)
 
     s = sub.add_parser("export", help="write the networks as ONNX")

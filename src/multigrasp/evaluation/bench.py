@@ -26,6 +26,7 @@ import torch
 from multigrasp import __version__
 from multigrasp.conventions import MS_PER_S
 from multigrasp.errors import MultigraspError
+from multigrasp.evaluation.peers import peer_networks
 from multigrasp.files import atomic_write_json
 from multigrasp.models.registry import NETWORKS
 
@@ -239,6 +240,7 @@ def run(
     training: bool = True,
     synthesis: bool = True,
     log=None,
+    peers: bool = True,
 ) -> dict:
     """Every measurement, for each thread count in ``threads``; ``log(message)`` is told
     what is being timed (default: the module's logger at INFO)."""
@@ -293,6 +295,17 @@ def run(
             t["threads"] = n
             res["recall"][f"{name}, {n} thread(s)"] = t
         res["matmul_gflops"][str(n)] = rate
+        if peers:
+            log(f"timing the peers' networks, {n} thread(s)")
+            ours = res["recall"][f"torch, {n} thread(s)"]["networks_one_crop"]["median_ms"]
+            for name, (net, x) in peer_networks().items():
+                with torch.no_grad():
+                    net(x)
+                    ms = MS_PER_S * statistics.median(_timed(lambda: net(x)) for _ in range(5))
+                res.setdefault("peers", {})[f"{name}, {n} thread(s)"] = {
+                    "forward_ms": ms,
+                    "over_multigrasp_networks": ms / ours,
+                }
         for t in res["recall"].values():  # the floor from the best rate of this count
             if t["threads"] == n:
                 floor_ms = t["network_gflop_per_frame"] * 1e9 / (rate * 1e9) * MS_PER_S
@@ -343,6 +356,11 @@ def report(res: dict) -> str:
         lines.append(
             f"[{name}] stage ms: "
             + ", ".join(f"{k} {v:.2f}" for k, v in t["stage_ms"].items() if k != "total")
+        )
+    for k, v in res.get("peers", {}).items():
+        lines.append(
+            f"peer {k}: one forward pass {v['forward_ms']:.1f} ms, "
+            f"{v['over_multigrasp_networks']:.1f}x multigrasp's networks on a frame (torch)"
         )
     for k, v in res["anchors_ms"].items():
         lines.append(f"anchor: {k}: {v:.1f} ms")

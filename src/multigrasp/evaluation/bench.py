@@ -301,7 +301,7 @@ def run(
             for name, (net, x) in peer_networks().items():
                 with torch.no_grad():
                     net(x)
-                    ms = MS_PER_S * statistics.median(_timed(lambda: net(x)) for _ in range(5))
+                    ms = MS_PER_S * statistics.median(_timed(partial(net, x)) for _ in range(5))
                 res.setdefault("peers", {})[f"{name}, {n} thread(s)"] = {
                     "forward_ms": ms,
                     "over_multigrasp_networks": ms / ours,

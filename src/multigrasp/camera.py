@@ -156,7 +156,7 @@ def look_at(eye: np.ndarray, target: np.ndarray, up=(0.0, 0.0, 1.0), roll: float
     z /= np.linalg.norm(z)
     x = np.cross(-np.asarray(up, dtype=np.float64), z)
     if np.linalg.norm(x) < 1e-9:
-        raise ValueError("look_at: view direction is parallel to up")
+        raise MultigraspError("look_at: view direction is parallel to up")
     x /= np.linalg.norm(x)
     y = np.cross(z, x)
     c, s = math.cos(roll), math.sin(roll)
@@ -216,7 +216,7 @@ def metric_crop(
 ) -> Crop:
     """Square crop of ``size_m`` metres (at ``depth_m``) centred on frame pixel ``centre_uv``."""
     if not depth_m > 0:
-        raise ValueError(f"crop depth must be positive, got {depth_m}")
+        raise MultigraspError(f"crop depth must be positive, got {depth_m}")
     su = size_m * K.fx / depth_m / size_px
     sv = size_m * K.fy / depth_m / size_px
     c = 0.5 * (size_px - 1)
@@ -279,11 +279,11 @@ def object_crop(
     recall alike, so both see objects framed the same way."""
     vs, us = np.nonzero(mask)
     if len(us) == 0:
-        raise ValueError("object mask is empty")
+        raise MultigraspError("object mask is empty")
     z = depth_mm[vs, us]
     z = z[np.isfinite(z) & (z > 0)]
     if len(z) == 0:
-        raise ValueError("object mask has no valid depth")
+        raise MultigraspError("object mask has no valid depth")
     centre = np.array([0.5 * (us.min() + us.max()), 0.5 * (vs.min() + vs.max())])
     return metric_crop(centre, float(np.median(z)) / MM_PER_M, K, size_m, size_px)
 

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from multigrasp import __version__
+from multigrasp.errors import MultigraspError
 
 
 def _synth(args) -> int:
@@ -44,7 +45,7 @@ def _show(args) -> int:
     info = fmt.read_dataset_json(args.data)
     shards = fmt.complete_shards(args.data, info["num_shards"])
     if not shards:
-        raise ValueError(f"{args.data} has no shards yet; run multigrasp synth first")
+        raise MultigraspError(f"{args.data} has no shards yet; run multigrasp synth first")
     arrays, _ = fmt.read_shard(fmt.shard_path(args.data, shards[0]))
     out = Path(args.out) if args.out else Path(args.data) / "preview.png"
     dataset_preview(arrays, info, out, rows=args.rows)
@@ -203,7 +204,7 @@ def _eval(args) -> int:
     from multigrasp.recall import Recaller, set_threads
 
     if args.data is None and args.scanned is None:
-        raise ValueError("give --data DATASET and/or --scanned FOLDER_OF_MESHES")
+        raise MultigraspError("give --data DATASET and/or --scanned FOLDER_OF_MESHES")
     if args.write_threshold and args.model is None:
         raise MultigraspError(
             "--write-threshold changes the model it measures: give that model's directory "

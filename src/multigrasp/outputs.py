@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from multigrasp.errors import MultigraspError
 from multigrasp.files import atomic_write_json
 from multigrasp.recall import Recaller, RecallResult
 
@@ -27,7 +28,7 @@ def depth_files(inputs: list[Path]) -> list[Path]:
         else:
             frames.append(p)
     if not frames:
-        raise ValueError("no depth frames found in the inputs")
+        raise MultigraspError("no depth frames found in the inputs")
     return frames
 
 

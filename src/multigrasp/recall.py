@@ -373,7 +373,7 @@ class Recaller:
         all crops. ``intrinsics``: one for all frames, or a list with one per frame."""
         Ks = intrinsics if isinstance(intrinsics, (list, tuple)) else [intrinsics] * len(depths)
         if len(Ks) != len(depths):
-            raise ValueError(f"{len(depths)} frames but {len(Ks)} intrinsics")
+            raise MultigraspError(f"{len(depths)} frames but {len(Ks)} intrinsics")
         with self._blas.limit(limits=1, user_api="blas"):
             return self._recall_many(depths, Ks, all_channels)
 

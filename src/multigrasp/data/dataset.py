@@ -16,6 +16,7 @@ from torch.utils.data import Dataset
 from multigrasp.conventions import heatmap_from_disk
 from multigrasp.data import format as fmt
 from multigrasp.data.augment import AugmentConfig, augment_sample
+from multigrasp.errors import MultigraspError
 
 SPLITS = {"training": 0, "validation": 1}
 
@@ -52,9 +53,9 @@ class GraspDataset(Dataset):
         arrays=None,
     ):
         if split not in SPLITS:
-            raise ValueError(f"split must be one of {list(SPLITS)}, got {split!r}")
+            raise MultigraspError(f"split must be one of {list(SPLITS)}, got {split!r}")
         if augment and split != "training":
-            raise ValueError("validation data is never augmented")
+            raise MultigraspError("validation data is never augmented")
         self.arrays, self.info = arrays if arrays is not None else load_arrays(root)
         a = self.arrays
         self.indices = np.nonzero(a["split"][a["view"]] == SPLITS[split])[0]

@@ -32,6 +32,7 @@ from multigrasp.conventions import (
     heatmap_from_disk,
 )
 from multigrasp.data.dataset import SPLITS, load_arrays
+from multigrasp.errors import MultigraspError
 from multigrasp.evaluation.metrics import (
     auc,
     best_threshold,
@@ -287,7 +288,7 @@ def evaluate(
         info["config"].get("crop_px") != recaller.crop_px
         or abs(float(info["config"].get("crop_size_m", 0)) - recaller.crop_size_m) > 1e-9
     ):
-        raise ValueError(
+        raise MultigraspError(
             f"{data} crops {info['config'].get('crop_size_m')} m to "
             f"{info['config'].get('crop_px')} px but the model expects {recaller.crop_size_m} m "
             f"to {recaller.crop_px} px; synthesise data with the model's crop settings"

@@ -31,6 +31,7 @@ import trimesh
 from tqdm import tqdm
 
 from multigrasp.conventions import CERTAINTY_TOL_PX, HIT_TOL_PX, MM_PER_M
+from multigrasp.errors import MultigraspError
 from multigrasp.evaluation.evaluate import training_setting
 from multigrasp.evaluation.metrics import mean_std, view_measures
 from multigrasp.heatmaps import peaks as heatmap_peaks
@@ -45,14 +46,14 @@ def find_meshes(folder: str | Path) -> dict[str, Path]:
     """name -> mesh file for every scan folder under ``folder`` (an .obj / .ply / .stl)."""
     folder = Path(folder)
     if not folder.is_dir():
-        raise ValueError(f"{folder} is not a folder of scanned meshes")
+        raise MultigraspError(f"{folder} is not a folder of scanned meshes")
     out = {}
     for d in sorted(p for p in folder.iterdir() if p.is_dir()):
         files = sorted(f for ext in ("obj", "ply", "stl") for f in d.rglob(f"*.{ext}"))
         if files:
             out[d.name] = files[0]
     if not out:
-        raise ValueError(f"no mesh files (.obj, .ply, .stl) in the folders of {folder}")
+        raise MultigraspError(f"no mesh files (.obj, .ply, .stl) in the folders of {folder}")
     return out
 
 
@@ -91,9 +92,9 @@ def scanned_object(path: str | Path, name: str | None = None) -> SynthObject:
     try:
         mesh = trimesh.load(str(path), force="mesh")
     except Exception as e:  # trimesh raises many types for a bad file
-        raise ValueError(f"{path}: not a readable mesh ({e})") from e
+        raise MultigraspError(f"{path}: not a readable mesh ({e})") from e
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise ValueError(f"{path}: no triangles")
+        raise MultigraspError(f"{path}: no triangles")
     mesh.apply_translation([0.0, 0.0, -mesh.bounds[0, 2]])  # base at z = 0
     H = float(mesh.bounds[1, 2])
     pts, _ = trimesh.sample.sample_surface_even(mesh, SURFACE_POINTS, seed=0)
@@ -155,7 +156,7 @@ def render_views(obj: SynthObject, views: int = 8, seed: int = 0, cfg=None) -> d
         if seen is not None:
             rows.append(seen.arrays)
     if not rows:
-        raise ValueError(f"{obj.type_name}: not seen in any view")
+        raise MultigraspError(f"{obj.type_name}: not seen in any view")
     out = {k: np.stack([r[k] for r in rows]) for k in rows[0]}
     out["object_type"] = np.zeros(len(rows), np.int16)
     out["split"] = np.ones(len(rows), np.uint8)

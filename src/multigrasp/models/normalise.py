@@ -12,6 +12,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy.ndimage import distance_transform_edt
 
+from multigrasp.errors import MultigraspError
+
 
 @dataclass(frozen=True)
 class InputNorm:
@@ -30,7 +32,7 @@ def fill_invalid(depth_mm: np.ndarray) -> np.ndarray:
     d = np.asarray(depth_mm, dtype=np.float32)
     invalid = ~np.isfinite(d) | (d <= 0)
     if invalid.all():
-        raise ValueError("depth crop has no valid pixel; is the object in view?")
+        raise MultigraspError("depth crop has no valid pixel; is the object in view?")
     if not invalid.any():
         return d
     idx = distance_transform_edt(invalid, return_distances=False, return_indices=True)

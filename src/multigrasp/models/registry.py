@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from multigrasp.errors import MultigraspError
 from multigrasp.models.certainty import CertaintyConfig, CertaintyNet
 from multigrasp.models.hand import HandConfig, HandNet
 from multigrasp.models.position import PositionConfig, PositionNet
@@ -86,7 +87,7 @@ NETWORKS: dict[str, NetworkSpec] = {
 
 def spec(name: str) -> NetworkSpec:
     if name not in NETWORKS:
-        raise ValueError(f"unknown network {name!r}; known: {', '.join(NETWORKS)}")
+        raise MultigraspError(f"unknown network {name!r}; known: {', '.join(NETWORKS)}")
     return NETWORKS[name]
 
 

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from multigrasp.errors import MultigraspError
 from multigrasp.synth.objects import BUILDERS, SynthObject
 
 
@@ -106,7 +107,7 @@ DEFAULT_VAL_TYPES = ("tapered_mug", "tumbler", "squat_teapot", "rect_container")
 def make_object(type_name: str, rng: np.random.Generator) -> SynthObject:
     """Draw one instance of a named type."""
     if type_name not in TYPES:
-        raise ValueError(f"unknown object type {type_name!r}; known: {', '.join(TYPES)}")
+        raise MultigraspError(f"unknown object type {type_name!r}; known: {', '.join(TYPES)}")
     spec = TYPES[type_name]
     body = BUILDERS[spec.builder](rng, **spec.args)
     return SynthObject(

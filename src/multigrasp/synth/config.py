@@ -9,6 +9,7 @@ import numpy as np
 
 from multigrasp.camera import PRESETS, Intrinsics
 from multigrasp.conventions import CROP_PX, CROP_SIZE_M, HEATMAP_SIGMA_PX
+from multigrasp.errors import MultigraspError
 from multigrasp.synth.catalogue import DEFAULT_VAL_TYPES, TYPES
 from multigrasp.synth.render import SENSOR_PRESETS, SensorConfig
 
@@ -48,21 +49,25 @@ class SynthConfig:
 
     def __post_init__(self):
         if self.objects < 1:
-            raise ValueError("objects must be at least 1")
+            raise MultigraspError("objects must be at least 1")
         unknown = [t for t in (*self.types, *self.val_types) if t not in TYPES]
         if unknown:
-            raise ValueError(f"unknown object type(s) {unknown}; known: {', '.join(TYPES)}")
+            raise MultigraspError(f"unknown object type(s) {unknown}; known: {', '.join(TYPES)}")
         if self.camera not in PRESETS:
-            raise ValueError(f"unknown camera {self.camera!r}; known: {', '.join(PRESETS)}")
+            raise MultigraspError(f"unknown camera {self.camera!r}; known: {', '.join(PRESETS)}")
         if self.split not in ("type", "instance"):
-            raise ValueError("split must be 'type' or 'instance'")
+            raise MultigraspError("split must be 'type' or 'instance'")
         bad = [k for k in self.sensor_off if k not in SENSOR_EFFECTS]
         if bad:
-            raise ValueError(f"unknown sensor effect(s) {bad}; known: {', '.join(SENSOR_EFFECTS)}")
+            raise MultigraspError(
+                f"unknown sensor effect(s) {bad}; known: {', '.join(SENSOR_EFFECTS)}"
+            )
         if self.type_order not in TYPE_ORDERS:
-            raise ValueError(f"type_order must be one of {TYPE_ORDERS}, not {self.type_order!r}")
+            raise MultigraspError(
+                f"type_order must be one of {TYPE_ORDERS}, not {self.type_order!r}"
+            )
         if self.views < 1 or self.grasps_per_view < 1:
-            raise ValueError("views and grasps_per_view must be at least 1")
+            raise MultigraspError("views and grasps_per_view must be at least 1")
 
     @property
     def num_shards(self) -> int:

@@ -19,6 +19,7 @@ import numpy as np
 from multigrasp import __version__
 from multigrasp.conventions import HAND_BACKGROUND_MM
 from multigrasp.data import format as fmt
+from multigrasp.errors import MultigraspError
 from multigrasp.files import atomic_write_json
 from multigrasp.synth import hand as handmod
 from multigrasp.synth.catalogue import TYPES
@@ -136,24 +137,24 @@ def generate(
     """
     root = Path(out)
     if num_shards < 1 or not 0 <= shard < num_shards:
-        raise ValueError(
+        raise MultigraspError(
             f"need 0 <= shard < num_shards, got shard={shard}, num_shards={num_shards}"
         )
     if workers < 1:
-        raise ValueError("workers must be at least 1")
+        raise MultigraspError("workers must be at least 1")
     try:
         root.mkdir(parents=True, exist_ok=True)
         probe = root / ".write-test"
         probe.write_bytes(b"")
         probe.unlink()
     except OSError as e:
-        raise ValueError(f"cannot write to {root}: {e}") from e
+        raise MultigraspError(f"cannot write to {root}: {e}") from e
     info = dataset_info(cfg)
     existing = root / "dataset.json"
     if existing.exists():
         old = fmt.read_dataset_json(root)
         if {**LEGACY, **old["config"]} != info["config"]:
-            raise ValueError(
+            raise MultigraspError(
                 f"{root} holds a dataset made with other settings; resume with the same "
                 "settings or choose a new --out"
             )

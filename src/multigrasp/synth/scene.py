@@ -22,6 +22,7 @@ from multigrasp.camera import (
     transform,
 )
 from multigrasp.conventions import MM_PER_M, depth_to_disk
+from multigrasp.errors import MultigraspError
 from multigrasp.synth.catalogue import make_object
 from multigrasp.synth.config import SynthConfig
 from multigrasp.synth.labels import view_positions
@@ -68,14 +69,14 @@ class Backgrounds:
     def __init__(self, folder: str | None):
         self.files = sorted(Path(folder).glob("*.png")) if folder else []
         if folder and not self.files:
-            raise ValueError(f"no .png depth frames in backgrounds folder {folder}")
+            raise MultigraspError(f"no .png depth frames in backgrounds folder {folder}")
 
     def overlay(self, render, K: Intrinsics, rng) -> None:
         if not self.files:
             return
         bg = np.asarray(Image.open(self.files[rng.integers(len(self.files))]), dtype=np.float32)
         if bg.ndim != 2:
-            raise ValueError("background frames must be single-channel 16-bit depth PNGs")
+            raise MultigraspError("background frames must be single-channel 16-bit depth PNGs")
         v0 = rng.integers(0, max(1, bg.shape[0] - K.height + 1))
         u0 = rng.integers(0, max(1, bg.shape[1] - K.width + 1))
         bg = np.pad(

@@ -378,6 +378,41 @@ def test_shipped_model_recalls_on_shipped_samples():
             assert 0.3 < m.point_m[2] < 2.0
 
 
+def test_each_graspable_method_is_distinct_and_has_a_hand(untrained_model):
+    from multigrasp.camera import Crop
+    from multigrasp.recall import GraspMethod, RecallResult
+
+    def method(c, cert, uv, point_mm, hand):
+        mask = np.zeros((64, 64), bool)
+        if hand is not None:
+            mask[hand] = True
+        return GraspMethod(
+            channel=c,
+            uv_crop=np.array(uv, float),
+            uv_frame=np.array(uv, float),
+            point_m=np.array(point_mm) / 1000.0,
+            heatmap=np.zeros((64, 64)),
+            certainty=cert,
+            graspable=True,
+            hand_mask=mask,
+            hand_depth_mm=np.where(mask, 700.0, np.nan),
+        )
+
+    hand = np.s_[10:20, 10:20]  # 100 pixels
+    ms = [
+        method(0, 0.9, (30, 30), (0, 0, 800), hand),
+        method(1, 0.8, (31, 30), (10, 0, 800), np.s_[15:25, 12:22]),  # 10 mm, shares 40 %
+        method(2, 0.7, (40, 30), (60, 0, 800), hand),  # same hand, 60 mm away: distinct
+        method(3, 0.6, (50, 30), (120, 0, 800), np.s_[0:2, 0:3]),  # 6 pixels of hand
+    ]
+    r = RecallResult(ms, Crop(0, 0, 1, 1, 64), np.zeros((64, 64)), None, None)
+    Recaller.load(untrained_model)._distinct(r)
+    assert [m.graspable for m in ms] == [True, False, True, False]
+    assert ms[0].channels == [0, 1] and ms[1].reason == "the same grasp as channel 0"
+    assert ms[3].reason == "the hand network drew no hand for it"
+    assert r.to_dict()["graspable"] == [0, 2]
+
+
 def test_batch_recall_equals_one_by_one(mug_frame, untrained_model):
     depth, K, _, _ = mug_frame
     rec = Recaller.load(untrained_model)

@@ -32,7 +32,7 @@ from multigrasp.frames import (
     guess_intrinsics,
     to_millimetres,
 )
-from multigrasp.grasp_pose import GraspPose, estimate_grasp_pose
+from multigrasp.grasp_pose import MIN_HAND_POINTS, GraspPose, estimate_grasp_pose
 from multigrasp.heatmaps import peaks
 from multigrasp.models._blocks import for_inference
 from multigrasp.models.io import load_model_dir
@@ -55,6 +55,8 @@ class GraspMethod:
     hand_depth_mm: np.ndarray | None = None  # (S, S), NaN outside the hand
     hand_points_m: np.ndarray | None = None  # (N, 3) camera frame
     grasp_pose: GraspPose | None = None  # approach, wrist pose, width (graspable, with K)
+    channels: list[int] = field(default_factory=list)  # every channel that recalled it
+    reason: str | None = None  # why a method above the threshold is not graspable
 
     def to_dict(self) -> dict:
         """Numbers only (no images), for recall.json."""
@@ -65,8 +67,11 @@ class GraspMethod:
             "point_m": None if self.point_m is None else self.point_m.tolist(),
             "certainty": self.certainty,
             "graspable": self.graspable,
+            "channels": self.channels or [self.channel],
             "heatmap_peak": float(self.heatmap.max()),
         }
+        if self.reason is not None:
+            d["reason"] = self.reason
         if self.hand_mask is not None:
             d["hand_pixels"] = int(self.hand_mask.sum())
             d["hand_depth_mm_mean"] = (
@@ -128,6 +133,9 @@ class RecallResult:
 
 
 RECALL_THREADS = 1  # measured: benchmarks/threads.py, docs/recall.md
+DUPLICATE_MM = 15.0  # graspable methods whose 3-D points are this close ...
+DUPLICATE_OVERLAP = 0.25  # ... and whose hands share this part of the smaller hand are
+# one grasp (the demo mug's channels 0 and 2: one pixel, hands sharing 36 %)
 BACKENDS = ("auto", "onnx", "torch")
 
 
@@ -489,6 +497,37 @@ class Recaller:
                 m.hand_points_m = crop_points(m.hand_depth_mm, r.crop, r.intrinsics, m.hand_mask)
                 if m.graspable:
                     m.grasp_pose = estimate_grasp_pose(m.hand_points_m, obj, m.point_m)
+        self._distinct(r)
+
+    def _distinct(self, r: RecallResult) -> None:
+        """Each graspable method once, with a hand: a method whose hand network drew
+        (almost) no hand is not graspable, and one at the place of a more certain one
+        (3-D points within ``DUPLICATE_MM``, hands overlapping by ``DUPLICATE_OVERLAP``) is
+        folded into it, its channel listed there. ``reason`` says which."""
+        mm_per_px = MM_PER_M * self.crop_size_m / self.crop_px
+        kept: list[GraspMethod] = []
+        for m in r.methods:  # most certain first
+            m.channels = [m.channel]
+            if not m.graspable:
+                continue
+            if m.hand_mask is None or m.hand_mask.sum() < MIN_HAND_POINTS:
+                m.graspable, m.grasp_pose = False, None
+                m.reason = "the hand network drew no hand for it"
+                continue
+            for k in kept:
+                if m.point_m is not None and k.point_m is not None:
+                    d_mm = MM_PER_M * float(np.linalg.norm(m.point_m - k.point_m))
+                else:
+                    d_mm = mm_per_px * float(np.linalg.norm(m.uv_crop - k.uv_crop))
+                inter = np.logical_and(m.hand_mask, k.hand_mask).sum()
+                share = inter / max(min(m.hand_mask.sum(), k.hand_mask.sum()), 1)
+                if d_mm <= DUPLICATE_MM and share >= DUPLICATE_OVERLAP:
+                    m.graspable, m.grasp_pose = False, None
+                    m.reason = f"the same grasp as channel {k.channel}"
+                    k.channels.append(m.channel)
+                    break
+            else:
+                kept.append(m)
 
     def object_points(self, r: RecallResult, only_object: bool = False) -> np.ndarray:
         """The object image as a point cloud (N, 3), camera frame, for figures and PLY;

@@ -380,7 +380,7 @@ def test_shipped_model_recalls_on_shipped_samples():
 
 def test_each_graspable_method_is_distinct_and_has_a_hand(untrained_model):
     from multigrasp.camera import Crop
-    from multigrasp.recall import GraspMethod, RecallResult
+    from multigrasp.results import GraspMethod, RecallResult, distinct_methods
 
     def method(c, cert, uv, point_mm, hand):
         mask = np.zeros((64, 64), bool)
@@ -406,7 +406,7 @@ def test_each_graspable_method_is_distinct_and_has_a_hand(untrained_model):
         method(3, 0.6, (50, 30), (120, 0, 800), np.s_[0:2, 0:3]),  # 6 pixels of hand
     ]
     r = RecallResult(ms, Crop(0, 0, 1, 1, 64), np.zeros((64, 64)), None, None)
-    Recaller.load(untrained_model)._distinct(r)
+    distinct_methods(r.methods, mm_per_px=5.0)
     assert [m.graspable for m in ms] == [True, False, True, False]
     assert ms[0].channels == [0, 1] and ms[1].reason == "the same grasp as channel 0"
     assert ms[3].reason == "the hand network drew no hand for it"

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import importlib.util
 import logging
 import shutil
 import warnings
@@ -149,6 +150,14 @@ class OnnxNet:
         return self.spec.unflatten(
             {n: torch.from_numpy(o) for n, o in zip(self.output_names, outs)}
         )
+
+
+def onnx_ready(model_dir: Path) -> bool:
+    """Whether ONNX Runtime is installed and ``model_dir`` holds every network as ONNX."""
+    if importlib.util.find_spec("onnxruntime") is None:
+        return False
+    d = Path(model_dir)
+    return (d / MANIFEST).exists() and all((d / f"{n}.onnx").exists() for n in NETWORKS)
 
 
 def load_onnx_nets(onnx_dir: str | Path, threads: int | None = None):

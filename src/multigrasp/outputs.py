@@ -7,8 +7,10 @@ from pathlib import Path
 
 import numpy as np
 
+from multigrasp.camera import Intrinsics
 from multigrasp.errors import MultigraspError
 from multigrasp.files import atomic_write_json
+from multigrasp.frames import MAX_FRAME_PIXELS, load_depth
 from multigrasp.recall import Recaller, RecallResult
 
 OBJECT_RGBA = (40, 90, 255, 255)
@@ -85,3 +87,51 @@ def write_recall(
         trimesh.PointCloud(pts, colors=colours).export(out / "cloud.ply")
         point_cloud_views(obj, hands, out / "cloud.png")
     return out
+
+
+def recall_files(
+    recaller: Recaller,
+    frames: list[Path],
+    out: Path,
+    intrinsics: Path | None = None,
+    depth_scale: float | None = None,
+    max_pixels: int = MAX_FRAME_PIXELS,
+    object_box=None,
+    all_channels: bool = False,
+    figures: bool = True,
+):
+    """Recall on depth files, streamed (``Recaller.stream``: the next file is read and
+    cropped while the networks run), each frame's results written to its own folder of
+    ``out`` (``output_names``). Yields (path, folder, result) per frame in order, or
+    (path, None, the MultigraspError) for a frame that could not be used: the others go
+    on."""
+    depths: list = []  # the frames read and not yet written, in order
+
+    def read():  # on the stream's second thread
+        for path in frames:
+            try:
+                depth = load_depth(path, scale=depth_scale, max_pixels=max_pixels)
+                K = (
+                    Intrinsics.load(intrinsics, depth.shape[1], depth.shape[0])
+                    if intrinsics
+                    else None
+                )
+            except MultigraspError as e:
+                depths.append(None)
+                yield e
+                continue
+            depths.append(depth)
+            yield depth, K
+
+    results = recaller.stream(
+        read(), object_box=object_box, all_channels=all_channels, errors="yield"
+    )
+    for path, name, r in zip(frames, output_names(frames), results):
+        depth = depths.pop(0)
+        if isinstance(r, Exception):
+            yield path, None, r
+            continue
+        try:
+            yield path, write_recall(recaller, r, path, depth, out / name, figures), r
+        except MultigraspError as e:
+            yield path, None, e

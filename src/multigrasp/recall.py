@@ -7,17 +7,13 @@ everything mapped back to the frame, and to 3-D when the intrinsics are known.
 
 from __future__ import annotations
 
-import hashlib
-import importlib.util
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import torch
 from threadpoolctl import ThreadpoolController
 
-from multigrasp import __version__
 from multigrasp.assets import SHIPPED_MODEL
 from multigrasp.camera import Crop, Intrinsics, crop_points, object_crop, resample, unproject
 from multigrasp.conventions import CROP_PX, CROP_SIZE_M, HAND_BACKGROUND_MM, MM_PER_M
@@ -32,119 +28,15 @@ from multigrasp.frames import (
     guess_intrinsics,
     to_millimetres,
 )
-from multigrasp.grasp_pose import MIN_HAND_POINTS, GraspPose, estimate_grasp_pose
+from multigrasp.grasp_pose import estimate_grasp_pose
 from multigrasp.heatmaps import peaks
 from multigrasp.models._blocks import for_inference
-from multigrasp.models.io import load_model_dir
+from multigrasp.models.io import load_model_dir, model_identity
 from multigrasp.models.normalise import normalise
-from multigrasp.models.registry import NETWORKS
-
-
-@dataclass
-class GraspMethod:
-    """One recalled grasping method (one heatmap channel)."""
-
-    channel: int
-    uv_crop: np.ndarray  # (2,) heatmap peak, crop pixels
-    uv_frame: np.ndarray  # (2,) the same in frame pixels
-    point_m: np.ndarray | None  # (3,) camera frame, when intrinsics are known
-    heatmap: np.ndarray  # (S, S) in [0, 1]
-    certainty: float
-    graspable: bool
-    hand_mask: np.ndarray | None = None  # (S, S) bool, graspable (or --all-channels) only
-    hand_depth_mm: np.ndarray | None = None  # (S, S), NaN outside the hand
-    hand_points_m: np.ndarray | None = None  # (N, 3) camera frame
-    grasp_pose: GraspPose | None = None  # approach, wrist pose, width (graspable, with K)
-    channels: list[int] = field(default_factory=list)  # every channel that recalled it
-    reason: str | None = None  # why a method above the threshold is not graspable
-
-    def to_dict(self) -> dict:
-        """Numbers only (no images), for recall.json."""
-        d = {
-            "channel": self.channel,
-            "uv_crop": self.uv_crop.tolist(),
-            "uv_frame": self.uv_frame.tolist(),
-            "point_m": None if self.point_m is None else self.point_m.tolist(),
-            "certainty": self.certainty,
-            "graspable": self.graspable,
-            "channels": self.channels or [self.channel],
-            "heatmap_peak": float(self.heatmap.max()),
-        }
-        if self.reason is not None:
-            d["reason"] = self.reason
-        if self.hand_mask is not None:
-            d["hand_pixels"] = int(self.hand_mask.sum())
-            d["hand_depth_mm_mean"] = (
-                float(np.nanmean(self.hand_depth_mm)) if self.hand_mask.any() else None
-            )
-        if self.grasp_pose is not None:
-            d["grasp_pose"] = self.grasp_pose.to_dict()
-        return d
-
-    def hand_depth_frame(self, crop: Crop, shape: tuple[int, int]) -> np.ndarray:
-        """The hand depth (mm, 0 = none) painted into a frame of ``shape``."""
-        out = np.zeros(shape, np.float32)
-        if self.hand_mask is None:
-            return out
-        vs, us = np.nonzero(self.hand_mask)
-        uv = crop.to_frame(np.stack([us, vs], 1).astype(float))
-        for du in np.linspace(-0.5, 0.5, 3):
-            for dv in np.linspace(-0.5, 0.5, 3):
-                fu = np.rint(uv[:, 0] + du * crop.su).astype(int)
-                fv = np.rint(uv[:, 1] + dv * crop.sv).astype(int)
-                ok = (fu >= 0) & (fu < shape[1]) & (fv >= 0) & (fv < shape[0])
-                out[fv[ok], fu[ok]] = self.hand_depth_mm[vs[ok], us[ok]]
-        return out
-
-
-@dataclass
-class FrameCrop:
-    """The object found in a frame and the network's view of it."""
-
-    crop: Crop  # crop <-> frame pixel mapping
-    depth_mm: np.ndarray  # (S, S) object image, mm (0 = invalid)
-    mask: np.ndarray | None  # frame mask of the object found (None: the frame was a crop)
-    intrinsics: Intrinsics | None
-    warnings: list[str] = field(default_factory=list)  # what the user should know
-
-
-@dataclass
-class RecallResult:
-    """Every method of one frame, best first, with the crop and the stage timings (s)."""
-
-    methods: list[GraspMethod]
-    crop: Crop
-    object_depth_mm: np.ndarray  # (S, S) the network's view, mm (0 = invalid)
-    object_mask: np.ndarray | None  # frame mask of the object found
-    intrinsics: Intrinsics | None
-    timings: dict[str, float] = field(default_factory=dict)
-    warnings: list[str] = field(default_factory=list)  # e.g. objects that may be merged
-
-    def to_dict(self) -> dict:
-        return {
-            "methods": [m.to_dict() for m in self.methods],
-            "graspable": [m.channel for m in self.methods if m.graspable],
-            "crop": dict(zip(("u0", "v0", "su", "sv"), self.crop.as_array().tolist())),
-            "crop_size_px": self.crop.size,
-            "intrinsics": None if self.intrinsics is None else self.intrinsics.to_dict(),
-            "timings_s": self.timings,
-            "warnings": self.warnings,
-        }
-
+from multigrasp.results import FrameCrop, GraspMethod, RecallResult, distinct_methods
 
 RECALL_THREADS = 1  # measured: benchmarks/threads.py, docs/recall.md
-DUPLICATE_MM = 15.0  # graspable methods whose 3-D points are this close ...
-DUPLICATE_OVERLAP = 0.25  # ... and whose hands share this part of the smaller hand are
-# one grasp (the demo mug's channels 0 and 2: one pixel, hands sharing 36 %)
 BACKENDS = ("auto", "onnx", "torch")
-
-
-def onnx_ready(model_dir: Path) -> bool:
-    """Whether ONNX Runtime is installed and ``model_dir`` holds every network as ONNX."""
-    if importlib.util.find_spec("onnxruntime") is None:
-        return False
-    d = Path(model_dir)
-    return (d / "onnx.json").exists() and all((d / f"{n}.onnx").exists() for n in NETWORKS)
 
 
 def set_threads(threads: int | None) -> int:
@@ -158,24 +50,6 @@ def set_threads(threads: int | None) -> int:
         raise MultigraspError(f"threads must be at least 1, not {threads}")
     torch.set_num_threads(n)
     return n
-
-
-def model_identity(path: str | Path, backend: str, meta: dict) -> dict:
-    """What identifies a model in results: its path, the sha256 of its weight files, its
-    certainty threshold, the backend and this package's version."""
-    path = Path(path)
-    names = [f"{n}.onnx" for n in NETWORKS] if backend == "onnx" else ["model.safetensors"]
-    files = [path / n for n in names]
-    h = hashlib.sha256()
-    for f in files:
-        h.update(f.read_bytes())
-    return {
-        "path": str(path),
-        "weights_sha256": h.hexdigest(),
-        "certainty_threshold": float(meta["certainty_threshold"]),
-        "backend": backend,
-        "multigrasp": __version__,
-    }
 
 
 class Recaller:
@@ -223,6 +97,8 @@ class Recaller:
             raise MultigraspError(f"backend must be one of {BACKENDS}, not {backend!r}")
         path = Path(model_dir) if model_dir is not None else SHIPPED_MODEL
         if backend == "auto":
+            from multigrasp.export import onnx_ready
+
             backend = "onnx" if device == "cpu" and onnx_ready(path) else "torch"
         if backend == "onnx":
             from multigrasp.export import load_onnx_nets
@@ -497,37 +373,7 @@ class Recaller:
                 m.hand_points_m = crop_points(m.hand_depth_mm, r.crop, r.intrinsics, m.hand_mask)
                 if m.graspable:
                     m.grasp_pose = estimate_grasp_pose(m.hand_points_m, obj, m.point_m)
-        self._distinct(r)
-
-    def _distinct(self, r: RecallResult) -> None:
-        """Each graspable method once, with a hand: a method whose hand network drew
-        (almost) no hand is not graspable, and one at the place of a more certain one
-        (3-D points within ``DUPLICATE_MM``, hands overlapping by ``DUPLICATE_OVERLAP``) is
-        folded into it, its channel listed there. ``reason`` says which."""
-        mm_per_px = MM_PER_M * self.crop_size_m / self.crop_px
-        kept: list[GraspMethod] = []
-        for m in r.methods:  # most certain first
-            m.channels = [m.channel]
-            if not m.graspable:
-                continue
-            if m.hand_mask is None or m.hand_mask.sum() < MIN_HAND_POINTS:
-                m.graspable, m.grasp_pose = False, None
-                m.reason = "the hand network drew no hand for it"
-                continue
-            for k in kept:
-                if m.point_m is not None and k.point_m is not None:
-                    d_mm = MM_PER_M * float(np.linalg.norm(m.point_m - k.point_m))
-                else:
-                    d_mm = mm_per_px * float(np.linalg.norm(m.uv_crop - k.uv_crop))
-                inter = np.logical_and(m.hand_mask, k.hand_mask).sum()
-                share = inter / max(min(m.hand_mask.sum(), k.hand_mask.sum()), 1)
-                if d_mm <= DUPLICATE_MM and share >= DUPLICATE_OVERLAP:
-                    m.graspable, m.grasp_pose = False, None
-                    m.reason = f"the same grasp as channel {k.channel}"
-                    k.channels.append(m.channel)
-                    break
-            else:
-                kept.append(m)
+        distinct_methods(r.methods, MM_PER_M * self.crop_size_m / self.crop_px)
 
     def object_points(self, r: RecallResult, only_object: bool = False) -> np.ndarray:
         """The object image as a point cloud (N, 3), camera frame, for figures and PLY;

@@ -270,8 +270,7 @@ def run(
     src = None
     if onnx:
         from multigrasp.assets import SHIPPED_MODEL
-        from multigrasp.export import export_onnx
-        from multigrasp.recall import onnx_ready
+        from multigrasp.export import export_onnx, onnx_ready
 
         src = Path(model) if model else SHIPPED_MODEL
         if not onnx_ready(src):  # a model directory without its ONNX files: export them

@@ -6,6 +6,7 @@ the only one that reads or writes ``model.json``.
 
 from __future__ import annotations
 
+import hashlib
 import math
 from pathlib import Path
 
@@ -143,6 +144,24 @@ def set_threshold(path: str | Path, threshold: float) -> Path:
     out = Path(path) / "model.json"
     atomic_write_json(out, meta)
     return out
+
+
+def model_identity(path: str | Path, backend: str, meta: dict) -> dict:
+    """What identifies a model in results: its path, the sha256 of its weight files, its
+    certainty threshold, the backend and this package's version."""
+    path = Path(path)
+    names = [f"{n}.onnx" for n in NETWORKS] if backend == "onnx" else ["model.safetensors"]
+    files = [path / n for n in names]
+    h = hashlib.sha256()
+    for f in files:
+        h.update(f.read_bytes())
+    return {
+        "path": str(path),
+        "weights_sha256": h.hexdigest(),
+        "certainty_threshold": float(meta["certainty_threshold"]),
+        "backend": backend,
+        "multigrasp": __version__,
+    }
 
 
 __all__ = ["ModelError", "build", "load_model_dir", "read_model_json", "save_model_dir"]

@@ -1,0 +1,24 @@
+"""The ``multigrasp`` command line: ``parser`` builds the arguments, ``commands`` turns
+each subcommand into one call of the library. Bad input ends with a one-line message
+and exit code 2."""
+
+from __future__ import annotations
+
+import logging
+import sys
+
+from multigrasp.cli.commands import train_config
+from multigrasp.cli.parser import build_parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING)
+    try:
+        return args.func(args)
+    except (ValueError, OSError) as e:
+        print(f"multigrasp {args.command}: error: {e}", file=sys.stderr)
+        return 2
+
+
+__all__ = ["build_parser", "main", "train_config"]

@@ -215,29 +215,30 @@ class Recaller:
         used where a frame brings none. With ``errors="yield"``, a frame that fails (or
         an exception the iterable yields in its place) is yielded as its
         ``MultigraspError`` and the stream goes on; with "raise", it is raised.
-        Each result's ``timings["total"]`` is its own latency, from the start of its
-        cropping to its end; the stream's rate is frames over wall time.
+        Each result's ``timings["total"]`` is its own latency: its reading and cropping
+        plus its networks and mapping, not the time it waited for the consumer; the
+        stream's rate is frames over wall time.
         """
         from concurrent.futures import ThreadPoolExecutor
 
         it = iter(frames)
         end = object()
 
-        def prepare():
+        def prepare():  # -> (cropped frame, end or an error; seconds it took)
             t0 = time.perf_counter()
             item = next(it, end)
             if item is end or isinstance(item, Exception):
-                return item, t0
+                return item, 0.0
             depth, K = item if isinstance(item, tuple) else (item, intrinsics)
             try:
-                return self.crop_frame(depth, K, object_box), t0
+                return self.crop_frame(depth, K, object_box), time.perf_counter() - t0
             except MultigraspError as e:
-                return e, t0
+                return e, 0.0
 
         with ThreadPoolExecutor(1) as pool, self._blas.limit(limits=1, user_api="blas"):
             pending = pool.submit(prepare)
             while True:
-                f, t0 = pending.result()
+                f, crop_s = pending.result()
                 if f is end:
                     return
                 pending = pool.submit(prepare)  # the next frame, while this one runs
@@ -246,8 +247,9 @@ class Recaller:
                         raise f
                     yield f
                     continue
-                crop_s = time.perf_counter() - t0
-                yield self._finish(f, {"crop": crop_s}, all_channels, t0)
+                # its latency: its own reading and cropping, then its networks (not the
+                # time it waited while the consumer handled the frame before)
+                yield self._finish(f, {"crop": crop_s}, all_channels, time.perf_counter() - crop_s)
 
     @torch.no_grad()
     def recall_many(

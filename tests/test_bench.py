@@ -16,7 +16,7 @@ def test_bench_recall_only(tmp_path):
     res = json.loads(out.read_text())
     t = res["recall"]["torch, 2 thread(s)"]
     assert t["whole_frame"]["n"] == 3 and t["stream_fps"] > 0
-    assert set(t["stage_ms"]) >= {"crop", "position", "certainty", "hand", "to_frame", "total"}
+    assert {"crop", "position", "certainty", "hand", "to_frame", "total"}.issubset(t["stage_ms"])
     # the floor is the networks' FLOPs over the measured matmul rate
     g = res["network_gflop"]
     flop = g["position"] + 3 * g["certainty"] + t["graspable_per_frame"] * g["hand"]

@@ -96,3 +96,22 @@ def test_bad_flags_are_messages(tmp_path, capsys):
         == 1
     )
     assert "expected a JSON object" in capsys.readouterr().err
+
+
+def test_recall_every_object_writes_a_folder_per_object(tmp_path):
+    import json
+
+    import numpy as np
+
+    depth = np.full((424, 512), 1000, np.uint16)
+    depth[0:30, 0:40] = 950
+    depth[200:240, 250:280] = 950
+    np.save(tmp_path / "two.npy", depth.astype(np.float32))
+    (tmp_path / "K.json").write_text('{"fx": 365, "fy": 365, "cx": 256, "cy": 212}')
+    out = tmp_path / "out"
+    args = ["recall", str(tmp_path / "two.npy"), "--intrinsics", str(tmp_path / "K.json")]
+    assert main([*args, "--out", str(out), "--all-objects", "--json-only"]) == 0
+    got = sorted(p.name for p in (out / "two").iterdir())
+    assert got == ["object_0", "object_1"]
+    boxes = [json.loads((out / "two" / d / "recall.json").read_text())["object_box"] for d in got]
+    assert boxes == [[250, 200, 280, 240], [0, 0, 40, 30]]

@@ -199,6 +199,23 @@ def test_recall_errors(mug_frame, untrained_model, tmp_path):
         rec.recall(depth.astype(np.float32) / 1000.0, K)
 
 
+def test_every_object_of_a_frame_at_once(untrained_model):
+    # two 5 cm boxes apart on a table 1 m below the camera (the border test's frame)
+    K = Intrinsics(365.0, 365.0, 256.0, 212.0, 512, 424)
+    depth = np.full((424, 512), 1000.0, np.float32)
+    depth[0:30, 0:40] = 950.0
+    depth[200:240, 250:280] = 950.0
+    rec = Recaller.load(untrained_model)
+    objs = rec.recall_objects(depth, K, all_channels=True)
+    assert [r.object_id for r in objs] == [0, 1]
+    assert [r.object_box() for r in objs] == [[250, 200, 280, 240], [0, 0, 40, 30]]
+    one = rec.recall(depth, K, all_channels=True)  # the nearest the centre, as alone
+    assert [m.uv_frame.tolist() for m in objs[0].methods] == [
+        m.uv_frame.tolist() for m in one.methods
+    ]
+    assert objs[1].to_dict()["object_box"] == [0, 0, 40, 30]
+
+
 def test_a_region_wider_than_the_view_is_reported(untrained_model):
     # two 5 cm boxes touching side by side: 280 px at 0.95 m = 280 / 365 * 0.95 = 0.73 m
     # as one region (the crop sees 0.32 m)

@@ -99,12 +99,19 @@ def recall_files(
     object_box=None,
     all_channels: bool = False,
     figures: bool = True,
+    all_objects: bool = False,
 ):
     """Recall on depth files, streamed (``Recaller.stream``: the next file is read and
     cropped while the networks run), each frame's results written to its own folder of
     ``out`` (``output_names``). Yields (path, folder, result) per frame in order, or
     (path, None, the MultigraspError) for a frame that could not be used: the others go
-    on."""
+    on. ``all_objects``: every object of each frame (``Recaller.recall_objects``), one
+    (path, folder/object_ID, result) per object."""
+    if all_objects:
+        yield from _all_objects(
+            recaller, frames, out, intrinsics, depth_scale, max_pixels, all_channels, figures
+        )
+        return
     depths: list = []  # the frames read and not yet written, in order
 
     def read():  # on the stream's second thread
@@ -133,5 +140,18 @@ def recall_files(
             continue
         try:
             yield path, write_recall(recaller, r, path, depth, out / name, figures), r
+        except MultigraspError as e:
+            yield path, None, e
+
+
+def _all_objects(recaller, frames, out, intrinsics, depth_scale, max_pixels, all_channels, figures):
+    for path, name in zip(frames, output_names(frames)):
+        try:
+            depth = load_depth(path, scale=depth_scale, max_pixels=max_pixels)
+            K = Intrinsics.load(intrinsics, depth.shape[1], depth.shape[0]) if intrinsics else None
+            results = recaller.recall_objects(depth, K, all_channels)
+            for r in results:
+                folder = out / name / f"object_{r.object_id}"
+                yield path, write_recall(recaller, r, path, depth, folder, figures), r
         except MultigraspError as e:
             yield path, None, e

@@ -114,6 +114,13 @@ class Recaller:
     def crop_frame(self, depth, intrinsics=None, object_box=None, object_pixel=None) -> FrameCrop:
         """Find the object and cut the network's view of it. ``depth``: millimetres
         (uint16 or float, 0 / NaN = invalid; ``frames.to_millimetres`` converts others)."""
+        return self.crop_objects(depth, intrinsics, object_box, object_pixel, first=True)[0]
+
+    def crop_objects(
+        self, depth, intrinsics=None, object_box=None, object_pixel=None, first=False
+    ) -> list[FrameCrop]:
+        """Every object standing on the table (nearest the image centre first; with a box
+        or pixel, the one there; ``first``: the first only), each cut like ``crop_frame``."""
         depth = np.asarray(depth)
         check_size(depth.shape, "frame", self.max_pixels)
         depth = to_millimetres(depth, unit="mm", name="frame")
@@ -122,7 +129,7 @@ class Recaller:
             object_box = check_box(object_box, w, h)
         if (h, w) == (self.crop_px, self.crop_px) and object_box is None:
             # already an object image: one crop pixel per pixel
-            return FrameCrop(Crop(0.0, 0.0, 1.0, 1.0, self.crop_px), depth, None, intrinsics)
+            return [FrameCrop(Crop(0.0, 0.0, 1.0, 1.0, self.crop_px), depth, None, intrinsics)]
         K = intrinsics or guess_intrinsics((h, w))
         if K is None:
             raise FrameError(
@@ -140,10 +147,35 @@ class Recaller:
             raise FrameError(f"nothing stands above the table inside the box {object_box}")
         if not masks:
             raise FrameError("no object found above the table; give --box u0,v0,u1,v1")
-        mask = masks[0]
-        crop = object_crop(mask, depth, K, self.crop_size_m, self.crop_px)
-        img, _ = resample(depth, crop)
-        return FrameCrop(crop, img, mask, K, self._size_warnings(mask, depth, K))
+        out = []
+        for mask in masks[:1] if first else masks:
+            crop = object_crop(mask, depth, K, self.crop_size_m, self.crop_px)
+            img, _ = resample(depth, crop)
+            out.append(FrameCrop(crop, img, mask, K, self._size_warnings(mask, depth, K)))
+        return out
+
+    @torch.no_grad()
+    def recall_objects(self, depth, intrinsics=None, all_channels: bool = False):
+        """Every object of the frame at once (the networks batched over them) -> one
+        RecallResult per object, nearest the image centre first, ``object_id`` its rank
+        in that order (per frame: ids are not tracked from frame to frame)."""
+        with self._blas.limit(limits=1, user_api="blas"):
+            t0 = time.perf_counter()
+            cut = self.crop_objects(depth, intrinsics)
+            t1 = time.perf_counter()
+            methods, timings = self.recall_crops([f.depth_mm for f in cut], all_channels)
+            share = {k: v / len(cut) for k, v in {"crop": t1 - t0, **timings}.items()}
+            out = []
+            for i, (f, ms) in enumerate(zip(cut, methods)):
+                r = RecallResult(
+                    ms, f.crop, f.depth_mm, f.mask, f.intrinsics, dict(share), f.warnings
+                )
+                r.object_id = i
+                self._to_frame(r)
+                out.append(r)
+            for r in out:
+                r.timings["total"] = (time.perf_counter() - t0) / len(cut)
+            return out
 
     def _table_plane(self, depth_mm: np.ndarray, K: Intrinsics):
         """The table, fitted; or the previous frame's, checked and refitted, while the

@@ -95,9 +95,19 @@ class RecallResult:
     intrinsics: Intrinsics | None
     timings: dict[str, float] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)  # e.g. objects that may be merged
+    object_id: int | None = None  # recall_objects: rank from the image centre, per frame
+
+    def object_box(self) -> list[int] | None:
+        """The object's mask box in frame pixels (u0, v0, u1, v1), u1 and v1 exclusive."""
+        if self.object_mask is None:
+            return None
+        vs, us = np.nonzero(self.object_mask)
+        return [int(us.min()), int(vs.min()), int(us.max()) + 1, int(vs.max()) + 1]
 
     def to_dict(self) -> dict:
         return {
+            "object_id": self.object_id,
+            "object_box": self.object_box(),
             "methods": [m.to_dict() for m in self.methods],
             "graspable": [m.channel for m in self.methods if m.graspable],
             "crop": dict(zip(("u0", "v0", "su", "sv"), self.crop.as_array().tolist())),

@@ -143,6 +143,7 @@ def recall_cmd(args) -> int:
         box,
         args.all_channels,
         figures=not args.json_only,
+        all_objects=args.all_objects,
     ):
         bar.update(1)
         if isinstance(r, Exception):

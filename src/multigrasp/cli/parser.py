@@ -199,6 +199,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--json-only", action="store_true", help="write recall.json alone (no figures, no PLY)"
     )
+    s.add_argument(
+        "--all-objects",
+        action="store_true",
+        help="every object on the table, each in FRAME/object_ID (0 = nearest the centre)",
+    )
     s.set_defaults(func=recall_cmd)
 
     s = sub.add_parser(

@@ -77,7 +77,7 @@ def write_recall(
     if not figures:
         return out
     recall_figure(result, out / "recall.png", depth_mm)
-    obj = recaller.object_points(result)
+    obj = result.object_points()
     hands = [m.hand_points_m for m in result.methods if m.graspable and m.hand_points_m is not None]
     if len(obj):
         pts = np.vstack([obj, *hands]) if hands else obj

@@ -161,21 +161,10 @@ class Recaller:
         in that order (per frame: ids are not tracked from frame to frame)."""
         with self._blas.limit(limits=1, user_api="blas"):
             t0 = time.perf_counter()
-            cut = self.crop_objects(depth, intrinsics)
-            t1 = time.perf_counter()
-            methods, timings = self.recall_crops([f.depth_mm for f in cut], all_channels)
-            share = {k: v / len(cut) for k, v in {"crop": t1 - t0, **timings}.items()}
-            out = []
-            for i, (f, ms) in enumerate(zip(cut, methods)):
-                r = RecallResult(
-                    ms, f.crop, f.depth_mm, f.mask, f.intrinsics, dict(share), f.warnings
-                )
-                r.object_id = i
-                self._to_frame(r)
-                out.append(r)
-            for r in out:
-                r.timings["total"] = (time.perf_counter() - t0) / len(cut)
-            return out
+            out = self._batch(self.crop_objects(depth, intrinsics), all_channels, t0)
+        for i, r in enumerate(out):
+            r.object_id = i
+        return out
 
     def _table_plane(self, depth_mm: np.ndarray, K: Intrinsics):
         """The table, fitted; or the previous frame's, checked and refitted, while the
@@ -298,16 +287,21 @@ class Recaller:
     def _recall_many(self, depths, Ks, all_channels):
         t0 = time.perf_counter()
         cut = [self.crop_frame(d, K) for d, K in zip(depths, Ks)]
+        return self._batch(cut, all_channels, t0)
+
+    def _batch(self, cut: list[FrameCrop], all_channels: bool, t0: float) -> list:
+        """The networks once on every cropped view -> one RecallResult each, the batch's
+        timings (from ``t0``, cropping included) shared out evenly."""
         t1 = time.perf_counter()
         methods, timings = self.recall_crops([f.depth_mm for f in cut], all_channels)
-        share = {k: v / len(depths) for k, v in {"crop": t1 - t0, **timings}.items()}
+        share = {k: v / len(cut) for k, v in {"crop": t1 - t0, **timings}.items()}
         out = []
         for f, ms in zip(cut, methods):
             r = RecallResult(ms, f.crop, f.depth_mm, f.mask, f.intrinsics, dict(share), f.warnings)
             self._to_frame(r)
             out.append(r)
         for r in out:
-            r.timings["total"] = (time.perf_counter() - t0) / len(depths)
+            r.timings["total"] = (time.perf_counter() - t0) / len(cut)
         return out
 
     def inputs(self, crops_mm) -> tuple[torch.Tensor, torch.Tensor]:
@@ -391,7 +385,7 @@ class Recaller:
 
     def _to_frame(self, r: RecallResult) -> None:
         """Frame pixels, 3-D grasp points and hand point clouds of every method."""
-        obj = self.object_points(r, only_object=True)
+        obj = r.object_points(only_object=True)
         for m in r.methods:
             m.uv_frame = r.crop.to_frame(m.uv_crop)
             if r.intrinsics is None:
@@ -408,21 +402,3 @@ class Recaller:
                 if m.graspable:
                     m.grasp_pose = estimate_grasp_pose(m.hand_points_m, obj, m.point_m)
         distinct_methods(r.methods, MM_PER_M * self.crop_size_m / self.crop_px)
-
-    def object_points(self, r: RecallResult, only_object: bool = False) -> np.ndarray:
-        """The object image as a point cloud (N, 3), camera frame, for figures and PLY;
-        ``only_object``: the pixels of the object found (no table), where it was found."""
-        if r.intrinsics is None:
-            return np.zeros((0, 3))
-        keep = r.object_depth_mm > 0
-        if only_object and r.object_mask is not None:
-            S = r.crop.size
-            vs, us = np.mgrid[0:S, 0:S]
-            uv = np.rint(r.crop.to_frame(np.stack([us.ravel(), vs.ravel()], 1).astype(float)))
-            h, w = r.object_mask.shape
-            fu, fv = (
-                np.clip(uv[:, 0].astype(int), 0, w - 1),
-                np.clip(uv[:, 1].astype(int), 0, h - 1),
-            )
-            keep &= r.object_mask[fv, fu].reshape(S, S)
-        return crop_points(np.where(keep, r.object_depth_mm, 0.0), r.crop, r.intrinsics)

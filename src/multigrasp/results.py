@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from multigrasp.camera import Crop, Intrinsics
+from multigrasp.camera import Crop, Intrinsics, crop_points
 from multigrasp.conventions import MM_PER_M
 from multigrasp.grasp_pose import MIN_HAND_POINTS, GraspPose
 
@@ -103,6 +103,24 @@ class RecallResult:
             return None
         vs, us = np.nonzero(self.object_mask)
         return [int(us.min()), int(vs.min()), int(us.max()) + 1, int(vs.max()) + 1]
+
+    def object_points(self, only_object: bool = False) -> np.ndarray:
+        """The object image as a point cloud (N, 3), camera frame, for figures and PLY;
+        ``only_object``: the pixels of the object found (no table), where it was found."""
+        if self.intrinsics is None:
+            return np.zeros((0, 3))
+        keep = self.object_depth_mm > 0
+        if only_object and self.object_mask is not None:
+            S = self.crop.size
+            vs, us = np.mgrid[0:S, 0:S]
+            uv = np.rint(self.crop.to_frame(np.stack([us.ravel(), vs.ravel()], 1).astype(float)))
+            h, w = self.object_mask.shape
+            fu, fv = (
+                np.clip(uv[:, 0].astype(int), 0, w - 1),
+                np.clip(uv[:, 1].astype(int), 0, h - 1),
+            )
+            keep &= self.object_mask[fv, fu].reshape(S, S)
+        return crop_points(np.where(keep, self.object_depth_mm, 0.0), self.crop, self.intrinsics)
 
     def to_dict(self) -> dict:
         return {

@@ -248,8 +248,7 @@ def _with_share(plane, p: np.ndarray, tol: float):
 def table_share(depth_mm: np.ndarray, K: Intrinsics, plane) -> float:
     """The share of the frame's points within the table tolerance of ``plane``."""
     p = _points(depth_mm, K, TABLE_POINTS)
-    n, c = plane
-    return float(np.mean(np.abs(p @ n - c) < TABLE_TOL_MM / MM_PER_M)) if len(p) else 0.0
+    return _with_share(plane, p, TABLE_TOL_MM / MM_PER_M)[1] if len(p) else 0.0
 
 
 _CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))  # 4-connectivity, as scipy's

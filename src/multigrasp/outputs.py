@@ -117,12 +117,7 @@ def recall_files(
     def read():  # on the stream's second thread
         for path in frames:
             try:
-                depth = load_depth(path, scale=depth_scale, max_pixels=max_pixels)
-                K = (
-                    Intrinsics.load(intrinsics, depth.shape[1], depth.shape[0])
-                    if intrinsics
-                    else None
-                )
+                depth, K = _read_frame(path, intrinsics, depth_scale, max_pixels)
             except MultigraspError as e:
                 depths.append(None)
                 yield e
@@ -144,11 +139,17 @@ def recall_files(
             yield path, None, e
 
 
+def _read_frame(path: Path, intrinsics: Path | None, depth_scale, max_pixels: int):
+    """A depth file in mm and its intrinsics (None without a file of them)."""
+    depth = load_depth(path, scale=depth_scale, max_pixels=max_pixels)
+    K = Intrinsics.load(intrinsics, depth.shape[1], depth.shape[0]) if intrinsics else None
+    return depth, K
+
+
 def _all_objects(recaller, frames, out, intrinsics, depth_scale, max_pixels, all_channels, figures):
     for path, name in zip(frames, output_names(frames)):
         try:
-            depth = load_depth(path, scale=depth_scale, max_pixels=max_pixels)
-            K = Intrinsics.load(intrinsics, depth.shape[1], depth.shape[0]) if intrinsics else None
+            depth, K = _read_frame(path, intrinsics, depth_scale, max_pixels)
             results = recaller.recall_objects(depth, K, all_channels)
             for r in results:
                 folder = out / name / f"object_{r.object_id}"

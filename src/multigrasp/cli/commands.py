@@ -243,3 +243,13 @@ def export_cmd(args) -> int:
 
     print(f"wrote {export_onnx(args.model, args.onnx)}")
     return 0
+
+
+def hand_cmd(args) -> int:
+    from multigrasp.hand_export import write_hand_files
+
+    if args.urdf is None and args.mjcf is None:
+        raise MultigraspError("say where: --urdf DIR and/or --mjcf DIR")
+    for path in write_hand_files(args.urdf, args.mjcf, args.scale):
+        print(f"wrote {path}")
+    return 0

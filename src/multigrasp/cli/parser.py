@@ -11,6 +11,7 @@ from multigrasp.cli.commands import (
     bench_cmd,
     eval_cmd,
     export_cmd,
+    hand_cmd,
     recall_cmd,
     show_cmd,
     synth_cmd,
@@ -248,6 +249,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--onnx", required=True, type=Path, help="output directory")
     _model_options(s, backend=False)
     s.set_defaults(func=export_cmd)
+
+    s = sub.add_parser(
+        "hand", help="write the kinematic hand as URDF and/or MuJoCo MJCF", formatter_class=fmt
+    )
+    s.add_argument("--urdf", type=Path, help="folder for multigrasp_hand.urdf")
+    s.add_argument("--mjcf", type=Path, help="folder for multigrasp_hand.xml")
+    s.add_argument(
+        "--scale", type=float, default=1.0, help="hand size (recall.json's hand_scale; 1 = 0.18 m)"
+    )
+    s.set_defaults(func=hand_cmd)
 
     s = sub.add_parser("show", help="preview figure and summary of a dataset", formatter_class=fmt)
     s.add_argument("data", type=Path, help="dataset directory")

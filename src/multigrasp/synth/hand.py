@@ -59,6 +59,9 @@ DIGITS = ("thumb", *FINGERS)
 # joint limits (rad): MCP, PIP, DIP flexion; thumb CMC, MCP, IP flexion
 FINGER_LIMITS = np.deg2rad([90.0, 110.0, 80.0])
 THUMB_LIMITS = np.deg2rad([60.0, 60.0, 80.0])
+# abduction ranges (rad): the pre-shapes use up to 0.3 for a finger and 0.5-1.0 for the thumb
+FINGER_ABD_LIMITS = np.deg2rad([-25.0, 25.0])
+THUMB_ABD_LIMITS = np.deg2rad([0.0, 90.0])
 JOINT_NAMES = tuple(
     [f"{f}_{j}" for f in FINGERS for j in ("mcp_flex", "mcp_abd", "pip", "dip")]
     + ["thumb_cmc_flex", "thumb_cmc_abd", "thumb_mcp", "thumb_ip"]
@@ -129,20 +132,41 @@ def _finger_base(name: str, scale: float, abd: float):
     return scale * np.array([x, y, 0.0]), u, np.array([0.0, 0.0, 1.0])
 
 
-def _thumb_base(scale: float, abd: float):
-    """CMC position, rest direction and flexion direction of the thumb (hand frame).
+def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rodrigues' rotation about a unit ``axis``."""
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
 
-    At rest the thumb points radially and distally in the palm plane; abduction
-    turns it out of the palm plane (opposition); flexion turns it toward the
-    index fingertip region across the palm.
+
+def _thumb_frame0() -> np.ndarray:
+    """Columns (flexion axis, rest direction, flexion direction) at zero abduction.
+
+    At rest the thumb points radially and distally in the palm plane. Its flexion
+    plane is the one that, at abduction THUMB_ABD_REF, turns the thumb toward the
+    index fingertip region across the palm; abduction carries the plane rigidly
+    (a revolute joint about THUMB_ABD_AXIS), so the thumb is an exact kinematic chain.
     """
-    rest = np.array([0.75, 0.66, 0.0])
-    rest = np.cos(abd) * rest + np.sin(abd) * np.array([0.0, 0.0, 1.0])
-    rest /= np.linalg.norm(rest)
+    rest = _thumb_rest @ _rotation(THUMB_ABD_AXIS, THUMB_ABD_REF).T
     target = np.array([0.0, 0.07, 0.05]) - THUMB_CMC
     w = target - rest * (target @ rest)
     w /= np.linalg.norm(w)
-    return scale * THUMB_CMC, rest, w
+    frame = np.stack([np.cross(rest, w), rest, w], axis=1)
+    return _rotation(THUMB_ABD_AXIS, -THUMB_ABD_REF) @ frame
+
+
+_thumb_rest = np.array([0.75, 0.66, 0.0]) / np.linalg.norm([0.75, 0.66, 0.0])
+THUMB_ABD_AXIS = np.cross(_thumb_rest, [0.0, 0.0, 1.0]) / np.linalg.norm(
+    np.cross(_thumb_rest, [0.0, 0.0, 1.0])
+)  # abduction turns the thumb out of the palm plane (opposition)
+THUMB_ABD_REF = 0.9  # rad: the rim pre-shape; knob grasps (1.0) need this plane, side ones (0.5) do not
+THUMB_FRAME0 = _thumb_frame0()
+FINGER_ABD_AXIS = np.array([0.0, 0.0, -1.0])  # abduction > 0 tilts a finger toward the thumb
+
+
+def _thumb_base(scale: float, abd: float):
+    """CMC position, rest direction and flexion direction of the thumb (hand frame)."""
+    frame = _rotation(THUMB_ABD_AXIS, abd) @ THUMB_FRAME0
+    return scale * THUMB_CMC, frame[:, 1], frame[:, 2]
 
 
 def _chain(base, u, w, lengths, cum_angles):

@@ -1,0 +1,222 @@
+"""The kinematic hand of synthesis as files other tools read: URDF and MuJoCo MJCF.
+
+Both describe the same tree as ``synth.hand``: a palm link (the hand frame: origin at
+the palm centre, +x thumb side, +y fingers, +z out of the palm) with four palm capsules,
+and per digit an abduction joint, then three flexion joints about each link's +x, each
+link a capsule along its +y. Joint names and limits are ``JOINT_NAMES`` and the
+ones ``recall.json`` reports; a hand of scale s is the 0.18 m hand scaled by s.
+URDF has no capsule, so each is a cylinder with a sphere at either end.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from multigrasp.files import atomic_write_bytes
+from multigrasp.synth import hand
+
+TISSUE_DENSITY = 1060.0  # kg/m^3, soft tissue (ICRP Publication 23)
+URDF_NAME, MJCF_NAME = "multigrasp_hand.urdf", "multigrasp_hand.xml"
+
+
+@dataclass(frozen=True)
+class Joint:
+    """A revolute joint and the link it moves; ``origin``/``rotation`` place the child
+    link's frame in its parent's at zero angle."""
+
+    name: str
+    parent: str
+    child: str
+    origin: np.ndarray
+    rotation: np.ndarray
+    axis: np.ndarray
+    limits: tuple[float, float]
+    length: float = 0.0  # the child's capsule along its +y (0: no geometry)
+    radius: float = 0.0
+
+
+def joints(scale: float = 1.0) -> list[Joint]:
+    """The hand's joints, parent first (abduction, then the three flexions, per digit)."""
+    eye, zero = np.eye(3), np.zeros(3)
+    out: list[Joint] = []
+    for digit in (*hand.FINGERS, "thumb"):
+        thumb = digit == "thumb"
+        if thumb:
+            base, abd_axis = scale * hand.THUMB_CMC, hand.THUMB_ABD_AXIS
+            frame0, abd_lim = hand.THUMB_FRAME0, hand.THUMB_ABD_LIMITS
+            names = ("thumb_cmc_abd", "thumb_cmc_flex", "thumb_mcp", "thumb_ip")
+            lengths, radii, flex_lim = hand.THUMB_RATIOS, hand.THUMB_RADII, hand.THUMB_LIMITS
+        else:
+            x, y = hand.MCP_XY[digit]
+            base, abd_axis = scale * np.array([x, y, 0.0]), hand.FINGER_ABD_AXIS
+            frame0, abd_lim = eye, hand.FINGER_ABD_LIMITS
+            names = tuple(f"{digit}_{j}" for j in ("mcp_abd", "mcp_flex", "pip", "dip"))
+            lengths, radii = hand.FINGER_RATIOS[digit], hand.FINGER_RADII[digit]
+            flex_lim = hand.FINGER_LIMITS
+        lengths = scale * hand.HAND_LENGTH_M * np.asarray(lengths)
+        abd = f"{digit}_abd"
+        out.append(Joint(names[0], "palm", abd, base, eye, abd_axis, tuple(abd_lim)))
+        parent, origin, rot = abd, zero, frame0
+        for k in range(3):
+            child = f"{digit}_{k}"
+            lim = (0.0, float(flex_lim[k]))
+            x_axis = np.array([1.0, 0.0, 0.0])
+            out.append(
+                Joint(
+                    names[k + 1],
+                    parent,
+                    child,
+                    origin,
+                    rot,
+                    x_axis,
+                    lim,
+                    lengths[k],
+                    scale * radii[k],
+                )
+            )
+            parent, origin, rot = child, np.array([0.0, lengths[k], 0.0]), eye
+    return out
+
+
+def _fmt(v) -> str:
+    return " ".join(f"{float(x):.9g}" for x in np.atleast_1d(v))
+
+
+def _rpy(R: np.ndarray) -> np.ndarray:
+    return Rotation.from_matrix(R).as_euler("xyz")  # URDF: fixed-axis roll, pitch, yaw
+
+
+def _capsule_mass(length: float, radius: float) -> float:
+    return TISSUE_DENSITY * np.pi * radius**2 * (length + 4.0 / 3.0 * radius)
+
+
+def _urdf_capsule(link: ET.Element, a: np.ndarray, b: np.ndarray, radius: float) -> None:
+    """A cylinder from a to b and two end spheres, as visual and collision."""
+    d = b - a
+    z = d / np.linalg.norm(d)
+    R = Rotation.align_vectors([z], [[0.0, 0.0, 1.0]])[0].as_matrix()
+    parts = [((a + b) / 2, _rpy(R), ("cylinder", {"radius": radius, "length": np.linalg.norm(d)}))]
+    parts += [(p, np.zeros(3), ("sphere", {"radius": radius})) for p in (a, b)]
+    for tag in ("visual", "collision"):
+        for xyz, rpy, (shape, attrs) in parts:
+            el = ET.SubElement(link, tag)
+            ET.SubElement(el, "origin", xyz=_fmt(xyz), rpy=_fmt(rpy))
+            geo = ET.SubElement(el, "geometry")
+            ET.SubElement(geo, shape, {k: _fmt(v) for k, v in attrs.items()})
+
+
+def _urdf_inertial(link: ET.Element, mass: float, centre: np.ndarray, size: float) -> None:
+    """A solid sphere's inertia of the link's mass: enough for simulators that need one."""
+    el = ET.SubElement(link, "inertial")
+    ET.SubElement(el, "origin", xyz=_fmt(centre), rpy="0 0 0")
+    ET.SubElement(el, "mass", value=_fmt(mass))
+    i = 0.4 * mass * size**2
+    ET.SubElement(el, "inertia", ixx=_fmt(i), iyy=_fmt(i), izz=_fmt(i), ixy="0", ixz="0", iyz="0")
+
+
+def urdf(scale: float = 1.0) -> str:
+    """The hand as a URDF robot named ``multigrasp_hand``, root link ``palm``."""
+    robot = ET.Element("robot", name="multigrasp_hand")
+    palm = ET.SubElement(robot, "link", name="palm")
+    ends, radii = hand.palm_capsules(scale)
+    mass = sum(_capsule_mass(np.linalg.norm(e[1] - e[0]), r) for e, r in zip(ends, radii))
+    _urdf_inertial(palm, mass, np.zeros(3), scale * 0.04)
+    for (a, b), r in zip(ends, radii):
+        _urdf_capsule(palm, a, b, r)
+    for j in joints(scale):
+        link = ET.SubElement(robot, "link", name=j.child)
+        if j.length > 0:
+            tip = np.array([0.0, j.length, 0.0])
+            _urdf_inertial(link, _capsule_mass(j.length, j.radius), tip / 2, j.length / 2)
+            _urdf_capsule(link, np.zeros(3), tip, j.radius)
+        else:  # the abduction link: a point, with a token mass simulators accept
+            _urdf_inertial(link, 1e-4, np.zeros(3), 1e-3)
+        el = ET.SubElement(robot, "joint", name=j.name, type="revolute")
+        ET.SubElement(el, "parent", link=j.parent)
+        ET.SubElement(el, "child", link=j.child)
+        ET.SubElement(el, "origin", xyz=_fmt(j.origin), rpy=_fmt(_rpy(j.rotation)))
+        ET.SubElement(el, "axis", xyz=_fmt(j.axis))
+        ET.SubElement(
+            el, "limit", lower=_fmt(j.limits[0]), upper=_fmt(j.limits[1]), effort="5", velocity="3"
+        )
+    ET.indent(robot)
+    return '<?xml version="1.0"?>\n' + ET.tostring(robot, encoding="unicode") + "\n"
+
+
+def mjcf_body(parent: ET.Element, scale: float = 1.0, name: str = "palm") -> ET.Element:
+    """Add the hand under ``parent`` (a MJCF ``worldbody`` or body): returns the palm body.
+    Geoms are capsules with the hand's radii; masses come from TISSUE_DENSITY."""
+    palm = ET.SubElement(parent, "body", name=name)
+    ends, radii = hand.palm_capsules(scale)
+    for i, ((a, b), r) in enumerate(zip(ends, radii)):
+        ET.SubElement(
+            palm,
+            "geom",
+            name=f"palm_{hand.FINGERS[i]}",
+            type="capsule",
+            fromto=_fmt(np.concatenate([a, b])),
+            size=_fmt(r),
+            density=_fmt(TISSUE_DENSITY),
+        )
+    bodies = {"palm": palm}
+    for j in joints(scale):
+        quat = Rotation.from_matrix(j.rotation).as_quat(scalar_first=True)
+        body = ET.SubElement(
+            bodies[j.parent], "body", name=j.child, pos=_fmt(j.origin), quat=_fmt(quat)
+        )
+        ET.SubElement(
+            body,
+            "joint",
+            name=j.name,
+            type="hinge",
+            axis=_fmt(j.axis),
+            range=_fmt(j.limits),
+            limited="true",
+        )
+        if j.length > 0:
+            ET.SubElement(
+                body,
+                "geom",
+                name=j.child,
+                type="capsule",
+                fromto=_fmt([0.0, 0.0, 0.0, 0.0, j.length, 0.0]),
+                size=_fmt(j.radius),
+                density=_fmt(TISSUE_DENSITY),
+            )
+        else:
+            ET.SubElement(
+                body, "inertial", pos="0 0 0", mass="0.0001", diaginertia="1e-9 1e-9 1e-9"
+            )
+        bodies[j.child] = body
+    return palm
+
+
+def mjcf(scale: float = 1.0) -> str:
+    """The hand alone as a MuJoCo model, the palm fixed at the world origin."""
+    root = ET.Element("mujoco", model="multigrasp_hand")
+    ET.SubElement(root, "compiler", angle="radian")
+    mjcf_body(ET.SubElement(root, "worldbody"), scale)
+    ET.indent(root)
+    return ET.tostring(root, encoding="unicode") + "\n"
+
+
+def write_hand_files(
+    urdf_dir: Path | None, mjcf_dir: Path | None, scale: float = 1.0
+) -> list[Path]:
+    """Write the URDF and/or MJCF files (atomically); returns their paths."""
+    if not 0.5 <= scale <= 2.0:
+        raise ValueError(f"hand scale {scale} is outside 0.5-2.0 (1.0 is the 0.18 m hand)")
+    out = []
+    for folder, name, text in ((urdf_dir, URDF_NAME, urdf), (mjcf_dir, MJCF_NAME, mjcf)):
+        if folder is None:
+            continue
+        path = Path(folder) / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_bytes(path, text(scale).encode())
+        out.append(path)
+    return out

@@ -158,7 +158,7 @@ _thumb_rest = np.array([0.75, 0.66, 0.0]) / np.linalg.norm([0.75, 0.66, 0.0])
 THUMB_ABD_AXIS = np.cross(_thumb_rest, [0.0, 0.0, 1.0]) / np.linalg.norm(
     np.cross(_thumb_rest, [0.0, 0.0, 1.0])
 )  # abduction turns the thumb out of the palm plane (opposition)
-THUMB_ABD_REF = 0.9  # rad: the rim pre-shape; knob grasps (1.0) need this plane, side ones (0.5) do not
+THUMB_ABD_REF = 0.9  # rad: the rim pre-shape (knob grasps at 1.0 close only with this plane)
 THUMB_FRAME0 = _thumb_frame0()
 FINGER_ABD_AXIS = np.array([0.0, 0.0, -1.0])  # abduction > 0 tilts a finger toward the thumb
 

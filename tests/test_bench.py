@@ -28,7 +28,7 @@ def test_bench_recall_only(tmp_path):
 
 def test_training_step_speed_is_measured():
     t = bench.time_training(threads=1, batch=2, steps=1)
-    assert set(t) == {"position", "hand", "certainty"}
+    assert set(t) == {"position", "hand", "certainty", "pose"}
     assert all(v["samples_per_s"] > 0 for v in t.values())
 
 

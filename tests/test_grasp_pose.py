@@ -20,24 +20,24 @@ def test_rotation_angle_matches_scipy():
 
 
 def test_joint_vector_round_trip_and_aperture():
-    pose = HandPose(
-        np.eye(3),
-        np.zeros(3),
-        1.0,
-        np.full((4, 3), 0.2),
-        np.zeros(4),
-        np.array([0.1, 0.2, 0.3]),
-        0.5,
-    )
-    joints = np.array(list(pose.joints().values()))
     from multigrasp.synth.hand import JOINT_NAMES
 
-    vec = np.array([pose.joints()[n] for n in JOINT_NAMES])
-    back = HandPose.from_joint_vector(vec, 1.0)
-    assert sorted(back.joints().values()) == pytest.approx(sorted(joints))
+    vec = np.linspace(0.01, 0.2, 20)  # a different angle per joint: order matters
+    pose = HandPose.from_joint_vector(vec, 1.0)
+    assert list(pose.joints()) == list(JOINT_NAMES)
+    np.testing.assert_array_equal(pose.joint_vector(), vec)
+    assert pose.thumb_abd == vec[JOINT_NAMES.index("thumb_cmc_abd")]
+    assert pose.thumb_angles[1] == vec[JOINT_NAMES.index("thumb_mcp")]
     ends, _, names = capsules(pose)
     tip_gap = np.linalg.norm(ends[names.index("thumb_2"), 1] - ends[names.index("index_2"), 1])
-    assert back.aperture() == pytest.approx(tip_gap)
+    assert pose.aperture() == pytest.approx(tip_gap)
+
+
+def test_old_datasets_thumb_order_is_put_right():
+    from multigrasp.synth.hand import JOINT_NAMES, OLD_THUMB_ORDER
+
+    old_names = [*JOINT_NAMES[:16], "thumb_cmc_flex", "thumb_mcp", "thumb_ip", "thumb_cmc_abd"]
+    assert [old_names[i] for i in OLD_THUMB_ORDER] == list(JOINT_NAMES)
 
 
 def test_too_few_hand_points_gives_none():

@@ -22,6 +22,7 @@ def _cfg(data, out, **kw):
         position_steps=4,
         hand_steps=2,
         certainty_steps=2,
+        pose_steps=2,
         batch_size=8,
         workers=0,
         checkpoint_every=2,
@@ -35,9 +36,9 @@ def _cfg(data, out, **kw):
 
 def test_train_writes_a_loadable_model_dir(tiny_dataset, tmp_path):
     s = train(_cfg(tiny_dataset, tmp_path / "run", certainty_shift_px=4), progress=False)
-    assert s["model"] and set(s["stages"]) == {"position", "hand", "certainty"}
+    assert s["model"] and set(s["stages"]) == {"position", "hand", "certainty", "pose"}
     nets, meta = load_model_dir(tmp_path / "run" / "model")
-    assert set(nets) == {"position", "hand", "certainty"}
+    assert set(nets) == {"position", "hand", "certainty", "pose"}
     assert meta["channels"] == 3 and meta["certainty_threshold"] == 0.5
     assert len(meta["data"]["sha256"]) == 64 and meta["seed"] == 0
     assert meta["norm"].scale_mm == 100.0

@@ -62,6 +62,11 @@ class Intrinsics:
                 f"{self.height} frame; give cx, cy in pixels of this frame"
             )
 
+    @classmethod
+    def from_row(cls, k) -> Intrinsics:
+        """From a dataset's ``intrinsics`` row (fx, fy, cx, cy, width, height)."""
+        return cls(*map(float, k[:4]), int(k[4]), int(k[5]))
+
     def matrix(self) -> np.ndarray:
         return np.array([[self.fx, 0, self.cx], [0, self.fy, self.cy], [0, 0, 1.0]])
 

@@ -49,15 +49,15 @@ def export_onnx(model_dir: str | Path | None, out: str | Path) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     batch = torch.export.Dim("batch")
     with _quiet_exporter():
-        for name, spec in NETWORKS.items():
-            _export_one(nets[name].eval(), spec, out / f"{name}.onnx", batch)
+        for name, net in nets.items():
+            _export_one(net.eval(), NETWORKS[name], out / f"{name}.onnx", batch)
     if (out / "model.json").resolve() != (src / "model.json").resolve():
         shutil.copy(src / "model.json", out / "model.json")
     manifest = {
         "format": MANIFEST_FORMAT,
         "version": MANIFEST_VERSION,
         "weights_sha256": sha256(src / "model.safetensors"),
-        "networks": {n: sha256(out / f"{n}.onnx") for n in NETWORKS},
+        "networks": {n: sha256(out / f"{n}.onnx") for n in nets},
     }
     atomic_write_json(out / MANIFEST, manifest)
     return out
@@ -83,7 +83,7 @@ def check_manifest(d: Path) -> None:
         f"run multigrasp export --onnx {d} again",
     )
     try:
-        changed = [n for n in NETWORKS if sha256(d / f"{n}.onnx") != m["networks"][n]]
+        changed = [n for n, h in m["networks"].items() if sha256(d / f"{n}.onnx") != h]
         weights = d / "model.safetensors"
         stale = weights.exists() and sha256(weights) != m["weights_sha256"]
     except (KeyError, TypeError) as e:
@@ -153,26 +153,36 @@ class OnnxNet:
 
 
 def onnx_ready(model_dir: Path) -> bool:
-    """Whether ONNX Runtime is installed and ``model_dir`` holds every network as ONNX."""
+    """Whether ONNX Runtime is installed and ``model_dir`` holds every network of its
+    model.json as ONNX."""
     if importlib.util.find_spec("onnxruntime") is None:
         return False
     d = Path(model_dir)
-    return (d / MANIFEST).exists() and all((d / f"{n}.onnx").exists() for n in NETWORKS)
+    if not (d / MANIFEST).exists():
+        return False
+    try:
+        names = read_model_json(d)["networks"]
+    except ModelError:
+        return False
+    return all((d / f"{n}.onnx").exists() for n in names)
 
 
 def load_onnx_nets(onnx_dir: str | Path, threads: int | None = None):
     """-> (networks as OnnxNet, model.json) from an ``export --onnx`` directory."""
     d = Path(onnx_dir)
-    missing = [n for n in NETWORKS if not (d / f"{n}.onnx").exists()]
-    if missing or not (d / "model.json").exists():
+    if not (d / "model.json").exists():
         raise ModelError(
-            f"{d} is not an ONNX export (missing {missing or 'model.json'}); "
-            "run multigrasp export --onnx DIR first"
+            f"{d} is not an ONNX export (no model.json); run multigrasp export --onnx DIR first"
         )
     meta = read_model_json(d)
+    missing = [n for n in meta["networks"] if not (d / f"{n}.onnx").exists()]
+    if missing:
+        raise ModelError(
+            f"{d} is not an ONNX export (missing {missing}); run multigrasp export --onnx DIR first"
+        )
     check_manifest(d)
     nets = {
-        n: OnnxNet(d / f"{n}.onnx", s, build_checked(n, meta["networks"][n], d).cfg, threads)
-        for n, s in NETWORKS.items()
+        n: OnnxNet(d / f"{n}.onnx", NETWORKS[n], build_checked(n, cfg, d).cfg, threads)
+        for n, cfg in meta["networks"].items()
     }
     return nets, meta

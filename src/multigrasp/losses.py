@@ -119,3 +119,32 @@ def logit(p: torch.Tensor, eps: float = 1e-12) -> torch.Tensor:
     """Inverse sigmoid, for feeding probabilities to the logit-based losses."""
     p = p.clamp(eps, 1 - eps)
     return torch.log(p) - torch.log1p(-p)
+
+
+# The pose network's loss (ours: the paper recalls no configuration). Each term is in
+# units where 1 is a clearly wrong grasp: ~20 deg, 2 cm, 0.1 rad per joint, 0.05 scale.
+ROTATION_WEIGHT = 4.0  # |R - R*|_F^2 = 8 sin^2(angle / 2): 0.24 at 20 deg, x 4 ~ 1
+OFFSET_UNIT_M = 0.02
+JOINT_UNIT_RAD = 0.1
+SCALE_UNIT = 0.05
+
+
+def pose_loss(R, offset_m, joints, scale, R_true, offset_true, joints_true, scale_true):
+    """Per-sample loss (B,) of a predicted hand configuration: squared Frobenius distance
+    of the rotations (Zhou et al. 2019), smooth L1 of the wrist offset, mean absolute
+    joint error, absolute scale error; and the terms (B,) to log, in degrees and mm."""
+    rot = (R - R_true).pow(2).sum((1, 2))
+    off = torch.nn.functional.smooth_l1_loss(
+        offset_m / OFFSET_UNIT_M, offset_true / OFFSET_UNIT_M, reduction="none"
+    ).sum(1)
+    jnt = (joints - joints_true).abs().mean(1)
+    sc = (scale - scale_true).abs()
+    loss = ROTATION_WEIGHT * rot + off + jnt / JOINT_UNIT_RAD + sc / SCALE_UNIT
+    cos = ((R * R_true).sum((1, 2)) - 1) / 2
+    terms = {
+        "rotation_deg": torch.rad2deg(torch.acos(cos.clamp(-1, 1))).detach(),
+        "offset_mm": 1000.0 * (offset_m - offset_true).norm(dim=1).detach(),
+        "joint_deg": torch.rad2deg(jnt).detach(),
+        "scale": sc.detach(),
+    }
+    return loss, terms

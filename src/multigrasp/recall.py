@@ -28,11 +28,14 @@ from multigrasp.frames import (
     guess_intrinsics,
     to_millimetres,
 )
+from multigrasp.grasp_config import crop_rotation, decode, depth_at
 from multigrasp.grasp_pose import estimate_grasp_pose
 from multigrasp.heatmaps import peaks
 from multigrasp.models._blocks import for_inference
 from multigrasp.models.io import load_model_dir, model_identity
 from multigrasp.models.normalise import normalise
+from multigrasp.models.pose import OFFSET_UNIT_M
+from multigrasp.models.registry import NETWORKS
 from multigrasp.results import FrameCrop, GraspMethod, RecallResult, distinct_methods
 
 RECALL_THREADS = 1  # measured: benchmarks/threads.py, docs/recall.md
@@ -140,9 +143,8 @@ class Recaller:
             raise FrameError(
                 f"intrinsics are for {K.width}x{K.height} frames, this frame is {w}x{h}"
             )
-        masks = find_objects(
-            depth, K, box=object_box, pixel=object_pixel, plane=self._table_plane(depth, K)
-        )
+        plane = self._table_plane(depth, K)
+        masks = find_objects(depth, K, box=object_box, pixel=object_pixel, plane=plane)
         if not masks and object_box is not None:
             raise FrameError(f"nothing stands above the table inside the box {object_box}")
         if not masks:
@@ -151,7 +153,8 @@ class Recaller:
         for mask in masks[:1] if first else masks:
             crop = object_crop(mask, depth, K, self.crop_size_m, self.crop_px)
             img, _ = resample(depth, crop)
-            out.append(FrameCrop(crop, img, mask, K, self._size_warnings(mask, depth, K)))
+            warn = self._size_warnings(mask, depth, K)
+            out.append(FrameCrop(crop, img, mask, K, warn, None if plane is None else plane[0]))
         return out
 
     @torch.no_grad()
@@ -211,15 +214,7 @@ class Recaller:
     def _finish(self, f: FrameCrop, timings: dict, all_channels: bool, t0: float):
         """The networks on a cropped frame, and everything mapped back to the frame."""
         methods, net_timings = self.recall_crops([f.depth_mm], all_channels)
-        result = RecallResult(
-            methods[0],
-            f.crop,
-            f.depth_mm,
-            f.mask,
-            f.intrinsics,
-            {**timings, **net_timings},
-            f.warnings,
-        )
+        result = RecallResult.of(f, methods[0], {**timings, **net_timings})
         t1 = time.perf_counter()
         self._to_frame(result)
         result.timings["to_frame"] = time.perf_counter() - t1
@@ -297,7 +292,7 @@ class Recaller:
         share = {k: v / len(cut) for k, v in {"crop": t1 - t0, **timings}.items()}
         out = []
         for f, ms in zip(cut, methods):
-            r = RecallResult(ms, f.crop, f.depth_mm, f.mask, f.intrinsics, dict(share), f.warnings)
+            r = RecallResult.of(f, ms, dict(share))
             self._to_frame(r)
             out.append(r)
         for r in out:
@@ -359,6 +354,16 @@ class Recaller:
             for j, flat in enumerate(torch.nonzero(sel)[:, 0].tolist()):
                 hands[flat] = (region[j].cpu().numpy(), depth[j].cpu().numpy())
         t4 = time.perf_counter()
+        poses = {}
+        graspable = (cert > self.threshold).flatten()
+        if "pose" in self.nets and graspable.any():
+            out = self.nets["pose"](
+                x.repeat_interleave(C, 0)[graspable], phi.reshape(B * C, 1, S, S)[graspable]
+            )
+            d6, off, jnt, sc = (out[k].cpu().numpy() for k in NETWORKS["pose"].output_keys)
+            for j, flat in enumerate(torch.nonzero(graspable)[:, 0].tolist()):
+                poses[flat] = (d6[j], OFFSET_UNIT_M * off[j], jnt[j], float(sc[j]))
+        t5 = time.perf_counter()
         phi_np, cert_np = phi.contiguous().cpu().numpy(), cert.cpu().numpy()
         uv = peaks(phi).cpu().numpy().astype(np.float64)  # (B, C, 2)
         results = []
@@ -374,13 +379,20 @@ class Recaller:
                     certainty=float(cert_np[b, c]),
                     graspable=bool(cert_np[b, c] > self.threshold),
                 )
+                m.pose_output = poses.get(b * C + c)
                 if b * C + c in hands:
                     region, dmm = hands[b * C + c]
                     m.hand_mask = region
                     m.hand_depth_mm = np.where(region, dmm, np.nan).astype(np.float32)
                 ms.append(m)
             results.append(sorted(ms, key=lambda m: -m.certainty))
-        timings = {"normalise": t1 - t0, "position": t2 - t1, "certainty": t3 - t2, "hand": t4 - t3}
+        timings = {
+            "normalise": t1 - t0,
+            "position": t2 - t1,
+            "certainty": t3 - t2,
+            "hand": t4 - t3,
+            "pose": t5 - t4,
+        }
         return results, timings
 
     def _to_frame(self, r: RecallResult) -> None:
@@ -390,15 +402,14 @@ class Recaller:
             m.uv_frame = r.crop.to_frame(m.uv_crop)
             if r.intrinsics is None:
                 continue
-            v, u = int(m.uv_crop[1]), int(m.uv_crop[0])
-            z = r.object_depth_mm[v, u]
-            if not z > 0:  # a hole at the peak: nearest valid depth of the crop
-                vs, us = np.nonzero(r.object_depth_mm > 0)
-                k = np.argmin((vs - v) ** 2 + (us - u) ** 2)
-                z = r.object_depth_mm[vs[k], us[k]]
+            z = depth_at(r.object_depth_mm, m.uv_crop)  # a hole: the nearest valid depth
             m.point_m = unproject(m.uv_frame, z / MM_PER_M, r.intrinsics)
             if m.hand_mask is not None and m.hand_mask.any():
                 m.hand_points_m = crop_points(m.hand_depth_mm, r.crop, r.intrinsics, m.hand_mask)
-                if m.graspable:
+                if m.graspable and m.pose_output is None:  # a model without a pose network
                     m.grasp_pose = estimate_grasp_pose(m.hand_points_m, obj, m.point_m)
+            if m.graspable and m.pose_output is not None:
+                Rc = crop_rotation(r.crop, r.intrinsics)
+                m.configuration = decode(*m.pose_output, m.point_m, Rc)
+                m.grasp_pose = m.configuration.grasp_pose()
         distinct_methods(r.methods, MM_PER_M * self.crop_size_m / self.crop_px)

@@ -9,6 +9,7 @@ import numpy as np
 
 from multigrasp.camera import Crop, Intrinsics, crop_points
 from multigrasp.conventions import MM_PER_M
+from multigrasp.grasp_config import HandConfiguration
 from multigrasp.grasp_pose import MIN_HAND_POINTS, GraspPose
 
 DUPLICATE_MM = 15.0  # graspable methods whose 3-D points are this close ...
@@ -31,6 +32,8 @@ class GraspMethod:
     hand_depth_mm: np.ndarray | None = None  # (S, S), NaN outside the hand
     hand_points_m: np.ndarray | None = None  # (N, 3) camera frame
     grasp_pose: GraspPose | None = None  # approach, wrist pose, width (graspable, with K)
+    configuration: HandConfiguration | None = None  # the pose network's (graspable, with K)
+    pose_output: tuple | None = field(default=None, repr=False)  # its raw output, crop frame
     channels: list[int] = field(default_factory=list)  # every channel that recalled it
     reason: str | None = None  # why a method above the threshold is not graspable
 
@@ -55,6 +58,8 @@ class GraspMethod:
             )
         if self.grasp_pose is not None:
             d["grasp_pose"] = self.grasp_pose.to_dict()
+        if self.configuration is not None:
+            d["configuration"] = self.configuration.to_dict()
         return d
 
     def hand_depth_frame(self, crop: Crop, shape: tuple[int, int]) -> np.ndarray:
@@ -82,6 +87,7 @@ class FrameCrop:
     mask: np.ndarray | None  # frame mask of the object found (None: the frame was a crop)
     intrinsics: Intrinsics | None
     warnings: list[str] = field(default_factory=list)  # what the user should know
+    table_normal: np.ndarray | None = None  # unit, camera frame, toward the camera
 
 
 @dataclass
@@ -96,6 +102,21 @@ class RecallResult:
     timings: dict[str, float] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)  # e.g. objects that may be merged
     object_id: int | None = None  # recall_objects: rank from the image centre, per frame
+    table_normal: np.ndarray | None = None  # unit, camera frame, toward the camera
+
+    @classmethod
+    def of(cls, f: FrameCrop, methods: list[GraspMethod], timings: dict) -> RecallResult:
+        """The result of the networks' ``methods`` on the cropped frame ``f``."""
+        return cls(
+            methods,
+            f.crop,
+            f.depth_mm,
+            f.mask,
+            f.intrinsics,
+            timings,
+            f.warnings,
+            table_normal=f.table_normal,
+        )
 
     def object_box(self) -> list[int] | None:
         """The object's mask box in frame pixels (u0, v0, u1, v1), u1 and v1 exclusive."""
@@ -122,11 +143,24 @@ class RecallResult:
             keep &= self.object_mask[fv, fu].reshape(S, S)
         return crop_points(np.where(keep, self.object_depth_mm, 0.0), self.crop, self.intrinsics)
 
+    def moveit_grasps(self) -> list[dict]:
+        """Each graspable method's configuration shaped like ``moveit_msgs/Grasp``."""
+        obj = self.object_id or 0
+        return [
+            m.configuration.moveit_grasp(
+                f"object{obj}_channel{m.channel}", m.certainty, self.table_normal
+            )
+            for m in self.methods
+            if m.graspable and m.configuration is not None
+        ]
+
     def to_dict(self) -> dict:
         return {
             "object_id": self.object_id,
             "object_box": self.object_box(),
             "methods": [m.to_dict() for m in self.methods],
+            "moveit_grasps": self.moveit_grasps(),
+            "table_normal": None if self.table_normal is None else self.table_normal.tolist(),
             "graspable": [m.channel for m in self.methods if m.graspable],
             "crop": dict(zip(("u0", "v0", "su", "sv"), self.crop.as_array().tolist())),
             "crop_size_px": self.crop.size,
@@ -148,7 +182,7 @@ def distinct_methods(methods: list[GraspMethod], mm_per_px: float) -> None:
         if not m.graspable:
             continue
         if m.hand_mask is None or m.hand_mask.sum() < MIN_HAND_POINTS:
-            m.graspable, m.grasp_pose = False, None
+            m.graspable, m.grasp_pose, m.configuration = False, None, None
             m.reason = "the hand network drew no hand for it"
             continue
         for k in kept:
@@ -159,7 +193,7 @@ def distinct_methods(methods: list[GraspMethod], mm_per_px: float) -> None:
             inter = np.logical_and(m.hand_mask, k.hand_mask).sum()
             share = inter / max(min(m.hand_mask.sum(), k.hand_mask.sum()), 1)
             if d_mm <= DUPLICATE_MM and share >= DUPLICATE_OVERLAP:
-                m.graspable, m.grasp_pose = False, None
+                m.graspable, m.grasp_pose, m.configuration = False, None, None
                 m.reason = f"the same grasp as channel {k.channel}"
                 k.channels.append(m.channel)
                 break

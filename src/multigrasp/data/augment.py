@@ -68,4 +68,5 @@ def augment_sample(sample: dict, rng: np.random.Generator, cfg: AugmentConfig = 
     sample["hand_mask"] = warp(sample["hand_mask"], M, t, 0, 0.0)
     for key in ("grasp_uv", "afforded_uv", "lookalike_uv"):
         sample[key] = transform_points(sample[key], M, t, size)
+    sample["augment_M"] = M.astype(np.float32)  # hand configurations turn with the image
     return sample

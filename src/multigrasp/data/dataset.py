@@ -17,6 +17,7 @@ from multigrasp.conventions import heatmap_from_disk
 from multigrasp.data import format as fmt
 from multigrasp.data.augment import AugmentConfig, augment_sample
 from multigrasp.errors import MultigraspError
+from multigrasp.synth.hand import OLD_THUMB_ORDER
 
 SPLITS = {"training": 0, "validation": 1}
 
@@ -37,6 +38,8 @@ def load_arrays(root: str | Path) -> tuple[dict[str, np.ndarray], dict]:
     for name in (*fmt.VIEW_FIELDS, *fmt.SAMPLE_FIELDS):
         out[name] = np.concatenate([a[name] for a in parts])
     out["view"] = np.concatenate(views)
+    if info.get("joints_order") != "joint_names":  # made before the thumb's order was fixed
+        out["joints"] = out["joints"][:, list(OLD_THUMB_ORDER)]
     return out, info
 
 
@@ -82,6 +85,7 @@ class GraspDataset(Dataset):
             "afforded_uv": a["afforded_uv"][v].astype(np.float32),
             "lookalike_uv": a["lookalike_uv"][v].astype(np.float32),
         }
+        sample["augment_M"] = np.eye(2, dtype=np.float32)
         if self.augment:
             augment_sample(
                 sample, np.random.default_rng([self.seed, self.epoch, s]), self.augment_cfg

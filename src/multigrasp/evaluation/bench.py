@@ -100,6 +100,7 @@ def network_flops(recaller) -> dict:
     return {
         name: count_flops(recaller.nets[name], *spec.example_inputs(1, recaller.crop_px))
         for name, spec in NETWORKS.items()
+        if name in recaller.nets
     }
 
 
@@ -178,6 +179,11 @@ def random_batch(batch: int, S: int = 64, places: int = 8, seed: int = 0) -> dic
         "lookalike_uv": S * torch.rand(batch, places - A, 2, generator=gen),
         "lookalike_ok": torch.ones(batch, places - A, dtype=torch.bool),
         "family": torch.zeros(batch, dtype=torch.int64),
+        "pose_rotation": torch.eye(3).expand(batch, 3, 3),
+        "pose_offset_m": torch.zeros(batch, 3),
+        "joints": torch.zeros(batch, 20),
+        "hand_scale": torch.ones(batch),
+        "has_pose": torch.ones(batch, dtype=torch.bool),
     }
 
 

@@ -30,8 +30,7 @@ def grasp_pose_errors(arrays, v: int, s: int, hand_mm, peak_uv, grasp_xyz=None) 
     hand: approach (deg), wrist position (mm), hand orientation (deg), width (mm)."""
     c = arrays["crop"][v]
     crop = Crop(float(c[0]), float(c[1]), float(c[2]), float(c[3]), hand_mm.shape[0])
-    k = arrays["intrinsics"][v]
-    K = Intrinsics(*map(float, k[:4]), int(k[4]), int(k[5]))
+    K = Intrinsics.from_row(arrays["intrinsics"][v])
     obj_mm = arrays["object_depth_mm"][v].astype(np.float64)
     obj = crop_points(np.where(arrays["object_mask"][v] > 0, obj_mm, 0.0), crop, K)
     hand = crop_points(hand_mm, crop, K)

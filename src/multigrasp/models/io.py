@@ -17,7 +17,7 @@ from multigrasp import __version__
 from multigrasp.errors import MultigraspError
 from multigrasp.files import atomic_write_bytes, atomic_write_json, check_header, read_json
 from multigrasp.models.normalise import InputNorm
-from multigrasp.models.registry import NETWORKS, build
+from multigrasp.models.registry import NETWORKS, build, required
 
 MODEL_FORMAT = "multigrasp-model"
 MODEL_VERSION = 1
@@ -66,10 +66,11 @@ def read_model_json(path: str | Path) -> dict:
     if not isinstance(nets, dict) or not all(isinstance(c, dict) for c in nets.values()):
         raise ModelError(f"{mj}: 'networks' must map each network's name to its config")
     unknown = [n for n in nets if n not in NETWORKS]
-    missing = [n for n in NETWORKS if n not in nets]
+    missing = [n for n in required() if n not in nets]
     if unknown or missing:
         raise ModelError(
-            f"{mj}: networks {sorted(nets)}; expected {list(NETWORKS)} "
+            f"{mj}: networks {sorted(nets)}; expected {list(NETWORKS)} (optional: "
+            f"{[n for n in NETWORKS if n not in required()]}) "
             f"(missing {missing}, unknown {unknown}); {_ADVICE}"
         )
     t = meta.get("certainty_threshold")
@@ -150,7 +151,7 @@ def model_identity(path: str | Path, backend: str, meta: dict) -> dict:
     """What identifies a model in results: its path, the sha256 of its weight files, its
     certainty threshold, the backend and this package's version."""
     path = Path(path)
-    names = [f"{n}.onnx" for n in NETWORKS] if backend == "onnx" else ["model.safetensors"]
+    names = [f"{n}.onnx" for n in meta["networks"]] if backend == "onnx" else ["model.safetensors"]
     files = [path / n for n in names]
     h = hashlib.sha256()
     for f in files:

@@ -18,6 +18,7 @@ from torch import nn
 from multigrasp.errors import MultigraspError
 from multigrasp.models.certainty import CertaintyConfig, CertaintyNet
 from multigrasp.models.hand import HandConfig, HandNet
+from multigrasp.models.pose import PoseConfig, PoseNet
 from multigrasp.models.position import PositionConfig, PositionNet
 
 
@@ -32,6 +33,7 @@ class NetworkSpec:
     outputs: tuple[str, ...]  # ONNX output names, in order
     output_keys: tuple[str, ...] = ()  # the keys of forward's dict output ((): one tensor)
     needs: tuple[str, ...] = ()  # trained networks its training uses (trained before it)
+    optional: bool = False  # a model directory may lack it (made before it existed)
 
     def build(self, cfg: dict | None = None) -> nn.Module:
         """A network from its config dict (as stored in model.json; None = defaults)."""
@@ -81,6 +83,16 @@ NETWORKS: dict[str, NetworkSpec] = {
             ("logit",),
             needs=("position",),
         ),
+        NetworkSpec(
+            "pose",
+            PoseNet,
+            PoseConfig,
+            ("depth", "heatmap"),
+            ("rotation6d", "offset", "joints", "scale"),
+            output_keys=("rotation6d", "offset", "joints", "scale"),
+            needs=("position",),
+            optional=True,
+        ),
     )
 }
 
@@ -93,6 +105,11 @@ def spec(name: str) -> NetworkSpec:
 
 def build(name: str, cfg: dict | None = None) -> nn.Module:
     return spec(name).build(cfg)
+
+
+def required() -> list[str]:
+    """The networks every model directory has."""
+    return [n for n, s in NETWORKS.items() if not s.optional]
 
 
 def default_configs() -> dict[str, dict]:

@@ -99,6 +99,7 @@ def dataset_info(cfg: SynthConfig) -> dict:
         "grasp_kinds": list(GRASP_KINDS),
         "lookalike_kinds": list(LOOKALIKE_KINDS),
         "joint_names": list(handmod.JOINT_NAMES),
+        "joints_order": "joint_names",  # older datasets: synth.hand.OLD_THUMB_ORDER
         "intrinsics": cfg.intrinsics.to_dict(),
         "sensor": cfg.sensor.to_dict(),
         "hand_background_mm": HAND_BACKGROUND_MM,

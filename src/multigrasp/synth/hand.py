@@ -62,6 +62,9 @@ THUMB_LIMITS = np.deg2rad([60.0, 60.0, 80.0])
 # abduction ranges (rad): the pre-shapes use up to 0.3 for a finger and 0.5-1.0 for the thumb
 FINGER_ABD_LIMITS = np.deg2rad([-25.0, 25.0])
 THUMB_ABD_LIMITS = np.deg2rad([0.0, 90.0])
+# datasets made before this fix (no "joints_order" in dataset.json) stored the
+# thumb's four angles as cmc_flex, mcp, ip, cmc_abd: this puts them in JOINT_NAMES order
+OLD_THUMB_ORDER = (*range(16), 16, 19, 17, 18)
 JOINT_NAMES = tuple(
     [f"{f}_{j}" for f in FINGERS for j in ("mcp_flex", "mcp_abd", "pip", "dip")]
     + ["thumb_cmc_flex", "thumb_cmc_abd", "thumb_mcp", "thumb_ip"]
@@ -113,16 +116,21 @@ class HandPose:
         )
 
     def joints(self) -> dict[str, float]:
-        """All 20 joint angles by name (radians)."""
+        """All 20 joint angles by name (radians), in ``JOINT_NAMES`` order."""
         out = {}
         for i, f in enumerate(FINGERS):
             out[f"{f}_mcp_flex"] = float(self.finger_angles[i, 0])
             out[f"{f}_mcp_abd"] = float(self.finger_abd[i])
             out[f"{f}_pip"] = float(self.finger_angles[i, 1])
             out[f"{f}_dip"] = float(self.finger_angles[i, 2])
-        out["thumb_cmc_flex"], out["thumb_mcp"], out["thumb_ip"] = map(float, self.thumb_angles)
+        out["thumb_cmc_flex"] = float(self.thumb_angles[0])
         out["thumb_cmc_abd"] = float(self.thumb_abd)
+        out["thumb_mcp"], out["thumb_ip"] = map(float, self.thumb_angles[1:])
         return out
+
+    def joint_vector(self) -> np.ndarray:
+        """The 20 angles in ``JOINT_NAMES`` order (the inverse of ``from_joint_vector``)."""
+        return np.array([self.joints()[n] for n in JOINT_NAMES])
 
 
 def _finger_base(name: str, scale: float, abd: float):

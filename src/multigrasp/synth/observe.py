@@ -92,7 +92,7 @@ def observe(cfg: SynthConfig, obj: SynthObject, view: View, rng, stats: dict) ->
             "approach": (T_cw[:3, :3] @ g.approach).astype(np.float32),
             "wrist_pose": wrist.astype(np.float32),
             "hand_scale": np.float32(pose.scale),
-            "joints": np.array(list(pose.joints().values()), np.float32),
+            "joints": pose.joint_vector().astype(np.float32),
             "n_contacts": np.int16(len(g.closure.contact_links)),
             "visible": np.bool_(visible),
             "heatmap": heatmap_to_disk(gaussian(centre_uv[0], cfg.crop_px, cfg.heatmap_sigma_px)),

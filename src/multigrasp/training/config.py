@@ -10,6 +10,11 @@ from multigrasp.errors import MultigraspError
 from multigrasp.models.normalise import InputNorm
 from multigrasp.models.registry import NETWORKS
 
+
+class TrainingError(MultigraspError):
+    """A run that cannot go on; the message says why and what to do."""
+
+
 CERTAINTY_LABELS = ("auto", "per_type")
 PAPER_RECIPE = {"w": 1.0, "relaxed_wta": 0.0}  # Eq. 1 with w = 1 (after the warm-up), hard Eq. 2
 
@@ -25,6 +30,7 @@ class TrainConfig:
     position_steps: int = 6000
     hand_steps: int = 4000
     certainty_steps: int = 3000
+    pose_steps: int = 3000
     batch_size: int = 64  # global batch (split over ranks under torchrun)
     lr: float = 2e-3  # AdamW peak learning rate
     weight_decay: float = 1e-4
@@ -59,6 +65,7 @@ class TrainConfig:
     position: dict = field(default_factory=lambda: NETWORKS["position"].config().to_dict())
     hand: dict = field(default_factory=lambda: NETWORKS["hand"].config().to_dict())
     certainty: dict = field(default_factory=lambda: NETWORKS["certainty"].config().to_dict())
+    pose: dict = field(default_factory=lambda: NETWORKS["pose"].config().to_dict())
 
     def __post_init__(self):
         for name in [f"{n}_steps" for n in NETWORKS] + ["warmup_steps", "wta_warmup_steps"]:

@@ -6,8 +6,10 @@ from __future__ import annotations
 import numpy as np
 from torch.utils.data import Dataset, Sampler
 
+from multigrasp.camera import Crop, Intrinsics
 from multigrasp.data.dataset import GraspDataset
 from multigrasp.errors import MultigraspError
+from multigrasp.grasp_config import in_plane, pose_label
 from multigrasp.models.normalise import InputNorm, normalise
 
 NO_PLACE_PX = -1e3  # where a padded (absent) afforded / look-alike place is put
@@ -43,6 +45,43 @@ class TrainItems(Dataset):
             "lookalike_uv": np.nan_to_num(s["lookalike_uv"], nan=NO_PLACE_PX),
             "lookalike_ok": s["lookalike_kind"] >= 0,
             "family": self.family_of_type[s["object_type"]],
+            **self.pose_targets(int(s["index"]), s["augment_M"]),
+        }
+
+    def pose_targets(self, s: int, M: np.ndarray) -> dict:
+        """The pose network's labels of observation ``s`` (grasp_config.pose_label),
+        turned and scaled with the image's augmentation ``M``."""
+        a = self.ds.arrays
+        v = int(a["view"][s])
+        size = a["object_depth_mm"].shape[-1]
+        if not a["wrist_pose"][s].any():  # a dataset made without hand configurations
+            return {
+                "pose_rotation": np.eye(3, dtype=np.float32),
+                "pose_offset_m": np.zeros(3, np.float32),
+                "joints": np.zeros(20, np.float32),
+                "hand_scale": np.float32(1.0),
+                "has_pose": False,
+            }
+        lab = pose_label(
+            a["wrist_pose"][s].astype(np.float64),
+            a["joints"][s],
+            a["hand_scale"][s],
+            self.ds.info["grasp_kinds"][int(a["grasp_kind"][s])],
+            a["grasp_xyz"][s],
+            a["grasp_uv"][s],
+            a["object_depth_mm"][v],
+            Crop(*a["crop"][v], size=size),
+            Intrinsics.from_row(a["intrinsics"][v]),
+            a["camera_pose"][v],
+        )
+        turn = in_plane(np.arctan2(M[1, 0], M[0, 0]))
+        zoom = float(np.sqrt(abs(np.linalg.det(M))))
+        return {
+            "pose_rotation": (turn @ lab.rotation).astype(np.float32),
+            "pose_offset_m": (zoom * turn @ lab.offset_m).astype(np.float32),
+            "joints": lab.joints.astype(np.float32),
+            "hand_scale": np.float32(lab.scale),
+            "has_pose": bool(np.isfinite(lab.offset_m).all()),
         }
 
 

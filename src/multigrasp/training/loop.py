@@ -25,23 +25,18 @@ from multigrasp import __version__
 from multigrasp.conventions import CERTAINTY_THRESHOLD, HAND_BACKGROUND_MM
 from multigrasp.data.dataset import GraspDataset, load_arrays
 from multigrasp.data.format import dataset_provenance
-from multigrasp.errors import MultigraspError
 from multigrasp.files import atomic_write_json, read_json
 from multigrasp.models.io import load_model_dir, save_model_dir
 from multigrasp.models.normalise import InputNorm
 from multigrasp.models.registry import NETWORKS
 from multigrasp.training.checkpoint import exists, load_checkpoint, save_checkpoint
-from multigrasp.training.config import TrainConfig
+from multigrasp.training.config import TrainConfig, TrainingError
 from multigrasp.training.data import StepBatches, TrainItems
 from multigrasp.training.log import RunLog
 from multigrasp.training.stages import STAGES, Stage
 
 log = logging.getLogger(__name__)
 TRAIN_THREADS = 1  # torch threads of `multigrasp train`: measured, docs/training.md
-
-
-class TrainingError(MultigraspError):
-    """A run that cannot go on; the message says why and what to do."""
 
 
 def _lr(cfg: TrainConfig, step: int, total: int) -> float:
@@ -184,8 +179,11 @@ def train(
 
 
 def _trained(run: _Run, name: str) -> torch.nn.Module:
-    """The final weights of an earlier network of this run, in eval mode."""
+    """The final weights of an earlier network of this run (or, where this run has not
+    trained it, of the --init model), in eval mode."""
     path = run.ckpt_dir / f"{name}-final"
+    if not exists(path) and run.init_nets is not None and name in run.init_nets:
+        return run.init_nets[name].to(run.device).eval()
     net = NETWORKS[name].build(run.cfg.network(name)).to(run.device)
     if not exists(path):
         raise TrainingError(
@@ -210,7 +208,7 @@ def _train_network(run: _Run, name: str, si: int, upstream: dict) -> dict:
         start = meta["step"]
         stage.load_state(meta)
         run.log.truncate(name, start)
-    elif run.init_nets is not None:  # fine-tuning: start from the given model's network
+    elif run.init_nets is not None and name in run.init_nets:  # fine-tuning
         try:
             net.load_state_dict(run.init_nets[name].state_dict())
         except RuntimeError as e:
@@ -294,19 +292,29 @@ def _train_network(run: _Run, name: str, si: int, upstream: dict) -> dict:
 
 
 def _write_model(cfg: TrainConfig, run: Path, norm: InputNorm) -> str | None:
-    """The model directory RUN/model, once every network has its final checkpoint."""
-    finals = {n: run / "checkpoints" / f"{n}-final" for n in NETWORKS}
-    if not all(exists(p) for p in finals.values()):
-        return None
-    nets = {}
-    for n, path in finals.items():
-        nets[n] = NETWORKS[n].build(cfg.network(n))
-        load_checkpoint(path, nets[n], None, "cpu")
+    """The model directory RUN/model, once every required network has its final
+    checkpoint (or comes unchanged from the --init model, after --only)."""
+    init = load_model_dir(cfg.init, "cpu") if cfg.init else ({}, {})
+    nets, copied = {}, []
+    for n, spec in NETWORKS.items():
+        path = run / "checkpoints" / f"{n}-final"
+        if exists(path):
+            nets[n] = spec.build(cfg.network(n))
+            load_checkpoint(path, nets[n], None, "cpu")
+        elif n in init[0]:
+            nets[n] = init[0][n]
+            copied.append(n)
+        elif not spec.optional:
+            return None
     channels = run / "certainty_channels.json"
     info = {
         "norm": norm.to_dict(),
         "channels": cfg.position["channels"],
-        "certainty_threshold": CERTAINTY_THRESHOLD,
+        # a certainty network taken over unchanged keeps the threshold chosen for it
+        "certainty_threshold": init[1]["certainty_threshold"]
+        if "certainty" in copied
+        else CERTAINTY_THRESHOLD,
+        **({"copied_from_init": copied} if copied else {}),
         "hand_background_mm": HAND_BACKGROUND_MM,
         **dataset_provenance(cfg.data),
         "training": cfg.to_dict(),

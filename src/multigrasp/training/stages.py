@@ -19,6 +19,7 @@ from multigrasp.heatmaps import gaussian_torch, near_labels, peaks, shifted
 from multigrasp.losses import (
     certainty_loss,
     hand_loss,
+    pose_loss,
     position_loss,
     position_terms,
     relaxed_term1,
@@ -26,7 +27,8 @@ from multigrasp.losses import (
     select_channel,
 )
 from multigrasp.models.normalise import InputNorm
-from multigrasp.training.config import TrainConfig
+from multigrasp.models.pose import OFFSET_UNIT_M, rotation_6d_to_matrix
+from multigrasp.training.config import TrainConfig, TrainingError
 from multigrasp.training.data import TrainItems
 
 log = logging.getLogger(__name__)
@@ -119,6 +121,17 @@ class PositionStage(Stage):
         return out
 
 
+def _method_heatmap(stage: Stage, batch) -> torch.Tensor:
+    """The heatmap a method network trains on: phi(x)^k, k chosen by Eq. 2 (as at recall,
+    where it sees phi's channel), or the true heatmap with teacher forcing -> (B, S, S)."""
+    if stage.cfg.teacher_forcing:
+        return batch["heatmap"]
+    with torch.no_grad():
+        phi = stage.upstream["position"](batch["x"])
+        k = select_channel(phi, batch["heatmap"], stage.cfg.binary_threshold)
+        return phi[torch.arange(len(k)), k]
+
+
 class HandStage(Stage):
     """psi with Eq. 3 on (x, phi(x)^k), k chosen by Eq. 2 (or the true heatmap with
     teacher forcing); a depth-only network (Fig. 4 c) regresses every pixel."""
@@ -126,15 +139,8 @@ class HandStage(Stage):
     name = "hand"
 
     def loss(self, model, batch, step):
-        cfg, x = self.cfg, batch["x"]
-        if cfg.teacher_forcing:
-            heat = batch["heatmap"]
-        else:
-            with torch.no_grad():
-                phi = self.upstream["position"](x)
-                k = select_channel(phi, batch["heatmap"], cfg.binary_threshold)
-                heat = phi[torch.arange(len(k)), k]
-        out = model(x, heat[:, None])
+        x = batch["x"]
+        out = model(x, _method_heatmap(self, batch)[:, None])
         ref = batch["ref_mm"][:, None, None]
         depth_mm = ref + self.norm.scale_mm * out["depth"]
         if "region_logit" not in out:  # Fig. 4 (c): one channel regresses every pixel
@@ -257,4 +263,37 @@ class CertaintyStage(Stage):
         return loss, terms
 
 
-STAGES: dict[str, type[Stage]] = {s.name: s for s in (PositionStage, HandStage, CertaintyStage)}
+class PoseStage(Stage):
+    """The pose network on (x, phi(x)^k) like psi, against each observation's true hand
+    configuration in the crop frame (grasp_config; losses.pose_loss)."""
+
+    name = "pose"
+
+    def loss(self, model, batch, step):
+        keep = batch["has_pose"]
+        if not keep.any():
+            raise TrainingError(
+                "this batch has no hand configurations (wrist_pose all zero): the dataset "
+                "cannot train the pose network; train without it (--only position|hand|"
+                "certainty) or make the data with multigrasp synth"
+            )
+        out = model(batch["x"], _method_heatmap(self, batch)[:, None])
+        R = rotation_6d_to_matrix(out["rotation6d"])
+        per, terms = pose_loss(
+            R,
+            OFFSET_UNIT_M * out["offset"],
+            out["joints"],
+            out["scale"],
+            batch["pose_rotation"],
+            batch["pose_offset_m"],
+            batch["joints"],
+            batch["hand_scale"],
+        )
+        w = keep.float()
+        n = w.sum()
+        return (per * w).sum() / n, {k: (v * w).sum() / n for k, v in terms.items()}
+
+
+STAGES: dict[str, type[Stage]] = {
+    s.name: s for s in (PositionStage, HandStage, CertaintyStage, PoseStage)
+}

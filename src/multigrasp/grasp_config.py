@@ -1,0 +1,258 @@
+"""A hand configuration a robot can execute, and how the pose network learns it.
+
+For one grasping method the pose network (``models/pose.py``) predicts, from the object
+image and the method's heatmap, the wrist rotation, the wrist position relative to the
+method's 3-D grasp point, the 20 joint angles and the hand scale. Rotation and offset
+are expressed in the **crop frame**: the camera frame turned so that its z axis is the
+ray through the crop centre (x stays as close as possible to the camera's x). An object
+looks the same in its crop wherever it stands in the image and however far, so the same
+image gives the same numbers; ``decode`` turns them back into the camera frame.
+
+Labels come from each observation's true grasp (``wrist_pose``, ``joints``,
+``hand_scale``). The *anchor* is the grasp point as recall computes it (the object
+image's depth at the heatmap peak, unprojected), so training and recall measure the
+offset from the same point. Rim, side and knob grasps of round parts have no preferred
+azimuth: the generator draws it at random (and a handle across the top is taken from
+either side), so no image can tell it. Their labels are turned about the vertical
+through the grasp centre to the one azimuth that the image does fix (the fingers'
+horizontal part pointing away from the camera; for the top handle, the nearer of the
+two), and evaluation reports the orientation error both as is and up to that turn.
+
+The rotation is predicted as two 3-vectors made orthonormal by Gram-Schmidt (the 6-D
+representation of Zhou et al., "On the Continuity of Rotation Representations in Neural
+Networks", CVPR 2019): unlike Euler angles or quaternions it has no discontinuity for
+the network to straddle.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from multigrasp.camera import Crop, Intrinsics, unproject
+from multigrasp.conventions import MM_PER_M
+from multigrasp.grasp_pose import GraspPose
+from multigrasp.synth.hand import JOINT_NAMES, HandPose
+
+# grasp kinds whose azimuth about the vertical the generator draws at random: any angle
+# (None) or one of n turns (a handle across the top is taken from either side)
+SYMMETRIC_KINDS = {"rim": None, "side": None, "knob": None, "top_handle": 2}
+PREGRASP_M = 0.10  # pre-grasp: the wrist this far back along the approach
+PREGRASP_MIN_M = 0.04  # the shortest useful approach (synthesis starts the hand 4 cm off)
+RETREAT_M = 0.10  # post-grasp retreat: lift this far along the table normal
+OPEN_FRACTION = 0.25  # the pre-grasp posture: flexions at this share of the grasp's
+CAMERA_FRAME_ID = "camera_optical"  # OpenCV: x right, y down, z forward
+
+
+def depth_at(depth_mm: np.ndarray, uv) -> float:
+    """The crop's depth (mm) at an integer-truncated pixel, or at the nearest valid one
+    where it is a hole (recall's rule for a method's 3-D point)."""
+    v, u = int(uv[1]), int(uv[0])
+    h, w = depth_mm.shape
+    if 0 <= v < h and 0 <= u < w and depth_mm[v, u] > 0:
+        return float(depth_mm[v, u])
+    vs, us = np.nonzero(depth_mm > 0)
+    if len(vs) == 0:
+        return float("nan")
+    k = np.argmin((vs - v) ** 2 + (us - u) ** 2)
+    return float(depth_mm[vs[k], us[k]])
+
+
+def crop_rotation(crop: Crop, K: Intrinsics) -> np.ndarray:
+    """Camera-from-crop rotation (3, 3): z = the ray through the crop centre."""
+    c = 0.5 * (crop.size - 1)
+    u, v = crop.to_frame(np.array([c, c]))
+    z = np.array([(u - K.cx) / K.fx, (v - K.cy) / K.fy, 1.0])
+    z /= np.linalg.norm(z)
+    x = np.array([1.0, 0.0, 0.0]) - z[0] * z
+    x /= np.linalg.norm(x)
+    return np.stack([x, np.cross(z, x), z], axis=1)
+
+
+def in_plane(angle: float) -> np.ndarray:
+    """Rotation about the crop's z axis matching an image rotation by ``angle`` (rad,
+    u toward v): augmentation turns the labels with the image."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def canonical_azimuth(
+    R: np.ndarray, t: np.ndarray, centre: np.ndarray, up: np.ndarray, fold: int | None = None
+):
+    """Turn a hand (rotation R, palm centre t; camera frame) about the vertical ``up``
+    through ``centre`` so that its fingers' horizontal part points away from the camera
+    (``fold`` n: by the one of n equal turns that brings it nearest to that)."""
+    view = centre / np.linalg.norm(centre)
+    ref = view - (view @ up) * up
+    fingers = R[:, 1] - (R[:, 1] @ up) * up
+    if np.linalg.norm(ref) < 1e-6 or np.linalg.norm(fingers) < 1e-6:
+        return R, t  # looking straight down, or fingers vertical: no azimuth to fix
+    angle = np.arctan2(np.cross(fingers, ref) @ up, fingers @ ref)
+    if fold:
+        step = 2 * np.pi / fold
+        angle = step * np.round(angle / step)
+    turn = Rotation.from_rotvec(angle * up).as_matrix()
+    return turn @ R, centre + turn @ (t - centre)
+
+
+@dataclass
+class PoseLabel:
+    """What the pose network should output for one observation (crop frame)."""
+
+    rotation: np.ndarray  # (3, 3) crop-from-hand
+    offset_m: np.ndarray  # (3,) palm centre minus anchor, crop frame
+    joints: np.ndarray  # (20,) rad
+    scale: float
+
+
+def pose_label(
+    wrist_pose: np.ndarray,
+    joints: np.ndarray,
+    hand_scale: float,
+    kind: str,
+    grasp_xyz: np.ndarray,
+    grasp_uv: np.ndarray,
+    depth_mm: np.ndarray,
+    crop: Crop,
+    K: Intrinsics,
+    camera_pose: np.ndarray,
+) -> PoseLabel:
+    """The label of one observation from the dataset's arrays (before augmentation)."""
+    R, t = np.asarray(wrist_pose[:3, :3], float), np.asarray(wrist_pose[:3, 3], float)
+    if kind in SYMMETRIC_KINDS:
+        up = np.asarray(camera_pose, float)[:3, :3].T @ np.array([0.0, 0.0, 1.0])
+        R, t = canonical_azimuth(R, t, np.asarray(grasp_xyz, float), up, SYMMETRIC_KINDS[kind])
+    anchor = unproject(crop.to_frame(grasp_uv), depth_at(depth_mm, grasp_uv) / MM_PER_M, K)
+    Rc = crop_rotation(crop, K)
+    return PoseLabel(Rc.T @ R, Rc.T @ (t - anchor), np.asarray(joints, float), float(hand_scale))
+
+
+def rotation_from_6d(d6: np.ndarray) -> np.ndarray:
+    """(..., 6) -> (..., 3, 3): columns a/|a|, then b made orthogonal to it, then their
+    cross product (Zhou et al. 2019)."""
+    a, b = d6[..., :3], d6[..., 3:]
+    x = a / np.linalg.norm(a, axis=-1, keepdims=True)
+    y = b - (x * b).sum(-1, keepdims=True) * x
+    y = y / np.linalg.norm(y, axis=-1, keepdims=True)
+    return np.stack([x, y, np.cross(x, y)], axis=-1)
+
+
+def joint_limits() -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper limits (20,) in ``JOINT_NAMES`` order (the URDF/MJCF's)."""
+    from multigrasp.hand_export import joints
+
+    lim = {j.name: j.limits for j in joints()}
+    return np.array([lim[n][0] for n in JOINT_NAMES]), np.array([lim[n][1] for n in JOINT_NAMES])
+
+
+def _xyz(v) -> dict:
+    return {"x": float(v[0]), "y": float(v[1]), "z": float(v[2])}
+
+
+@dataclass
+class HandConfiguration:
+    """An executable grasp: wrist pose in the camera frame, joints, scale, approach."""
+
+    rotation: np.ndarray  # (3, 3) camera-from-hand, columns = hand x (thumb), y, z (palm)
+    position_m: np.ndarray  # (3,) palm centre
+    joints: np.ndarray  # (20,) rad, JOINT_NAMES order, within the joint limits
+    scale: float  # hand size relative to the 0.18 m hand
+
+    @property
+    def approach(self) -> np.ndarray:
+        """The palm normal: the hand moves along it onto the object."""
+        return self.rotation[:, 2]
+
+    def pregrasp_position(self, distance: float = PREGRASP_M) -> np.ndarray:
+        return self.position_m - distance * self.approach
+
+    def open_joints(self) -> np.ndarray:
+        """The pre-grasp posture: abductions as in the grasp, flexions opened."""
+        j = self.joints.copy()
+        flex = np.array(["abd" not in n for n in JOINT_NAMES])
+        j[flex] *= OPEN_FRACTION
+        return j
+
+    def hand_pose(self) -> HandPose:
+        """The synthesis hand at this configuration (camera frame)."""
+        return HandPose.from_joint_vector(self.joints, self.scale, self.rotation, self.position_m)
+
+    def grasp_pose(self) -> GraspPose:
+        """Approach, wrist pose and grasp width (thumb tip to index tip)."""
+        return GraspPose(self.approach, self.position_m, self.rotation, self.hand_pose().aperture())
+
+    def matrix(self) -> np.ndarray:
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = self.rotation, self.position_m
+        return T
+
+    def to_dict(self) -> dict:
+        return {
+            "wrist_position_m": self.position_m.tolist(),
+            "wrist_rotation": self.rotation.tolist(),
+            "pregrasp_position_m": self.pregrasp_position().tolist(),
+            "joints": {n: float(v) for n, v in zip(JOINT_NAMES, self.joints)},
+            "hand_scale": float(self.scale),
+        }
+
+    def moveit_grasp(self, grasp_id: str, quality: float, table_normal=None) -> dict:
+        """Fields shaped like ROS ``moveit_msgs/Grasp`` (docs/recall.md maps each)."""
+        q = Rotation.from_matrix(self.rotation).as_quat()  # x, y, z, w
+        up = None if table_normal is None else np.asarray(table_normal, float)
+        names = list(JOINT_NAMES)
+        return {
+            "id": grasp_id,
+            "pre_grasp_posture": {
+                "joint_names": names,
+                "points": [{"positions": self.open_joints().tolist()}],
+            },
+            "grasp_posture": {
+                "joint_names": names,
+                "points": [{"positions": self.joints.tolist()}],
+            },
+            "grasp_pose": {
+                "header": {"frame_id": CAMERA_FRAME_ID},
+                "pose": {
+                    "position": _xyz(self.position_m),
+                    "orientation": {"x": q[0], "y": q[1], "z": q[2], "w": q[3]},
+                },
+            },
+            "grasp_quality": float(quality),
+            "pre_grasp_approach": {
+                "direction": {
+                    "header": {"frame_id": CAMERA_FRAME_ID},
+                    "vector": _xyz(self.approach),
+                },
+                "desired_distance": PREGRASP_M,
+                "min_distance": PREGRASP_MIN_M,
+            },
+            "post_grasp_retreat": None
+            if up is None
+            else {
+                "direction": {"header": {"frame_id": CAMERA_FRAME_ID}, "vector": _xyz(up)},
+                "desired_distance": RETREAT_M,
+                "min_distance": 0.5 * RETREAT_M,
+            },
+            "hand_scale": float(self.scale),
+        }
+
+
+def decode(
+    d6: np.ndarray,
+    offset_m: np.ndarray,
+    joints: np.ndarray,
+    scale: float,
+    anchor: np.ndarray,
+    Rc: np.ndarray,
+) -> HandConfiguration:
+    """The pose network's output for one method -> a configuration in the camera frame."""
+    lo, hi = joint_limits()
+    R = Rc @ rotation_from_6d(np.asarray(d6, float))
+    return HandConfiguration(
+        R,
+        np.asarray(anchor, float) + Rc @ np.asarray(offset_m, float),
+        np.clip(np.asarray(joints, float), lo, hi),
+        float(scale),
+    )

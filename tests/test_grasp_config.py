@@ -1,0 +1,144 @@
+"""Hand configurations: labels in the crop frame decode back to the true wrist pose,
+turn with the image, and read out as a moveit_msgs/Grasp."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from multigrasp.camera import Crop, Intrinsics, unproject
+from multigrasp.data.dataset import GraspDataset
+from multigrasp.grasp_config import (
+    SYMMETRIC_KINDS,
+    HandConfiguration,
+    canonical_azimuth,
+    crop_rotation,
+    decode,
+    depth_at,
+    in_plane,
+    joint_limits,
+    rotation_from_6d,
+)
+from multigrasp.grasp_pose import rotation_angle_deg
+from multigrasp.models.normalise import InputNorm
+from multigrasp.models.pose import rotation_6d_to_matrix
+from multigrasp.synth.hand import JOINT_NAMES
+from multigrasp.training.data import TrainItems
+
+K = Intrinsics(365.0, 365.0, 256.0, 212.0, 512, 424)
+
+
+def test_crop_frame_looks_along_the_ray_through_the_crop_centre():
+    crop = Crop(400.0, 50.0, 1.5, 1.5, 64)
+    Rc = crop_rotation(crop, K)
+    np.testing.assert_allclose(Rc.T @ Rc, np.eye(3), atol=1e-12)
+    assert np.linalg.det(Rc) == pytest.approx(1.0)
+    centre = unproject(crop.to_frame(np.array([31.5, 31.5])), 1.0, K)
+    np.testing.assert_allclose(Rc[:, 2], centre / np.linalg.norm(centre), atol=1e-12)
+    assert Rc[0, 1] == pytest.approx(0.0)  # x stays in the plane of the camera x and the ray
+    # at the image centre the crop frame is the camera frame
+    np.testing.assert_allclose(crop_rotation(Crop(256 - 31.5, 212 - 31.5, 1, 1, 64), K), np.eye(3))
+
+
+def test_6d_rotation_round_trip_in_numpy_and_torch():
+    import torch
+
+    R = Rotation.random(5, random_state=1).as_matrix()
+    d6 = np.concatenate([R[:, :, 0], R[:, :, 1]], 1) * 3.0  # any positive scale
+    np.testing.assert_allclose(rotation_from_6d(d6), R, atol=1e-12)
+    got = rotation_6d_to_matrix(torch.tensor(d6)).numpy()
+    np.testing.assert_allclose(got, R, atol=1e-12)
+
+
+def test_depth_at_takes_the_nearest_valid_pixel_of_a_hole():
+    d = np.zeros((8, 8))
+    d[6, 7] = 900.0
+    d[1, 1] = 500.0
+    assert depth_at(d, (1.9, 1.2)) == 500.0
+    assert depth_at(d, (6.0, 5.0)) == 900.0  # (u=6, v=5) is nearer (7, 6) than (1, 1)
+    assert np.isnan(depth_at(np.zeros((4, 4)), (1, 1)))
+
+
+def test_canonical_azimuth_points_the_fingers_away_and_keeps_the_centre_distance():
+    up = np.array([0.0, -0.6, -0.8])  # a camera looking down at the table
+    centre = np.array([0.05, 0.1, 0.8])
+    R = Rotation.from_rotvec([0.3, 1.2, -0.4]).as_matrix()
+    t = centre + np.array([0.02, -0.05, 0.01])
+    R2, t2 = canonical_azimuth(R, t, centre, up)
+    f = R2[:, 1] - (R2[:, 1] @ up) * up
+    view = centre - (centre @ up) * up
+    assert f @ view / np.linalg.norm(f) / np.linalg.norm(view) == pytest.approx(1.0)
+    assert np.linalg.norm(t2 - centre) == pytest.approx(np.linalg.norm(t - centre))
+    assert (t2 - centre) @ up == pytest.approx((t - centre) @ up)  # a turn about the vertical
+    np.testing.assert_allclose(R2 @ R.T @ up, up, atol=1e-12)
+    # two-fold: a half turn or none, whichever points the fingers more nearly away
+    R3, _ = canonical_azimuth(R, t, centre, up, fold=2)
+    turn = R3 @ R.T
+    assert rotation_angle_deg(turn, np.eye(3)) in (pytest.approx(0.0), pytest.approx(180.0))
+    f3 = R3[:, 1] - (R3[:, 1] @ up) * up
+    assert f3 @ view >= 0
+
+
+def _label_decodes(items, arrays, s, M=np.eye(2)):
+    b = items.pose_targets(s, M)
+    v = int(arrays["view"][s])
+    crop = Crop(*arrays["crop"][v], size=arrays["object_depth_mm"].shape[-1])
+    Ki = Intrinsics.from_row(arrays["intrinsics"][v])
+    uv = arrays["grasp_uv"][s]
+    anchor = unproject(crop.to_frame(uv), depth_at(arrays["object_depth_mm"][v], uv) / 1e3, Ki)
+    d6 = np.concatenate([b["pose_rotation"][:, 0], b["pose_rotation"][:, 1]])
+    return b, decode(
+        d6, b["pose_offset_m"], b["joints"], b["hand_scale"], anchor, crop_rotation(crop, Ki)
+    )
+
+
+def test_labels_decode_to_the_true_wrist_pose(tiny_dataset):
+    ds = GraspDataset(tiny_dataset, "training")
+    items, a = TrainItems(ds, InputNorm()), ds.arrays
+    kinds = ds.info["grasp_kinds"]
+    checked = 0
+    for s in ds.indices[:60]:
+        if kinds[a["grasp_kind"][s]] in SYMMETRIC_KINDS:
+            continue  # turned to the canonical azimuth: tested above
+        b, cfg = _label_decodes(items, a, int(s))
+        T = a["wrist_pose"][s].astype(np.float64)
+        np.testing.assert_allclose(cfg.position_m, T[:3, 3], atol=1e-5)
+        assert rotation_angle_deg(cfg.rotation, T[:3, :3]) < 0.05  # float32 storage
+        np.testing.assert_allclose(cfg.joints, np.clip(a["joints"][s], *joint_limits()), atol=1e-6)
+        checked += 1
+    assert checked >= 10
+
+
+def test_augmentation_turns_the_labels_with_the_image(tiny_dataset):
+    ds = GraspDataset(tiny_dataset, "training")
+    items = TrainItems(ds, InputNorm())
+    s = int(ds.indices[0])
+    a = np.deg2rad(15.0)
+    M = 1.05 * np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    base, turned = items.pose_targets(s, np.eye(2)), items.pose_targets(s, M)
+    np.testing.assert_allclose(
+        turned["pose_rotation"], in_plane(a) @ base["pose_rotation"], atol=1e-6
+    )
+    np.testing.assert_allclose(
+        turned["pose_offset_m"], 1.05 * in_plane(a) @ base["pose_offset_m"], atol=1e-6
+    )
+    # a point right of the crop centre (+u) moves toward +v under a positive image turn,
+    # as a point at +x moves to +y under in_plane's turn about z
+    np.testing.assert_allclose(in_plane(a) @ [1.0, 0, 0], [np.cos(a), np.sin(a), 0], atol=1e-12)
+
+
+def test_moveit_grasp_fields():
+    R = Rotation.from_rotvec([0.2, -0.1, 0.5]).as_matrix()
+    lo, hi = joint_limits()
+    cfg = HandConfiguration(R, np.array([0.1, 0.0, 0.7]), (lo + hi) / 2, 1.02)
+    g = cfg.moveit_grasp("object0_channel1", 0.9, np.array([0.0, -0.7, -0.7]))
+    q = g["grasp_pose"]["pose"]["orientation"]
+    back = Rotation.from_quat([q["x"], q["y"], q["z"], q["w"]]).as_matrix()
+    np.testing.assert_allclose(back, R, atol=1e-9)
+    assert g["grasp_posture"]["joint_names"] == list(JOINT_NAMES)
+    assert g["grasp_quality"] == 0.9
+    v = g["pre_grasp_approach"]["direction"]["vector"]
+    np.testing.assert_allclose([v["x"], v["y"], v["z"]], R[:, 2])
+    np.testing.assert_allclose(cfg.pregrasp_position(), cfg.position_m - 0.1 * R[:, 2])
+    opened = g["pre_grasp_posture"]["points"][0]["positions"]
+    flex = [i for i, n in enumerate(JOINT_NAMES) if "abd" not in n]
+    assert all(opened[i] <= cfg.joints[i] + 1e-12 for i in flex)

@@ -78,15 +78,15 @@ def test_canonical_azimuth_points_the_fingers_away_and_keeps_the_centre_distance
     assert f3 @ view >= 0
 
 
-def _label_decodes(items, arrays, s, M=np.eye(2)):
-    b = items.pose_targets(s, M)
+def _label_decodes(items, arrays, s):
+    b = items.pose_targets(s, np.eye(2))
     v = int(arrays["view"][s])
     crop = Crop(*arrays["crop"][v], size=arrays["object_depth_mm"].shape[-1])
     Ki = Intrinsics.from_row(arrays["intrinsics"][v])
     uv = arrays["grasp_uv"][s]
     anchor = unproject(crop.to_frame(uv), depth_at(arrays["object_depth_mm"][v], uv) / 1e3, Ki)
     d6 = np.concatenate([b["pose_rotation"][:, 0], b["pose_rotation"][:, 1]])
-    return b, decode(
+    return decode(
         d6, b["pose_offset_m"], b["joints"], b["hand_scale"], anchor, crop_rotation(crop, Ki)
     )
 
@@ -99,7 +99,7 @@ def test_labels_decode_to_the_true_wrist_pose(tiny_dataset):
     for s in ds.indices[:60]:
         if kinds[a["grasp_kind"][s]] in SYMMETRIC_KINDS:
             continue  # turned to the canonical azimuth: tested above
-        b, cfg = _label_decodes(items, a, int(s))
+        cfg = _label_decodes(items, a, int(s))
         T = a["wrist_pose"][s].astype(np.float64)
         np.testing.assert_allclose(cfg.position_m, T[:3, 3], atol=1e-5)
         assert rotation_angle_deg(cfg.rotation, T[:3, :3]) < 0.05  # float32 storage

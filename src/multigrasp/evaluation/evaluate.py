@@ -57,6 +57,8 @@ class EvalConfig:
     figure_views: int = 6  # object images per split in the figure
     grasp_pose: bool = True  # wrist pose, approach and width against the true hand
     grasp_pose_every: int = 1  # of the observations (the rule costs ~5 ms each)
+    closure_every: int = 4  # closure from recall on every n-th observation (~50 ms each;
+    # 0: off); needs the dataset's objects, regenerated from its dataset.json
 
 
 def training_setting(meta: dict, key: str, default):
@@ -83,6 +85,8 @@ class _Tally:
     hand_err: list = field(default_factory=list)
     iou: list = field(default_factory=list)
     pose_err: dict = field(default_factory=lambda: {"recalled": {}, "true": {}})
+    config_err: dict = field(default_factory=dict)  # kind -> measure -> values
+    closure: dict = field(default_factory=dict)  # "recalled"/"true" -> (kind, type) -> outcomes
     cert: list = field(default_factory=list)
     label: list = field(default_factory=list)
     label_per_type: list = field(default_factory=list)
@@ -100,6 +104,29 @@ class _Tally:
     def add_pose_errors(self, key: str, errors: dict | None) -> None:
         for name, val in (errors or {}).items():
             self.pose_err[key].setdefault(name, []).append(val)
+
+    def add_config(self, kind: str, errors: dict) -> None:
+        for name, val in errors.items():
+            self.config_err.setdefault(kind, {}).setdefault(name, []).append(val)
+
+    def add_closure(self, who: str, kind: str, type_name: str, outcome: str, on_place: bool):
+        self.closure.setdefault(who, []).append((kind, type_name, outcome, on_place))
+
+    def config_metrics(self) -> dict | None:
+        if not self.config_err:
+            return None
+        every = {}
+        for d in self.config_err.values():
+            for name, vals in d.items():
+                every.setdefault(name, []).extend(vals)
+        out = {name: median_mean(v) for name, v in every.items()}
+        out["per_kind"] = {
+            kind: {name: median_mean(v) for name, v in d.items()}
+            for kind, d in sorted(self.config_err.items())
+        }
+        for who, rows in self.closure.items():
+            out[f"closure_from_{who}"] = closure_rates(rows)
+        return out
 
     def add_view(self, vm: dict, cert: np.ndarray, type_name: str, per_type_label=None):
         self.cert.append(cert)
@@ -137,6 +164,7 @@ class _Tally:
                 f"from_{k}_hand": {name: median_mean(v) for name, v in d.items()}
                 for k, d in self.pose_err.items()
             },
+            "configuration": self.config_metrics(),
             "certainty_abs_error": mean_std(np.abs(cert - label)),
             "certainty_positive_rate": 100 * float(label.mean()),
             "certainty_auc": auc(cert, label),
@@ -169,6 +197,37 @@ class _Tally:
                 cert > threshold, np.concatenate(self.label_per_type)
             )
         return out
+
+
+def closure_rates(rows) -> dict:
+    """Accepted share (%) of (kind, type, outcome, on_place) rows: over all, over the
+    methods on their place (the afforded one), per kind and type; failures by count."""
+
+    def rate(sel):
+        sel = list(sel)
+        return {
+            "accepted": 100 * sum(o == "accepted" for o in sel) / len(sel) if sel else None,
+            "n": len(sel),
+        }
+
+    out = {
+        "all": rate(o for *_, o, _ in rows),
+        "on_place": rate(o for *_, o, p in rows if p),
+        "per_kind": {
+            k: rate(o for kk, _, o, p in rows if kk == k and p)
+            for k in sorted({r[0] for r in rows})
+        },
+        "per_type": {
+            t: rate(o for _, tt, o, p in rows if tt == t and p)
+            for t in sorted({r[1] for r in rows})
+        },
+    }
+    fails: dict[str, int] = {}
+    for *_, o, _ in rows:
+        if o != "accepted":
+            fails[o] = fails.get(o, 0) + 1
+    out["failures"] = fails
+    return out
 
 
 def _by_view(arrays, views: np.ndarray) -> dict[int, list[int]]:
@@ -205,7 +264,7 @@ def evaluate_split(r: Recaller, arrays, info, split: str, cfg: EvalConfig, progr
         cert = r.certainties(x, phi).cpu().numpy()
         # observations of these views: Eq. 2 channel against each observed heatmap
         srows = [(j, s) for j, v in enumerate(vb) for s in by_view.get(int(v), [])]
-        obs = _observations(r, arrays, vb, srows, x, ref, phi, peaks, binary, cfg, tally)
+        obs = _observations(r, arrays, info, vb, srows, x, ref, phi, peaks, binary, cfg, tally)
         for j, v in enumerate(vb):
             v = int(v)
             vm = view_measures(peaks[j], cert[j], arrays, v, r.threshold, cfg.tol_px, cert_tol)
@@ -224,7 +283,38 @@ def evaluate_split(r: Recaller, arrays, info, split: str, cfg: EvalConfig, progr
     return tally.metrics(len(views), r.threshold, cfg.tol_px, mm_per_px), records
 
 
-def _observations(r, arrays, vb, srows, x, ref, phi, peaks, binary, cfg, tally) -> dict:
+def _configurations(r, arrays, info, vb, js, jj, ss, x, heats, pk, cfg, tally) -> None:
+    """The pose network's configuration of each observation against its true grasp,
+    and closure from recall (and, as the reference, from the true configuration)."""
+    from multigrasp.evaluation import configuration as conf
+    from multigrasp.grasp_config import HandConfiguration
+
+    with torch.no_grad():
+        configs = conf.recalled(r.nets["pose"], x[js], heats, arrays, vb[jj], pk)
+    kinds, types = info["grasp_kinds"], [t["name"] for t in info["object_types"]]
+    objects = conf.Objects(info) if cfg.closure_every and "config" in info else None
+    for n, c in enumerate(configs):
+        v, s = int(vb[jj[n]]), int(ss[n])
+        kind = kinds[int(arrays["grasp_kind"][s])]
+        tally.add_config(kind, conf.errors(c, arrays, v, s, kind))
+        if objects is None or n % cfg.closure_every:
+            continue
+        obj = objects(int(arrays["object_index"][v]))
+        tname = types[int(arrays["object_type"][v])]
+        on_place = float(np.linalg.norm(pk[n] - arrays["grasp_uv"][s])) <= cfg.tol_px
+        T = arrays["wrist_pose"][s].astype(np.float64)
+        true = HandConfiguration(
+            T[:3, :3],
+            T[:3, 3],
+            arrays["joints"][s].astype(np.float64),
+            float(arrays["hand_scale"][s]),
+        )
+        for who, hc in (("recall", c), ("true", true)):
+            outcome = conf.closure(obj, arrays["camera_pose"][v], hc)
+            tally.add_closure(who, kind, tname, outcome, on_place)
+
+
+def _observations(r, arrays, info, vb, srows, x, ref, phi, peaks, binary, cfg, tally) -> dict:
     """Position, hand and grasp-pose errors of the observations ``srows`` (image in the
     batch, sample) into ``tally``; returns what the figure records need."""
     if not srows:
@@ -243,6 +333,8 @@ def _observations(r, arrays, vb, srows, x, ref, phi, peaks, binary, cfg, tally) 
     true_mask = arrays["hand_mask"][ss] > 0
     true_depth = arrays["hand_depth_mm"][ss].astype(np.float32)
     hand_scores(region, depth, true_mask, true_depth, tally.hand_err, tally.iou)
+    if "pose" in r.nets:
+        _configurations(r, arrays, info, vb, js, jj, ss, x, phi[js, k][:, None], pk, cfg, tally)
     for n in range(len(ss)) if cfg.grasp_pose else ():
         if n % cfg.grasp_pose_every:
             continue

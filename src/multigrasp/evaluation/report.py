@@ -133,6 +133,7 @@ def markdown_table(results: dict, title: str = "multigrasp eval") -> str:
                 for k, v in sorted(counts.items(), key=lambda kv: -kv[1])
             )
             lines.append(f"- {split} {ch}: {share}")
+    lines += _configuration_lines(results)
     if results.get("goals"):
         lines += [
             "",
@@ -145,6 +146,50 @@ def markdown_table(results: dict, title: str = "multigrasp eval") -> str:
             v = "-" if g["value"] is None else f"{g['value']:.2f}"
             lines.append(f"| {k} | {v} | {g['goal']} | {'yes' if g['met'] else 'no'} |")
     return "\n".join(lines) + "\n"
+
+
+CONFIG_GOALS = {  # issue 12: medians, except the joints' mean; closure on afforded places
+    "wrist_position_mm": 15.0,
+    "orientation_deg": 20.0,
+    "joint_abs_deg": 10.0,
+    "closure_on_place": 85.0,
+}
+
+
+def _configuration_lines(results: dict) -> list[str]:
+    """The pose network's table: errors per grasp kind and closure from recall."""
+    lines = []
+    for split, m in results["splits"].items():
+        c = m.get("configuration")
+        if not c:
+            continue
+        lines += [
+            "",
+            f"## Hand configuration ({split}; medians, joints: mean)",
+            "",
+            "| kind | n | wrist mm | orientation deg | up to the free azimuth | joints deg "
+            "| closure from recall % | from the true grasp % |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        rec, true = c.get("closure_from_recall", {}), c.get("closure_from_true", {})
+
+        def closure(d, kind=None):
+            r = d.get("per_kind", {}).get(kind) if kind else d.get("on_place")
+            return "-" if not r or r["accepted"] is None else f"{r['accepted']:.0f} (n {r['n']})"
+
+        for kind, e in [*c["per_kind"].items(), ("all", c)]:
+            k = None if kind == "all" else kind
+            lines.append(
+                f"| {kind} | {e['wrist_position_mm']['n']} "
+                f"| {e['wrist_position_mm']['median']:.0f} "
+                f"| {e['orientation_deg']['median']:.0f} "
+                f"| {e['orientation_sym_deg']['median']:.0f} "
+                f"| {e['joint_abs_deg']['mean']:.1f} | {closure(rec, k)} | {closure(true, k)} |"
+            )
+        if rec.get("failures"):
+            fails = ", ".join(f"{k} {v}" for k, v in sorted(rec["failures"].items()))
+            lines += ["", f"Closure from recall failed: {fails}."]
+    return lines
 
 
 def scanned_table(res: dict) -> str:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
 
 import numpy as np
 
@@ -82,6 +82,14 @@ class SynthConfig:
         if not self.noise:
             return SensorConfig.noise_free()
         return replace(SENSOR_PRESETS[self.camera], **{k: False for k in self.sensor_off})
+
+    @classmethod
+    def from_dict(cls, d: dict) -> SynthConfig:
+        """The config of a dataset.json (lists back to tuples; fields it predates take
+        their LEGACY values)."""
+        names = {f.name for f in fields(cls)}
+        kw = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k in names}
+        return cls(**{**LEGACY, **kw})
 
     def to_dict(self) -> dict:
         d = asdict(self)

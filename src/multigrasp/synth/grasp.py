@@ -139,3 +139,15 @@ def synthesise(
         closure = hand.Closure(pose, [], np.zeros((0, 3)), 0.0, 0.0, "start_collision")
         return Grasp(kind, centre, a, closure)
     return Grasp(kind, centre, a, hand.close_hand(obj.sdf, pose))
+
+
+def execute(obj: SynthObject, pose: HandPose, standoff: float = 0.04, travel: float = 0.12):
+    """The generator's own approach and closure from a given wrist pose and pre-shape
+    (a recalled configuration): the hand starts ``standoff`` back along its palm
+    normal, moves on until a link touches (at most ``travel``) and closes every digit.
+    -> ``hand.Closure``, accepted when its ``failure`` is None (the synthesis rules)."""
+    a = pose.R[:, 2] / np.linalg.norm(pose.R[:, 2])
+    pose.t = pose.t - standoff * a
+    if not hand.approach(obj.sdf, pose, a, travel):
+        return hand.Closure(pose, [], np.zeros((0, 3)), 0.0, 0.0, "start_collision")
+    return hand.close_hand(obj.sdf, pose)

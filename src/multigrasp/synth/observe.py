@@ -20,12 +20,18 @@ from multigrasp.synth.render import render_hand
 from multigrasp.synth.scene import Backgrounds, View, add_wall, make_scene, render_view
 
 
+def object_of(cfg: SynthConfig, j: int) -> tuple[SynthObject, np.random.Generator, int]:
+    """Object ``j`` of a dataset, exactly as synthesis made it: (object in the world
+    frame, the random stream after it, split). Evaluation regenerates objects with it."""
+    rng = np.random.default_rng([cfg.seed, j])
+    split = object_split(cfg, j, rng)
+    return make_object(object_type(cfg, j), rng), rng, split
+
+
 def make_object_samples(cfg: SynthConfig, j: int, backgrounds: Backgrounds | None = None):
     """All views and observations of object ``j``: (view arrays, sample arrays, stats)."""
-    rng = np.random.default_rng([cfg.seed, j])
-    type_name = object_type(cfg, j)
-    split = object_split(cfg, j, rng)
-    obj = make_object(type_name, rng)
+    obj, rng, split = object_of(cfg, j)
+    type_name = obj.type_name
     # draw order (clutter, first azimuth, wall) kept: the same seed gives the same bytes
     scene = make_scene(cfg, obj, rng)
     az0 = rng.uniform(0, 2 * np.pi)

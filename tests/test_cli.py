@@ -115,3 +115,11 @@ def test_recall_every_object_writes_a_folder_per_object(tmp_path):
     assert got == ["object_0", "object_1"]
     boxes = [json.loads((out / "two" / d / "recall.json").read_text())["object_box"] for d in got]
     assert boxes == [[250, 200, 280, 240], [0, 0, 40, 30]]
+
+
+def test_hand_files_from_the_command_line(tmp_path, capsys):
+    assert main(["hand", "--urdf", str(tmp_path / "u"), "--mjcf", str(tmp_path / "m")]) == 0
+    assert (tmp_path / "u" / "multigrasp_hand.urdf").exists()
+    assert (tmp_path / "m" / "multigrasp_hand.xml").exists()
+    assert main(["hand"]) == 2 and "--urdf DIR" in capsys.readouterr().err
+    assert main(["hand", "--urdf", str(tmp_path), "--scale", "9"]) == 2

@@ -10,6 +10,7 @@ from multigrasp.camera import Intrinsics, project, transform
 from multigrasp.frames import FrameError, find_objects, load_depth
 from multigrasp.models.io import build, save_model_dir
 from multigrasp.models.normalise import InputNorm
+from multigrasp.models.registry import NETWORKS
 from multigrasp.recall import Recaller
 from multigrasp.synth.scene import render_frame
 
@@ -18,7 +19,7 @@ from multigrasp.synth.scene import render_frame
 def untrained_model(tmp_path_factory):
     # the recall mechanics do not depend on training: an untrained model exercises them
     path = tmp_path_factory.mktemp("model")
-    nets = {n: build(n) for n in ("position", "hand", "certainty")}
+    nets = {n: build(n) for n in NETWORKS}
     save_model_dir(
         path, nets, {"norm": InputNorm().to_dict(), "channels": 3, "certainty_threshold": 0.5}
     )
@@ -301,11 +302,12 @@ def test_onnx_backend_matches_pytorch(mug_frame, untrained_model, tmp_path):
     onnx_nets, _ = load_onnx_nets(tmp_path / "onnx")
     gen = torch.Generator().manual_seed(1)
     x, h = torch.randn(5, 1, 64, 64, generator=gen), torch.rand(5, 1, 64, 64, generator=gen)
+    assert set(onnx_nets) == set(NETWORKS)
     with torch.no_grad():  # every network output within 1e-4, at another batch size too
-        assert (torch_nets["position"](x) - onnx_nets["position"](x)).abs().max() < 1e-4
-        assert (torch_nets["certainty"](x, h) - onnx_nets["certainty"](x, h)).abs().max() < 1e-4
-        a, b = torch_nets["hand"](x, h), onnx_nets["hand"](x, h)
-        assert all((a[k] - b[k]).abs().max() < 1e-4 for k in a)
+        for name, spec in NETWORKS.items():
+            args = (x, h)[: len(spec.inputs)]
+            a, b = spec.flatten(torch_nets[name](*args)), spec.flatten(onnx_nets[name](*args))
+            assert all((a[k] - b[k]).abs().max() < 1e-4 for k in a), name
     depth, K, _, _ = mug_frame
     rt = Recaller.load(untrained_model).recall(depth, K, all_channels=True)
     ro = Recaller.load(tmp_path / "onnx", backend="onnx").recall(depth, K, all_channels=True)
@@ -318,6 +320,39 @@ def test_onnx_backend_matches_pytorch(mug_frame, untrained_model, tmp_path):
         both = a.hand_mask & b.hand_mask
         if both.any():  # depth is 100 mm per network unit: 1e-4 units = 0.01 mm
             assert np.abs(a.hand_depth_mm[both] - b.hand_depth_mm[both]).max() < 1e-2
+        assert (a.configuration is None) == (b.configuration is None)
+        if a.configuration is not None:
+            assert np.abs(a.configuration.position_m - b.configuration.position_m).max() < 1e-4
+            assert np.abs(a.configuration.joints - b.configuration.joints).max() < 1e-4
+
+
+def test_every_graspable_method_gets_a_configuration_and_a_moveit_grasp(mug_frame, untrained_model):
+    depth, K, _, _ = mug_frame
+    r = Recaller.load(untrained_model, backend="torch")
+    r.threshold = 0.0  # untrained networks: every channel graspable, every pixel hand
+    r.nets["hand"].cfg.region_threshold = 0.0
+    res = r.recall(depth, K)
+    graspable = [m for m in res.methods if m.graspable]
+    assert graspable and all(m.configuration is not None for m in graspable)
+    d = res.to_dict()
+    assert len(d["moveit_grasps"]) == len(graspable)
+    for m in graspable:  # the wrist is placed relative to the method's own 3-D point
+        c = m.configuration
+        assert np.linalg.norm(c.position_m - m.point_m) < 0.5
+        np.testing.assert_allclose(c.rotation.T @ c.rotation, np.eye(3), atol=1e-9)
+        assert m.grasp_pose is not None and m.grasp_pose.position_m is c.position_m
+    assert d["table_normal"] is not None and np.linalg.norm(d["table_normal"]) == pytest.approx(1)
+
+
+def test_a_model_without_the_pose_network_still_recalls(mug_frame, untrained_model, tmp_path):
+    nets = {n: build(n) for n in ("position", "hand", "certainty")}
+    save_model_dir(
+        tmp_path, nets, {"norm": InputNorm().to_dict(), "channels": 3, "certainty_threshold": 0.5}
+    )
+    depth, K, _, _ = mug_frame
+    res = Recaller.load(tmp_path, backend="torch").recall(depth, K, all_channels=True)
+    assert all(m.configuration is None for m in res.methods)
+    assert res.to_dict()["moveit_grasps"] == []
 
 
 def test_the_shipped_onnx_files_compute_the_shipped_weights_function():

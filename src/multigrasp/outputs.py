@@ -1,5 +1,6 @@
 """What recall writes for each frame: ``recall.json`` (numbers), ``recall.png`` (the
-paper's Fig. 10 / 14), ``cloud.ply`` and ``cloud.png`` (object blue, hands yellow)."""
+paper's Fig. 10 / 14), ``cloud.ply`` (object blue, recalled hand points yellow) and the
+3-D scene ``scene.glb`` + ``scene.png`` (``scene.py``)."""
 
 from __future__ import annotations
 
@@ -68,7 +69,8 @@ def write_recall(
     JSON alone)."""
     import trimesh
 
-    from multigrasp.viz import point_cloud_views, recall_figure
+    from multigrasp.scene import write_scene
+    from multigrasp.viz import recall_figure
 
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(
@@ -85,7 +87,7 @@ def write_recall(
             [np.tile(OBJECT_RGBA, (len(obj), 1))] + [np.tile(HAND_RGBA, (len(h), 1)) for h in hands]
         )
         trimesh.PointCloud(pts, colors=colours).export(out / "cloud.ply")
-        point_cloud_views(obj, hands, out / "cloud.png")
+        write_scene(result, out)
     return out
 
 

@@ -174,22 +174,6 @@ def recall_figure(result, out: Path, frame_mm: np.ndarray | None = None) -> Path
     return _save(fig, out)
 
 
-def point_cloud_views(object_pts: np.ndarray, hands: list[np.ndarray], out: Path) -> Path:
-    """Front, top and side views of the object (blue) and hands (yellow), like Fig. 11."""
-    plt = _plt()
-    fig, axs = plt.subplots(1, 3, figsize=(9, 3))
-    views = [("front", 0, 1, -1), ("top", 0, 2, 1), ("side", 2, 1, -1)]
-    for ax, (name, i, j, flip) in zip(axs, views):
-        ax.scatter(object_pts[:, i], flip * object_pts[:, j], s=0.5, c="tab:blue")
-        for h in hands:
-            ax.scatter(h[:, i], flip * h[:, j], s=0.5, c="gold")
-        ax.set_title(name, fontsize=8)
-        ax.set_aspect("equal")
-        ax.set_xticks([])
-        ax.set_yticks([])
-    return _save(fig, out)
-
-
 def eval_figure(records: list[dict], out: Path, title: str = "") -> Path:
     """Like the paper's Fig. 10 / 12, one row per object image: the object; the channel
     Eq. 2 selects, true position green, estimate red, overlap yellow; every channel with

@@ -1,0 +1,197 @@
+"""Does a grasp hold? The protocol, the same for synthesised and recalled grasps:
+
+1. the object rests on the table; the hand, in its pre-grasp posture (flexions opened),
+   is placed ``PREGRASP_M`` back along its approach; a start that already penetrates
+   the object by more than 2 mm fails (``penetrates_at_start``);
+2. the wrist moves along the approach to the grasp pose (``APPROACH_S``); if the object
+   has moved by more than 2 cm or 10 deg it fails (``knocked_over``);
+3. the joints are driven to the grasp's angles plus ``SQUEEZE_RAD`` on every flexion
+   (``CLOSE_S``, then ``SETTLE_S``);
+4. the wrist lifts ``LIFT_M`` (``LIFT_S``) and holds ``HOLD_S``, gravity along -z (or,
+   for the ``directions`` variant, the hold repeated with gravity along each given
+   direction).
+
+It holds when, at the end, the object's pose relative to the hand differs from the
+one at the start of the lift by less than ``HOLD_M`` and ``HOLD_DEG``; otherwise the
+failure is ``falls`` (the object is back on the table) or ``slips``.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from multigrasp.synth.hand import JOINT_NAMES, HandPose
+
+log = logging.getLogger(__name__)
+
+PREGRASP_M = 0.05
+APPROACH_S, CLOSE_S, SETTLE_S, LIFT_S, HOLD_S = 0.25, 0.3, 0.15, 0.4, 1.0
+SQUEEZE_RAD = 0.3
+OPEN_RAD = 0.3  # the pre-grasp posture: every flexion this much short of the grasp's
+LIFT_M = 0.10
+HOLD_M, HOLD_DEG = 0.02, 10.0
+START_PENETRATION_M = 0.002
+DIRECTIONS = {
+    "down": (0, 0, -1),
+    "+x": (1, 0, 0),
+    "-x": (-1, 0, 0),
+    "+y": (0, 1, 0),
+    "-y": (0, -1, 0),
+    "up": (0, 0, 1),
+}
+
+
+@dataclass
+class PhysicsResult:
+    holds: bool
+    failure: str | None  # penetrates_at_start, knocked_over, slips, falls
+    moved_m: float  # object displacement relative to the hand over the lift and hold
+    turned_deg: float
+    per_direction: dict = field(default_factory=dict)  # direction -> holds (variant)
+
+
+def _pose(d, bid):
+    return d.xpos[bid].copy(), d.xmat[bid].reshape(3, 3).copy()
+
+
+def _angle(Ra, Rb) -> float:
+    c = (np.trace(Ra.T @ Rb) - 1) / 2
+    return float(np.degrees(np.arccos(np.clip(c, -1, 1))))
+
+
+def _mat_to_quat(R: np.ndarray) -> np.ndarray:
+    import mujoco
+
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, R.astype(np.float64).ravel())
+    return q
+
+
+def check_grasp(
+    obj,
+    pose: HandPose,
+    friction: float | None = None,
+    density_factor: float = 1.0,
+    squeeze: float = SQUEEZE_RAD,
+    directions: tuple[str, ...] = (),
+    open_rad: float = OPEN_RAD,
+) -> PhysicsResult:
+    """Run the protocol on ``obj`` (world frame) for the grasp ``pose`` (wrist pose,
+    joints and scale in the world frame; its joints are the grasp's, closed)."""
+    import mujoco
+
+    from multigrasp.physics.model import SKIN_FRICTION, scene_xml
+
+    xml = scene_xml(
+        obj, pose.scale, SKIN_FRICTION if friction is None else friction, density_factor
+    )
+    m = mujoco.MjModel.from_xml_string(xml)
+    d = mujoco.MjData(m)
+    obj_b, palm_b = m.body("object").id, m.body("palm").id
+    target = m.body("target").mocapid[0]
+    grasp = pose.joint_vector()
+    flex = np.array(["abd" not in n for n in JOINT_NAMES])
+    opened = np.where(flex, np.maximum(grasp - open_rad, 0.0), grasp)
+    act = np.array([m.actuator(n).id for n in JOINT_NAMES])
+    qadr = np.array([m.joint(n).qposadr[0] for n in JOINT_NAMES])
+    R, t = np.asarray(pose.R, float), np.asarray(pose.t, float)
+    a = R[:, 2]
+    start = t - PREGRASP_M * a
+    q = _mat_to_quat(R)
+    d.mocap_pos[target], d.mocap_quat[target] = start, q
+    palm_q = m.joint("palm").qposadr[0]
+    d.qpos[palm_q : palm_q + 3], d.qpos[palm_q + 3 : palm_q + 7] = start, q
+    d.qpos[qadr] = opened
+    d.ctrl[act] = opened
+    mujoco.mj_forward(m, d)
+    if _penetration(m, d, obj_b) > START_PENETRATION_M:
+        return PhysicsResult(False, "penetrates_at_start", 0.0, 0.0)
+    o0 = _pose(d, obj_b)
+
+    def run(seconds, update=None):
+        n = max(1, int(round(seconds / m.opt.timestep)))
+        for i in range(n):
+            if update is not None:
+                update((i + 1) / n)
+            mujoco.mj_step(m, d)
+
+    def move(frac, p0=start, p1=t):
+        d.mocap_pos[target] = p0 + frac * (p1 - p0)
+
+    run(APPROACH_S, move)
+    o1 = _pose(d, obj_b)
+    log.debug(
+        "approached: object moved %.3f m, %d contacts",
+        np.linalg.norm(o1[0] - o0[0]),
+        _touching(m, d, obj_b),
+    )
+    if np.linalg.norm(o1[0] - o0[0]) > HOLD_M or _angle(o1[1], o0[1]) > HOLD_DEG:
+        return PhysicsResult(
+            False, "knocked_over", float(np.linalg.norm(o1[0] - o0[0])), _angle(o1[1], o0[1])
+        )
+    target_q = np.clip(
+        grasp + squeeze * flex, m.actuator_ctrlrange[act, 0], m.actuator_ctrlrange[act, 1]
+    )
+    run(CLOSE_S, lambda f: d.ctrl.__setitem__(act, opened + f * (target_q - opened)))
+    run(SETTLE_S)
+    log.debug(
+        "closed: object moved %.3f m, %d contacts",
+        np.linalg.norm(d.xpos[obj_b] - o0[0]),
+        _touching(m, d, obj_b),
+    )
+    rel0 = _relative(d, obj_b, palm_b)
+    up = t + np.array([0.0, 0.0, LIFT_M])
+    run(LIFT_S, lambda f: move(f, t, up))
+    run(HOLD_S)
+    moved, turned = _moved(rel0, _relative(d, obj_b, palm_b))
+    log.debug(
+        "held: object z %.3f, moved %.3f m, %.1f deg, %d contacts",
+        d.xpos[obj_b][2],
+        moved,
+        turned,
+        _touching(m, d, obj_b),
+    )
+    holds = moved < HOLD_M and turned < HOLD_DEG
+    failure = None
+    if not holds:
+        failure = "falls" if d.xpos[obj_b][2] < o0[0][2] + 0.02 else "slips"
+    result = PhysicsResult(holds, failure, moved, turned)
+    for name in directions if holds else ():
+        m.opt.gravity[:] = 9.81 * np.asarray(DIRECTIONS[name], float)
+        run(HOLD_S)
+        mv, tn = _moved(rel0, _relative(d, obj_b, palm_b))
+        result.per_direction[name] = bool(mv < HOLD_M and tn < HOLD_DEG)
+    return result
+
+
+def _relative(d, obj_b, palm_b):
+    po, Ro = _pose(d, obj_b)
+    ph, Rh = _pose(d, palm_b)
+    return Rh.T @ (po - ph), Rh.T @ Ro
+
+
+def _moved(rel0, rel1) -> tuple[float, float]:
+    return float(np.linalg.norm(rel1[0] - rel0[0])), _angle(rel1[1], rel0[1])
+
+
+def _touching(m, d, obj_b) -> int:
+    """How many hand links touch the object."""
+    links = set()
+    for c in d.contact[: d.ncon]:
+        b1, b2 = m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]
+        if (b1 == obj_b) != (b2 == obj_b) and 0 not in (b1, b2):
+            links.add(b2 if b1 == obj_b else b1)
+    return len(links)
+
+
+def _penetration(m, d, obj_b) -> float:
+    """The deepest contact between the hand and the object (m, >= 0)."""
+    deepest = 0.0
+    for c in d.contact[: d.ncon]:
+        b1, b2 = m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]
+        if (b1 == obj_b) != (b2 == obj_b) and 0 not in (b1, b2):
+            deepest = max(deepest, -c.dist)
+    return deepest

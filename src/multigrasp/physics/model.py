@@ -1,0 +1,291 @@
+"""The MuJoCo scene of one grasp: the table, the object built from its own parts, and
+the synthesis hand with position actuators on its 20 joints, its palm welded to a mocap
+body that the protocol moves.
+
+Object parts become MuJoCo geoms with the same geometry: a solid of revolution is cut
+into convex pieces (horizontal slabs of its (r, z) profile, each swept over one of
+``SECTORS`` azimuth sectors: the convex hull of the piece's corners), a tube is a chain
+of capsules, an open box is five boxes. Masses come from the geoms' volumes and
+a density per family.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+
+import numpy as np
+
+from multigrasp.hand_export import _fmt, joints, mjcf_body
+from multigrasp.synth.shapes import OpenBox, Revolved, Tube
+
+SECTORS = 16  # azimuth sectors of a solid of revolution
+# collision bits: the hand touches the table and the object's parts, the object's
+# footprint touches the table, nothing touches itself
+TABLE_BIT, HAND_BIT, FOOT_BIT, OBJECT_BIT = 1, 2, 4, 8
+TIMESTEP = 0.004  # s: the joints' armature keeps the hand's loop ~10x slower than this
+OVERLAP_M = 0.004  # pieces overlap by this (more than a squeezed finger sinks in)
+# Densities (kg/m^3): ceramic and glass tableware ~2,300-2,500 (stoneware, soda-lime
+# glass), polypropylene / HDPE ~900-960 (typical handbook values, e.g. the CRC Handbook
+# of Chemistry and Physics); watering cans and containers here are plastic.
+DENSITY = {
+    "cup_with_handle": 2300.0,
+    "cup_without_handle": 2300.0,
+    "teapot": 2300.0,
+    "watering_can": 950.0,
+    "container": 950.0,
+}
+# Sliding friction of dry skin on smooth hard surfaces lies between about 0.5 and 1
+# (Derler and Gerhardt 2012, "Tribology of skin", Tribology Letters 45:1-27): 0.6, on
+# the low side; object on a wooden or laminate table: 0.5.
+SKIN_FRICTION = 0.6
+TABLE_FRICTION = 0.5
+TORSION_FRICTION = 0.005  # m: a finger pad's contact patch resists twisting a little
+# Position actuators: torque = kp (target - angle), clipped to the joint's force limit.
+# Finger flexors give ~20-40 N at the fingertip, i.e. ~1-2 N m about the MCP joint
+# (5-10 cm lever); the distal joints are weaker.
+JOINT_KP = 4.0  # N m / rad
+FORCE_LIMIT = {"mcp_flex": 1.5, "cmc_flex": 1.5, "pip": 0.8, "mcp": 0.8, "dip": 0.4, "ip": 0.4}
+ABD_FORCE_LIMIT = 0.6  # N m, abduction of fingers and thumb
+JOINT_DAMPING = 0.1  # N m s / rad
+# reflected inertia of the joints (kg m^2): the links alone weigh grams, and kp on them
+# would oscillate at ~2,000 rad/s, beyond what a 2 ms step can follow; with this the
+# closed loop runs at ~45 rad/s, about critically damped by JOINT_DAMPING
+JOINT_ARMATURE = 0.002
+
+
+def force_limit(joint: str) -> float:
+    if joint.endswith("abd"):
+        return ABD_FORCE_LIMIT
+    return next(v for k, v in FORCE_LIMIT.items() if joint.endswith(k))
+
+
+def _line_r(edge: np.ndarray, z: float) -> float:
+    """r at height z on the line through a profile edge ((r, z), (r, z))."""
+    (r0, z0), (r1, z1) = edge
+    return float(r0 + (z - z0) * (r1 - r0) / (z1 - z0))
+
+
+def _crossing(edges: np.ndarray, z: float) -> list[np.ndarray]:
+    """The non-horizontal edges that cross height z, ordered by r there."""
+    out = [e for e in edges if min(e[0, 1], e[1, 1]) < z < max(e[0, 1], e[1, 1])]
+    return sorted(out, key=lambda e: _line_r(e, z))
+
+
+def _intervals(edges: np.ndarray, z: float) -> list[tuple[float, float]]:
+    """The solid's r-intervals at height z (the axis closes an odd crossing)."""
+    rs = [_line_r(e, z) for e in _crossing(edges, z)]
+    if len(rs) % 2:
+        rs = [0.0, *rs]
+    return list(zip(rs[0::2], rs[1::2]))
+
+
+def _inside(intervals, a: float, b: float, tol: float = 5e-4) -> bool:
+    return any(lo - tol <= a and b <= hi + tol for lo, hi in intervals)
+
+
+def _revolved_pieces(profile: np.ndarray, sectors: int, overlap: float = OVERLAP_M):
+    """Convex pieces (corner points, (k, 3)) of a solid of revolution: the profile cut
+    into slabs at its vertices' heights, each slab's r-intervals swept over a sector.
+
+    Neighbouring pieces overlap by ``overlap`` where the solid continues (never out of
+    it): a finger pressing into the wall near a seam would otherwise find the seam's
+    internal face nearer than the wall's and be pushed along it."""
+    zs = np.unique(np.round(profile[:, 1], 7))
+    edges = np.stack([profile, np.roll(profile, -1, axis=0)], 1)
+    edges = edges[np.abs(edges[:, 0, 1] - edges[:, 1, 1]) > 1e-9]
+    pieces = []
+    for z0, z1 in zip(zs[:-1], zs[1:]):
+        cross = _crossing(edges, 0.5 * (z0 + z1))
+        pairs = list(zip(cross[0::2], cross[1::2]))
+        if len(cross) % 2:
+            pairs = [(None, cross[0]), *zip(cross[1::2], cross[2::2])]
+        for inner, outer in pairs:
+
+            def interval(z, inner=inner, outer=outer):
+                return (0.0 if inner is None else max(_line_r(inner, z), 0.0)), _line_r(outer, z)
+
+            lo, hi = z0 - overlap, z1 + overlap
+            if lo < zs[0] or not _inside(_intervals(edges, lo), *interval(lo)):
+                lo = z0
+            if hi > zs[-1] or not _inside(_intervals(edges, hi), *interval(hi)):
+                hi = z1
+            (a0, b0), (a1, b1) = interval(lo), interval(hi)
+            pad = overlap / max(b0, b1, 0.01)  # radians, each side
+            ang = np.linspace(0.0, 2 * np.pi, sectors + 1)
+            for t0, t1 in zip(ang[:-1] - pad, ang[1:] + pad):
+                # the outer arc sampled (a convex hull follows it); the inner corners
+                # pushed out so that their chord only touches the inner surface
+                grow = 1.0 / np.cos(0.5 * (t1 - t0))
+                pts = [
+                    (r * np.cos(t), r * np.sin(t), z)
+                    for t in np.linspace(t0, t1, 4)
+                    for r, z in ((b0, lo), (b1, hi))
+                ] + [
+                    (r * grow * np.cos(t), r * grow * np.sin(t), z)
+                    for t in (t0, t1)
+                    for r, z in ((a0, lo), (a1, hi))
+                ]
+                pieces.append(np.unique(np.round(np.array(pts), 9), axis=0))
+    return pieces
+
+
+@dataclass
+class ObjectGeoms:
+    """An object as MJCF assets (convex meshes) and geoms (XML elements)."""
+
+    meshes: list[tuple[str, np.ndarray]]
+    geoms: list[dict]
+
+
+def object_geoms(obj, sectors: int = SECTORS) -> ObjectGeoms:
+    """Every part of ``obj`` (a ``SynthObject``) as MuJoCo geom attributes."""
+    density = _fmt(DENSITY.get(obj.family, 1000.0))
+    meshes, geoms = [], []
+    for i, part in enumerate(obj.parts):
+        if isinstance(part, Revolved):
+            for k, pts in enumerate(_revolved_pieces(part.profile, sectors)):
+                if len(pts) < 4:
+                    continue
+                name = f"part{i}_piece{k}"
+                meshes.append((name, pts))
+                geoms.append({"type": "mesh", "mesh": name, "density": density})
+        elif isinstance(part, Tube):
+            for a, b, r in zip(
+                part.path[:-1], part.path[1:], 0.5 * (part.radius[:-1] + part.radius[1:])
+            ):
+                geoms.append(
+                    {
+                        "type": "capsule",
+                        "fromto": _fmt(np.concatenate([a, b])),
+                        "size": _fmt(r),
+                        "density": density,
+                    }
+                )
+        elif isinstance(part, OpenBox):
+            hx, hy, h, w, bt = part.half_x, part.half_y, part.height, part.wall, part.bottom
+            boxes = [
+                ((0, 0, bt / 2), (hx, hy, bt / 2)),
+                ((hx - w / 2, 0, h / 2), (w / 2, hy, h / 2)),
+                ((-hx + w / 2, 0, h / 2), (w / 2, hy, h / 2)),
+                ((0, hy - w / 2, h / 2), (hx, w / 2, h / 2)),
+                ((0, -hy + w / 2, h / 2), (hx, w / 2, h / 2)),
+            ]
+            for c, half in boxes:
+                geoms.append(
+                    {"type": "box", "pos": _fmt(c), "size": _fmt(half), "density": density}
+                )
+        else:
+            raise TypeError(f"no MuJoCo geometry for a {type(part).__name__}")
+    return ObjectGeoms(meshes, geoms)
+
+
+def foot(obj, height: float = 0.002) -> np.ndarray:
+    """Corner points of the object's footprint: its mesh below ``height``, as a slab.
+    The object stands on the table by this one convex geom; its parts touch only the
+    hand (hundreds of pieces resting on the table would cost most of the step)."""
+    v = obj.mesh.vertices
+    base = v[v[:, 2] < height][:, :2]
+    if len(base) < 3:
+        base = v[v[:, 2] < v[:, 2].min() + height][:, :2]
+    return np.vstack([np.c_[base, np.zeros(len(base))], np.c_[base, np.full(len(base), height)]])
+
+
+def mass_properties(obj, density_factor: float = 1.0):
+    """Mass (kg), centre of mass and inertia (ixx iyy izz ixy ixz iyz) of the object's
+    own mesh at its family's density (the overlapping geoms would count twice)."""
+    mesh = obj.mesh
+    rho = DENSITY.get(obj.family, 1000.0) * density_factor
+    vol = sum(abs(p.mesh().volume) for p in obj.parts)  # parts overlap only where joined
+    I = np.asarray(mesh.moment_inertia) * rho * vol / max(abs(mesh.volume), 1e-12)
+    return rho * vol, np.asarray(mesh.center_mass), I[[0, 1, 2, 0, 0, 1], [0, 1, 2, 1, 2, 2]]
+
+
+def scene_xml(
+    obj, scale: float, friction: float = SKIN_FRICTION, density_factor: float = 1.0
+) -> str:
+    """The MJCF of table + object (free body ``object``) + hand (palm welded to the
+    mocap body ``target``), gravity along -z."""
+    root = ET.Element("mujoco", model="multigrasp_grasp")
+    ET.SubElement(root, "compiler", angle="radian", autolimits="true")
+    ET.SubElement(
+        root,
+        "option",
+        timestep=_fmt(TIMESTEP),
+        integrator="implicitfast",
+        cone="elliptic",
+        impratio="10",
+        gravity="0 0 -9.81",
+        noslip_iterations="4",
+    )
+    default = ET.SubElement(root, "default")
+    ET.SubElement(
+        default,
+        "geom",
+        condim="4",
+        friction=f"{friction} {TORSION_FRICTION} 0.0001",
+        contype=str(OBJECT_BIT),
+        conaffinity=str(HAND_BIT),
+    )
+    geoms = object_geoms(obj)
+    asset = ET.SubElement(root, "asset")
+    for name, pts in geoms.meshes:
+        ET.SubElement(asset, "mesh", name=name, vertex=_fmt(pts.ravel()))
+    world = ET.SubElement(root, "worldbody")
+    ET.SubElement(
+        world,
+        "geom",
+        name="table",
+        type="plane",
+        size="1 1 0.01",
+        contype=str(TABLE_BIT),
+        conaffinity=str(HAND_BIT | FOOT_BIT),
+        friction=f"{TABLE_FRICTION} {TORSION_FRICTION} 0.0001",
+    )
+    body = ET.SubElement(world, "body", name="object")
+    ET.SubElement(body, "freejoint", name="object")
+    mass, com, inertia = mass_properties(obj, density_factor)
+    ET.SubElement(body, "inertial", pos=_fmt(com), mass=_fmt(mass), fullinertia=_fmt(inertia))
+    for g in geoms.geoms:
+        ET.SubElement(body, "geom", {k: v for k, v in g.items() if k != "density"})
+    ET.SubElement(asset, "mesh", name="foot", vertex=_fmt(foot(obj).ravel()))
+    ET.SubElement(
+        body,
+        "geom",
+        name="foot",
+        type="mesh",
+        mesh="foot",
+        contype=str(FOOT_BIT),
+        conaffinity=str(TABLE_BIT),
+    )
+    # the palm is a free body welded to the mocap body ``target``, which the protocol
+    # moves: a mocap body itself has no velocity, so its contacts could not carry the
+    # object by friction. Gravity is compensated on the hand (a robot arm holds it).
+    ET.SubElement(world, "body", name="target", mocap="true")
+    palm = mjcf_body(world, scale)
+    ET.SubElement(palm, "freejoint", name="palm")
+    for b in palm.iter("body"):
+        b.set("gravcomp", "1")
+    eq = ET.SubElement(root, "equality")
+    ET.SubElement(eq, "weld", body1="target", body2="palm", solref=_fmt([2 * TIMESTEP, 1]))
+    for g in palm.iter("geom"):  # the hand touches the object and table, not itself
+        g.set("contype", str(HAND_BIT))
+        g.set("conaffinity", str(TABLE_BIT | OBJECT_BIT))
+    act = ET.SubElement(root, "actuator")
+    for j in joints(scale):
+        lim = force_limit(j.name)
+        ET.SubElement(
+            act,
+            "position",
+            name=j.name,
+            joint=j.name,
+            kp=_fmt(JOINT_KP),
+            forcerange=_fmt([-lim, lim]),
+            ctrlrange=_fmt(j.limits),
+        )
+    for j in root.iter("joint"):
+        if j.get("type") == "hinge":
+            j.set("damping", _fmt(JOINT_DAMPING))
+            j.set("armature", _fmt(JOINT_ARMATURE))
+    ET.indent(root)
+    return ET.tostring(root, encoding="unicode")

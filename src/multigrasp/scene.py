@@ -1,0 +1,107 @@
+"""A frame's recall as a 3-D scene: ``scene.glb`` (glTF, via trimesh) with the object's
+points, the table's in another colour, and each graspable method's articulated hand
+(the synthesis hand's capsules at the recalled configuration) in its own colour, named
+by its channel and certainty; ``scene.png`` draws the same from two viewpoints."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from multigrasp.results import GraspMethod, RecallResult
+from multigrasp.synth.hand import capsules
+
+OBJECT_RGBA = (40, 110, 220, 255)
+TABLE_RGBA = (150, 150, 150, 255)
+METHOD_RGBA = ((230, 80, 40, 255), (40, 170, 70, 255), (200, 60, 200, 255), (240, 180, 0, 255))
+
+
+def method_colour(i: int) -> tuple[int, int, int, int]:
+    return METHOD_RGBA[i % len(METHOD_RGBA)]
+
+
+def hand_mesh(m: GraspMethod):
+    """The method's hand as one triangle mesh (camera frame), or None without a
+    configuration."""
+    import trimesh
+
+    if m.configuration is None:
+        return None
+    ends, radii, _ = capsules(m.configuration.hand_pose())
+    parts = []
+    for (a, b), r in zip(ends, radii):
+        d = b - a
+        length = float(np.linalg.norm(d))
+        cap = trimesh.creation.capsule(height=length, radius=float(r), count=[8, 8])
+        T = trimesh.geometry.align_vectors([0.0, 0.0, 1.0], d / max(length, 1e-9))
+        T[:3, 3] = (a + b) / 2
+        cap.apply_transform(T)
+        parts.append(cap)
+    return trimesh.util.concatenate(parts)
+
+
+def _layers(result: RecallResult):
+    """(object points, table points, [(method, hand mesh)]) in the camera frame."""
+    allpts = result.object_points()
+    obj = result.object_points(only_object=True)
+    if result.object_mask is None or not len(obj):
+        table = np.zeros((0, 3))
+    else:  # the crop's points that are not the object's
+        rows = {tuple(p) for p in np.round(obj, 6)}
+        table = np.array([p for p in allpts if tuple(np.round(p, 6)) not in rows]).reshape(-1, 3)
+    hands = [(m, hand_mesh(m)) for m in result.methods if m.graspable]
+    return obj if len(obj) else allpts, table, [(m, h) for m, h in hands if h is not None]
+
+
+def write_scene(result: RecallResult, out: Path) -> list[Path]:
+    """``out/scene.glb`` and ``out/scene.png``; nothing when there are no intrinsics."""
+    import trimesh
+
+    if result.intrinsics is None:
+        return []
+    obj, table, hands = _layers(result)
+    scene = trimesh.Scene()
+    # glTF is y-up: turn the camera frame (y down, z forward) so viewers show it upright
+    flip = np.diag([1.0, -1.0, -1.0, 1.0])
+    for name, pts, rgba in (("object", obj, OBJECT_RGBA), ("table", table, TABLE_RGBA)):
+        if len(pts):
+            cloud = trimesh.PointCloud(pts, colors=np.tile(rgba, (len(pts), 1)))
+            scene.add_geometry(cloud, node_name=name, geom_name=name, transform=flip)
+    for i, (m, mesh) in enumerate(hands):
+        mesh.visual.face_colors = method_colour(i)
+        name = f"channel {m.channel} (certainty {m.certainty:.2f})"
+        scene.add_geometry(mesh, node_name=name, geom_name=name, transform=flip)
+    glb = Path(out) / "scene.glb"
+    glb.write_bytes(scene.export(file_type="glb"))
+    return [glb, scene_figure(obj, table, hands, Path(out) / "scene.png")]
+
+
+def scene_figure(obj, table, hands, out: Path) -> Path:
+    """The scene from the camera and from the side (points; hands as their vertices)."""
+    from multigrasp.viz import _plt, _save
+
+    plt = _plt()
+    fig, axs = plt.subplots(1, 2, figsize=(9, 4.2))
+    views = [("from the camera", 0, 1, -1), ("from the side", 2, 1, -1)]
+    for ax, (title, i, j, flip) in zip(axs, views):
+        for pts, rgba, label in ((table, TABLE_RGBA, "table"), (obj, OBJECT_RGBA, "object")):
+            if len(pts):
+                ax.scatter(
+                    pts[:, i], flip * pts[:, j], s=0.4, color=np.array(rgba) / 255, label=label
+                )
+        for k, (m, mesh) in enumerate(hands):
+            v = mesh.vertices
+            ax.scatter(
+                v[:, i],
+                flip * v[:, j],
+                s=0.4,
+                color=np.array(method_colour(k)) / 255,
+                label=f"ch{m.channel} {m.certainty:.2f}",
+            )
+        ax.set_title(title, fontsize=9)
+        ax.set_aspect("equal")
+        ax.set_xticks([])
+        ax.set_yticks([])
+    axs[0].legend(fontsize=7, markerscale=8, loc="lower left")
+    return _save(fig, out)

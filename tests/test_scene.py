@@ -1,0 +1,50 @@
+"""The 3-D scene of a recall: a glTF file any viewer opens, one node per layer."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from multigrasp.models.io import build, save_model_dir
+from multigrasp.models.normalise import InputNorm
+from multigrasp.models.registry import NETWORKS
+from multigrasp.recall import Recaller
+from multigrasp.scene import hand_mesh, write_scene
+from multigrasp.synth.hand import capsules
+from multigrasp.synth.scene import render_frame
+
+
+@pytest.fixture(scope="module")
+def result(tmp_path_factory):
+    path = tmp_path_factory.mktemp("model")
+    nets = {n: build(n) for n in NETWORKS}
+    save_model_dir(
+        path, nets, {"norm": InputNorm().to_dict(), "channels": 3, "certainty_threshold": 0.5}
+    )
+    r = Recaller.load(path, backend="torch")
+    r.threshold, r.nets["hand"].cfg.region_threshold = 0.0, 0.0  # every method graspable
+    depth, K, _, _ = render_frame("cylinder_mug", seed=4, distance_m=0.9)
+    return r.recall(depth, K)
+
+
+def test_scene_glb_holds_object_table_and_one_hand_per_method(result, tmp_path):
+    glb, png = write_scene(result, tmp_path)
+    assert png.exists() and png.stat().st_size > 1000
+    scene = trimesh.load(glb)
+    names = set(scene.graph.nodes_geometry)
+    graspable = [m for m in result.methods if m.graspable]
+    assert {"object", "table"} <= names
+    hands = [n for n in names if n.startswith("channel")]
+    assert len(hands) == len(graspable)
+    colours = {tuple(scene.geometry[n].visual.face_colors[0]) for n in hands}
+    assert len(colours) == len(hands)  # each method its own colour
+
+
+def test_hand_mesh_wraps_the_capsules(result):
+    m = next(m for m in result.methods if m.graspable)
+    mesh = hand_mesh(m)
+    ends, radii, _ = capsules(m.configuration.hand_pose())
+    # every capsule's axis end lies inside the mesh's bounds, padded by its radius
+    lo, hi = mesh.bounds
+    assert np.all(ends.reshape(-1, 3) >= lo - 1e-6) and np.all(ends.reshape(-1, 3) <= hi + 1e-6)
+    assert mesh.extents.max() < 0.4  # a hand, not a stray vertex far away
+    assert mesh.extents.max() >= np.ptp(ends.reshape(-1, 3), axis=0).max()

@@ -42,7 +42,7 @@ def test_scene_glb_holds_object_table_and_one_hand_per_method(result, tmp_path):
 def test_hand_mesh_wraps_the_capsules(result):
     m = next(m for m in result.methods if m.graspable)
     mesh = hand_mesh(m)
-    ends, radii, _ = capsules(m.configuration.hand_pose())
+    ends, _, _ = capsules(m.configuration.hand_pose())
     # every capsule's axis end lies inside the mesh's bounds, padded by its radius
     lo, hi = mesh.bounds
     assert np.all(ends.reshape(-1, 3) >= lo - 1e-6) and np.all(ends.reshape(-1, 3) <= hi + 1e-6)

@@ -112,7 +112,7 @@ def check_grasp(
     o0 = _pose(d, obj_b)
 
     def run(seconds, update=None):
-        n = max(1, int(round(seconds / m.opt.timestep)))
+        n = max(1, round(seconds / m.opt.timestep))
         for i in range(n):
             if update is not None:
                 update((i + 1) / n)

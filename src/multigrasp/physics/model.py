@@ -11,6 +11,7 @@ a density per family.
 
 from __future__ import annotations
 
+import itertools
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
@@ -95,7 +96,7 @@ def _revolved_pieces(profile: np.ndarray, sectors: int, overlap: float = OVERLAP
     edges = np.stack([profile, np.roll(profile, -1, axis=0)], 1)
     edges = edges[np.abs(edges[:, 0, 1] - edges[:, 1, 1]) > 1e-9]
     pieces = []
-    for z0, z1 in zip(zs[:-1], zs[1:]):
+    for z0, z1 in itertools.pairwise(zs):
         cross = _crossing(edges, 0.5 * (z0 + z1))
         pairs = list(zip(cross[0::2], cross[1::2]))
         if len(cross) % 2:
@@ -197,8 +198,9 @@ def mass_properties(obj, density_factor: float = 1.0):
     mesh = obj.mesh
     rho = DENSITY.get(obj.family, 1000.0) * density_factor
     vol = sum(abs(p.mesh().volume) for p in obj.parts)  # parts overlap only where joined
-    I = np.asarray(mesh.moment_inertia) * rho * vol / max(abs(mesh.volume), 1e-12)
-    return rho * vol, np.asarray(mesh.center_mass), I[[0, 1, 2, 0, 0, 1], [0, 1, 2, 1, 2, 2]]
+    inertia = np.asarray(mesh.moment_inertia) * rho * vol / max(abs(mesh.volume), 1e-12)
+    full = inertia[[0, 1, 2, 0, 0, 1], [0, 1, 2, 1, 2, 2]]
+    return rho * vol, np.asarray(mesh.center_mass), full
 
 
 def scene_xml(

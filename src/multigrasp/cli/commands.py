@@ -23,6 +23,7 @@ def synth_cmd(args) -> int:
         grasps_per_view=args.grasps_per_view,
         split=args.split,
         type_order=args.type_order,
+        physics=args.physics,
         backgrounds=str(args.backgrounds) if args.backgrounds else None,
         **({"types": tuple(args.types.split(","))} if args.types else {}),
         **({"val_types": tuple(args.val_types.split(","))} if args.val_types else {}),
@@ -206,7 +207,12 @@ def eval_cmd(args) -> int:
     if args.data is None:
         print(f"wrote {out / 'eval_scanned.json'}, {out / 'eval_scanned.md'} and a figure")
         return 0
-    cfg = EvalConfig(tol_px=args.tol_px, max_views=args.max_views)
+    cfg = EvalConfig(
+        tol_px=args.tol_px,
+        max_views=args.max_views,
+        closure_every=args.closure_every,
+        physics=args.physics,
+    )
     results, figs = evaluate(recaller, args.data, cfg, progress=not args.quiet)
     results["model"] = model
     write_eval(results, figs, out)

@@ -52,6 +52,7 @@ def _model_options(s, backend: bool = True) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     from multigrasp.conventions import HIT_TOL_PX
+    from multigrasp.evaluation.evaluate import EvalConfig
     from multigrasp.frames import MAX_FRAME_PIXELS
     from multigrasp.models.registry import NETWORKS
     from multigrasp.recall import RECALL_THREADS
@@ -108,6 +109,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument("--val-types", help="comma-separated validation types (split=type)")
     s.add_argument("--backgrounds", type=Path, help="folder of real 16-bit depth PNGs (mm)")
+    s.add_argument(
+        "--physics",
+        default=syn.physics,
+        choices=["off", "label", "keep"],
+        help="check every grasp in MuJoCo (~0.1 s each): label stores whether it holds, "
+        "keep also drops the ones that do not",
+    )
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=synth_cmd)
 
@@ -219,6 +227,17 @@ def build_parser() -> argparse.ArgumentParser:
         "--tol-px", type=float, default=HIT_TOL_PX, help="hit tolerance for coverage (crop px)"
     )
     s.add_argument("--max-views", type=int, help="object images per split (default all)")
+    s.add_argument(
+        "--closure-every",
+        type=int,
+        default=EvalConfig.closure_every,
+        help="closure from recall on every n-th observation (0: off)",
+    )
+    s.add_argument(
+        "--physics",
+        action="store_true",
+        help="also run the MuJoCo protocol on those (recalled and true configurations)",
+    )
     s.add_argument(
         "--write-threshold", action="store_true", help="store the best-F threshold in the model"
     )

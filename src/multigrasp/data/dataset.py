@@ -37,6 +37,9 @@ def load_arrays(root: str | Path) -> tuple[dict[str, np.ndarray], dict]:
         offset += len(a["split"])
     for name in (*fmt.VIEW_FIELDS, *fmt.SAMPLE_FIELDS):
         out[name] = np.concatenate([a[name] for a in parts])
+    for name in fmt.OPTIONAL_SAMPLE_FIELDS:
+        if all(name in a for a in parts):
+            out[name] = np.concatenate([a[name] for a in parts])
     out["view"] = np.concatenate(views)
     if info.get("joints_order") != "joint_names":  # made before the thumb's order was fixed
         out["joints"] = out["joints"][:, list(OLD_THUMB_ORDER)]

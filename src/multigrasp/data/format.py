@@ -60,6 +60,10 @@ SAMPLE_FIELDS = {
     "hand_mask": ("uint8", ("S", "S")),
 }
 
+# written only by some datasets: ``physics`` by synth --physics label|keep (an index
+# into dataset.json's physics_outcomes)
+OPTIONAL_SAMPLE_FIELDS = {"physics": ("int8", ())}
+
 
 class FormatError(MultigraspError):
     """A dataset file that this version cannot read; the message says why and what to do."""
@@ -122,7 +126,8 @@ def check_layout(arrays: dict[str, np.ndarray], path) -> None:
     """Every field has its declared dtype and shape: one row per view or observation,
     and the same crop size S, place counts A and L and joint count J throughout."""
     sizes: dict[str, int] = {}
-    for fields, rows in ((VIEW_FIELDS, "views"), (SAMPLE_FIELDS, "samples")):
+    optional = {k: v for k, v in OPTIONAL_SAMPLE_FIELDS.items() if k in arrays}
+    for fields, rows in ((VIEW_FIELDS, "views"), (SAMPLE_FIELDS, "samples"), (optional, "samples")):
         for name, (dtype, shape) in fields.items():
             a = arrays[name]
             if a.dtype != np.dtype(dtype) or a.ndim != 1 + len(shape):

@@ -66,16 +66,26 @@ def errors(cfg: HandConfiguration, arrays, v: int, s: int, kind: str) -> dict:
     return out
 
 
+def _world(camera_pose: np.ndarray, cfg: HandConfiguration, joints: np.ndarray) -> HandPose:
+    Tcw = np.asarray(camera_pose, np.float64)
+    R = Tcw[:3, :3] @ cfg.rotation
+    t = Tcw[:3, :3] @ cfg.position_m + Tcw[:3, 3]
+    return HandPose.from_joint_vector(joints, cfg.scale, R, t)
+
+
+def physics(obj, camera_pose: np.ndarray, cfg: HandConfiguration) -> str:
+    """The MuJoCo protocol (``physics.check``) on the configuration -> "holds" or why not."""
+    from multigrasp.physics import check_grasp
+
+    return check_grasp(obj, _world(camera_pose, cfg, cfg.joints)).failure or "holds"
+
+
 def closure(obj, camera_pose: np.ndarray, cfg: HandConfiguration) -> str:
     """Place the configuration's pre-grasp posture on ``obj`` (world frame) at its wrist
     pose, approach and close as synthesis does -> "accepted" or the failure's name."""
     from multigrasp.synth.grasp import execute
 
-    Tcw = np.asarray(camera_pose, np.float64)
-    R = Tcw[:3, :3] @ cfg.rotation
-    t = Tcw[:3, :3] @ cfg.position_m + Tcw[:3, 3]
-    pose = HandPose.from_joint_vector(cfg.open_joints(), cfg.scale, R, t)
-    return execute(obj, pose).failure or "accepted"
+    return execute(obj, _world(camera_pose, cfg, cfg.open_joints())).failure or "accepted"
 
 
 class Objects:

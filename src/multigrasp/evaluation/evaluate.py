@@ -59,6 +59,7 @@ class EvalConfig:
     grasp_pose_every: int = 1  # of the observations (the rule costs ~5 ms each)
     closure_every: int = 4  # closure from recall on every n-th observation (~50 ms each;
     # 0: off); needs the dataset's objects, regenerated from its dataset.json
+    physics: bool = False  # also the MuJoCo protocol on those (~0.1 s each)
 
 
 def training_setting(meta: dict, key: str, default):
@@ -125,7 +126,8 @@ class _Tally:
             for kind, d in sorted(self.config_err.items())
         }
         for who, rows in self.closure.items():
-            out[f"closure_from_{who}"] = closure_rates(rows)
+            key = f"{who}_holds" if who.startswith("physics") else f"closure_from_{who}"
+            out[key] = closure_rates(rows)
         return out
 
     def add_view(self, vm: dict, cert: np.ndarray, type_name: str, per_type_label=None):
@@ -199,6 +201,9 @@ class _Tally:
         return out
 
 
+OK = ("accepted", "holds")  # the outcomes that count as success (closure, physics)
+
+
 def closure_rates(rows) -> dict:
     """Accepted share (%) of (kind, type, outcome, on_place) rows: over all, over the
     methods on their place (the afforded one), per kind and type; failures by count."""
@@ -206,7 +211,7 @@ def closure_rates(rows) -> dict:
     def rate(sel):
         sel = list(sel)
         return {
-            "accepted": 100 * sum(o == "accepted" for o in sel) / len(sel) if sel else None,
+            "accepted": 100 * sum(o in OK for o in sel) / len(sel) if sel else None,
             "n": len(sel),
         }
 
@@ -224,7 +229,7 @@ def closure_rates(rows) -> dict:
     }
     fails: dict[str, int] = {}
     for *_, o, _ in rows:
-        if o != "accepted":
+        if o not in OK:
             fails[o] = fails.get(o, 0) + 1
     out["failures"] = fails
     return out
@@ -312,6 +317,9 @@ def _configurations(r, arrays, info, vb, js, jj, ss, x, heats, pk, cfg, tally) -
         for who, hc in (("recall", c), ("true", true)):
             outcome = conf.closure(obj, arrays["camera_pose"][v], hc)
             tally.add_closure(who, kind, tname, outcome, on_place)
+            if cfg.physics:
+                outcome = conf.physics(obj, arrays["camera_pose"][v], hc)
+                tally.add_closure(f"physics_{who}", kind, tname, outcome, on_place)
 
 
 def _observations(r, arrays, info, vb, srows, x, ref, phi, peaks, binary, cfg, tally) -> dict:

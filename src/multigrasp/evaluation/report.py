@@ -168,10 +168,12 @@ def _configuration_lines(results: dict) -> list[str]:
             f"## Hand configuration ({split}; medians, joints: mean)",
             "",
             "| kind | n | wrist mm | orientation deg | up to the free azimuth | joints deg "
-            "| closure from recall % | from the true grasp % |",
-            "|---|---|---|---|---|---|---|---|",
+            "| closure from recall % | from the true grasp % | holds in physics: recalled % "
+            "| true % |",
+            "|---|---|---|---|---|---|---|---|---|---|",
         ]
         rec, true = c.get("closure_from_recall", {}), c.get("closure_from_true", {})
+        prec, ptrue = c.get("physics_recall_holds", {}), c.get("physics_true_holds", {})
 
         def closure(d, kind=None):
             r = d.get("per_kind", {}).get(kind) if kind else d.get("on_place")
@@ -184,11 +186,22 @@ def _configuration_lines(results: dict) -> list[str]:
                 f"| {e['wrist_position_mm']['median']:.0f} "
                 f"| {e['orientation_deg']['median']:.0f} "
                 f"| {e['orientation_sym_deg']['median']:.0f} "
-                f"| {e['joint_abs_deg']['mean']:.1f} | {closure(rec, k)} | {closure(true, k)} |"
+                f"| {e['joint_abs_deg']['mean']:.1f} | {closure(rec, k)} | {closure(true, k)} "
+                f"| {closure(prec, k)} | {closure(ptrue, k)} |"
             )
-        if rec.get("failures"):
-            fails = ", ".join(f"{k} {v}" for k, v in sorted(rec["failures"].items()))
-            lines += ["", f"Closure from recall failed: {fails}."]
+        for what, d in (
+            ("Closure from recall", rec),
+            ("Physics, recalled", prec),
+            ("Physics, true", ptrue),
+        ):
+            if d.get("failures"):
+                fails = ", ".join(f"{k} {v}" for k, v in sorted(d["failures"].items()))
+                lines += ["", f"{what} failed: {fails}."]
+        lines += [
+            "",
+            "Goals (issue 12, medians; joints mean; closure on afforded places): "
+            + ", ".join(f"{k} {v}" for k, v in CONFIG_GOALS.items()),
+        ]
     return lines
 
 

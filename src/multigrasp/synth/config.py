@@ -15,7 +15,11 @@ from multigrasp.synth.render import SENSOR_PRESETS, SensorConfig
 
 SENSOR_EFFECTS = ("axial_noise", "lateral_noise", "quantisation", "edges", "shadows", "grazing")
 TYPE_ORDERS = ("families", "catalogue")
-LEGACY = {"type_order": "catalogue"}  # what datasets made before a field existed used
+PHYSICS_MODES = ("off", "label", "keep")
+LEGACY = {
+    "type_order": "catalogue",
+    "physics": "off",
+}  # what datasets made before a field existed used
 
 
 @dataclass
@@ -43,6 +47,8 @@ class SynthConfig:
     val_fraction: float = 0.2  # for split = "instance"
     objects_per_shard: int = 8
     max_attempts: int = 8  # grasp attempts per observation before giving up
+    physics: str = "off"  # "label": check each grasp in MuJoCo (multigrasp.physics) and
+    # store the outcome; "keep": also keep only the grasps that hold
     type_order: str = "families"  # object j's type: "families" takes the families in
     # turn, so any 5 objects cover all five; "catalogue" cycles through ``types`` as
     # listed (multigrasp before this field: the shipped model's data)
@@ -66,6 +72,8 @@ class SynthConfig:
             raise MultigraspError(
                 f"type_order must be one of {TYPE_ORDERS}, not {self.type_order!r}"
             )
+        if self.physics not in PHYSICS_MODES:
+            raise MultigraspError(f"physics must be one of {PHYSICS_MODES}, not {self.physics!r}")
         if self.views < 1 or self.grasps_per_view < 1:
             raise MultigraspError("views and grasps_per_view must be at least 1")
 

@@ -26,7 +26,7 @@ from multigrasp.synth.catalogue import TYPES
 from multigrasp.synth.config import LEGACY, SynthConfig
 from multigrasp.synth.labels import MAX_AFFORDED, MAX_LOOKALIKES
 from multigrasp.synth.objects import GRASP_KINDS, LOOKALIKE_KINDS
-from multigrasp.synth.observe import make_object_samples
+from multigrasp.synth.observe import PHYSICS_OUTCOMES, make_object_samples
 from multigrasp.synth.scene import Backgrounds
 from multigrasp.synth.summary import summarise
 
@@ -53,7 +53,7 @@ def make_shard(cfg: SynthConfig, root: Path, index: int) -> dict:
     """Make and atomically write shard ``index``; returns its statistics."""
     t0 = time.perf_counter()
     backgrounds = Backgrounds(cfg.backgrounds) if cfg.backgrounds else None
-    views, samples, rejections = [], [], Counter()
+    views, samples, rejections, physics = [], [], Counter(), Counter()
     per_type, skipped = Counter(), 0
     first = index * cfg.objects_per_shard
     for j in range(first, min(first + cfg.objects_per_shard, cfg.objects)):
@@ -63,6 +63,7 @@ def make_shard(cfg: SynthConfig, root: Path, index: int) -> dict:
         views += v
         samples += s
         rejections.update(st["rejections"])
+        physics.update(st["physics"])
         per_type[st["type"]] += len(s)
         skipped += st["views_skipped"]
     meta = {
@@ -71,8 +72,11 @@ def make_shard(cfg: SynthConfig, root: Path, index: int) -> dict:
         "rejections": dict(sorted(rejections.items())),
         "samples_per_type": dict(sorted(per_type.items())),
         "views_skipped": skipped,
+        **({"physics": dict(sorted(physics.items()))} if cfg.physics != "off" else {}),
     }
     arrays = {**_stack(views, fmt.VIEW_FIELDS, cfg), **_stack(samples, fmt.SAMPLE_FIELDS, cfg)}
+    if cfg.physics != "off":
+        arrays.update(_stack(samples, fmt.OPTIONAL_SAMPLE_FIELDS, cfg))
     fmt.write_shard(root, index, arrays, meta)
     meta["seconds"] = time.perf_counter() - t0
     meta["samples"] = len(samples)
@@ -99,7 +103,8 @@ def dataset_info(cfg: SynthConfig) -> dict:
         "grasp_kinds": list(GRASP_KINDS),
         "lookalike_kinds": list(LOOKALIKE_KINDS),
         "joint_names": list(handmod.JOINT_NAMES),
-        "joints_order": "joint_names",  # older datasets: synth.hand.OLD_THUMB_ORDER
+        "joints_order": "joint_names",
+        "physics_outcomes": list(PHYSICS_OUTCOMES),  # older datasets: synth.hand.OLD_THUMB_ORDER
         "intrinsics": cfg.intrinsics.to_dict(),
         "sensor": cfg.sensor.to_dict(),
         "hand_background_mm": HAND_BACKGROUND_MM,

@@ -28,6 +28,10 @@ def object_of(cfg: SynthConfig, j: int) -> tuple[SynthObject, np.random.Generato
     return make_object(object_type(cfg, j), rng), rng, split
 
 
+# the ``physics`` sample array indexes this (synth --physics label|keep)
+PHYSICS_OUTCOMES = ("holds", "penetrates_at_start", "knocked_over", "slips", "falls")
+
+
 def make_object_samples(cfg: SynthConfig, j: int, backgrounds: Backgrounds | None = None):
     """All views and observations of object ``j``: (view arrays, sample arrays, stats)."""
     obj, rng, split = object_of(cfg, j)
@@ -36,7 +40,7 @@ def make_object_samples(cfg: SynthConfig, j: int, backgrounds: Backgrounds | Non
     scene = make_scene(cfg, obj, rng)
     az0 = rng.uniform(0, 2 * np.pi)
     add_wall(scene, cfg, rng)
-    stats = {"rejections": Counter(), "views_skipped": 0}
+    stats = {"rejections": Counter(), "views_skipped": 0, "physics": Counter()}
     views, samples = [], []
     for k in range(cfg.views):
         seen = render_view(cfg, obj, scene, k, az0, rng, backgrounds)
@@ -74,6 +78,10 @@ def observe(cfg: SynthConfig, obj: SynthObject, view: View, rng, stats: dict) ->
         if not g.ok:
             stats["rejections"][f"{kind}:{g.closure.failure}"] += 1
             continue
+        outcome = _physics(cfg, obj, g, stats)
+        if cfg.physics == "keep" and outcome != "holds":
+            stats["rejections"][f"{kind}:physics_{outcome}"] += 1
+            continue
         ends, radii, _ = handmod.capsules(g.closure.pose)
         ends_cam = ends @ T_cw[:3, :3].T + T_cw[:3, 3]
         hand_mm, _ = render_hand(ends_cam, radii, K, render.clean_mm, view.window)
@@ -90,7 +98,9 @@ def observe(cfg: SynthConfig, obj: SynthObject, view: View, rng, stats: dict) ->
         wrist[:3, :3] = T_cw[:3, :3] @ pose.R
         wrist[:3, 3] = T_cw[:3, :3] @ pose.t + T_cw[:3, 3]
         stats["rejections"][f"{kind}:ok"] += 1
+        extra = {} if outcome is None else {"physics": np.int8(PHYSICS_OUTCOMES.index(outcome))}
         return {
+            **extra,
             "grasp_kind": np.int8(GRASP_KINDS.index(kind)),
             "grasp_uv": centre_uv[0].astype(np.float32),
             "grasp_xyz": centre_cam[0].astype(np.float32),
@@ -106,6 +116,19 @@ def observe(cfg: SynthConfig, obj: SynthObject, view: View, rng, stats: dict) ->
             "hand_mask": (frac >= 0.5).astype(np.uint8),
         }
     return None
+
+
+def _physics(cfg: SynthConfig, obj: SynthObject, g, stats: dict) -> str | None:
+    """The physics outcome of a closed grasp ("holds" or the failure), counted per kind
+    and type; None when the config does not ask for it."""
+    if cfg.physics == "off":
+        return None
+    from multigrasp.physics import check_grasp
+
+    r = check_grasp(obj, g.closure.pose)
+    outcome = r.failure or "holds"
+    stats["physics"][f"{g.kind}|{obj.type_name}|{outcome}"] += 1
+    return outcome
 
 
 def _any_visible(points_cam: np.ndarray, K: Intrinsics, clean_mm: np.ndarray) -> bool:

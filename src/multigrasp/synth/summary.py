@@ -17,11 +17,13 @@ def summarise(root: str | Path) -> dict:
     names = [t["name"] for t in info["object_types"]]
     done = fmt.complete_shards(root, info["num_shards"])
     per_type, per_split, per_kind, rejections = Counter(), Counter(), Counter(), Counter()
+    physics = Counter()
     views = samples = visible = 0
     depth_lo, depth_hi, hand_px = [], [], []
     for i in done:
         a, meta = fmt.read_shard(fmt.shard_path(root, i))
         rejections.update(meta["rejections"])
+        physics.update(meta.get("physics", {}))
         views += len(a["split"])
         samples += len(a["view"])
         visible += int(a["visible"].sum())
@@ -60,6 +62,31 @@ def summarise(root: str | Path) -> dict:
             "min": int(hp.min()) if len(hp) else 0,
         },
         "contacts_visible_fraction": visible / samples if samples else 0.0,
+        **({"physics": physics_shares(physics)} if physics else {}),
+    }
+
+
+def physics_shares(counts: Counter) -> dict:
+    """Share (%) of the checked grasps that hold, per kind and per type, and the
+    failures by count, from "kind|type|outcome" counts."""
+    by_kind, by_type, fails = Counter(), Counter(), Counter()
+    held_kind, held_type = Counter(), Counter()
+    for key, n in counts.items():
+        kind, tname, outcome = key.split("|")
+        by_kind[kind] += n
+        by_type[tname] += n
+        if outcome == "holds":
+            held_kind[kind] += n
+            held_type[tname] += n
+        else:
+            fails[outcome] += n
+    total = sum(by_kind.values())
+    return {
+        "checked": total,
+        "holds": 100 * sum(held_kind.values()) / total if total else None,
+        "holds_per_kind": {k: 100 * held_kind[k] / n for k, n in sorted(by_kind.items())},
+        "holds_per_type": {t: 100 * held_type[t] / n for t, n in sorted(by_type.items())},
+        "failures": dict(sorted(fails.items())),
     }
 
 
@@ -75,6 +102,14 @@ def summary_text(s: dict) -> str:
     )
     if s["rejections"]:
         lines.append("rejections: " + ", ".join(f"{k} {v}" for k, v in s["rejections"].items()))
+    if s.get("physics"):
+        p = s["physics"]
+        lines.append(
+            f"physics: {p['holds']:.1f} % of {p['checked']} checked grasps hold; per kind: "
+            + ", ".join(f"{k} {v:.0f} %" for k, v in p["holds_per_kind"].items())
+            + "; failures: "
+            + ", ".join(f"{k} {v}" for k, v in p["failures"].items())
+        )
     d = s["object_depth_mm"]
     lines.append(f"object depth range: {d['min']} - {d['max']} mm")
     run = s.get("this_run")

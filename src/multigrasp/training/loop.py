@@ -315,6 +315,15 @@ def _write_model(cfg: TrainConfig, run: Path, norm: InputNorm) -> str | None:
         if "certainty" in copied
         else CERTAINTY_THRESHOLD,
         **({"copied_from_init": copied} if copied else {}),
+        **(
+            {  # where the copied networks came from: the --init model's own record
+                "init_model": {
+                    k: init[1][k] for k in ("data", "training", "commands") if k in init[1]
+                }
+            }
+            if copied
+            else {}
+        ),
         "hand_background_mm": HAND_BACKGROUND_MM,
         **dataset_provenance(cfg.data),
         "training": cfg.to_dict(),

@@ -1,0 +1,60 @@
+"""How many synthesised grasps hold in physics, per kind and type, and what a check costs.
+
+    python benchmarks/physics.py [--objects-per-type 3] [--grasps 3] [--out FILE]
+
+For every object type, ``--objects-per-type`` objects (each from its own seed), and for
+each grasp kind it affords ``--grasps`` accepted grasps of synthesis, run through the
+MuJoCo protocol of ``multigrasp.physics.check`` on one core. Prints the share that
+holds per kind and type, the failures by reason, and the median milliseconds per check.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import time
+from collections import Counter
+
+import numpy as np
+
+from multigrasp.physics import check_grasp
+from multigrasp.synth.catalogue import TYPES, make_object
+from multigrasp.synth.grasp import synthesise
+from multigrasp.synth.summary import physics_shares
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--objects-per-type", type=int, default=3)
+    p.add_argument("--grasps", type=int, default=3)
+    p.add_argument("--out", help="write the results as JSON here")
+    args = p.parse_args()
+    counts, ms = Counter(), []
+    for ti, name in enumerate(TYPES):
+        for k in range(args.objects_per_type):
+            rng = np.random.default_rng([7, ti, k])
+            obj = make_object(name, rng)
+            for kind in obj.affords:
+                for _ in range(args.grasps):
+                    g = synthesise(obj, kind, rng)
+                    if not g.ok:
+                        continue
+                    t0 = time.perf_counter()
+                    r = check_grasp(obj, g.closure.pose)
+                    ms.append(1e3 * (time.perf_counter() - t0))
+                    counts[f"{kind}|{name}|{r.failure or 'holds'}"] += 1
+    out = {
+        **physics_shares(counts),
+        "ms_per_check_median": statistics.median(ms),
+        "load_average": os.getloadavg(),
+    }
+    print(json.dumps(out, indent=1))
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump(out, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()

@@ -22,6 +22,7 @@ from multigrasp.errors import MultigraspError
 TABLE_TOL_MM = 8.0  # a point this close to the fitted plane belongs to the table
 MIN_OBJECT_PX = 150  # smallest object region (pixels) recall accepts
 MAX_HEIGHT_M = 0.5  # what stands higher above the table is not an object on it
+MAX_HOLE_HEIGHT_M = 0.03  # enclosed "table" patches up to this height join the object
 MAX_FRAME_PIXELS = 4096 * 4096  # larger frames are refused (raise it with max_pixels)
 PLAUSIBLE_DEPTH_M = (0.1, 10.0)  # the median valid depth of a frame must lie in this range
 
@@ -297,6 +298,16 @@ def _regions(mask: np.ndarray):
     return n - 1, labels, stats, centroids
 
 
+def _enclosed(mask: np.ndarray) -> np.ndarray:
+    """The holes of ``mask``: pixels outside it that cannot reach the frame's edge."""
+    h, w = mask.shape
+    pad = np.zeros((h + 2, w + 2), np.uint8)
+    pad[1:-1, 1:-1] = mask
+    flood = np.zeros((h + 4, w + 4), np.uint8)
+    cv2.floodFill(pad, flood, (0, 0), 2)
+    return pad[1:-1, 1:-1] == 0
+
+
 def find_objects(depth_mm: np.ndarray, K: Intrinsics | None, box=None, pixel=None, plane="fit"):
     """Masks of the objects standing on the table, nearest the image centre first.
 
@@ -317,6 +328,10 @@ def find_objects(depth_mm: np.ndarray, K: Intrinsics | None, box=None, pixel=Non
         along = depth_mm * (rows[:, None] + cols[None, :])  # n . p: c + metres above
         lo, hi = c + TABLE_TOL_MM / MM_PER_M * 1.5, c + MAX_HEIGHT_M
         above = valid & (cv2.inRange(along, lo, hi) > 0)
+        # the floor inside a bowl or cup lies within the table's tolerance: a patch of
+        # "table" that objects enclose in the image is theirs (else it cuts their rim);
+        # enclosed once the sensor's few invalid pixels along the rim are bridged
+        above |= valid & _enclosed(dilated(above)) & (along < c + MAX_HOLE_HEIGHT_M)
     else:
         above = valid.copy()
     if box is not None:
@@ -332,27 +347,34 @@ def find_objects(depth_mm: np.ndarray, K: Intrinsics | None, box=None, pixel=Non
             return []  # only table in the box: nothing to grasp there
         return [region]
     # find objects on a cleaned mask (noise and thin table edges removed) ...
-    n, labels, stats, centroids = _regions(opened(above))
+    n, labels, stats, _ = _regions(opened(above))
     if n == 0:
         return []
-    target = np.array(pixel if pixel is not None else (w / 2, h / 2), dtype=float)
-    order = np.argsort(np.linalg.norm(centroids[1:] - target, axis=1), kind="stable") + 1
-    # ... then give each back its thin parts (handles, spouts) from the uncleaned mask,
-    # bridging the few invalid pixels that sensors leave along depth edges: a cleaned
-    # region is connected and inside the dilated mask, so it lies in one of its regions
-    _, full, full_stats, _ = _regions(dilated(above))
-    masks = []
-    for i in order:
-        x, y, bw, _ = stats[i, :4]
-        if stats[i, cv2.CC_STAT_AREA] < MIN_OBJECT_PX:
-            continue
-        first = x + int(np.argmax(labels[y, x : x + bw] == i))  # a pixel of region i
-        f = full[y, first]
+    # ... then each object whole from the uncleaned mask (its thin parts, handles and
+    # spouts, and the pieces the cleaning cut apart: a rim seen edge-on), bridging the
+    # few invalid pixels that sensors leave along depth edges. A cleaned region is
+    # connected and inside the dilated mask, so it lies in one of its regions.
+    nf, full, full_stats, _ = _regions(dilated(above))
+    big = np.zeros(nf + 1, bool)
+    for i in range(1, n + 1):
+        if stats[i, cv2.CC_STAT_AREA] >= MIN_OBJECT_PX:
+            x, y, bw, _ = stats[i, :4]
+            first = x + int(np.argmax(labels[y, x : x + bw] == i))  # a pixel of region i
+            big[full[y, first]] = True
+    masks, centres = [], []
+    for f in np.nonzero(big)[0]:
         fx, fy, fw, fh = full_stats[f, :4]
         win = np.s_[fy : fy + fh, fx : fx + fw]
         m = np.zeros_like(above)
-        m[win] = (full[win] == f) & above[win] & ((labels[win] == 0) | (labels[win] == i))
+        m[win] = (full[win] == f) & above[win]
+        vs, us = np.nonzero(m[win])
         masks.append(m)
+        centres.append((fx + us.mean(), fy + vs.mean()))
+    if not masks:
+        return []
+    target = np.array(pixel if pixel is not None else (w / 2, h / 2), dtype=float)
+    order = np.argsort(np.linalg.norm(np.array(centres) - target, axis=1), kind="stable")
+    masks = [masks[i] for i in order]
     if pixel is not None:
         u, v = int(pixel[0]), int(pixel[1])
         hit = [m for m in masks if m[v, u]]

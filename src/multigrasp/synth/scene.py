@@ -196,3 +196,45 @@ def render_frame(
         Scene([obj.mesh], [SURFACE_OBJECT]), K, T_wc, (0, 0, K.width, K.height), sensor, rng
     )
     return depth_to_disk(r.depth_mm), K, T_wc, obj
+
+
+def render_group(
+    placements,
+    seed: int = 0,
+    camera: str = "kinect_v2",
+    noise: bool = True,
+    distance_m: float = 0.9,
+    elevation_deg: float = 40.0,
+    azimuth_deg: float = 30.0,
+):
+    """Several objects on the table in one frame, each where ``placements`` puts it:
+    a list of (type name, (x, y) m, yaw rad). The camera looks at their middle.
+
+    Returns (depth uint16 mm (H, W), intrinsics, world-from-camera pose, the objects,
+    instances (H, W) uint8: i + 1 where object i is seen, 0 elsewhere). For tests and
+    benchmarks of finding touching objects.
+    """
+    rng = np.random.default_rng([seed, 104729])
+    objects, meshes = [], []
+    for name, (x, y), yaw in placements:
+        obj = make_object(name, rng)
+        T = trimesh.transformations.rotation_matrix(yaw, [0, 0, 1])
+        T[:3, 3] = [x, y, 0.0]
+        objects.append(obj)
+        meshes.append(obj.mesh.copy().apply_transform(T))
+    K = PRESETS[camera]
+    az, el = np.deg2rad(azimuth_deg), np.deg2rad(elevation_deg)
+    xy = np.mean([p[1] for p in placements], axis=0)
+    target = np.array([xy[0], xy[1], 0.5 * max(o.height for o in objects)])
+    eye = target + distance_m * np.array(
+        [np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)]
+    )
+    T_wc = look_at(eye, target)
+    sensor = SENSOR_PRESETS[camera] if noise else SensorConfig.noise_free()
+    sensor = replace(sensor, far_cut_prob=0.0)
+    first = 10  # surface labels 10, 11, ... name the objects
+    scene = Scene(meshes, [first + i for i in range(len(meshes))])
+    r = render_depth(scene, K, T_wc, (0, 0, K.width, K.height), sensor, rng)
+    inst = np.where(r.label >= first, r.label - first + 1, 0).astype(np.uint8)
+    inst[r.depth_mm <= 0] = 0
+    return depth_to_disk(r.depth_mm), K, T_wc, objects, inst

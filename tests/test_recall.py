@@ -102,6 +102,22 @@ def test_object_found_where_it_stands(mug_frame):
     assert masks[0].sum() < 0.1 * depth.size
 
 
+@pytest.mark.parametrize(
+    "name, seed", [("bowl", 3), ("cylinder_mug", 3), ("wide_cup", 1), ("round_container", 2)]
+)
+def test_an_open_vessel_is_found_whole(name, seed):
+    # a bowl's floor lies within the table's tolerance, and a rim seen edge-on is thin:
+    # both once cut open vessels in two; the mask must cover the object as one
+    from multigrasp.synth.scene import render_group
+
+    depth, K, _, _, inst = render_group([(name, (0.0, 0.0), 0.0)], seed, distance_m=0.9)
+    masks = find_objects(depth.astype(np.float32), K)
+    assert len(masks) == 1
+    truth = inst == 1
+    iou = (masks[0] & truth).sum() / (masks[0] | truth).sum()
+    assert iou > 0.8, iou  # the old finder: two masks, the larger under 0.7
+
+
 def test_objects_found_exactly_even_at_the_frame_border():
     # a camera looking straight down at a table 1 m away; two boxes 5 cm tall, one cut
     # by the frame's corner: each mask is exactly its box, nearest the centre first

@@ -115,7 +115,7 @@ def test_an_open_vessel_is_found_whole(name, seed):
     assert len(masks) == 1
     truth = inst == 1
     iou = (masks[0] & truth).sum() / (masks[0] | truth).sum()
-    assert iou > 0.8, iou  # the old finder: two masks, the larger under 0.7
+    assert iou > 0.8, iou  # the finder before this rule failed all four
 
 
 def test_objects_found_exactly_even_at_the_frame_border():

@@ -318,7 +318,9 @@ def _write_model(cfg: TrainConfig, run: Path, norm: InputNorm) -> str | None:
         **(
             {  # where the copied networks came from: the --init model's own record
                 "init_model": {
-                    k: init[1][k] for k in ("data", "training", "commands") if k in init[1]
+                    k: init[1][k]
+                    for k in ("data", "training", "commands", "init_model")
+                    if k in init[1]
                 }
             }
             if copied

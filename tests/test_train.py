@@ -11,7 +11,7 @@ import torch
 from safetensors.torch import load_file
 
 from multigrasp.heatmaps import near_labels, shifted
-from multigrasp.models.io import ModelError, load_model_dir
+from multigrasp.models.io import ModelError, load_model_dir, save_model_dir
 from multigrasp.training import TrainConfig, train
 
 
@@ -170,6 +170,31 @@ def test_init_starts_every_network_from_a_model(tiny_dataset, tmp_path):
     two = TrainConfig(data="", out="").position | {"channels": 2}
     with pytest.raises(ValueError, match="another architecture"):
         train(_cfg(tiny_dataset, tmp_path / "c", init=a["model"], position=two), progress=False)
+
+
+def test_only_one_network_on_an_init_model_adds_it(tiny_dataset, tmp_path):
+    # a model made before the pose network: train that alone on top of it
+    a = train(_cfg(tiny_dataset, tmp_path / "a"), progress=False)
+    old, meta_a = load_model_dir(a["model"])
+    del old["pose"]
+    info = {k: v for k, v in meta_a.items() if k not in ("networks", "format", "version")}
+    save_model_dir(
+        tmp_path / "old",
+        old,
+        {**info, "norm": meta_a["norm"].to_dict(), "certainty_threshold": 0.37},
+    )
+    b = train(
+        _cfg(tiny_dataset, tmp_path / "b", init=str(tmp_path / "old")), only="pose", progress=False
+    )
+    assert list(b["stages"]) == ["pose"]
+    nets, meta = load_model_dir(b["model"])
+    assert set(nets) == {"position", "hand", "certainty", "pose"}
+    assert meta["copied_from_init"] == ["position", "hand", "certainty"]
+    assert meta["certainty_threshold"] == 0.37  # chosen for the copied certainty network
+    assert meta["init_model"]["data"] == meta_a["data"]
+    for n in ("position", "hand", "certainty"):
+        a_sd, b_sd = old[n].state_dict(), nets[n].state_dict()
+        assert all(torch.equal(a_sd[k], b_sd[k]) for k in a_sd)
 
 
 def test_shift_heatmaps_moves_peaks_and_fills_zeros():

@@ -170,3 +170,27 @@ def test_instance_split_and_real_backgrounds(tmp_path):
         if far[v].sum() > 100
     ]
     assert np.median(spread) < 10.0  # flat background: no table slope across the crop
+
+
+def test_physics_labels_are_stored_counted_and_kept(tmp_path):
+    from multigrasp.data.dataset import load_arrays
+    from multigrasp.synth.config import SynthConfig
+    from multigrasp.synth.generate import generate
+
+    cfg = dict(objects=1, seed=3, types=("straight_cup",), val_types=(), views=2)
+    cfg.update(grasps_per_view=2, split="instance")
+    s = generate(SynthConfig(**cfg, physics="label"), tmp_path / "label", 1, progress=False)
+    arrays, info = load_arrays(tmp_path / "label")
+    assert info["physics_outcomes"][0] == "holds"
+    assert arrays["physics"].shape == arrays["grasp_kind"].shape
+    assert s["physics"]["checked"] == len(arrays["physics"])  # one check per kept grasp
+    held = 100 * float((arrays["physics"] == 0).mean())
+    assert s["physics"]["holds"] == pytest.approx(held)
+    s = generate(SynthConfig(**cfg, physics="keep"), tmp_path / "keep", 1, progress=False)
+    arrays, _ = load_arrays(tmp_path / "keep")
+    assert (arrays["physics"] == 0).all()  # only grasps that hold are kept
+    dropped = sum(v for k, v in s["rejections"].items() if ":physics_" in k)
+    assert s["physics"]["checked"] == len(arrays["physics"]) + dropped
+    # a dataset made without physics has no such array, and loads as before
+    plain = generate(SynthConfig(**cfg), tmp_path / "plain", 1, progress=False)
+    assert "physics" not in plain and "physics" not in load_arrays(tmp_path / "plain")[0]

@@ -361,6 +361,12 @@ class Recaller:
                 x.repeat_interleave(C, 0)[graspable], phi.reshape(B * C, 1, S, S)[graspable]
             )
             d6, off, jnt, sc = (out[k].cpu().numpy() for k in NETWORKS["pose"].output_keys)
+            if not all(np.isfinite(a).all() for a in (d6, off, jnt, sc)):
+                raise MultigraspError(
+                    f"the model {self.identity.get('path', '')} gave non-finite hand "
+                    "configurations on this frame; its pose network is broken: retrain it "
+                    "(multigrasp train --only pose --init MODEL) or use another model"
+                )
             for j, flat in enumerate(torch.nonzero(graspable)[:, 0].tolist()):
                 poses[flat] = (d6[j], OFFSET_UNIT_M * off[j], jnt[j], float(sc[j]))
         t5 = time.perf_counter()

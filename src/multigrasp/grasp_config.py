@@ -183,11 +183,6 @@ class HandConfiguration:
         """Approach, wrist pose and grasp width (thumb tip to index tip)."""
         return GraspPose(self.approach, self.position_m, self.rotation, self.hand_pose().aperture())
 
-    def matrix(self) -> np.ndarray:
-        T = np.eye(4)
-        T[:3, :3], T[:3, 3] = self.rotation, self.position_m
-        return T
-
     def to_dict(self) -> dict:
         return {
             "wrist_position_m": self.position_m.tolist(),

@@ -167,6 +167,17 @@ def render_view(
     return View(view, render, T_cw, crop)
 
 
+def _user_camera(target, camera: str, noise: bool, distance_m, elevation_deg, azimuth_deg):
+    """(world-from-camera pose, sensor) of a whole frame's camera looking at ``target``
+    from ``distance_m`` at the given elevation and azimuth (degrees)."""
+    az, el = np.deg2rad(azimuth_deg), np.deg2rad(elevation_deg)
+    eye = target + distance_m * np.array(
+        [np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)]
+    )
+    sensor = SENSOR_PRESETS[camera] if noise else SensorConfig.noise_free()
+    return look_at(eye, target), replace(sensor, far_cut_prob=0.0)
+
+
 def render_frame(
     type_name: str,
     seed: int = 0,
@@ -184,14 +195,8 @@ def render_frame(
     rng = np.random.default_rng([seed, 7919])
     obj = make_object(type_name, rng)
     K = PRESETS[camera]
-    az, el = np.deg2rad(azimuth_deg), np.deg2rad(elevation_deg)
     target = np.array([0.0, 0.0, 0.5 * obj.height])
-    eye = target + distance_m * np.array(
-        [np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)]
-    )
-    T_wc = look_at(eye, target)
-    sensor = SENSOR_PRESETS[camera] if noise else SensorConfig.noise_free()
-    sensor = replace(sensor, far_cut_prob=0.0)
+    T_wc, sensor = _user_camera(target, camera, noise, distance_m, elevation_deg, azimuth_deg)
     r = render_depth(
         Scene([obj.mesh], [SURFACE_OBJECT]), K, T_wc, (0, 0, K.width, K.height), sensor, rng
     )
@@ -223,15 +228,9 @@ def render_group(
         objects.append(obj)
         meshes.append(obj.mesh.copy().apply_transform(T))
     K = PRESETS[camera]
-    az, el = np.deg2rad(azimuth_deg), np.deg2rad(elevation_deg)
     xy = np.mean([p[1] for p in placements], axis=0)
     target = np.array([xy[0], xy[1], 0.5 * max(o.height for o in objects)])
-    eye = target + distance_m * np.array(
-        [np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)]
-    )
-    T_wc = look_at(eye, target)
-    sensor = SENSOR_PRESETS[camera] if noise else SensorConfig.noise_free()
-    sensor = replace(sensor, far_cut_prob=0.0)
+    T_wc, sensor = _user_camera(target, camera, noise, distance_m, elevation_deg, azimuth_deg)
     first = 10  # surface labels 10, 11, ... name the objects
     scene = Scene(meshes, [first + i for i in range(len(meshes))])
     r = render_depth(scene, K, T_wc, (0, 0, K.width, K.height), sensor, rng)

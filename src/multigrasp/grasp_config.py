@@ -60,6 +60,12 @@ def depth_at(depth_mm: np.ndarray, uv) -> float:
     return float(depth_mm[vs[k], us[k]])
 
 
+def grasp_point(depth_mm: np.ndarray, uv, crop: Crop, K: Intrinsics) -> np.ndarray:
+    """A method's 3-D point (camera frame, m): the crop pixel ``uv`` unprojected at the
+    crop's depth there (``depth_at``). Recall, the pose labels and evaluation all use it."""
+    return unproject(crop.to_frame(np.asarray(uv, float)), depth_at(depth_mm, uv) / MM_PER_M, K)
+
+
 def crop_rotation(crop: Crop, K: Intrinsics) -> np.ndarray:
     """Camera-from-crop rotation (3, 3): z = the ray through the crop centre."""
     c = 0.5 * (crop.size - 1)
@@ -124,7 +130,7 @@ def pose_label(
     if kind in SYMMETRIC_KINDS:
         up = np.asarray(camera_pose, float)[:3, :3].T @ np.array([0.0, 0.0, 1.0])
         R, t = canonical_azimuth(R, t, np.asarray(grasp_xyz, float), up, SYMMETRIC_KINDS[kind])
-    anchor = unproject(crop.to_frame(grasp_uv), depth_at(depth_mm, grasp_uv) / MM_PER_M, K)
+    anchor = grasp_point(depth_mm, grasp_uv, crop, K)
     Rc = crop_rotation(crop, K)
     return PoseLabel(Rc.T @ R, Rc.T @ (t - anchor), np.asarray(joints, float), float(hand_scale))
 

@@ -15,7 +15,7 @@ import torch
 from threadpoolctl import ThreadpoolController
 
 from multigrasp.assets import SHIPPED_MODEL
-from multigrasp.camera import Crop, Intrinsics, crop_points, object_crop, resample, unproject
+from multigrasp.camera import Crop, Intrinsics, crop_points, object_crop, resample
 from multigrasp.conventions import CROP_PX, CROP_SIZE_M, HAND_BACKGROUND_MM, MM_PER_M
 from multigrasp.errors import MultigraspError
 from multigrasp.frames import (
@@ -28,7 +28,7 @@ from multigrasp.frames import (
     guess_intrinsics,
     to_millimetres,
 )
-from multigrasp.grasp_config import crop_rotation, decode, depth_at
+from multigrasp.grasp_config import crop_rotation, decode, grasp_point
 from multigrasp.grasp_pose import estimate_grasp_pose
 from multigrasp.heatmaps import peaks
 from multigrasp.models._blocks import for_inference
@@ -408,8 +408,8 @@ class Recaller:
             m.uv_frame = r.crop.to_frame(m.uv_crop)
             if r.intrinsics is None:
                 continue
-            z = depth_at(r.object_depth_mm, m.uv_crop)  # a hole: the nearest valid depth
-            m.point_m = unproject(m.uv_frame, z / MM_PER_M, r.intrinsics)
+            # at a hole in the depth: the nearest valid depth
+            m.point_m = grasp_point(r.object_depth_mm, m.uv_crop, r.crop, r.intrinsics)
             if m.hand_mask is not None and m.hand_mask.any():
                 m.hand_points_m = crop_points(m.hand_depth_mm, r.crop, r.intrinsics, m.hand_mask)
                 if m.graspable and m.pose_output is None:  # a model without a pose network

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from multigrasp.camera import Crop, Intrinsics, unproject
+from multigrasp.camera import Crop, Intrinsics
 from multigrasp.conventions import MM_PER_M
 from multigrasp.grasp_config import (
     SYMMETRIC_KINDS,
@@ -15,7 +15,7 @@ from multigrasp.grasp_config import (
     canonical_azimuth,
     crop_rotation,
     decode,
-    depth_at,
+    grasp_point,
 )
 from multigrasp.grasp_pose import rotation_angle_deg
 from multigrasp.models.pose import OFFSET_UNIT_M
@@ -33,8 +33,7 @@ def recalled(pose_net, x, heats, arrays, views, peaks_uv) -> list[HandConfigurat
     for n, v in enumerate(views):
         crop = Crop(*arrays["crop"][v], size=arrays["object_depth_mm"].shape[-1])
         K = Intrinsics.from_row(arrays["intrinsics"][v])
-        z = depth_at(arrays["object_depth_mm"][v], peaks_uv[n]) / MM_PER_M
-        anchor = unproject(crop.to_frame(peaks_uv[n]), z, K)
+        anchor = grasp_point(arrays["object_depth_mm"][v], peaks_uv[n], crop, K)
         configs.append(
             decode(
                 d6[n], OFFSET_UNIT_M * off[n], jnt[n], float(sc[n]), anchor, crop_rotation(crop, K)

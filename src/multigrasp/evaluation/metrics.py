@@ -6,8 +6,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.stats import rankdata
 
-from multigrasp.camera import Crop, Intrinsics, crop_points, unproject
+from multigrasp.camera import Crop, Intrinsics, crop_points
 from multigrasp.conventions import MM_PER_M
+from multigrasp.grasp_config import grasp_point
 from multigrasp.grasp_pose import angle_deg, estimate_grasp_pose, rotation_angle_deg
 from multigrasp.synth.hand import HandPose
 from multigrasp.synth.objects import GRASP_KINDS
@@ -35,14 +36,9 @@ def grasp_pose_errors(arrays, v: int, s: int, hand_mm, peak_uv, grasp_xyz=None) 
     obj = crop_points(np.where(arrays["object_mask"][v] > 0, obj_mm, 0.0), crop, K)
     hand = crop_points(hand_mm, crop, K)
     if grasp_xyz is None:  # the recalled grasp point: depth at the peak (nearest valid)
-        u, vv = int(peak_uv[0]), int(peak_uv[1])
-        vs, us = np.nonzero(obj_mm > 0)
-        if not len(vs):
+        grasp_xyz = grasp_point(obj_mm, np.floor(peak_uv), crop, K)
+        if not np.isfinite(grasp_xyz).all():
             return None
-        i = np.argmin((vs - vv) ** 2 + (us - u) ** 2)
-        grasp_xyz = unproject(
-            crop.to_frame(np.array([u, vv], float)), obj_mm[vs[i], us[i]] / MM_PER_M, K
-        )
     est = estimate_grasp_pose(hand, obj, grasp_xyz)
     if est is None:
         return None

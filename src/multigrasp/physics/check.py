@@ -177,21 +177,19 @@ def _moved(rel0, rel1) -> tuple[float, float]:
     return float(np.linalg.norm(rel1[0] - rel0[0])), _angle(rel1[1], rel0[1])
 
 
-def _touching(m, d, obj_b) -> int:
-    """How many hand links touch the object."""
-    links = set()
+def _hand_contacts(m, d, obj_b):
+    """(hand body, contact) of every contact between the hand and the object."""
     for c in d.contact[: d.ncon]:
         b1, b2 = m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]
         if (b1 == obj_b) != (b2 == obj_b) and 0 not in (b1, b2):
-            links.add(b2 if b1 == obj_b else b1)
-    return len(links)
+            yield (b2 if b1 == obj_b else b1), c
+
+
+def _touching(m, d, obj_b) -> int:
+    """How many hand links touch the object."""
+    return len({body for body, _ in _hand_contacts(m, d, obj_b)})
 
 
 def _penetration(m, d, obj_b) -> float:
     """The deepest contact between the hand and the object (m, >= 0)."""
-    deepest = 0.0
-    for c in d.contact[: d.ncon]:
-        b1, b2 = m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]
-        if (b1 == obj_b) != (b2 == obj_b) and 0 not in (b1, b2):
-            deepest = max(deepest, -c.dist)
-    return deepest
+    return max([0.0] + [-c.dist for _, c in _hand_contacts(m, d, obj_b)])

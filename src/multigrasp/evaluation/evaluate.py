@@ -87,7 +87,7 @@ class _Tally:
     iou: list = field(default_factory=list)
     pose_err: dict = field(default_factory=lambda: {"recalled": {}, "true": {}})
     config_err: dict = field(default_factory=dict)  # kind -> measure -> values
-    closure: dict = field(default_factory=dict)  # "recalled"/"true" -> (kind, type) -> outcomes
+    closure: dict = field(default_factory=dict)  # eval.json key -> (kind, type, outcome, on place)
     cert: list = field(default_factory=list)
     label: list = field(default_factory=list)
     label_per_type: list = field(default_factory=list)
@@ -110,8 +110,9 @@ class _Tally:
         for name, val in errors.items():
             self.config_err.setdefault(kind, {}).setdefault(name, []).append(val)
 
-    def add_closure(self, who: str, kind: str, type_name: str, outcome: str, on_place: bool):
-        self.closure.setdefault(who, []).append((kind, type_name, outcome, on_place))
+    def add_closure(self, key: str, kind: str, type_name: str, outcome: str, on_place: bool):
+        """One outcome under ``key``, the name its rates get in eval.json."""
+        self.closure.setdefault(key, []).append((kind, type_name, outcome, on_place))
 
     def config_metrics(self) -> dict | None:
         if not self.config_err:
@@ -125,8 +126,7 @@ class _Tally:
             kind: {name: median_mean(v) for name, v in d.items()}
             for kind, d in sorted(self.config_err.items())
         }
-        for who, rows in self.closure.items():
-            key = f"{who}_holds" if who.startswith("physics") else f"closure_from_{who}"
+        for key, rows in self.closure.items():
             out[key] = closure_rates(rows)
         return out
 
@@ -316,10 +316,10 @@ def _configurations(r, arrays, info, vb, js, jj, ss, x, heats, pk, cfg, tally) -
         )
         for who, hc in (("recall", c), ("true", true)):
             outcome = conf.closure(obj, arrays["camera_pose"][v], hc)
-            tally.add_closure(who, kind, tname, outcome, on_place)
+            tally.add_closure(f"closure_from_{who}", kind, tname, outcome, on_place)
             if cfg.physics:
                 outcome = conf.physics(obj, arrays["camera_pose"][v], hc)
-                tally.add_closure(f"physics_{who}", kind, tname, outcome, on_place)
+                tally.add_closure(f"physics_{who}_holds", kind, tname, outcome, on_place)
 
 
 def _observations(r, arrays, info, vb, srows, x, ref, phi, peaks, binary, cfg, tally) -> dict:

@@ -1,11 +1,13 @@
 """How many synthesised grasps hold in physics, per kind and type, and what a check costs.
 
-    python benchmarks/physics.py [--objects-per-type 3] [--grasps 3] [--out FILE]
+    python benchmarks/physics.py [--objects-per-type 3] [--grasps 3] [--force-closure] [--out FILE]
 
 For every object type, ``--objects-per-type`` objects (each from its own seed), and for
-each grasp kind it affords ``--grasps`` accepted grasps of synthesis, run through the
-MuJoCo protocol of ``multigrasp.physics.check`` on one core. Prints the share that
-holds per kind and type, the failures by reason, and the median milliseconds per check.
+each grasp kind it affords ``--grasps`` attempts of synthesis; the accepted ones run
+through the MuJoCo protocol of ``multigrasp.physics.check`` on one core. Prints the
+share of attempts accepted per kind (and why the others were refused), the share of the
+accepted that holds per kind and type, the failures by reason, and the median
+milliseconds per check.
 """
 
 from __future__ import annotations
@@ -29,25 +31,43 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--objects-per-type", type=int, default=3)
     p.add_argument("--grasps", type=int, default=3)
+    p.add_argument("--types", help="comma-separated object types (default: all)")
+    p.add_argument("--verbose", action="store_true", help="print every check")
+    p.add_argument(
+        "--force-closure", action="store_true", help="the generator's force-closure rule on"
+    )
     p.add_argument("--out", help="write the results as JSON here")
     args = p.parse_args()
     counts, ms = Counter(), []
-    for ti, name in enumerate(TYPES):
+    tried, refused = Counter(), Counter()
+    types = args.types.split(",") if args.types else TYPES
+    for name in types:
+        ti = list(TYPES).index(name)
         for k in range(args.objects_per_type):
             rng = np.random.default_rng([7, ti, k])
             obj = make_object(name, rng)
             for kind in obj.affords:
                 for _ in range(args.grasps):
-                    g = synthesise(obj, kind, rng)
+                    g = synthesise(obj, kind, rng, force_closure=args.force_closure)
+                    tried[kind] += 1
                     if not g.ok:
+                        refused[f"{kind}:{g.closure.failure}"] += 1
                         continue
                     t0 = time.perf_counter()
                     r = check_grasp(obj, g.closure.pose)
                     ms.append(1e3 * (time.perf_counter() - t0))
                     counts[f"{kind}|{name}|{r.failure or 'holds'}"] += 1
+                    if args.verbose:
+                        eps = "" if g.epsilon is None else f"epsilon {g.epsilon:.3f}"
+                        print(kind, name, eps, r.failure or "holds")
     out = {
         **physics_shares(counts),
-        "ms_per_check_median": statistics.median(ms),
+        "accepted_per_kind": {
+            k: 100.0 * (n - sum(v for r, v in refused.items() if r.startswith(k + ":"))) / n
+            for k, n in tried.items()
+        },
+        "refused": dict(refused),
+        "ms_per_check_median": statistics.median(ms) if ms else None,
         "load_average": os.getloadavg(),
     }
     print(json.dumps(out, indent=1))

@@ -23,7 +23,8 @@ def test_joint_vector_round_trip_and_aperture():
     from multigrasp.synth.hand import JOINT_NAMES
 
     vec = np.linspace(0.01, 0.2, 20)  # a different angle per joint: order matters
-    pose = HandPose.from_joint_vector(vec, 1.0)
+    R, t = Rotation.from_rotvec([0.3, -1.1, 0.7]).as_matrix(), np.array([0.1, -0.2, 0.9])
+    pose = HandPose.from_joint_vector(vec, 1.1, R, t)
     assert list(pose.joints()) == list(JOINT_NAMES)
     np.testing.assert_array_equal(pose.joint_vector(), vec)
     assert pose.thumb_abd == vec[JOINT_NAMES.index("thumb_cmc_abd")]
@@ -31,6 +32,7 @@ def test_joint_vector_round_trip_and_aperture():
     ends, _, names = capsules(pose)
     tip_gap = np.linalg.norm(ends[names.index("thumb_2"), 1] - ends[names.index("index_2"), 1])
     assert pose.aperture() == pytest.approx(tip_gap)
+    np.testing.assert_allclose(pose.tip("middle"), ends[names.index("middle_2"), 1], atol=1e-12)
 
 
 def test_old_datasets_thumb_order_is_put_right():

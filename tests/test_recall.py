@@ -137,6 +137,63 @@ def test_objects_found_exactly_even_at_the_frame_border():
     assert find_objects(np.full((424, 512), 1000.0, np.float32), K) == []
 
 
+def _whole_frame_objects(depth, K, plane):
+    """find_objects' steps on the whole frame, by scipy: the reference for its window."""
+    from scipy import ndimage
+
+    from multigrasp.frames import (
+        MAX_HEIGHT_M,
+        MAX_HOLE_HEIGHT_M,
+        MIN_OBJECT_PX,
+        TABLE_TOL_MM,
+        _height,
+    )
+
+    valid = depth > 0
+    along, c = _height(depth, K, plane), plane[1]
+    above = valid & (along >= c + 1.5 * TABLE_TOL_MM / 1000) & (along <= c + MAX_HEIGHT_M)
+    dil = ndimage.binary_dilation(above, iterations=2)
+    above |= valid & ndimage.binary_fill_holes(dil) & ~dil & (along < c + MAX_HOLE_HEIGHT_M)
+    core, n = ndimage.label(ndimage.binary_opening(above, iterations=2))
+    full, _ = ndimage.label(ndimage.binary_dilation(above, iterations=2))
+    keep = {int(full[core == i][0]) for i in range(1, n + 1) if (core == i).sum() >= MIN_OBJECT_PX}
+    return sorted(((full == f) & above).tobytes() for f in keep)
+
+
+def _scenes():
+    from multigrasp.evaluation.bench import sample_frames
+    from multigrasp.synth.scene import render_group
+
+    yield from sample_frames()
+    for i, placements in enumerate(
+        [
+            [
+                ("cylinder_mug", (0.0, 0.0), 0.0),
+                ("bowl", (0.2, 0.05), 1.0),
+                ("kettle", (-0.25, 0.1), 2.0),
+            ],
+            [("round_can", (0.0, 0.0), 0.5), ("straight_cup", (0.09, 0.0), 0.0)],  # touching
+            [("tumbler", (0.0, 0.0), 0.0), ("barrel_mug", (0.9, 0.3), 0.0)],  # one cut by the frame
+        ]
+    ):
+        depth, K, _, _, _ = render_group(placements, seed=i, distance_m=0.8)
+        yield depth.astype(np.float32), K
+
+
+def test_objects_found_in_their_window_equal_those_of_the_whole_frame():
+    # the finder works in a window around the cleaned mask; the same steps on the whole
+    # frame (by scipy) must give the same masks, objects at the frame's edge included
+    from multigrasp.frames import fit_table
+
+    counts = []
+    for depth, K in _scenes():
+        plane = fit_table(depth, K)
+        got = find_objects(depth, K, plane=plane)
+        assert sorted(m.tobytes() for m in got) == _whole_frame_objects(depth, K, plane)
+        counts.append(len(got))
+    assert max(counts) >= 2 and min(counts) >= 1, counts
+
+
 @pytest.mark.parametrize("seed", range(6))
 def test_opencv_morphology_and_labelling_equal_scipys(seed):
     from scipy import ndimage

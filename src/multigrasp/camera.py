@@ -282,15 +282,30 @@ def object_crop(
     """The metric crop of an object given its frame mask: centred on the mask's
     bounding box, at the median depth of its valid pixels. Used by synthesis and
     recall alike, so both see objects framed the same way."""
-    vs, us = np.nonzero(mask)
-    if len(us) == 0:
+    box = mask_box(mask)
+    if box is None:
         raise MultigraspError("object mask is empty")
-    z = depth_mm[vs, us]
-    z = z[np.isfinite(z) & (z > 0)]
+    z = mask_depths(mask, depth_mm, box)
     if len(z) == 0:
         raise MultigraspError("object mask has no valid depth")
-    centre = np.array([0.5 * (us.min() + us.max()), 0.5 * (vs.min() + vs.max())])
+    u0, v0, u1, v1 = box
+    centre = np.array([0.5 * (u0 + u1 - 1), 0.5 * (v0 + v1 - 1)])
     return metric_crop(centre, float(np.median(z)) / MM_PER_M, K, size_m, size_px)
+
+
+def mask_box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
+    """The bounding box (u0, v0, u1, v1), exclusive high, of a mask's pixels; None if none."""
+    import cv2  # its bounding box of a frame-sized mask takes a tenth of np.nonzero's time
+
+    u, v, w, h = cv2.boundingRect(np.ascontiguousarray(mask, dtype=np.uint8))
+    return None if w * h == 0 else (u, v, u + w, v + h)
+
+
+def mask_depths(mask: np.ndarray, depth_mm: np.ndarray, box=None) -> np.ndarray:
+    """The valid depths (finite, > 0) of a mask's pixels, row by row."""
+    u0, v0, u1, v1 = box or mask_box(mask) or (0, 0, 0, 0)
+    z = depth_mm[v0:v1, u0:u1][mask[v0:v1, u0:u1]]
+    return z[np.isfinite(z) & (z > 0)]
 
 
 def crop_points(depth_mm: np.ndarray, crop: Crop, K: Intrinsics, mask=None) -> np.ndarray:

@@ -119,10 +119,12 @@ def to_millimetres(
     if d.dtype.kind in "ui":
         if d.dtype.itemsize < 2:
             raise FrameError(f"{name}: 8-bit data cannot hold depth; give 16-bit millimetres")
-        with np.errstate(over="ignore"):  # an absurd scale overflows: refused below
-            mm = d.astype(np.float32) * (MM_PER_M / (MM_PER_M if scale is None else scale))
-    elif d.dtype.kind == "f":
         mm = d.astype(np.float32)
+        if scale is not None and scale != MM_PER_M:
+            with np.errstate(over="ignore"):  # an absurd scale overflows: refused below
+                mm *= np.float32(MM_PER_M / scale)
+    elif d.dtype.kind == "f":
+        mm = d.astype(np.float32)  # a copy: the caller's array is left as it was
         if unit is None:
             # a strided sample decides as well as every pixel (metres < 20 << millimetres)
             few = mm[::4, ::4]
@@ -132,12 +134,15 @@ def to_millimetres(
             unit = "m" if len(few) and np.median(few) < 20 else "mm"
         if unit not in ("m", "mm"):
             raise FrameError(f"unit must be 'm' or 'mm', not {unit!r}")
-        with np.errstate(over="ignore"):
-            mm = mm * (MM_PER_M if unit == "m" else 1.0)
+        if unit == "m":
+            with np.errstate(over="ignore"):
+                mm *= np.float32(MM_PER_M)
     else:
         raise FrameError(f"{name}: depth of dtype {d.dtype} is not supported (use uint16 or float)")
-    mm = np.where(np.isfinite(mm) & (mm > 0), mm, 0.0).astype(np.float32)
-    if not (mm > 0).any():
+    ok = mm > 0  # NaN is not
+    ok &= mm < np.inf
+    np.copyto(mm, np.float32(0.0), where=~ok)
+    if not ok.any():
         raise FrameError(f"{name}: every pixel is invalid (0 or NaN)")
     check_plausible(mm, name)
     return mm
@@ -308,6 +313,33 @@ def _enclosed(mask: np.ndarray) -> np.ndarray:
     return pad[1:-1, 1:-1] == 0
 
 
+WINDOW_MARGIN_PX = 16  # how far past its cleaned core an object's thin parts first are sought
+WINDOW_EDGE_PX = 6  # the morphology reaches 4 px: a region this far inside a window is exact
+
+
+def _height(depth_mm: np.ndarray, K: Intrinsics, plane) -> np.ndarray:
+    """n . p of every pixel's point, in metres (c on the table, c + h at height h)."""
+    # n . unproject(u, v, z) - c, separably: z (n0 (u - cx) / fx + n1 (v - cy) / fy + n2)
+    h, w = depth_mm.shape
+    n, _ = plane
+    cols = (n[0] * (np.arange(w) - K.cx) / K.fx / MM_PER_M).astype(np.float32)
+    rows = ((n[1] * (np.arange(h) - K.cy) / K.fy + n[2]) / MM_PER_M).astype(np.float32)
+    return depth_mm * (rows[:, None] + cols[None, :])
+
+
+def _above(valid: np.ndarray, along: np.ndarray | None, c: float) -> np.ndarray:
+    """The pixels standing on the table (every valid one without a table)."""
+    if along is None:
+        return valid.copy()
+    lo, hi = c + TABLE_TOL_MM / MM_PER_M * 1.5, c + MAX_HEIGHT_M
+    above = valid & (cv2.inRange(along, lo, hi) > 0)
+    # the floor inside a bowl or cup lies within the table's tolerance: a patch of
+    # "table" that objects enclose in the image is theirs (else it cuts their rim);
+    # enclosed once the sensor's few invalid pixels along the rim are bridged
+    above |= valid & _enclosed(dilated(above)) & (along < c + MAX_HOLE_HEIGHT_M)
+    return above
+
+
 def find_objects(depth_mm: np.ndarray, K: Intrinsics | None, box=None, pixel=None, plane="fit"):
     """Masks of the objects standing on the table, nearest the image centre first.
 
@@ -315,41 +347,74 @@ def find_objects(depth_mm: np.ndarray, K: Intrinsics | None, box=None, pixel=Non
     Without intrinsics or a table, the object is the valid region of the box, or the
     connected depth region around the pixel / the image centre. ``plane``: the table
     (n, c) if known already, None for none, "fit" to fit it here.
+
+    Objects are sought in the window of the frame where the cleaned above-table mask has
+    pixels (the sensor's isolated noise pixels, which the cleaning removes, would make it
+    the whole frame), grown until every object lies ``WINDOW_EDGE_PX`` inside it: the
+    masks are those the same steps give on the whole frame (tested), at the cost of the
+    object's surroundings rather than of the frame.
     """
     h, w = depth_mm.shape
-    valid = depth_mm > 0
     if isinstance(plane, str):
         plane = fit_table(depth_mm, K) if K is not None else None
-    if plane is not None:
-        # n . unproject(u, v, z) - c, separably: z (n0 (u - cx) / fx + n1 (v - cy) / fy + n2)
-        n, c = plane
-        cols = (n[0] * (np.arange(w) - K.cx) / K.fx / MM_PER_M).astype(np.float32)
-        rows = ((n[1] * (np.arange(h) - K.cy) / K.fy + n[2]) / MM_PER_M).astype(np.float32)
-        along = depth_mm * (rows[:, None] + cols[None, :])  # n . p: c + metres above
-        lo, hi = c + TABLE_TOL_MM / MM_PER_M * 1.5, c + MAX_HEIGHT_M
-        above = valid & (cv2.inRange(along, lo, hi) > 0)
-        # the floor inside a bowl or cup lies within the table's tolerance: a patch of
-        # "table" that objects enclose in the image is theirs (else it cuts their rim);
-        # enclosed once the sensor's few invalid pixels along the rim are bridged
-        above |= valid & _enclosed(dilated(above)) & (along < c + MAX_HOLE_HEIGHT_M)
-    else:
-        above = valid.copy()
+    along = None if plane is None else _height(depth_mm, K, plane)
+    c = None if plane is None else plane[1]
+    valid = depth_mm > 0
     if box is not None:
         u0, v0, u1, v1 = (round(x) for x in box)
         if not (0 <= u0 < u1 <= w and 0 <= v0 < v1 <= h):
             raise FrameError(f"box {box} is not inside the {w}x{h} frame")
         inside = np.zeros_like(valid)
         inside[v0:v1, u0:u1] = True
-        region = above & inside
+        region = _above(valid, along, c) & inside
         if plane is None and region.sum() < MIN_OBJECT_PX:
             region = valid & inside  # no table found: the box is the object
         if region.sum() < MIN_OBJECT_PX:
             return []  # only table in the box: nothing to grasp there
         return [region]
+    if along is None:
+        core = opened(valid)
+    else:
+        lo, hi = c + TABLE_TOL_MM / MM_PER_M * 1.5, c + MAX_HEIGHT_M
+        core = opened(valid & (cv2.inRange(along, lo, hi) > 0))
+    x, y, bw, bh = cv2.boundingRect(core.view(np.uint8))
+    if bw * bh == 0:
+        return []
+    margin = WINDOW_MARGIN_PX
+    while True:
+        win = np.s_[max(0, y - margin) : y + bh + margin, max(0, x - margin) : x + bw + margin]
+        inner = (win[1].start > 0, win[0].start > 0, win[1].stop < w, win[0].stop < h)
+        found, exact = _objects_in(valid[win], None if along is None else along[win], c, inner)
+        if exact or not any(inner):
+            break
+        margin *= 2
+    masks, centres = [], []
+    for m, (cu, cv) in found:
+        full = np.zeros_like(valid)
+        full[win] = m
+        masks.append(full)
+        centres.append((cu + win[1].start, cv + win[0].start))
+    if not masks:
+        return []
+    target = np.array(pixel if pixel is not None else (w / 2, h / 2), dtype=float)
+    order = np.argsort(np.linalg.norm(np.array(centres) - target, axis=1), kind="stable")
+    masks = [masks[i] for i in order]
+    if pixel is not None:
+        u, v = int(pixel[0]), int(pixel[1])
+        hit = [m for m in masks if m[v, u]]
+        masks = hit or masks[:1]
+    return masks
+
+
+def _objects_in(valid: np.ndarray, along: np.ndarray | None, c: float | None, inner):
+    """The objects of one window of the frame -> ([(mask, (u, v) centre)], exact): exact
+    when none comes within ``WINDOW_EDGE_PX`` of the window's ``inner`` edges (left, top,
+    right, bottom: True where the window's edge is not the frame's)."""
+    above = _above(valid, along, c)
     # find objects on a cleaned mask (noise and thin table edges removed) ...
     n, labels, stats, _ = _regions(opened(above))
     if n == 0:
-        return []
+        return [], True
     # ... then each object whole from the uncleaned mask (its thin parts, handles and
     # spouts, and the pieces the cleaning cut apart: a rim seen edge-on), bridging the
     # few invalid pixels that sensors leave along depth edges. A cleaned region is
@@ -361,22 +426,15 @@ def find_objects(depth_mm: np.ndarray, K: Intrinsics | None, box=None, pixel=Non
             x, y, bw, _ = stats[i, :4]
             first = x + int(np.argmax(labels[y, x : x + bw] == i))  # a pixel of region i
             big[full[y, first]] = True
-    masks, centres = [], []
+    h, w = above.shape
+    el, et, er, eb = (WINDOW_EDGE_PX * bool(i) for i in inner)
+    found, exact = [], True
     for f in np.nonzero(big)[0]:
         fx, fy, fw, fh = full_stats[f, :4]
+        exact &= bool(fx >= el and fy >= et and fx + fw <= w - er and fy + fh <= h - eb)
         win = np.s_[fy : fy + fh, fx : fx + fw]
         m = np.zeros_like(above)
         m[win] = (full[win] == f) & above[win]
         vs, us = np.nonzero(m[win])
-        masks.append(m)
-        centres.append((fx + us.mean(), fy + vs.mean()))
-    if not masks:
-        return []
-    target = np.array(pixel if pixel is not None else (w / 2, h / 2), dtype=float)
-    order = np.argsort(np.linalg.norm(np.array(centres) - target, axis=1), kind="stable")
-    masks = [masks[i] for i in order]
-    if pixel is not None:
-        u, v = int(pixel[0]), int(pixel[1])
-        hit = [m for m in masks if m[v, u]]
-        masks = hit or masks[:1]
-    return masks
+        found.append((m, (fx + us.mean(), fy + vs.mean())))
+    return found, exact

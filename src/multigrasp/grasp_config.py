@@ -26,6 +26,7 @@ the network to straddle.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -145,12 +146,16 @@ def rotation_from_6d(d6: np.ndarray) -> np.ndarray:
     return np.stack([x, y, np.cross(x, y)], axis=-1)
 
 
+@functools.cache
 def joint_limits() -> tuple[np.ndarray, np.ndarray]:
-    """Lower and upper limits (20,) in ``JOINT_NAMES`` order (the URDF/MJCF's)."""
+    """Lower and upper limits (20,) in ``JOINT_NAMES`` order (the URDF/MJCF's), read-only
+    (built once: recall decodes every method with them)."""
     from multigrasp.hand_export import joints
 
     lim = {j.name: j.limits for j in joints()}
-    return np.array([lim[n][0] for n in JOINT_NAMES]), np.array([lim[n][1] for n in JOINT_NAMES])
+    lo, hi = (np.array([lim[n][k] for n in JOINT_NAMES]) for k in (0, 1))
+    lo.flags.writeable = hi.flags.writeable = False
+    return lo, hi
 
 
 def _xyz(v) -> dict:

@@ -15,7 +15,15 @@ import torch
 from threadpoolctl import ThreadpoolController
 
 from multigrasp.assets import SHIPPED_MODEL
-from multigrasp.camera import Crop, Intrinsics, crop_points, object_crop, resample
+from multigrasp.camera import (
+    Crop,
+    Intrinsics,
+    crop_points,
+    mask_box,
+    mask_depths,
+    object_crop,
+    resample,
+)
 from multigrasp.conventions import CROP_PX, CROP_SIZE_M, HAND_BACKGROUND_MM, MM_PER_M
 from multigrasp.errors import MultigraspError
 from multigrasp.frames import (
@@ -180,9 +188,9 @@ class Recaller:
     def _size_warnings(self, mask: np.ndarray, depth_mm: np.ndarray, K: Intrinsics) -> list:
         """A region wider than the crop is several touching objects or one larger than
         any the model was trained on: say so rather than recall on a cut view."""
-        vs, us = np.nonzero(mask)
-        z_m = float(np.median(depth_mm[vs, us])) / MM_PER_M
-        extent = max((np.ptp(us) + 1) / K.fx, (np.ptp(vs) + 1) / K.fy) * z_m
+        u0, v0, u1, v1 = mask_box(mask)
+        z_m = float(np.median(mask_depths(mask, depth_mm))) / MM_PER_M
+        extent = max((u1 - u0) / K.fx, (v1 - v0) / K.fy) * z_m
         if extent <= self.crop_size_m:
             return []
         return [

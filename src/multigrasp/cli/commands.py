@@ -24,6 +24,7 @@ def synth_cmd(args) -> int:
         split=args.split,
         type_order=args.type_order,
         physics=args.physics,
+        force_closure=args.force_closure,
         backgrounds=str(args.backgrounds) if args.backgrounds else None,
         **({"types": tuple(args.types.split(","))} if args.types else {}),
         **({"val_types": tuple(args.val_types.split(","))} if args.val_types else {}),
@@ -84,12 +85,38 @@ def train_config(args):
         certainty_extra=not args.no_certainty_extra,
         certainty_shift_px=args.certainty_shift,
         **steps,
-        **(
-            {"position": {**TrainConfig.defaults()["position"], "channels": args.channels}}
-            if args.channels
-            else {}
-        ),
+        **network_configs(args.widths, args.channels),
     )
+
+
+def network_configs(widths: list[str], channels: int | None) -> dict:
+    """The network config dicts that ``--widths NAME=W1,W2,...`` and ``--channels`` change."""
+    from multigrasp.models.registry import NETWORKS
+    from multigrasp.training import TrainConfig
+
+    out = {}
+    for item in widths:
+        name, _, values = item.partition("=")
+        if name not in NETWORKS:
+            raise MultigraspError(
+                f"--widths {item!r}: unknown network {name!r}; known: {', '.join(NETWORKS)}"
+            )
+        try:
+            w = [int(v) for v in values.split(",")]
+        except ValueError:
+            w = []
+        if not w or min(w) < 1:
+            raise MultigraspError(
+                f"--widths {item!r}: give positive whole numbers, e.g. {name}=4,12,24,32"
+            )
+        out[name] = {**TrainConfig.defaults()[name], **out.get(name, {}), "widths": w}
+    if channels:
+        out["position"] = {
+            **TrainConfig.defaults()["position"],
+            **out.get("position", {}),
+            "channels": channels,
+        }
+    return out
 
 
 def train_cmd(args) -> int:

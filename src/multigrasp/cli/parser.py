@@ -116,6 +116,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="check every grasp in MuJoCo (~0.1 s each): label stores whether it holds, "
         "keep also drops the ones that do not",
     )
+    s.add_argument(
+        "--force-closure",
+        action="store_true",
+        help="also refuse grasps whose contacts are not in force closure (rim grasps "
+        "placed off-centre); docs/synthesis.md gives what it changes",
+    )
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=synth_cmd)
 
@@ -149,6 +155,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--channels",
         type=int,
         help=f"heatmap channels C (default {trn['position']['channels']})",
+    )
+    s.add_argument(
+        "--widths",
+        action="append",
+        default=[],
+        metavar="NAME=W1,W2,...",
+        help="a network's layer widths (repeatable; default: "
+        + "; ".join(f"{n}={','.join(map(str, trn[n]['widths']))}" for n in names)
+        + ")",
     )
     s.add_argument("--teacher-forcing", action="store_true", help="psi sees the true heatmap")
     s.add_argument(

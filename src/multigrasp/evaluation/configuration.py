@@ -79,12 +79,16 @@ def physics(obj, camera_pose: np.ndarray, cfg: HandConfiguration) -> str:
     return check_grasp(obj, _world(camera_pose, cfg, cfg.joints)).failure or "holds"
 
 
-def closure(obj, camera_pose: np.ndarray, cfg: HandConfiguration) -> str:
+def closure(
+    obj, camera_pose: np.ndarray, cfg: HandConfiguration, force_closure: bool = False
+) -> str:
     """Place the configuration's pre-grasp posture on ``obj`` (world frame) at its wrist
-    pose, approach and close as synthesis does -> "accepted" or the failure's name."""
+    pose, approach and close as synthesis does (its ``force_closure`` rule as the
+    dataset's) -> "accepted" or the failure's name."""
     from multigrasp.synth.grasp import execute
 
-    return execute(obj, _world(camera_pose, cfg, cfg.open_joints())).failure or "accepted"
+    pose = _world(camera_pose, cfg, cfg.open_joints())
+    return execute(obj, pose, force_closure=force_closure).failure or "accepted"
 
 
 class Objects:

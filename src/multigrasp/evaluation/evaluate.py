@@ -315,7 +315,7 @@ def _configurations(r, arrays, info, vb, js, jj, ss, x, heats, pk, cfg, tally) -
             float(arrays["hand_scale"][s]),
         )
         for who, hc in (("recall", c), ("true", true)):
-            outcome = conf.closure(obj, arrays["camera_pose"][v], hc)
+            outcome = conf.closure(obj, arrays["camera_pose"][v], hc, objects.cfg.force_closure)
             tally.add_closure(f"closure_from_{who}", kind, tname, outcome, on_place)
             if cfg.physics:
                 outcome = conf.physics(obj, arrays["camera_pose"][v], hc)

@@ -19,6 +19,7 @@ PHYSICS_MODES = ("off", "label", "keep")
 LEGACY = {
     "type_order": "catalogue",
     "physics": "off",
+    "force_closure": False,
 }  # what datasets made before a field existed used
 
 
@@ -49,6 +50,8 @@ class SynthConfig:
     max_attempts: int = 8  # grasp attempts per observation before giving up
     physics: str = "off"  # "label": check each grasp in MuJoCo (multigrasp.physics) and
     # store the outcome; "keep": also keep only the grasps that hold
+    force_closure: bool = False  # also refuse grasps whose contacts are not in force
+    # closure (synth.grasp.force_closure; rim grasps are then placed off-centre)
     type_order: str = "families"  # object j's type: "families" takes the families in
     # turn, so any 5 objects cover all five; "catalogue" cycles through ``types`` as
     # listed (multigrasp before this field: the shipped model's data)

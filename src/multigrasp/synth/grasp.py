@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from multigrasp.physics.wrench import epsilon
 from multigrasp.synth import hand
 from multigrasp.synth.hand import PALM_RADIUS, HandPose, Preshape
 from multigrasp.synth.objects import GraspRegion, SynthObject
@@ -22,6 +23,14 @@ APPROACH_JITTER = np.deg2rad(10.0)
 ROLL_JITTER = np.deg2rad(15.0)
 Z = np.array([0.0, 0.0, 1.0])
 TABLE_MARGIN = 0.004  # the pre-shaped hand starts at least this far above the table
+# Force closure (physics/wrench.py) with friction FC_MU, below the skin's 0.6 that the
+# physics check uses (a margin); a grasp whose epsilon is below EPS_MIN is refused
+FC_MU = 0.5
+EPS_MIN = 0.05
+# rim: the palm is moved back from the opening's centre, against the fingers, by this
+# share of the rim radius, so the fingers drape over the far rim and the thumb closes
+# on the near one (centred, every contact lay on the far side: no force closure)
+RIM_BACK = (0.5, 1.0)
 
 # kind -> pre-shape and the grasp centre's place in the hand frame (before scale)
 PRESHAPES = {
@@ -41,6 +50,8 @@ class Grasp:
     centre: np.ndarray  # grasp centre: the label point
     approach: np.ndarray  # unit direction in which the hand moved onto the object
     closure: hand.Closure
+    epsilon: float | None = None  # force-closure quality of the contacts (physics.wrench),
+    # computed under the force-closure rule
 
     @property
     def ok(self) -> bool:
@@ -107,8 +118,11 @@ def synthesise(
     rng: np.random.Generator,
     standoff: float = 0.04,
     travel: float = 0.12,
+    force_closure: bool = False,
 ) -> Grasp:
-    """Draw one grasp of ``kind`` on ``obj`` with random approach, position and roll."""
+    """Draw one grasp of ``kind`` on ``obj`` with random approach, position and roll.
+    ``force_closure``: rim grasps placed off-centre (``RIM_BACK``), and a closure whose
+    contacts are not in force closure refused (``force_closure``)."""
     if kind not in obj.regions:
         raise ValueError(f"{obj.type_name} affords {obj.affords}, not {kind!r}")
     region = obj.regions[kind]
@@ -119,9 +133,13 @@ def synthesise(
     R = _jitter(R, rng, roll)
     scale = rng.uniform(*HAND_SCALE)
     pre = PRESHAPES[kind]
+    held = centre  # where the hand aims
+    if kind == "rim" and force_closure:
+        back = R[:, 1] - Z * R[2, 1]
+        held = centre - rng.uniform(*RIM_BACK) * region.size * back / np.linalg.norm(back)
     pose = HandPose(
         R=R,
-        t=centre - R @ (grip * scale) - R[:, 2] * standoff,
+        t=held - R @ (grip * scale) - R[:, 2] * standoff,
         scale=scale,
         finger_angles=np.tile(np.asarray(pre.finger_flex, dtype=np.float64), (4, 1)),
         finger_abd=FINGER_SPREAD * pre.spread,
@@ -138,16 +156,43 @@ def synthesise(
     if not hand.approach(obj.sdf, pose, a, travel):
         closure = hand.Closure(pose, [], np.zeros((0, 3)), 0.0, 0.0, "start_collision")
         return Grasp(kind, centre, a, closure)
-    return Grasp(kind, centre, a, hand.close_hand(obj.sdf, pose))
+    closure = hand.close_hand(obj.sdf, pose)
+    eps = closure_quality(obj, closure) if force_closure else None
+    return Grasp(kind, centre, a, closure, eps)
 
 
-def execute(obj: SynthObject, pose: HandPose, standoff: float = 0.04, travel: float = 0.12):
+def closure_quality(obj: SynthObject, closure: hand.Closure) -> float:
+    """The contacts' epsilon quality about the object's centre of mass (torques over half
+    its diagonal); a closure otherwise accepted fails ``no_force_closure`` below
+    ``EPS_MIN``."""
+    if closure.failure is not None:
+        return 0.0
+    length = 0.5 * float(np.linalg.norm(obj.mesh.extents))
+    eps = epsilon(
+        closure.contact_points, closure.contact_normals, obj.mesh.center_mass, FC_MU, length
+    )
+    if eps < EPS_MIN:
+        closure.failure = "no_force_closure"
+    return eps
+
+
+def execute(
+    obj: SynthObject,
+    pose: HandPose,
+    standoff: float = 0.04,
+    travel: float = 0.12,
+    force_closure: bool = False,
+):
     """The generator's own approach and closure from a given wrist pose and pre-shape
     (a recalled configuration): the hand starts ``standoff`` back along its palm
     normal, moves on until a link touches (at most ``travel``) and closes every digit.
-    -> ``hand.Closure``, accepted when its ``failure`` is None (the synthesis rules)."""
+    -> ``hand.Closure``, accepted when its ``failure`` is None (the synthesis rules;
+    ``force_closure`` as in ``synthesise``)."""
     a = pose.R[:, 2] / np.linalg.norm(pose.R[:, 2])
     pose.t = pose.t - standoff * a
     if not hand.approach(obj.sdf, pose, a, travel):
         return hand.Closure(pose, [], np.zeros((0, 3)), 0.0, 0.0, "start_collision")
-    return hand.close_hand(obj.sdf, pose)
+    closure = hand.close_hand(obj.sdf, pose)
+    if force_closure:
+        closure_quality(obj, closure)
+    return closure

@@ -16,7 +16,7 @@ the fingertips (distal), +z out of the palm (palmar; fingers flex toward +z).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -110,10 +110,13 @@ class HandPose:
 
     def aperture(self) -> float:
         """Thumb tip to index fingertip distance (m): the grasp width."""
-        ends, _, names = capsules(self)
-        return float(
-            np.linalg.norm(ends[names.index("thumb_2"), 1] - ends[names.index("index_2"), 1])
-        )
+        return float(np.linalg.norm(self.tip("thumb") - self.tip("index")))
+
+    def tip(self, digit: str) -> np.ndarray:
+        """A digit's tip (the end of its last capsule's axis), object frame."""
+        base, u, w, lengths, _ = _digit_geometry(self, digit)
+        ang = self.thumb_angles if digit == "thumb" else self.finger_angles[FINGERS.index(digit)]
+        return _chain(base, u, w, lengths, np.cumsum(ang))[-1] @ self.R.T + self.t
 
     def joints(self) -> dict[str, float]:
         """All 20 joint angles by name (radians), in ``JOINT_NAMES`` order."""
@@ -249,6 +252,7 @@ class Closure:
     max_penetration: float  # metres, >= 0
     table_clearance: float  # metres
     failure: str | None
+    contact_normals: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # outward
 
 
 def _digits(pose: HandPose):
@@ -302,7 +306,8 @@ def close_digits(sdf, pose: HandPose, coarse: int = 24, fine: int = 12):
 
 
 def contacts(sdf, pose: HandPose, tol: float = 2.0 * CONTACT_TOL_M):
-    """Links touching the object, their contact points on its surface, max penetration."""
+    """Links touching the object, their contact points on its surface, max penetration,
+    the object's outward unit normals there."""
     ends, radii, names = capsules(pose)
     pts, _ = _samples(ends)
     d = sdf(pts.reshape(-1, 3)).reshape(pts.shape[:-1]) - radii[:, None]
@@ -315,7 +320,7 @@ def contacts(sdf, pose: HandPose, tol: float = 2.0 * CONTACT_TOL_M):
     n = (g[:, :3] - g[:, 3:]) / (2 * h)
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
     surface = p - n * (d[touching, k] + radii[touching])[:, None]
-    return [names[i] for i in touching], surface, float(max(0.0, -d.min()))
+    return [names[i] for i in touching], surface, float(max(0.0, -d.min())), n
 
 
 def approach(sdf, pose: HandPose, direction: np.ndarray, travel: float, max_iter: int = 60):
@@ -355,7 +360,7 @@ def close_hand(sdf, pose: HandPose, min_links: int = 3, min_digits: int = 2) -> 
     sinks deeper than PENETRATION_TOL_M, ``table`` when the hand touches the table.
     """
     close_digits(sdf, pose)
-    links, points, pen = contacts(sdf, pose)
+    links, points, pen, normals = contacts(sdf, pose)
     ends, radii, _ = capsules(pose)
     table_gap = float((ends[..., 2].min(axis=1) - radii).min())
     digits = {name.split("_")[0] for name in links}
@@ -366,4 +371,4 @@ def close_hand(sdf, pose: HandPose, min_links: int = 3, min_digits: int = 2) -> 
         failure = "table"
     elif len(links) < min_links or len(digits) < min_digits:
         failure = "no_contact"
-    return Closure(pose, links, points, pen, table_gap, failure)
+    return Closure(pose, links, points, pen, table_gap, failure, normals)

@@ -74,7 +74,7 @@ def observe(cfg: SynthConfig, obj: SynthObject, view: View, rng, stats: dict) ->
     K, render, T_cw, crop = cfg.intrinsics, view.render, view.T_cw, view.crop
     for _ in range(cfg.max_attempts):
         kind = obj.affords[rng.integers(len(obj.affords))]
-        g = synthesise(obj, kind, rng)
+        g = synthesise(obj, kind, rng, force_closure=cfg.force_closure)
         if not g.ok:
             stats["rejections"][f"{kind}:{g.closure.failure}"] += 1
             continue

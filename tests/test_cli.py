@@ -16,6 +16,24 @@ def test_train_flags_reach_the_config():
     assert cfg.w == 0.5 and cfg.wta_warmup_steps == 7
     cfg = train_config(build_parser().parse_args("train --data d --out r --steps 9".split()))
     assert (cfg.position_steps, cfg.hand_steps, cfg.certainty_steps) == (9, 9, 9)
+    args = build_parser().parse_args(
+        "train --data d --out r --channels 4 --widths position=4,12,24,32 "
+        "--widths hand=3,6,12,24".split()
+    )
+    cfg = train_config(args)
+    assert cfg.position["widths"] == [4, 12, 24, 32] and cfg.position["channels"] == 4
+    assert cfg.hand["widths"] == [3, 6, 12, 24] and cfg.certainty["widths"] == [8, 16, 32, 64]
+
+
+def test_bad_widths_are_messages(capsys):
+    for bad, says in [
+        ("elbow=1,2", "unknown network 'elbow'"),
+        ("hand=4,x", "positive whole numbers"),
+        ("hand=0,4", "positive whole numbers"),
+        ("hand", "positive whole numbers"),
+    ]:
+        assert main(["train", "--data", "d", "--out", "r", "--widths", bad]) == 2
+        assert says in capsys.readouterr().err
 
 
 def test_synth_and_show_from_the_command_line(tmp_path, capsys):

@@ -411,7 +411,6 @@ class Recaller:
 
     def _to_frame(self, r: RecallResult) -> None:
         """Frame pixels, 3-D grasp points and hand point clouds of every method."""
-        obj = r.object_points(only_object=True)
         for m in r.methods:
             m.uv_frame = r.crop.to_frame(m.uv_crop)
             if r.intrinsics is None:
@@ -420,10 +419,17 @@ class Recaller:
             m.point_m = grasp_point(r.object_depth_mm, m.uv_crop, r.crop, r.intrinsics)
             if m.hand_mask is not None and m.hand_mask.any():
                 m.hand_points_m = crop_points(m.hand_depth_mm, r.crop, r.intrinsics, m.hand_mask)
-                if m.graspable and m.pose_output is None:  # a model without a pose network
-                    m.grasp_pose = estimate_grasp_pose(m.hand_points_m, obj, m.point_m)
-            if m.graspable and m.pose_output is not None:
-                Rc = crop_rotation(r.crop, r.intrinsics)
+        distinct_methods(r.methods, MM_PER_M * self.crop_size_m / self.crop_px)
+        if r.intrinsics is None:
+            return
+        # grasp poses for the methods kept (a duplicate's would be thrown away)
+        obj, Rc = None, crop_rotation(r.crop, r.intrinsics)
+        for m in r.methods:
+            if not m.graspable:
+                continue
+            if m.pose_output is not None:
                 m.configuration = decode(*m.pose_output, m.point_m, Rc)
                 m.grasp_pose = m.configuration.grasp_pose()
-        distinct_methods(r.methods, MM_PER_M * self.crop_size_m / self.crop_px)
+            elif m.hand_points_m is not None:  # a model without a pose network
+                obj = r.object_points(only_object=True) if obj is None else obj
+                m.grasp_pose = estimate_grasp_pose(m.hand_points_m, obj, m.point_m)

@@ -294,7 +294,7 @@ def run(
             t = time_recall(r, frames, iters)
             C = rec.meta.get("channels", 3)
             per_frame = flops["position"] + C * flops["certainty"]
-            per_frame += t["graspable_per_frame"] * flops["hand"]
+            per_frame += t["graspable_per_frame"] * (flops["hand"] + flops.get("pose", 0))
             rate = max(rate, matmul_gflops(n, repeats=3))  # the best seen in this run
             t["network_gflop_per_frame"] = per_frame / 1e9
             t["threads"] = n

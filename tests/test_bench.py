@@ -15,15 +15,28 @@ def test_bench_recall_only(tmp_path):
     assert main([*args, "--out", str(out)]) == 0
     res = json.loads(out.read_text())
     t = res["recall"]["torch, 2 thread(s)"]
-    assert t["whole_frame"]["n"] == 3 and t["stream_fps"] > 0
+    assert t["whole_frame"]["n"] == 3 and t["stream_fps"] > 0 and t["stream_fps_static_camera"] > 0
+    assert 0.0 <= res["other_programs_cpu_share"] <= 1.0
     assert {"crop", "position", "certainty", "hand", "to_frame", "total"}.issubset(t["stage_ms"])
     # the floor is the networks' FLOPs over the measured matmul rate
     g = res["network_gflop"]
-    flop = g["position"] + 3 * g["certainty"] + t["graspable_per_frame"] * g["hand"]
+    flop = g["position"] + 3 * g["certainty"] + t["graspable_per_frame"] * (g["hand"] + g["pose"])
     rate = res["matmul_gflops"]["2"]
     assert t["compute_floor_ms"] == pytest.approx(flop / rate * 1000, rel=1e-6)
     assert res["machine"]["threads"] == 2 and res["peak_rss_mb"] > 0
     assert "GG-CNN" in bench.report(res)
+
+
+def test_other_programs_share_of_the_cpu_is_what_they_used():
+    # a busy child process is this process's own work: it must not count as others'
+    import subprocess
+    import sys
+
+    start = bench._cpu_seconds()
+    subprocess.run([sys.executable, "-c", "sum(i * i for i in range(3_000_000))"], check=True)
+    busy, own, _ = bench._cpu_seconds()
+    assert own - start[1] > 0.05  # the child's CPU time is counted as ours
+    assert bench._others_share(start) <= 1.0
 
 
 def test_training_step_speed_is_measured():

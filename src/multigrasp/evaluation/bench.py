@@ -87,6 +87,30 @@ def matmul_gflops(threads: int, n: int = 1024, repeats: int = 10) -> float:
     return 2 * n**3 / best / 1e9
 
 
+OTHERS_WARN = 0.2  # warn when other programs took more than this share of the CPU
+
+
+def _cpu_seconds():
+    """(CPU seconds all programs spent busy, this process's and its children's, wall
+    seconds) now, or None where /proc/stat is not there."""
+    try:
+        ticks = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    except (OSError, ValueError):
+        return None
+    busy = (sum(ticks[:8]) - ticks[3] - ticks[4]) / os.sysconf("SC_CLK_TCK")  # less idle, iowait
+    t = os.times()
+    return busy, t.user + t.system + t.children_user + t.children_system, time.monotonic()
+
+
+def _others_share(start) -> float | None:
+    """The share of the machine's CPU that other programs used since ``start``."""
+    end = _cpu_seconds()
+    if start is None or end is None:
+        return None
+    wall = (end[2] - start[2]) * (os.cpu_count() or 1)
+    return max(0.0, ((end[0] - start[0]) - (end[1] - start[1])) / max(wall, 1e-9))
+
+
 def _timed(fn) -> float:
     t0 = time.perf_counter()
     fn()
@@ -140,11 +164,18 @@ def time_recall(recaller, frames, iters: int, warmup: int = 5, batch: int = 16) 
     total = float(np.median(stages["total"]))
     share = {k: float(np.median(v)) / total for k, v in stages.items() if k != "total"}
     share["other"] = max(0.0, 1.0 - sum(share.values()))  # Python between the stages
-    stream = _time_stream(recaller, frames, iters)
+    static = [frames[0]] * iters  # one camera on one scene: its table is kept
+    stream, stream_static = (
+        _time_stream(recaller, frames, iters),
+        _time_stream(recaller, static, iters),
+    )
+    whole_static = [recaller.recall(*static[i]).timings["total"] for i in range(iters)]
     return {
         "whole_frame": _stats(whole),
+        "whole_frame_static_camera": _stats(whole_static),
         "stage_ms": {k: float(np.median(v)) * MS_PER_S for k, v in stages.items()},
         "stream_fps": stream,
+        "stream_fps_static_camera": stream_static,
         "networks_one_crop": _stats(nets),
         f"networks_per_crop_in_batch_{batch}": _stats(per),
         "stage_share": share,
@@ -153,7 +184,8 @@ def time_recall(recaller, frames, iters: int, warmup: int = 5, batch: int = 16) 
 
 
 def _time_stream(recaller, frames, iters: int) -> float:
-    """Frames per second of ``Recaller.stream`` over ``iters`` frames."""
+    """Frames per second of ``Recaller.stream`` over ``iters`` frames, cycling through
+    ``frames``."""
     seq = [frames[i % len(frames)] for i in range(iters)]
     for _ in recaller.stream(seq[: min(5, iters)]):
         pass
@@ -256,7 +288,7 @@ def run(
     threads = (threads,) if isinstance(threads, int) else tuple(threads)
     if not threads or min(threads) < 1 or iters < 1:
         raise MultigraspError(f"bench needs threads >= 1 and frames >= 1, not {threads}, {iters}")
-    load = os.getloadavg()
+    load, cpu0 = os.getloadavg(), _cpu_seconds()
     res = {
         "machine": machine(max(threads)),
         "load_average_before": list(load),
@@ -320,6 +352,15 @@ def run(
     res["network_gflop"] = {k: v / 1e9 for k, v in flops.items()}
     res["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     res["load_average_after"] = list(os.getloadavg())
+    others = _others_share(cpu0)
+    if others is not None:
+        res["other_programs_cpu_share"] = others
+        if others > OTHERS_WARN:
+            res["warning"] = (
+                f"other programs used {100 * others:.0f} % of the CPU during the run: "
+                "the timings are high and noisy; rerun on a quiet machine"
+            )
+            log(res["warning"])
     if training:
         log("timing training steps")
         res["training"] = time_training(max(threads))
@@ -345,14 +386,17 @@ def report(res: dict) -> str:
         + " GFLOP per crop",
         f"frames: {res['frames']['count']} shipped samples, {res['frames']['size']} px",
         "",
-        f"| backend, threads | whole recall median / p95 ms | stream frames/s | networks on "
-        f"one crop ms | compute floor ms | whole / floor | goal {res['goal_ms']} ms |",
-        "|---|---|---|---|---|---|---|",
+        "| backend, threads | whole recall median / p95 ms | one scene (static camera) ms "
+        f"| stream frames/s: scenes / one scene | networks on one crop ms | compute floor ms "
+        f"| whole / floor | goal {res['goal_ms']} ms |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for name, t in res["recall"].items():
         w, n = t["whole_frame"], t["networks_one_crop"]
+        ws = t.get("whole_frame_static_camera", w)
         lines.append(
-            f"| {name} | {w['median_ms']:.1f} / {w['p95_ms']:.1f} | {t['stream_fps']:.0f} | "
+            f"| {name} | {w['median_ms']:.1f} / {w['p95_ms']:.1f} | {ws['median_ms']:.1f} | "
+            f"{t['stream_fps']:.0f} / {t.get('stream_fps_static_camera', 0):.0f} | "
             f"{n['median_ms']:.2f} | {t['compute_floor_ms']:.2f} | {t['whole_over_floor']:.1f}x"
             f" | {'met' if w['median_ms'] <= res['goal_ms'] else 'missed'} |"
         )
@@ -369,6 +413,11 @@ def report(res: dict) -> str:
         )
     for k, v in res["anchors_ms"].items():
         lines.append(f"anchor: {k}: {v:.1f} ms")
+    if "other_programs_cpu_share" in res:
+        lines.append(
+            f"other programs used {100 * res['other_programs_cpu_share']:.0f} % of the CPU "
+            "during the run"
+        )
     if res.get("warning"):
         lines.append(f"warning: {res['warning']}")
     lines.append(f"peak resident memory {res['peak_rss_mb']:.0f} MB")

@@ -479,8 +479,11 @@ def test_stream_gives_the_one_by_one_results_in_order(mug_frame, untrained_model
             m.uv_frame.tolist() for m in want.methods
         ]
         assert g.timings["total"] >= g.timings["crop"]
+    before = []
     with pytest.raises(MultigraspError):
-        list(rec.stream(frames, K))
+        for r in rec.stream(frames, K):
+            before.append(r)
+    assert len(before) == 2  # the frames before the bad one still came out
 
 
 def test_shipped_model_recalls_on_shipped_samples():

@@ -222,8 +222,11 @@ class Recaller:
     def _finish(self, f: FrameCrop, timings: dict, all_channels: bool, t0: float):
         """The networks on a cropped frame, and everything mapped back to the frame."""
         methods, net_timings = self.recall_crops([f.depth_mm], all_channels)
-        result = RecallResult.of(f, methods[0], {**timings, **net_timings})
+        return self._mapped(f, methods[0], {**timings, **net_timings}, t0)
+
+    def _mapped(self, f: FrameCrop, methods: list, timings: dict, t0: float) -> RecallResult:
         t1 = time.perf_counter()
+        result = RecallResult.of(f, methods, timings)
         self._to_frame(result)
         result.timings["to_frame"] = time.perf_counter() - t1
         result.timings["total"] = time.perf_counter() - t0
@@ -231,9 +234,10 @@ class Recaller:
 
     @torch.no_grad()
     def stream(self, frames, intrinsics=None, object_box=None, all_channels=False, errors="raise"):
-        """Recall on a sequence of frames, in order, two at a time: the object of frame
+        """Recall on a sequence of frames, in order, pipelined: the object of frame
         n + 1 is found and cropped (and, for a lazy iterable, the frame read) on a
-        second thread while the networks run on frame n.
+        second thread while the networks run on frame n, and frame n - 1's methods are
+        mapped back to its frame on a third.
 
         ``frames``: depth arrays (mm), or (depth, intrinsics) pairs; ``intrinsics`` is
         used where a frame brings none. With ``errors="yield"``, a frame that fails (or
@@ -243,7 +247,8 @@ class Recaller:
         plus its networks and mapping, not the time it waited for the consumer; the
         stream's rate is frames over wall time.
         """
-        from concurrent.futures import ThreadPoolExecutor
+        from collections import deque
+        from concurrent.futures import Future, ThreadPoolExecutor
 
         it = iter(frames)
         end = object()
@@ -259,21 +264,39 @@ class Recaller:
             except MultigraspError as e:
                 return e, 0.0
 
-        with ThreadPoolExecutor(1) as pool, self._blas.limit(limits=1, user_api="blas"):
-            pending = pool.submit(prepare)
+        def ready(x):
+            done = Future()
+            done.set_result(x)
+            return done
+
+        with (
+            ThreadPoolExecutor(1) as reader,
+            ThreadPoolExecutor(1) as mapper,
+            self._blas.limit(limits=1, user_api="blas"),
+        ):
+            pending, out = reader.submit(prepare), deque()
             while True:
                 f, crop_s = pending.result()
                 if f is end:
-                    return
-                pending = pool.submit(prepare)  # the next frame, while this one runs
+                    break
+                pending = reader.submit(prepare)  # the next frame, while this one runs
                 if isinstance(f, Exception):
                     if errors == "raise":
+                        while out:  # the frames before it first
+                            yield out.popleft().result()
                         raise f
-                    yield f
-                    continue
-                # its latency: its own reading and cropping, then its networks (not the
-                # time it waited while the consumer handled the frame before)
-                yield self._finish(f, {"crop": crop_s}, all_channels, time.perf_counter() - crop_s)
+                    out.append(ready(f))
+                else:
+                    # its latency: its own reading and cropping, its networks, its mapping
+                    # (not the time it waited while the consumer handled the one before)
+                    t0 = time.perf_counter() - crop_s
+                    methods, timings = self.recall_crops([f.depth_mm], all_channels)
+                    timings["crop"] = crop_s
+                    out.append(mapper.submit(self._mapped, f, methods[0], timings, t0))
+                while out and (out[0].done() or len(out) > 1):
+                    yield out.popleft().result()
+            while out:
+                yield out.popleft().result()
 
     @torch.no_grad()
     def recall_many(

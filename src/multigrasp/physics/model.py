@@ -12,6 +12,7 @@ a density per family.
 from __future__ import annotations
 
 import itertools
+import weakref
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
@@ -139,8 +140,25 @@ class ObjectGeoms:
     geoms: list[dict]
 
 
+_GEOMS: dict[tuple[int, int], tuple[weakref.ref, ObjectGeoms]] = {}  # the last few objects
+
+
 def object_geoms(obj, sectors: int = SECTORS) -> ObjectGeoms:
-    """Every part of ``obj`` (a ``SynthObject``) as MuJoCo geom attributes."""
+    """Every part of ``obj`` (a ``SynthObject``) as MuJoCo geom attributes; kept for the
+    last few objects (synthesis checks every grasp of an object in turn, and the pieces
+    cost more than the rest of the scene)."""
+    key = (id(obj), sectors)
+    hit = _GEOMS.get(key)
+    if hit is not None and hit[0]() is obj:
+        return hit[1]
+    geoms = _object_geoms(obj, sectors)
+    if len(_GEOMS) >= 4:
+        _GEOMS.pop(next(iter(_GEOMS)))
+    _GEOMS[key] = (weakref.ref(obj), geoms)
+    return geoms
+
+
+def _object_geoms(obj, sectors: int) -> ObjectGeoms:
     density = _fmt(DENSITY.get(obj.family, 1000.0))
     meshes, geoms = [], []
     for i, part in enumerate(obj.parts):

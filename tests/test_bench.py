@@ -34,7 +34,7 @@ def test_other_programs_share_of_the_cpu_is_what_they_used():
 
     start = bench._cpu_seconds()
     subprocess.run([sys.executable, "-c", "sum(i * i for i in range(3_000_000))"], check=True)
-    busy, own, _ = bench._cpu_seconds()
+    _, own, _ = bench._cpu_seconds()
     assert own - start[1] > 0.05  # the child's CPU time is counted as ours
     assert bench._others_share(start) <= 1.0
 

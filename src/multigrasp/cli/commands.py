@@ -211,8 +211,10 @@ def eval_cmd(args) -> int:
     from multigrasp.models.io import set_threshold
     from multigrasp.recall import Recaller, set_threads
 
-    if args.data is None and args.scanned is None:
-        raise MultigraspError("give --data DATASET and/or --scanned FOLDER_OF_MESHES")
+    if args.data is None and args.scanned is None and not args.clutter:
+        raise MultigraspError(
+            "give --data DATASET, --scanned FOLDER_OF_MESHES and/or --clutter SCENES"
+        )
     if args.write_threshold and args.model is None:
         raise MultigraspError(
             "--write-threshold changes the model it measures: give that model's directory "
@@ -231,8 +233,18 @@ def eval_cmd(args) -> int:
         res["model"] = model
         write_scanned(res, recs, out)
         print(scanned_table(res))
-    if args.data is None:
         print(f"wrote {out / 'eval_scanned.json'}, {out / 'eval_scanned.md'} and a figure")
+    if args.clutter:
+        from multigrasp.evaluation.clutter import clutter_text, evaluate_clutter
+        from multigrasp.files import atomic_write_json
+
+        res = evaluate_clutter(recaller, args.clutter, args.seed, progress=not args.quiet)
+        res["model"] = model
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_json(out / "clutter.json", res)
+        print(clutter_text(res))
+        print(f"wrote {out / 'clutter.json'}")
+    if args.data is None:
         return 0
     cfg = EvalConfig(
         tol_px=args.tol_px,

@@ -236,6 +236,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--data", type=Path, help="dataset directory (multigrasp synth)")
     s.add_argument("--scanned", type=Path, help="folder of scanned-mesh folders to render")
     s.add_argument("--views", type=int, default=8, help="views per scanned mesh")
+    s.add_argument(
+        "--clutter",
+        type=int,
+        metavar="SCENES",
+        help="also recall on this many synthetic tables of 2-6 objects (clutter.json)",
+    )
+    s.add_argument("--seed", type=int, default=0, help="the clutter scenes' seed")
     _model_options(s)
     s.add_argument("--out", type=Path, default=Path("out/eval"), help="results folder")
     s.add_argument(

@@ -220,19 +220,43 @@ def render_group(
     benchmarks of finding touching objects.
     """
     rng = np.random.default_rng([seed, 104729])
-    objects, meshes = [], []
-    for name, (x, y), yaw in placements:
-        obj = make_object(name, rng)
-        T = trimesh.transformations.rotation_matrix(yaw, [0, 0, 1])
-        T[:3, 3] = [x, y, 0.0]
-        objects.append(obj)
-        meshes.append(obj.mesh.copy().apply_transform(T))
+    objects = [make_object(name, rng) for name, _, _ in placements]
+    poses = [placed(xy, yaw) for _, xy, yaw in placements]
+    view = (camera, noise, distance_m, elevation_deg, azimuth_deg)
+    return render_placed(objects, poses, rng, *view)
+
+
+def placed(xy, yaw: float) -> np.ndarray:
+    """World-from-object pose (4, 4) of an object standing at (x, y) turned by ``yaw``."""
+    T = trimesh.transformations.rotation_matrix(yaw, [0, 0, 1])
+    T[:3, 3] = [xy[0], xy[1], 0.0]
+    return T
+
+
+def render_placed(
+    objects,
+    poses,
+    rng: np.random.Generator,
+    camera: str = "kinect_v2",
+    noise: bool = True,
+    distance_m: float = 0.9,
+    elevation_deg: float = 40.0,
+    azimuth_deg: float = 30.0,
+    shown=None,
+):
+    """``render_group`` of objects already made, at world-from-object ``poses``; only the
+    objects with indices in ``shown`` (default all) are on the table, the camera aimed
+    as if all were (the same view of one object alone). Returns (depth uint16 mm,
+    intrinsics, world-from-camera pose, the objects, instances: i + 1 where object i is
+    seen)."""
+    shown = range(len(objects)) if shown is None else shown
     K = PRESETS[camera]
-    xy = np.mean([p[1] for p in placements], axis=0)
+    xy = np.mean([T[:2, 3] for T in poses], axis=0)
     target = np.array([xy[0], xy[1], 0.5 * max(o.height for o in objects)])
     T_wc, sensor = _user_camera(target, camera, noise, distance_m, elevation_deg, azimuth_deg)
     first = 10  # surface labels 10, 11, ... name the objects
-    scene = Scene(meshes, [first + i for i in range(len(meshes))])
+    meshes = [objects[i].mesh.copy().apply_transform(poses[i]) for i in shown]
+    scene = Scene(meshes, [first + i for i in shown])
     r = render_depth(scene, K, T_wc, (0, 0, K.width, K.height), sensor, rng)
     inst = np.where(r.label >= first, r.label - first + 1, 0).astype(np.uint8)
     inst[r.depth_mm <= 0] = 0

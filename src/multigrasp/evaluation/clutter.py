@@ -1,0 +1,191 @@
+"""Recall in clutter: synthetic tables of 2-6 objects, touching or a few cm apart, one
+partly hiding another, seen like a user's camera sees a table (whole frames, sensor
+model). Every object is recalled at once (``Recaller.recall_objects``) and measured
+beside the same object alone on the table, seen by the same camera:
+
+- segmentation: each object's best instance IoU among the masks found (found when
+  >= 0.8), and the masks that cover no object or several;
+- coverage: the share of an object's afforded kinds that a graspable method hits (the
+  evaluation's rule, in the crop of the mask that matches the object), in the clutter
+  and alone;
+- methods on a neighbour: the share of graspable methods whose frame pixel lies on
+  another object than the one its mask matches.
+
+Objects of which fewer than ``MIN_SEEN_PX`` pixels are seen (hidden behind others) are
+left out.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from tqdm import tqdm
+
+from multigrasp.camera import project, transform
+from multigrasp.conventions import HIT_TOL_PX
+from multigrasp.evaluation.metrics import view_measures
+from multigrasp.frames import FrameError
+from multigrasp.synth.catalogue import TYPES, make_object
+from multigrasp.synth.objects import GRASP_KINDS
+from multigrasp.synth.scene import placed, render_placed
+
+OBJECTS = (2, 6)  # objects per scene, both ends included
+TOUCH_SHARE = 0.5  # share of objects placed touching a neighbour (the others 1-6 cm away)
+GAP_M = (0.01, 0.06)
+MIN_SEEN_PX = 150  # the smallest object region recall accepts (frames.MIN_OBJECT_PX)
+FOUND_IOU = 0.8
+MATCH_IOU = 0.5  # a mask stands for the object it overlaps this much
+
+
+def scene(rng: np.random.Generator, types=None):
+    """One table: (objects, world-from-object poses, camera (distance, elevation,
+    azimuth)). Each object after the first stands by a random one already placed, its
+    body touching (or ``GAP_M`` from) that one's and clear of every other's."""
+    names = list(types or TYPES)
+    n = int(rng.integers(OBJECTS[0], OBJECTS[1] + 1))
+    objects = [make_object(str(rng.choice(names)), rng) for _ in range(n)]
+    xy = [np.zeros(2)]
+    for obj in objects[1:]:
+        for _ in range(50):
+            j = int(rng.integers(len(xy)))
+            gap = 0.002 if rng.random() < TOUCH_SHARE else rng.uniform(*GAP_M)
+            a = rng.uniform(0, 2 * np.pi)
+            p = xy[j] + (objects[j].radius + obj.radius + gap) * np.array([np.cos(a), np.sin(a)])
+            clear = all(
+                np.linalg.norm(p - q) >= objects[k].radius + obj.radius + 0.001
+                for k, q in enumerate(xy)
+            )
+            if clear:
+                break
+        xy.append(p)
+    poses = [placed(p, rng.uniform(0, 2 * np.pi)) for p in xy]
+    view = (rng.uniform(0.8, 1.3), rng.uniform(30.0, 60.0), rng.uniform(0.0, 360.0))
+    return objects, poses, view
+
+
+def _recall_all(recaller, depth, K) -> list:
+    """Every object recall finds ([] when it finds none)."""
+    try:
+        return recaller.recall_objects(depth, K)
+    except FrameError:
+        return []
+
+
+def _iou(a: np.ndarray, b: np.ndarray) -> float:
+    return float((a & b).sum() / max((a | b).sum(), 1))
+
+
+def _measures(r, obj, T_wo, T_cw, K, tol_px, threshold, cert_tol):
+    """view_measures of one result against one object's afforded places."""
+    kinds = list(obj.regions)
+    pts = np.array([obj.regions[k].point for k in kinds])
+    cam = transform(T_cw, transform(T_wo, pts))
+    arrays = {
+        "afforded_kind": np.array([[GRASP_KINDS.index(k) for k in kinds]]),
+        "afforded_uv": r.crop.from_frame(project(cam, K))[None],
+        "lookalike_kind": np.zeros((1, 0), int),
+        "lookalike_uv": np.zeros((1, 0, 2)),
+    }
+    ms = sorted(r.methods, key=lambda m: m.channel)
+    peaks = np.array([m.uv_crop for m in ms])
+    cert = np.array([m.certainty for m in ms])
+    return view_measures(peaks, cert, arrays, 0, threshold, tol_px, cert_tol)
+
+
+def evaluate_clutter(
+    recaller, scenes: int = 40, seed: int = 0, types=None, tol_px: float = HIT_TOL_PX, progress=True
+) -> dict:
+    """The measures above over ``scenes`` random tables (same seed, same tables)."""
+    from multigrasp.conventions import CERTAINTY_TOL_PX
+    from multigrasp.evaluation.evaluate import training_setting
+
+    cert_tol = training_setting(recaller.meta, "certainty_tol_px", CERTAINTY_TOL_PX)
+    rng = np.random.default_rng([seed, 31337])
+    ious, cov, cov_alone, by_count = [], [], [], {}
+    graspable = on_neighbour = stray_masks = 0
+    for _ in tqdm(range(scenes), desc="clutter", disable=not progress):
+        objects, poses, view = scene(rng, types)
+        render_seed = int(rng.integers(1 << 30))
+        depth, K, T_wc, _, inst = render_placed(
+            objects, poses, np.random.default_rng(render_seed), "kinect_v2", True, *view
+        )
+        T_cw = np.linalg.inv(T_wc)
+
+        def covered(r, obj, T_wo, T_cw=T_cw, K=K) -> list[bool]:
+            """Which of ``obj``'s afforded kinds result ``r`` covers (None: not found)."""
+            if r is None:
+                return [False] * len(obj.regions)
+            m = _measures(r, obj, T_wo, T_cw, K, tol_px, recaller.threshold, cert_tol)
+            return m["covered"]
+
+        results = _recall_all(recaller, depth, K)
+        masks = [r.object_mask for r in results]
+        truth = [inst == i + 1 for i in range(len(objects))]
+        iou = np.array([[_iou(m, t) for t in truth] for m in masks]).reshape(len(masks), -1)
+        stray_masks += int((iou.max(1, initial=0.0) < MATCH_IOU).sum()) if masks else 0
+        for i, obj in enumerate(objects):
+            if truth[i].sum() < MIN_SEEN_PX:
+                continue
+            best = float(iou[:, i].max()) if masks else 0.0
+            ious.append(best)
+            by_count.setdefault(len(objects), []).append(best >= FOUND_IOU)
+            r = results[int(iou[:, i].argmax())] if best >= MATCH_IOU else None
+            cov += covered(r, obj, poses[i])
+            for meth in r.methods if r is not None else ():
+                if meth.graspable:
+                    graspable += 1
+                    u, v = np.rint(meth.uv_frame).astype(int)
+                    inside = 0 <= v < inst.shape[0] and 0 <= u < inst.shape[1]
+                    on_neighbour += bool(inside and inst[v, u] not in (0, i + 1))
+            # the same object alone on the table, the same camera
+            alone, _, _, _, inst_a = render_placed(
+                objects,
+                poses,
+                np.random.default_rng(render_seed),
+                "kinect_v2",
+                True,
+                *view,
+                shown=[i],
+            )
+            ra = _recall_all(recaller, alone, K)
+            match = [_iou(x.object_mask, inst_a == i + 1) for x in ra]
+            best_alone = int(np.argmax(match)) if match else -1
+            found_alone = best_alone >= 0 and match[best_alone] >= MATCH_IOU
+            cov_alone += covered(ra[best_alone] if found_alone else None, obj, poses[i])
+    found = np.array(ious) >= FOUND_IOU
+    return {
+        "scenes": scenes,
+        "seed": seed,
+        "objects_seen": len(ious),
+        "segmented_iou_0.8": 100 * float(found.mean()) if len(found) else None,
+        "mean_iou": float(np.mean(ious)) if ious else None,
+        "segmented_by_objects_in_scene": {
+            str(k): 100 * float(np.mean(v)) for k, v in sorted(by_count.items())
+        },
+        "masks_on_no_object": stray_masks,
+        "coverage": 100 * float(np.mean(cov)) if cov else None,
+        "coverage_alone": 100 * float(np.mean(cov_alone)) if cov_alone else None,
+        "graspable_methods": graspable,
+        "graspable_on_neighbour": 100 * on_neighbour / graspable if graspable else 0.0,
+        "goals": {"segmented_iou_0.8": 95.0, "coverage_drop_points": 3.0, "on_neighbour": 2.0},
+    }
+
+
+def clutter_text(res: dict) -> str:
+    """The clutter measures as a few lines of text."""
+    res = {k: (float("nan") if v is None else v) for k, v in res.items()}
+    by = ", ".join(
+        f"{k} objects {v:.0f} %" for k, v in res["segmented_by_objects_in_scene"].items()
+    )
+    return "\n".join(
+        [
+            f"clutter: {res['scenes']} scenes of {OBJECTS[0]}-{OBJECTS[1]} objects, "
+            f"{res['objects_seen']} objects seen",
+            f"segmented with IoU >= {FOUND_IOU}: {res['segmented_iou_0.8']:.1f} % "
+            f"(goal 95; {by}), mean IoU {res['mean_iou']:.2f}, "
+            f"{res['masks_on_no_object']} masks on no single object",
+            f"coverage in clutter {res['coverage']:.1f} %, the same objects alone "
+            f"{res['coverage_alone']:.1f} % (goal: within 3 points)",
+            f"graspable methods on a neighbour: {res['graspable_on_neighbour']:.1f} % of "
+            f"{res['graspable_methods']} (goal < 2 %)",
+        ]
+    )

@@ -1,0 +1,44 @@
+"""The clutter evaluation: its tables are what it says, and its measures respond to what
+the finder does."""
+
+import numpy as np
+
+from multigrasp.evaluation import clutter
+
+
+def test_tables_have_two_to_six_objects_that_do_not_overlap_and_some_touch():
+    rng = np.random.default_rng(0)
+    gaps, counts = [], []
+    for _ in range(20):
+        objects, poses, view = clutter.scene(rng)
+        counts.append(len(objects))
+        xy = [T[:2, 3] for T in poses]
+        for i in range(len(xy)):
+            near = min(
+                np.linalg.norm(xy[i] - xy[j]) - objects[i].radius - objects[j].radius
+                for j in range(len(xy))
+                if j != i
+            )
+            gaps.append(near)
+        assert 0.8 <= view[0] <= 1.3 and 30 <= view[1] <= 60
+    assert min(counts) >= 2 and max(counts) <= 6 and len(set(counts)) >= 4
+    gaps = np.array(gaps)
+    assert gaps.min() >= 0.0  # bodies never overlap
+    assert (gaps < 0.005).mean() > 0.3 and (gaps > 0.01).mean() > 0.2  # touching and apart
+
+
+def test_objects_set_apart_are_segmented_and_touching_ones_are_counted_as_merged(monkeypatch):
+    from multigrasp.recall import Recaller
+
+    rec = Recaller.load()  # the shipped model: the measures need methods to count
+    monkeypatch.setattr(clutter, "TOUCH_SHARE", 0.0)
+    monkeypatch.setattr(clutter, "GAP_M", (0.1, 0.12))
+    apart = clutter.evaluate_clutter(rec, scenes=3, seed=1, progress=False)
+    assert apart["objects_seen"] >= 6
+    # apart, most are found whole (those seen in front of another merge with it)
+    assert apart["segmented_iou_0.8"] >= 60.0, apart
+    monkeypatch.setattr(clutter, "TOUCH_SHARE", 1.0)
+    touching = clutter.evaluate_clutter(rec, scenes=3, seed=1, progress=False)
+    assert touching["segmented_iou_0.8"] < apart["segmented_iou_0.8"]
+    assert 0.0 <= touching["coverage"] <= touching["coverage_alone"] <= 100.0
+    assert "segmented with IoU" in clutter.clutter_text(touching)

@@ -462,6 +462,16 @@ def test_onnx_files_of_other_weights_are_refused(untrained_model, tmp_path):
     with pytest.raises(ModelError, match="exported from other weights"):
         Recaller.load(d)
     assert Recaller.load(d, backend="torch").identity["backend"] == "torch"
+    # exporting another model into it would put that model's files beside these weights
+    meta = (d / "model.json").read_text()
+    with pytest.raises(ModelError, match="holds another model's weights"):
+        export_onnx(None, d)
+    assert (d / "model.json").read_text() == meta
+    # `multigrasp export --onnx DIR` of a model directory exports that model, in place
+    from multigrasp.cli import main
+
+    assert main(["export", "--onnx", str(d)]) == 0
+    assert Recaller.load(d).identity["backend"] == "onnx"
 
 
 def test_stream_gives_the_one_by_one_results_in_order(mug_frame, untrained_model):

@@ -42,10 +42,18 @@ class _Flat(torch.nn.Module):
 
 
 def export_onnx(model_dir: str | Path | None, out: str | Path) -> Path:
-    """Write the networks of a model directory (None = the shipped one) as ONNX files."""
+    """Write the networks of a model directory (None = the shipped one) as ONNX files
+    into ``out`` (the model directory itself, or a new one that gets its model.json)."""
     src = Path(model_dir) if model_dir else SHIPPED_MODEL
-    nets, _ = load_model_dir(src)
     out = Path(out)
+    weights = out / "model.safetensors"
+    if weights.exists() and sha256(weights) != sha256(src / "model.safetensors"):
+        raise ModelError(
+            f"{out} holds another model's weights: exporting {src} there would leave its "
+            f"ONNX files and model.json beside other weights; give --model {out} to export "
+            "that model, or an empty directory"
+        )
+    nets, _ = load_model_dir(src)
     out.mkdir(parents=True, exist_ok=True)
     batch = torch.export.Dim("batch")
     with _quiet_exporter():

@@ -286,7 +286,10 @@ def bench_cmd(args) -> int:
 def export_cmd(args) -> int:
     from multigrasp.export import export_onnx
 
-    print(f"wrote {export_onnx(args.model, args.onnx)}")
+    model = args.model
+    if model is None and (Path(args.onnx) / "model.safetensors").exists():
+        model = args.onnx  # a model directory: its own networks, beside their weights
+    print(f"wrote {export_onnx(model, args.onnx)}")
     return 0
 
 

@@ -287,7 +287,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=bench_cmd)
 
     s = sub.add_parser("export", help="write the networks as ONNX")
-    s.add_argument("--onnx", required=True, type=Path, help="output directory")
+    s.add_argument(
+        "--onnx",
+        required=True,
+        type=Path,
+        help="output directory; a model directory without --model: that model, in place",
+    )
     _model_options(s, backend=False)
     s.set_defaults(func=export_cmd)
 

@@ -74,11 +74,13 @@ def _iou(a: np.ndarray, b: np.ndarray) -> float:
     return float((a & b).sum() / max((a | b).sum(), 1))
 
 
-def _measures(r, obj, T_wo, T_cw, K, tol_px, threshold, cert_tol):
-    """view_measures of one result against one object's afforded places."""
+def _covered(r, obj, T_wo, T_cw, K, threshold: float, tol_px: float, cert_tol: float):
+    """Which of ``obj``'s afforded kinds the result ``r`` covers (the evaluation's rule,
+    in ``r``'s crop); none when ``r`` is None (the object was not found)."""
+    if r is None:
+        return [False] * len(obj.regions)
     kinds = list(obj.regions)
-    pts = np.array([obj.regions[k].point for k in kinds])
-    cam = transform(T_cw, transform(T_wo, pts))
+    cam = transform(T_cw, transform(T_wo, np.array([obj.regions[k].point for k in kinds])))
     arrays = {
         "afforded_kind": np.array([[GRASP_KINDS.index(k) for k in kinds]]),
         "afforded_uv": r.crop.from_frame(project(cam, K))[None],
@@ -88,7 +90,7 @@ def _measures(r, obj, T_wo, T_cw, K, tol_px, threshold, cert_tol):
     ms = sorted(r.methods, key=lambda m: m.channel)
     peaks = np.array([m.uv_crop for m in ms])
     cert = np.array([m.certainty for m in ms])
-    return view_measures(peaks, cert, arrays, 0, threshold, tol_px, cert_tol)
+    return view_measures(peaks, cert, arrays, 0, threshold, tol_px, cert_tol)["covered"]
 
 
 def evaluate_clutter(
@@ -109,14 +111,7 @@ def evaluate_clutter(
             objects, poses, np.random.default_rng(render_seed), "kinect_v2", True, *view
         )
         T_cw = np.linalg.inv(T_wc)
-
-        def covered(r, obj, T_wo, T_cw=T_cw, K=K) -> list[bool]:
-            """Which of ``obj``'s afforded kinds result ``r`` covers (None: not found)."""
-            if r is None:
-                return [False] * len(obj.regions)
-            m = _measures(r, obj, T_wo, T_cw, K, tol_px, recaller.threshold, cert_tol)
-            return m["covered"]
-
+        rule = (T_cw, K, recaller.threshold, tol_px, cert_tol)
         results = _recall_all(recaller, depth, K)
         masks = [r.object_mask for r in results]
         truth = [inst == i + 1 for i in range(len(objects))]
@@ -129,7 +124,7 @@ def evaluate_clutter(
             ious.append(best)
             by_count.setdefault(len(objects), []).append(best >= FOUND_IOU)
             r = results[int(iou[:, i].argmax())] if best >= MATCH_IOU else None
-            cov += covered(r, obj, poses[i])
+            cov += _covered(r, obj, poses[i], *rule)
             for meth in r.methods if r is not None else ():
                 if meth.graspable:
                     graspable += 1
@@ -150,7 +145,7 @@ def evaluate_clutter(
             match = [_iou(x.object_mask, inst_a == i + 1) for x in ra]
             best_alone = int(np.argmax(match)) if match else -1
             found_alone = best_alone >= 0 and match[best_alone] >= MATCH_IOU
-            cov_alone += covered(ra[best_alone] if found_alone else None, obj, poses[i])
+            cov_alone += _covered(ra[best_alone] if found_alone else None, obj, poses[i], *rule)
     found = np.array(ious) >= FOUND_IOU
     return {
         "scenes": scenes,

@@ -188,10 +188,35 @@ def test_objects_found_in_their_window_equal_those_of_the_whole_frame():
     counts = []
     for depth, K in _scenes():
         plane = fit_table(depth, K)
-        got = find_objects(depth, K, plane=plane)
+        got = find_objects(depth, K, plane=plane, split=False)
         assert sorted(m.tobytes() for m in got) == _whole_frame_objects(depth, K, plane)
         counts.append(len(got))
     assert max(counts) >= 2 and min(counts) >= 1, counts
+
+
+def test_touching_objects_are_told_apart_and_a_mug_stays_whole():
+    # two cups side by side, bodies 2 mm apart, seen from the front: one connected
+    # region in the image; the circles their points make seen from above split it
+    from multigrasp.synth.catalogue import make_object
+    from multigrasp.synth.scene import render_group
+
+    for a, b, seed in [("straight_cup", "tumbler", 0), ("cylinder_mug", "round_can", 1)]:
+        rng = np.random.default_rng([seed, 104729])  # render_group's: the same objects
+        ra, rb = make_object(a, rng).radius, make_object(b, rng).radius
+        gap = ra + rb + 0.002
+        depth, K, _, _, inst = render_group(
+            [(a, (0.0, 0.0), 0.0), (b, (0.0, gap), 0.0)], seed, azimuth_deg=0.0
+        )
+        depth = depth.astype(np.float32)
+        assert len(find_objects(depth, K, split=False)) == 1  # merged without the split
+        masks = find_objects(depth, K)
+        assert len(masks) == 2
+        for i in (1, 2):
+            iou = max((m & (inst == i)).sum() / (m | (inst == i)).sum() for m in masks)
+            assert iou > 0.8, (a, b, i, iou)
+    for name in ("cylinder_mug", "large_loop_mug", "kettle", "round_can"):
+        depth, K, _, _, inst = render_group([(name, (0.0, 0.0), 0.5)], 3)
+        assert len(find_objects(depth.astype(np.float32), K)) == 1, name  # a handle is no body
 
 
 @pytest.mark.parametrize("seed", range(6))

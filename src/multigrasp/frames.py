@@ -313,6 +313,18 @@ def _enclosed(mask: np.ndarray) -> np.ndarray:
     return pad[1:-1, 1:-1] == 0
 
 
+# Touching objects (one connected region) are told apart by the circles their points
+# make seen from above: a wall, a rim, an opening's far side (see split_touching)
+CIRCLE_TOL_M = 0.004  # a point this close to a circle lies on it
+CIRCLE_R_M = (0.025, 0.15)  # radii of the objects' bodies
+CIRCLE_HYPOTHESES = 200
+CIRCLE_SAMPLE = 600  # points the hypotheses are scored on
+CIRCLE_POINTS = 2000  # at most this many of a region's points are searched for circles
+CIRCLE_MIN_POINTS = 80
+CIRCLE_MIN_ARC = 2.0  # rad of the circle its points must cover (a handle's loop is less)
+CIRCLE_MIN_SHARE = 0.3  # of the first circle's points: a weaker one is a part, not a body
+CIRCLE_FOOT_M = 0.025  # a body's circle has points this low: it stands on the table
+CIRCLE_OVERLAP_M = 0.01  # bodies do not pass into each other by more than this
 WINDOW_MARGIN_PX = 16  # how far past its cleaned core an object's thin parts first are sought
 WINDOW_EDGE_PX = 6  # the morphology reaches 4 px: a region this far inside a window is exact
 
@@ -340,7 +352,9 @@ def _above(valid: np.ndarray, along: np.ndarray | None, c: float) -> np.ndarray:
     return above
 
 
-def find_objects(depth_mm: np.ndarray, K: Intrinsics | None, box=None, pixel=None, plane="fit"):
+def find_objects(
+    depth_mm: np.ndarray, K: Intrinsics | None, box=None, pixel=None, plane="fit", split=True
+):
     """Masks of the objects standing on the table, nearest the image centre first.
 
     With ``box`` (u0, v0, u1, v1) or ``pixel`` (u, v), only the region there is kept.
@@ -352,7 +366,8 @@ def find_objects(depth_mm: np.ndarray, K: Intrinsics | None, box=None, pixel=Non
     pixels (the sensor's isolated noise pixels, which the cleaning removes, would make it
     the whole frame), grown until every object lies ``WINDOW_EDGE_PX`` inside it: the
     masks are those the same steps give on the whole frame (tested), at the cost of the
-    object's surroundings rather than of the frame.
+    object's surroundings rather than of the frame. With ``split``, a region that holds
+    several touching objects is cut between them (``split_touching``).
     """
     h, w = depth_mm.shape
     if isinstance(plane, str):
@@ -389,11 +404,15 @@ def find_objects(depth_mm: np.ndarray, K: Intrinsics | None, box=None, pixel=Non
             break
         margin *= 2
     masks, centres = [], []
-    for m, (cu, cv) in found:
+    for m, _ in found:
         full = np.zeros_like(valid)
         full[win] = m
-        masks.append(full)
-        centres.append((cu + win[1].start, cv + win[0].start))
+        for part in (
+            split_touching(full, depth_mm, K, plane) if split and along is not None else [full]
+        ):
+            vs, us = np.nonzero(part[win])
+            masks.append(part)
+            centres.append((us.mean() + win[1].start, vs.mean() + win[0].start))
     if not masks:
         return []
     target = np.array(pixel if pixel is not None else (w / 2, h / 2), dtype=float)
@@ -438,3 +457,95 @@ def _objects_in(valid: np.ndarray, along: np.ndarray | None, c: float | None, in
         vs, us = np.nonzero(m[win])
         found.append((m, (fx + us.mean(), fy + vs.mean())))
     return found, exact
+
+
+def split_touching(mask: np.ndarray, depth_mm: np.ndarray, K: Intrinsics, plane) -> list:
+    """The objects of one connected region, seen from above: [mask] when it is one.
+
+    Seen from above (the points projected on the table plane), the visible points of a
+    cup, bowl, can or teapot lie on circles: its wall, its rim, the inside of its far
+    wall. Circles are found one after another by RANSAC (radius ``CIRCLE_R_M``); one
+    counts as an object's body when it has ``CIRCLE_MIN_POINTS`` points covering
+    ``CIRCLE_MIN_ARC`` of it, at least ``CIRCLE_MIN_SHARE`` of the first circle's, some
+    of them near the table, and does not pass into a body already found (then it is a
+    part of that one: a lid, a handle's loop). With two bodies or more, every pixel goes
+    to the body whose disc it lies deepest in (or nearest outside: handles, spouts).
+    """
+    n, c = np.asarray(plane[0], float), float(plane[1])
+    e1 = np.cross(n, [1.0, 0.0, 0.0])
+    if np.linalg.norm(e1) < 0.1:
+        e1 = np.cross(n, [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n, e1)
+    vs, us = np.nonzero(mask)
+    p = unproject(np.stack([us, vs], 1), depth_mm[vs, us] / MM_PER_M, K)
+    xy = np.stack([p @ e1, p @ e2], 1).astype(np.float32)
+    step = max(1, len(xy) // CIRCLE_POINTS)  # the circles from a subsample, every pixel after
+    bodies = _bodies(xy[::step], (p[::step] @ n - c), np.random.default_rng(0))
+    if len(bodies) < 2:
+        return [mask]
+    # signed distance to each body's circle: negative inside its disc
+    owner = np.stack([np.linalg.norm(xy - ctr, axis=1) - r for ctr, r, _ in bodies], 1).argmin(1)
+    parts = []
+    for j in range(len(bodies)):
+        m = np.zeros_like(mask)
+        m[vs[owner == j], us[owner == j]] = True
+        if m.sum() >= MIN_OBJECT_PX:
+            parts.append(m)
+    return parts if len(parts) >= 2 else [mask]
+
+
+def _bodies(xy: np.ndarray, height: np.ndarray, rng) -> list:
+    """Circles (centre (2,), radius, points) of object bodies among top-view points."""
+    out, free = [], np.ones(len(xy), bool)
+    while len(out) < 6:
+        idx = np.nonzero(free)[0]
+        if len(idx) < max(CIRCLE_MIN_POINTS, CIRCLE_MIN_SHARE * out[0][2] if out else 0):
+            break  # too few points left for another body
+        fit = _best_circle(xy, idx, rng)
+        if fit is None:
+            break
+        ctr, r, on = fit
+        free[on] = False
+        free &= np.linalg.norm(xy - ctr, axis=1) > r + CIRCLE_TOL_M  # its disc is taken
+        a = np.sort(np.arctan2(xy[on, 1] - ctr[1], xy[on, 0] - ctr[0]))
+        arc = 2 * np.pi - np.diff(np.r_[a, a[0] + 2 * np.pi]).max()
+        weak = bool(out) and len(on) < CIRCLE_MIN_SHARE * out[0][2]
+        if len(on) < CIRCLE_MIN_POINTS or arc < CIRCLE_MIN_ARC or weak:
+            continue
+        if height[on].min() > CIRCLE_FOOT_M:
+            continue  # does not stand on the table: a handle's loop, a lid
+        if any(np.linalg.norm(ctr - c) < r + rc - CIRCLE_OVERLAP_M for c, rc, _ in out):
+            continue  # inside a body already found: a part of it
+        out.append((ctr, r, len(on)))
+    return out
+
+
+def _best_circle(xy: np.ndarray, idx: np.ndarray, rng):
+    """RANSAC: the circle through 3 of the points ``idx`` that most of them lie on ->
+    (centre, radius, indices of the points on it), or None."""
+    tri = xy[idx[rng.integers(0, len(idx), (CIRCLE_HYPOTHESES, 3))]]  # (H, 3, 2)
+    a, b, cc = tri[:, 0], tri[:, 1], tri[:, 2]
+    d = 2 * (
+        a[:, 0] * (b[:, 1] - cc[:, 1])
+        + b[:, 0] * (cc[:, 1] - a[:, 1])
+        + cc[:, 0] * (a[:, 1] - b[:, 1])
+    )
+    ok = np.abs(d) > 1e-12
+    sa, sb, sc = (np.sum(v * v, 1) for v in (a, b, cc))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ux = (sa * (b[:, 1] - cc[:, 1]) + sb * (cc[:, 1] - a[:, 1]) + sc * (a[:, 1] - b[:, 1])) / d
+        uy = (sa * (cc[:, 0] - b[:, 0]) + sb * (a[:, 0] - cc[:, 0]) + sc * (b[:, 0] - a[:, 0])) / d
+    ctr = np.stack([ux, uy], 1)
+    r = np.linalg.norm(a - ctr, axis=1)
+    ok &= (r >= CIRCLE_R_M[0]) & (r <= CIRCLE_R_M[1])
+    if not ok.any():
+        return None
+    ctr, r = ctr[ok].astype(np.float32), r[ok].astype(np.float32)
+    sub = xy[idx[rng.choice(len(idx), min(CIRCLE_SAMPLE, len(idx)), replace=False)]]
+    # on a circle: (r - tol)^2 < squared distance to its centre < (r + tol)^2
+    d2 = np.square(sub[None, :, 0] - ctr[:, None, 0]) + np.square(sub[None, :, 1] - ctr[:, None, 1])
+    lo, hi = np.square(r - CIRCLE_TOL_M)[:, None], np.square(r + CIRCLE_TOL_M)[:, None]
+    k = int(np.argmax(np.count_nonzero((d2 > lo) & (d2 < hi), axis=1)))
+    on = idx[np.abs(np.linalg.norm(xy[idx] - ctr[k], axis=1) - r[k]) < CIRCLE_TOL_M]
+    return ctr[k], float(r[k]), on

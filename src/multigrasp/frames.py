@@ -319,6 +319,7 @@ CIRCLE_TOL_M = 0.004  # a point this close to a circle lies on it
 CIRCLE_R_M = (0.025, 0.15)  # radii of the objects' bodies
 CIRCLE_HYPOTHESES = 200
 CIRCLE_SAMPLE = 600  # points the hypotheses are scored on
+CIRCLE_TRIES = 8  # circles looked for in one region, bodies or not
 CIRCLE_POINTS = 2000  # at most this many of a region's points are searched for circles
 CIRCLE_MIN_POINTS = 80
 CIRCLE_MIN_ARC = 2.0  # rad of the circle its points must cover (a handle's loop is less)
@@ -498,7 +499,7 @@ def split_touching(mask: np.ndarray, depth_mm: np.ndarray, K: Intrinsics, plane)
 def _bodies(xy: np.ndarray, height: np.ndarray, rng) -> list:
     """Circles (centre (2,), radius, points) of object bodies among top-view points."""
     out, free = [], np.ones(len(xy), bool)
-    while len(out) < 6:
+    for _ in range(CIRCLE_TRIES):
         idx = np.nonzero(free)[0]
         if len(idx) < max(CIRCLE_MIN_POINTS, CIRCLE_MIN_SHARE * out[0][2] if out else 0):
             break  # too few points left for another body
@@ -506,6 +507,8 @@ def _bodies(xy: np.ndarray, height: np.ndarray, rng) -> list:
         if fit is None:
             break
         ctr, r, on = fit
+        if not len(on):
+            break
         free[on] = False
         free &= np.linalg.norm(xy - ctr, axis=1) > r + CIRCLE_TOL_M  # its disc is taken
         a = np.sort(np.arctan2(xy[on, 1] - ctr[1], xy[on, 0] - ctr[0]))

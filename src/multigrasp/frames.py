@@ -340,12 +340,20 @@ def _height(depth_mm: np.ndarray, K: Intrinsics, plane) -> np.ndarray:
     return depth_mm * (rows[:, None] + cols[None, :])
 
 
-def _above(valid: np.ndarray, along: np.ndarray | None, c: float) -> np.ndarray:
-    """The pixels standing on the table (every valid one without a table)."""
+def _standing(valid: np.ndarray, along: np.ndarray | None, c: float) -> np.ndarray:
+    """The pixels between just above the table and ``MAX_HEIGHT_M`` over it (every valid
+    one without a table)."""
     if along is None:
         return valid.copy()
     lo, hi = c + TABLE_TOL_MM / MM_PER_M * 1.5, c + MAX_HEIGHT_M
-    above = valid & (cv2.inRange(along, lo, hi) > 0)
+    return valid & (cv2.inRange(along, lo, hi) > 0)
+
+
+def _above(valid: np.ndarray, along: np.ndarray | None, c: float) -> np.ndarray:
+    """The pixels of objects on the table: standing, and the floors they enclose."""
+    above = _standing(valid, along, c)
+    if along is None:
+        return above
     # the floor inside a bowl or cup lies within the table's tolerance: a patch of
     # "table" that objects enclose in the image is theirs (else it cuts their rim);
     # enclosed once the sensor's few invalid pixels along the rim are bridged
@@ -388,11 +396,7 @@ def find_objects(
         if region.sum() < MIN_OBJECT_PX:
             return []  # only table in the box: nothing to grasp there
         return [region]
-    if along is None:
-        core = opened(valid)
-    else:
-        lo, hi = c + TABLE_TOL_MM / MM_PER_M * 1.5, c + MAX_HEIGHT_M
-        core = opened(valid & (cv2.inRange(along, lo, hi) > 0))
+    core = opened(_standing(valid, along, c))
     x, y, bw, bh = cv2.boundingRect(core.view(np.uint8))
     if bw * bh == 0:
         return []
@@ -405,7 +409,7 @@ def find_objects(
             break
         margin *= 2
     masks, centres = [], []
-    for m, _ in found:
+    for m in found:
         full = np.zeros_like(valid)
         full[win] = m
         for part in (
@@ -427,8 +431,8 @@ def find_objects(
 
 
 def _objects_in(valid: np.ndarray, along: np.ndarray | None, c: float | None, inner):
-    """The objects of one window of the frame -> ([(mask, (u, v) centre)], exact): exact
-    when none comes within ``WINDOW_EDGE_PX`` of the window's ``inner`` edges (left, top,
+    """The objects of one window of the frame -> (their masks, exact): exact when none
+    comes within ``WINDOW_EDGE_PX`` of the window's ``inner`` edges (left, top,
     right, bottom: True where the window's edge is not the frame's)."""
     above = _above(valid, along, c)
     # find objects on a cleaned mask (noise and thin table edges removed) ...
@@ -455,8 +459,7 @@ def _objects_in(valid: np.ndarray, along: np.ndarray | None, c: float | None, in
         win = np.s_[fy : fy + fh, fx : fx + fw]
         m = np.zeros_like(above)
         m[win] = (full[win] == f) & above[win]
-        vs, us = np.nonzero(m[win])
-        found.append((m, (fx + us.mean(), fy + vs.mean())))
+        found.append(m)
     return found, exact
 
 

@@ -18,9 +18,11 @@ import os
 import statistics
 import time
 from collections import Counter
+from pathlib import Path
 
 import numpy as np
 
+from multigrasp.files import atomic_write_json
 from multigrasp.physics import check_grasp
 from multigrasp.synth.catalogue import TYPES, make_object
 from multigrasp.synth.grasp import synthesise
@@ -39,7 +41,7 @@ def main() -> None:
     p.add_argument("--out", help="write the results as JSON here")
     args = p.parse_args()
     counts, ms = Counter(), []
-    tried, refused = Counter(), Counter()
+    tried, accepted, refused = Counter(), Counter(), Counter()
     types = args.types.split(",") if args.types else TYPES
     for name in types:
         ti = list(TYPES).index(name)
@@ -53,6 +55,7 @@ def main() -> None:
                     if not g.ok:
                         refused[f"{kind}:{g.closure.failure}"] += 1
                         continue
+                    accepted[kind] += 1
                     t0 = time.perf_counter()
                     r = check_grasp(obj, g.closure.pose)
                     ms.append(1e3 * (time.perf_counter() - t0))
@@ -62,18 +65,14 @@ def main() -> None:
                         print(kind, name, eps, r.failure or "holds")
     out = {
         **physics_shares(counts),
-        "accepted_per_kind": {
-            k: 100.0 * (n - sum(v for r, v in refused.items() if r.startswith(k + ":"))) / n
-            for k, n in tried.items()
-        },
+        "accepted_per_kind": {k: 100.0 * accepted[k] / n for k, n in tried.items()},
         "refused": dict(refused),
         "ms_per_check_median": statistics.median(ms) if ms else None,
         "load_average": os.getloadavg(),
     }
     print(json.dumps(out, indent=1))
     if args.out:
-        with open(args.out, "w") as f:
-            json.dump(out, f, indent=1)
+        atomic_write_json(Path(args.out), out)
 
 
 if __name__ == "__main__":

@@ -13,9 +13,11 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
 import numpy as np
 
+from multigrasp.files import atomic_write_json
 from multigrasp.frames import find_objects
 from multigrasp.synth.catalogue import TYPES, make_object
 from multigrasp.synth.scene import render_group
@@ -72,8 +74,7 @@ def main() -> None:
         }
     print(json.dumps(out, indent=1))
     if args.out:
-        with open(args.out, "w") as f:
-            json.dump(out, f, indent=1)
+        atomic_write_json(Path(args.out), out)
 
 
 if __name__ == "__main__":

@@ -10,13 +10,14 @@ gives observations per second. Run on an otherwise idle machine.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import statistics
 import tempfile
 import time
+from pathlib import Path
 
+from multigrasp.files import atomic_write_json
 from multigrasp.synth.config import SynthConfig
 from multigrasp.synth.generate import generate
 
@@ -63,8 +64,7 @@ def main() -> None:
             f"(median of {len(r['times_s'])}: {r['median_s']:.1f} s for {r['observations']})"
         )
     if args.out:
-        with open(args.out, "w") as f:
-            json.dump(result, f, indent=2)
+        atomic_write_json(Path(args.out), result)
 
 
 if __name__ == "__main__":

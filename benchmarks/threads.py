@@ -12,17 +12,18 @@ one thread for recall and training (docs/recall.md, docs/training.md).
 from __future__ import annotations
 
 import argparse
-import json
 import multiprocessing as mp
 import os
 import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
 
 from multigrasp.evaluation.bench import sample_frames, time_training
 from multigrasp.export import export_onnx
+from multigrasp.files import atomic_write_json
 from multigrasp.recall import Recaller, set_threads
 
 
@@ -78,8 +79,7 @@ def main() -> None:
             s.join()
     res["torch_threads_default"] = torch.get_num_threads()
     if args.out:
-        with open(args.out, "w") as f:
-            json.dump(res, f, indent=2)
+        atomic_write_json(Path(args.out), res)
 
 
 if __name__ == "__main__":

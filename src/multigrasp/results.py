@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from multigrasp.camera import Crop, Intrinsics, crop_points
+from multigrasp.camera import Crop, Intrinsics, crop_points, mask_box
 from multigrasp.conventions import MM_PER_M
 from multigrasp.grasp_config import HandConfiguration
 from multigrasp.grasp_pose import MIN_HAND_POINTS, GraspPose
@@ -120,10 +120,8 @@ class RecallResult:
 
     def object_box(self) -> list[int] | None:
         """The object's mask box in frame pixels (u0, v0, u1, v1), u1 and v1 exclusive."""
-        if self.object_mask is None:
-            return None
-        vs, us = np.nonzero(self.object_mask)
-        return [int(us.min()), int(vs.min()), int(us.max()) + 1, int(vs.max()) + 1]
+        box = None if self.object_mask is None else mask_box(self.object_mask)
+        return None if box is None else [int(x) for x in box]
 
     def object_points(self, only_object: bool = False) -> np.ndarray:
         """The object image as a point cloud (N, 3), camera frame, for figures and PLY;

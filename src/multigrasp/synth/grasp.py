@@ -122,7 +122,7 @@ def synthesise(
 ) -> Grasp:
     """Draw one grasp of ``kind`` on ``obj`` with random approach, position and roll.
     ``force_closure``: rim grasps placed off-centre (``RIM_BACK``), and a closure whose
-    contacts are not in force closure refused (``force_closure``)."""
+    contacts are not in force closure refused (``closure_quality``)."""
     if kind not in obj.regions:
         raise ValueError(f"{obj.type_name} affords {obj.affords}, not {kind!r}")
     region = obj.regions[kind]

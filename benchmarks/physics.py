@@ -1,6 +1,7 @@
 """How many synthesised grasps hold in physics, per kind and type, and what a check costs.
 
-    python benchmarks/physics.py [--objects-per-type 3] [--grasps 3] [--force-closure] [--out FILE]
+    python benchmarks/physics.py [--objects-per-type 3] [--grasps 3] [--force-closure]
+        [--placements holding|contact] [--out FILE]
 
 For every object type, ``--objects-per-type`` objects (each from its own seed), and for
 each grasp kind it affords ``--grasps`` attempts of synthesis; the accepted ones run
@@ -25,7 +26,7 @@ import numpy as np
 from multigrasp.files import atomic_write_json
 from multigrasp.physics import check_grasp
 from multigrasp.synth.catalogue import TYPES, make_object
-from multigrasp.synth.grasp import synthesise
+from multigrasp.synth.grasp import PLACEMENTS, synthesise
 from multigrasp.synth.summary import physics_shares
 
 
@@ -37,6 +38,9 @@ def main() -> None:
     p.add_argument("--verbose", action="store_true", help="print every check")
     p.add_argument(
         "--force-closure", action="store_true", help="the generator's force-closure rule on"
+    )
+    p.add_argument(
+        "--placements", default="holding", choices=PLACEMENTS, help="the generator's placements"
     )
     p.add_argument("--out", help="write the results as JSON here")
     args = p.parse_args()
@@ -50,7 +54,13 @@ def main() -> None:
             obj = make_object(name, rng)
             for kind in obj.affords:
                 for _ in range(args.grasps):
-                    g = synthesise(obj, kind, rng, force_closure=args.force_closure)
+                    g = synthesise(
+                        obj,
+                        kind,
+                        rng,
+                        force_closure=args.force_closure,
+                        placements=args.placements,
+                    )
                     tried[kind] += 1
                     if not g.ok:
                         refused[f"{kind}:{g.closure.failure}"] += 1

@@ -24,7 +24,9 @@ def test_round_trip_with_plain_numpy(tiny_dataset, tiny_cfg):
         mask = z["hand_mask"].astype(bool)
         assert np.all(hand[~mask] == HAND_BACKGROUND_MM)
         assert np.all((hand[mask] > 300) & (hand[mask] < 2500))
-        assert z["heatmap"].dtype == np.uint8 and z["heatmap"].max() == 255
+        # the peak is 255 at a label on a pixel centre, at worst half a pixel off in u and v
+        worst = 255 * np.exp(-0.5 * 0.5 / tiny_cfg.heatmap_sigma_px**2)
+        assert z["heatmap"].dtype == np.uint8 and worst <= z["heatmap"].max() <= 255
     arrays, _ = fmt.read_shard(fmt.shard_path(tiny_dataset, 0))
     for name, (dtype, _) in {**fmt.VIEW_FIELDS, **fmt.SAMPLE_FIELDS}.items():
         assert arrays[name].dtype == np.dtype(dtype), name

@@ -47,6 +47,27 @@ def test_closing_onto_a_wall_stops_at_contact():
     assert np.all(gap[tips] < 0.003) and np.all(gap > -PENETRATION_TOL_M)
 
 
+def test_a_fist_closes_every_joint_in_proportion_until_the_fingertips_touch():
+    def wall(p):
+        return 0.26 - p[:, 2]
+
+    pose = _flat_pose()
+    pose.t = np.array([0.0, 0.0, 0.2])
+    hand.close_digits(wall, pose, curl=True)
+    ends, radii, names = hand.capsules(pose)
+    gap = hand.clearance(wall, ends, radii, table=False)
+    tips = [names.index(f"{d}_2") for d in hand.FINGERS]
+    assert np.all(gap[tips] < 0.003) and np.all(gap > -PENETRATION_TOL_M)
+    # the wall is 6 cm away: joint by joint, the MCP alone reaches it and PIP, DIP stay
+    # straight; as a fist, each joint is at the same share of its range
+    share = pose.finger_angles / hand.FINGER_LIMITS
+    assert np.all(share > 0.1) and np.ptp(share, axis=1).max() < 0.05
+    straight = _flat_pose()
+    straight.t = pose.t.copy()
+    hand.close_digits(wall, straight)
+    assert np.all(straight.finger_angles[:, 1:] < 0.05)
+
+
 @pytest.mark.parametrize("name", list(TYPES))
 def test_closure_ends_in_contact_without_penetration_on_every_type(name):
     rng = np.random.default_rng(11)

@@ -17,10 +17,13 @@ from multigrasp.synth.shapes import Revolved
 
 @pytest.fixture(scope="module")
 def power_grasp():
-    """A side (power) grasp of synthesis around a straight cup: the hand wraps the wall."""
+    """A side (power) grasp of synthesis around a straight cup: the hand wraps the wall.
+    The first generator's placement, joint by joint: a fist (the "holding" placements)
+    has its three joints at a third of their range each, and the protocol's squeeze of
+    0.3 rad on each closes it back onto the object from 2 cm open."""
     rng = np.random.default_rng(2)
     obj = make_object("straight_cup", rng)
-    g = synthesise(obj, "side", rng)
+    g = synthesise(obj, "side", rng, placements="contact")
     assert g.ok and len(g.closure.contact_links) >= 8
     return obj, g.closure.pose
 
@@ -56,8 +59,9 @@ def test_the_hand_opened_2_cm_does_not_hold(power_grasp):
 def test_an_object_beyond_the_hands_force_slips(power_grasp):
     obj, pose = power_grasp
     mass, _, _ = mass_properties(obj)
-    r = check_grasp(obj, pose, density_factor=40.0)  # several kilograms
-    assert mass * 40 > 3.0 and not r.holds and r.failure in ("falls", "slips")
+    # ~16 kg: five digits squeezing at their force limits carry 6 kg, just
+    r = check_grasp(obj, pose, density_factor=100.0)
+    assert mass * 100 > 10.0 and not r.holds and r.failure in ("falls", "slips")
 
 
 def test_the_pieces_are_the_solid_of_revolution():
@@ -84,3 +88,17 @@ def test_mass_is_the_mesh_volume_at_the_family_density():
     mass, com, _ = mass_properties(obj)
     assert mass == pytest.approx(2300.0 * obj.mesh.volume, rel=0.02)
     assert abs(com[0]) < 1e-3 and abs(com[1]) < 1e-3 and 0 < com[2] < obj.height
+
+
+@pytest.mark.parametrize("name", ["straight_cup", "tumbler"])
+def test_holding_rim_grasps_hold_where_the_first_generators_fall(name):
+    """Rim grasps placed with the palm over the opening's centre rest the fingers on the
+    rim and nothing grips the wall; placed over the near rim, fingers and thumb grip the
+    wall from both sides."""
+    held = {}
+    for placements in ("holding", "contact"):
+        obj = make_object(name, np.random.default_rng(3))
+        rng = np.random.default_rng(4)
+        grasps = [synthesise(obj, "rim", rng, placements=placements) for _ in range(6)]
+        held[placements] = sum(check_grasp(obj, g.closure.pose).holds for g in grasps if g.ok)
+    assert held["holding"] >= 5 and held["contact"] <= 1, held

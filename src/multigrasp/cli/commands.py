@@ -25,6 +25,7 @@ def synth_cmd(args) -> int:
         type_order=args.type_order,
         physics=args.physics,
         force_closure=args.force_closure,
+        placements=args.placements,
         neighbours=args.neighbours,
         backgrounds=str(args.backgrounds) if args.backgrounds else None,
         **({"types": tuple(args.types.split(","))} if args.types else {}),

@@ -119,8 +119,15 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--force-closure",
         action="store_true",
-        help="also refuse grasps whose contacts are not in force closure (rim grasps "
-        "placed off-centre); docs/synthesis.md gives what it changes",
+        help="also refuse grasps whose contacts are not in force closure (contact "
+        "placements: rim grasps placed off-centre); docs/synthesis.md gives what it changes",
+    )
+    s.add_argument(
+        "--placements",
+        default=syn.placements,
+        choices=["holding", "contact"],
+        help="holding: side and rim grasps placed so that they hold in physics; contact: "
+        "the first generator's (datasets made before this option)",
     )
     s.add_argument(
         "--neighbours",

@@ -1,12 +1,13 @@
 """Does a grasp hold? The protocol, the same for synthesised and recalled grasps:
 
-1. the object rests on the table; the hand, in its pre-grasp posture (flexions opened),
-   is placed ``PREGRASP_M`` back along its approach; a start that already penetrates
+1. the object rests on the table; the hand, open (every flexion at most
+   ``PREGRASP_FLEX_RAD``, the abductions the grasp's), is placed ``PREGRASP_M`` back
+   along its approach; a start that already penetrates
    the object by more than 2 mm fails (``penetrates_at_start``);
 2. the wrist moves along the approach to the grasp pose (``APPROACH_S``); if the object
    has moved by more than 2 cm or 10 deg it fails (``knocked_over``);
-3. the joints are driven to the grasp's angles plus ``SQUEEZE_RAD`` on every flexion
-   (``CLOSE_S``, then ``SETTLE_S``);
+3. the joints are driven from open to the grasp's angles plus ``SQUEEZE_RAD`` on every
+   flexion (``CLOSE_S``, then ``SETTLE_S``);
 4. the wrist lifts ``LIFT_M`` (``LIFT_S``) and holds ``HOLD_S``, gravity along -z (or,
    for the ``directions`` variant, the hold repeated with gravity along each given
    direction).
@@ -30,7 +31,11 @@ log = logging.getLogger(__name__)
 PREGRASP_M = 0.05
 APPROACH_S, CLOSE_S, SETTLE_S, LIFT_S, HOLD_S = 0.25, 0.3, 0.15, 0.4, 1.0
 SQUEEZE_RAD = 0.3
-OPEN_RAD = 0.3  # the pre-grasp posture: every flexion this much short of the grasp's
+# the pre-grasp posture: the hand open. Opening each flexion only 0.3 rad short of the
+# grasp's (as before) left a digit that wraps the far side of a body behind it, and the
+# move in along the approach dragged it through the body (penetrates_at_start) or
+# pushed the object over (knocked_over): 5 of 48 side grasps
+PREGRASP_FLEX_RAD = 0.0
 LIFT_M = 0.10
 HOLD_M, HOLD_DEG = 0.02, 10.0
 START_PENETRATION_M = 0.002
@@ -77,7 +82,6 @@ def check_grasp(
     density_factor: float = 1.0,
     squeeze: float = SQUEEZE_RAD,
     directions: tuple[str, ...] = (),
-    open_rad: float = OPEN_RAD,
 ) -> PhysicsResult:
     """Run the protocol on ``obj`` (world frame) for the grasp ``pose`` (wrist pose,
     joints and scale in the world frame; its joints are the grasp's, closed)."""
@@ -94,7 +98,7 @@ def check_grasp(
     target = m.body("target").mocapid[0]
     grasp = pose.joint_vector()
     flex = np.array(["abd" not in n for n in JOINT_NAMES])
-    opened = np.where(flex, np.maximum(grasp - open_rad, 0.0), grasp)
+    opened = np.where(flex, np.minimum(grasp, PREGRASP_FLEX_RAD), grasp)
     act = np.array([m.actuator(n).id for n in JOINT_NAMES])
     qadr = np.array([m.joint(n).qposadr[0] for n in JOINT_NAMES])
     R, t = np.asarray(pose.R, float), np.asarray(pose.t, float)

@@ -11,6 +11,7 @@ from multigrasp.camera import PRESETS, Intrinsics
 from multigrasp.conventions import CROP_PX, CROP_SIZE_M, HEATMAP_SIGMA_PX
 from multigrasp.errors import MultigraspError
 from multigrasp.synth.catalogue import DEFAULT_VAL_TYPES, TYPES
+from multigrasp.synth.grasp import PLACEMENTS
 from multigrasp.synth.render import SENSOR_PRESETS, SensorConfig
 
 SENSOR_EFFECTS = ("axial_noise", "lateral_noise", "quantisation", "edges", "shadows", "grazing")
@@ -21,6 +22,7 @@ LEGACY = {
     "physics": "off",
     "force_closure": False,
     "neighbours": 0.0,
+    "placements": "contact",
 }  # what datasets made before a field existed used
 
 
@@ -54,7 +56,9 @@ class SynthConfig:
     physics: str = "off"  # "label": check each grasp in MuJoCo (multigrasp.physics) and
     # store the outcome; "keep": also keep only the grasps that hold
     force_closure: bool = False  # also refuse grasps whose contacts are not in force
-    # closure (synth.grasp.force_closure; rim grasps are then placed off-centre)
+    # closure (synth.grasp.closure_quality; "contact" rim grasps are placed off-centre)
+    placements: str = "holding"  # synth.grasp.PLACEMENTS: "holding" places side and rim
+    # grasps so that they hold in physics; "contact" is the first generator's
     type_order: str = "families"  # object j's type: "families" takes the families in
     # turn, so any 5 objects cover all five; "catalogue" cycles through ``types`` as
     # listed (multigrasp before this field: the shipped model's data)
@@ -80,6 +84,10 @@ class SynthConfig:
             )
         if self.physics not in PHYSICS_MODES:
             raise MultigraspError(f"physics must be one of {PHYSICS_MODES}, not {self.physics!r}")
+        if self.placements not in PLACEMENTS:
+            raise MultigraspError(
+                f"placements must be one of {PLACEMENTS}, not {self.placements!r}"
+            )
         if not 0.0 <= self.neighbours <= 1.0:
             raise MultigraspError(f"neighbours is a probability in [0, 1], not {self.neighbours}")
         if self.views < 1 or self.grasps_per_view < 1:

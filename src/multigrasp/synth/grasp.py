@@ -4,6 +4,12 @@ Each kind chooses the palm orientation (its normal = approach direction), a
 pre-shape and where the grasp centre should sit in front of the palm; the
 palm then moves along the approach until a link touches and every digit
 closes onto the object (``hand.close_hand``).
+
+Two sets of placements (``SynthConfig.placements``): ``"contact"``, the first
+generator's, accepted on contact geometry alone, and ``"holding"``, which changes the
+side and rim grasps so that they hold in MuJoCo (``multigrasp.physics``): the thumb
+abducted to oppose the fingers across the body, the palm back over the near rim so
+that fingers and thumb grip the wall from both sides, and the fingers closing as a fist.
 """
 
 from __future__ import annotations
@@ -36,7 +42,8 @@ RIM_BACK = (0.5, 1.0)
 WIDE_RIM_JITTER = np.deg2rad(6.0)
 WIDE_RIM_OUT_M = (0.0, 0.015)
 
-# kind -> pre-shape and the grasp centre's place in the hand frame (before scale)
+PLACEMENTS = ("contact", "holding")
+# kind -> pre-shape ("contact" placements)
 PRESHAPES = {
     "rim": Preshape((0.0, 0.05, 0.05), 0.2, 0.9, (0.0, 0.1, 0.1)),
     "side": Preshape((0.0, 0.1, 0.05), 0.05, 0.5, (0.0, 0.1, 0.1)),
@@ -44,6 +51,22 @@ PRESHAPES = {
     "knob": Preshape((0.5, 0.4, 0.2), 0.1, 1.0, (0.3, 0.2, 0.2)),
     "top_handle": Preshape((0.0, 0.1, 0.05), 0.03, 0.5, (0.0, 0.1, 0.1)),
 }
+# "holding" placements, chosen on the MuJoCo protocol (benchmarks/physics.py; 48
+# grasps over 8 types each). Side: thumb abducted 1.0 rad (0.5 left it in the palm
+# plane, pressing on the same side as the fingers), the body's axis 5 cm along the palm
+# (3.5 cm: the thumb stopped the approach on narrow glasses): 33 -> 83 % held. Rim
+# (narrower than WIDE_RIM_M): the rim's centre HOLD_RIM_BACK_M beyond its radius along
+# the fingers (the palm over the near rim, fingers over the far wall, thumb on the near
+# wall's outside), thumb abducted 1.0 rad and bent 0.2: 0 -> 75 % held. Both close as a
+# fist (hand.close_digits' curl: +10 points each). Other kinds keep their "contact"
+# placement: no change tried so far made their grasps hold (docs/synthesis.md).
+HOLDING_PRESHAPES = {
+    "rim": Preshape((0.0, 0.05, 0.05), 0.2, 1.0, (0.0, 0.2, 0.2)),
+    "side": Preshape((0.0, 0.1, 0.05), 0.05, 1.0, (0.0, 0.1, 0.1)),
+}
+HOLD_SIDE_Y_M = 0.05
+HOLD_RIM_BACK_M = 0.04
+CURL_KINDS = ("rim", "side")  # with "holding" placements
 
 
 @dataclass
@@ -91,11 +114,13 @@ def _frame(approach: np.ndarray, fingers: np.ndarray) -> np.ndarray:
     return np.stack([np.cross(y, z), y, z], axis=1)
 
 
-def _placement(kind: str, region: GraspRegion, rng: np.random.Generator):
+def _placement(kind: str, region: GraspRegion, rng: np.random.Generator, holding: bool):
     """(hand axes R, grasp centre in hand frame, roll jitter) for one kind."""
     if kind in ("rim", "knob"):
         az = rng.uniform(0, 2 * np.pi)
         R = _frame(-Z, np.array([np.cos(az), np.sin(az), 0.0]))
+        if kind == "rim" and holding:
+            return R, np.array([0.0, region.size + HOLD_RIM_BACK_M, PALM_RADIUS + 0.005]), 0.0
         if kind == "rim":  # flat hand over the opening, fingers draped over the far rim
             return R, np.array([0.0, 0.0, PALM_RADIUS + 0.005]), 0.0
         return R, np.array([0.01, 0.06, PALM_RADIUS + 0.025]), 0.0
@@ -103,7 +128,8 @@ def _placement(kind: str, region: GraspRegion, rng: np.random.Generator):
         az = rng.uniform(0, 2 * np.pi)
         r_hat = np.array([np.cos(az), np.sin(az), 0.0])
         R = _frame(-r_hat, np.cross(-r_hat, Z))  # thumb up
-        return R, np.array([0.0, 0.035, PALM_RADIUS + region.size]), ROLL_JITTER
+        y = HOLD_SIDE_Y_M if holding else 0.035
+        return R, np.array([0.0, y, PALM_RADIUS + region.size]), ROLL_JITTER
     if kind == "handle":
         out = region.outward
         R = _frame(-out, np.cross(-out, Z))  # palm faces the body, thumb up
@@ -131,13 +157,18 @@ def synthesise(
     travel: float = 0.12,
     force_closure: bool = False,
     toward: float | None = None,
+    placements: str = "holding",
 ) -> Grasp:
     """Draw one grasp of ``kind`` on ``obj`` with random approach, position and roll.
-    ``force_closure``: rim grasps placed off-centre (``RIM_BACK``), and a closure whose
-    contacts are not in force closure refused (``closure_quality``). ``toward``: the
-    camera's azimuth (rad, object frame), where a wide rim is gripped (random if None)."""
+    ``force_closure``: a closure whose contacts are not in force closure refused
+    (``closure_quality``), and "contact" rim grasps placed off-centre (``RIM_BACK``).
+    ``toward``: the camera's azimuth (rad, object frame), where a wide rim is gripped
+    (random if None). ``placements``: "holding" or "contact" (``PLACEMENTS``)."""
     if kind not in obj.regions:
         raise ValueError(f"{obj.type_name} affords {obj.affords}, not {kind!r}")
+    if placements not in PLACEMENTS:
+        raise ValueError(f"placements must be one of {PLACEMENTS}, not {placements!r}")
+    holding = placements == "holding"
     region = obj.regions[kind]
     wide = kind == "rim" and region.size > WIDE_RIM_M
     if wide:
@@ -149,15 +180,15 @@ def synthesise(
         centre = region.point + rng.uniform(*region.slide) * region.axis
         if kind == "rim":
             centre = centre + np.append(rng.uniform(-0.006, 0.006, 2), 0.0)
-        R, grip, roll = _placement(kind, region, rng)
+        R, grip, roll = _placement(kind, region, rng, holding)
     R = _jitter(R, rng, roll)
     scale = rng.uniform(*HAND_SCALE)
-    pre = PRESHAPES[kind]
+    pre = (HOLDING_PRESHAPES if holding and not wide else PRESHAPES).get(kind, PRESHAPES[kind])
     held = centre  # where the hand aims
     if wide:
         out = np.array([np.cos(az), np.sin(az), 0.0])
         held = centre + rng.uniform(*WIDE_RIM_OUT_M) * out
-    elif kind == "rim" and force_closure:
+    elif kind == "rim" and force_closure and not holding:
         back = R[:, 1] - Z * R[2, 1]
         held = centre - rng.uniform(*RIM_BACK) * region.size * back / np.linalg.norm(back)
     pose = HandPose(
@@ -179,7 +210,7 @@ def synthesise(
     if not hand.approach(obj.sdf, pose, a, travel):
         closure = hand.Closure(pose, [], np.zeros((0, 3)), 0.0, 0.0, "start_collision")
         return Grasp(kind, centre, a, closure)
-    closure = hand.close_hand(obj.sdf, pose)
+    closure = hand.close_hand(obj.sdf, pose, curl=holding and not wide and kind in CURL_KINDS)
     eps = closure_quality(obj, closure) if force_closure else None
     return Grasp(kind, centre, a, closure, eps)
 

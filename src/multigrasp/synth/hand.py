@@ -275,18 +275,40 @@ def _digit_clearance(sdf, pose: HandPose, geo, angles: np.ndarray, first: int) -
     return clearance(sdf, ends, radii[:, first:]).min(axis=-1)
 
 
-def close_digits(sdf, pose: HandPose, coarse: int = 24, fine: int = 12):
+def _curl(sdf, pose: HandPose, geo, angles, limits, coarse: int, fine: int) -> None:
+    """Sweep all three flexions of each digit together, each from its angle toward its
+    limit in proportion, until any segment touches (a fist closing): updates ``angles``."""
+    lo, hi = np.zeros(5), np.ones(5)
+    start, span = angles.copy(), limits - angles
+    rows = np.arange(5)
+    for n in (coarse, fine):
+        t = np.linspace(0.0, 1.0, n)
+        sweep = lo[None] + t[:, None] * (hi - lo)[None]  # (n, 5) shares of the way
+        trial = start[None] + sweep[..., None] * span[None]
+        touch = _digit_clearance(sdf, pose, geo, trial, 0) < CONTACT_TOL_M
+        first = np.where(touch.any(0), touch.argmax(0), n)
+        k = np.maximum(first - 1, 0)
+        new_lo = sweep[k, rows]
+        lo, hi = new_lo, np.where(first < n, sweep[np.minimum(first, n - 1), rows], new_lo)
+    angles[:] = start + lo[:, None] * span
+
+
+def close_digits(sdf, pose: HandPose, coarse: int = 24, fine: int = 12, curl: bool = False):
     """Close every digit joint by joint (proximal first) until contact or joint limit.
 
     Joint j of all five digits sweeps at once from its angle to its limit, first in
     ``coarse`` steps, then in ``fine`` steps inside the first coarse interval that
     ends in contact (a link within CONTACT_TOL_M of the object or table); the joint
-    stops at the last angle before contact. Updates ``pose`` in place.
+    stops at the last angle before contact. ``curl``: the fingers first close all
+    their joints together (``_curl``), so that they wrap a bar in a gap narrower than a
+    proximal phalanx; then joint by joint as above. Updates ``pose`` in place.
     """
     base, u, w, lengths, radii, angles = _digits(pose)
     geo = (base, u, w, lengths, radii)
     limits = np.vstack([THUMB_LIMITS[None], np.tile(FINGER_LIMITS, (4, 1))])
     rows = np.arange(5)
+    if curl:  # a fingertip moves ~5x further per step than in one joint's sweep
+        _curl(sdf, pose, geo, angles, limits, 4 * coarse, fine)
     for j in range(3):
         lo, hi = angles[:, j].copy(), np.maximum(limits[:, j], angles[:, j])
         for n in (coarse, fine):
@@ -352,14 +374,16 @@ def approach(sdf, pose: HandPose, direction: np.ndarray, travel: float, max_iter
     return True
 
 
-def close_hand(sdf, pose: HandPose, min_links: int = 3, min_digits: int = 2) -> Closure:
+def close_hand(
+    sdf, pose: HandPose, min_links: int = 3, min_digits: int = 2, curl: bool = False
+) -> Closure:
     """Close every digit onto the object and check the result.
 
     Fails with ``no_contact`` when fewer than ``min_links`` links from fewer than
     ``min_digits`` digits (palm counts as one) touch, ``penetration`` when a link
     sinks deeper than PENETRATION_TOL_M, ``table`` when the hand touches the table.
     """
-    close_digits(sdf, pose)
+    close_digits(sdf, pose, curl=curl)
     links, points, pen, normals = contacts(sdf, pose)
     ends, radii, _ = capsules(pose)
     table_gap = float((ends[..., 2].min(axis=1) - radii).min())

@@ -85,7 +85,14 @@ def observe(cfg: SynthConfig, obj: SynthObject, view: View, rng, stats: dict) ->
         return None
     for _ in range(cfg.max_attempts):
         kind = kinds[rng.integers(len(kinds))]
-        g = synthesise(obj, kind, rng, force_closure=cfg.force_closure, toward=view.toward)
+        g = synthesise(
+            obj,
+            kind,
+            rng,
+            force_closure=cfg.force_closure,
+            toward=view.toward,
+            placements=cfg.placements,
+        )
         if not g.ok:
             stats["rejections"][f"{kind}:{g.closure.failure}"] += 1
             continue

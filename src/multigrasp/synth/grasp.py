@@ -67,6 +67,30 @@ HOLDING_PRESHAPES = {
 HOLD_SIDE_Y_M = 0.05
 HOLD_RIM_BACK_M = 0.04
 CURL_KINDS = ("rim", "side")  # with "holding" placements
+# "holding" handle grasps: a distribution of placements found by a cross-entropy search
+# on the MuJoCo protocol (benchmarks/placement_search.py: mugs of four types, 400
+# grasps an iteration, the elite the grasps that hold). The approach is a direction in
+# the handle's frame (out of the body, along the tangent, up), then the roll about it;
+# grip is the handle's place in the hand frame (before scale, as in _placement); the
+# fingers pre-bend at PIP and DIP; the thumb's abduction and flexion; where along the
+# handle (a share of its slide); curl > 0.5 closes as a fist. Per name: mean, sd, low,
+# high (the draws are clipped to [low, high]).
+HANDLE_SEARCH = {
+    "approach_out": (0.386, 0.133, -1.0, 1.0),
+    "approach_tangent": (0.436, 0.116, -1.0, 1.0),
+    "approach_up": (-0.612, 0.143, -1.0, 0.3),
+    "roll": (1.592, 0.314, -np.pi, np.pi),
+    "grip_x": (0.007, 0.008, -0.03, 0.04),
+    "grip_y": (0.079, 0.005, 0.0, 0.1),
+    "grip_z": (0.026, 0.005, 0.01, 0.04),
+    "pip": (0.525, 0.182, 0.0, 1.5),
+    "dip": (0.521, 0.204, 0.0, 1.2),
+    "thumb_abd": (0.940, 0.094, 0.0, 1.4),
+    "thumb_flex": (0.204, 0.096, 0.0, 0.6),
+    "slide": (0.201, 0.139, -0.5, 0.5),
+    "curl": (0.424, 0.140, 0.0, 1.0),
+}
+ON_PART_M = 0.003  # a contact this near a handle's tube is on the handle
 
 
 @dataclass
@@ -170,6 +194,12 @@ def synthesise(
         raise ValueError(f"placements must be one of {PLACEMENTS}, not {placements!r}")
     holding = placements == "holding"
     region = obj.regions[kind]
+    if holding and kind == "handle":
+        g = handle_grasp(obj, draw_handle_params(rng), rng, standoff, travel, force_closure)
+        if g.ok or g.closure.failure == "no_force_closure":
+            return g
+        holding = False  # a handle the searched placement misses (the espresso cup's,
+        # 3 cm above the table) gets the first generator's placement
     wide = kind == "rim" and region.size > WIDE_RIM_M
     if wide:
         az = rng.uniform(0, 2 * np.pi) if toward is None else toward
@@ -213,6 +243,58 @@ def synthesise(
     closure = hand.close_hand(obj.sdf, pose, curl=holding and not wide and kind in CURL_KINDS)
     eps = closure_quality(obj, closure) if force_closure else None
     return Grasp(kind, centre, a, closure, eps)
+
+
+def draw_handle_params(rng: np.random.Generator, search: dict = HANDLE_SEARCH) -> dict:
+    """One draw of the handle placement's parameters from ``search`` (name -> mean, sd,
+    low, high)."""
+    return {k: float(np.clip(rng.normal(m, sd), lo, hi)) for k, (m, sd, lo, hi) in search.items()}
+
+
+def handle_grasp(
+    obj: SynthObject,
+    params: dict,
+    rng: np.random.Generator,
+    standoff: float = 0.04,
+    travel: float = 0.12,
+    force_closure: bool = False,
+) -> Grasp:
+    """A handle grasp placed by ``params`` (``HANDLE_SEARCH``'s names), kept above the
+    table, approached and closed as every kind is. Refused when fewer than two contacts
+    lie on the handle's tube (``off_handle``)."""
+    region = obj.regions["handle"]
+    out, tangent = region.outward, np.cross(Z, region.outward)
+    a = _unit(
+        -params["approach_out"] * out
+        + params["approach_tangent"] * tangent
+        + params["approach_up"] * Z
+    )
+    ref = np.cross(a, Z) if abs(a @ Z) < 0.95 else tangent
+    R = _rotation(a, params["roll"]) @ _frame(a, _unit(ref))
+    scale = rng.uniform(*HAND_SCALE)
+    centre = region.point + params["slide"] * region.slide[1] * region.axis
+    grip = np.array([params["grip_x"], params["grip_y"], params["grip_z"]])
+    pose = HandPose(
+        R=R,
+        t=centre - R @ (grip * scale) - a * standoff,
+        scale=scale,
+        finger_angles=np.tile([0.0, params["pip"], params["dip"]], (4, 1)),
+        finger_abd=FINGER_SPREAD * 0.05,
+        thumb_angles=np.array([0.0, params["thumb_flex"], params["thumb_flex"]]),
+        thumb_abd=params["thumb_abd"],
+    )
+    ends, radii, _ = hand.capsules(pose)
+    pose.t = pose.t + max(0.0, TABLE_MARGIN - float((ends[..., 2].min(axis=1) - radii).min())) * Z
+    if not hand.approach(obj.sdf, pose, a, travel):
+        closure = hand.Closure(pose, [], np.zeros((0, 3)), 0.0, 0.0, "start_collision")
+        return Grasp("handle", centre, a, closure)
+    closure = hand.close_hand(obj.sdf, pose, curl=params["curl"] > 0.5)
+    if closure.failure is None:
+        tube = obj.part_near(region.point)
+        if (tube.sdf(closure.contact_points) < ON_PART_M).sum() < 2:
+            closure.failure = "off_handle"
+    eps = closure_quality(obj, closure) if force_closure else None
+    return Grasp("handle", centre, a, closure, eps)
 
 
 def closure_quality(obj: SynthObject, closure: hand.Closure) -> float:

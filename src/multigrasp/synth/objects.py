@@ -91,6 +91,11 @@ class SynthObject:
     def affords(self) -> tuple[str, ...]:
         return tuple(self.regions)
 
+    def part_near(self, point: np.ndarray) -> Shape:
+        """The part whose surface is nearest ``point`` (a handle's grip: its tube)."""
+        p = np.asarray(point, dtype=np.float64)[None]
+        return min(self.parts, key=lambda part: abs(float(part.sdf(p)[0])))
+
     def afforded_point(self, kind: str, toward: float) -> np.ndarray:
         """The grasp centre of ``kind`` seen from azimuth ``toward`` (rad, object frame):
         the region's point, except on a wide rim, where it is the rim's edge that

@@ -86,6 +86,7 @@ def physics_shares(counts: Counter) -> dict:
         "holds": 100 * sum(held_kind.values()) / total if total else None,
         "holds_per_kind": {k: 100 * held_kind[k] / n for k, n in sorted(by_kind.items())},
         "holds_per_type": {t: 100 * held_type[t] / n for t, n in sorted(by_type.items())},
+        "checked_per_kind": dict(sorted(by_kind.items())),
         "failures": dict(sorted(fails.items())),
     }
 

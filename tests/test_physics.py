@@ -102,3 +102,17 @@ def test_holding_rim_grasps_hold_where_the_first_generators_fall(name):
         grasps = [synthesise(obj, "rim", rng, placements=placements) for _ in range(6)]
         held[placements] = sum(check_grasp(obj, g.closure.pose).holds for g in grasps if g.ok)
     assert held["holding"] >= 5 and held["contact"] <= 1, held
+
+
+def test_searched_handle_grasps_hold_where_the_first_generators_fall():
+    """The first generator's palm presses on the outside of the handle and its fingers
+    stop on the body behind: nothing pulls the mug up. The searched placements come from
+    above the handle and wrap it (a tapered mug: a type the search did not use)."""
+    held = {}
+    for placements in ("holding", "contact"):
+        obj = make_object("tapered_mug", np.random.default_rng(3))
+        rng = np.random.default_rng(4)
+        grasps = [synthesise(obj, "handle", rng, placements=placements) for _ in range(8)]
+        assert sum(g.ok for g in grasps) >= 6
+        held[placements] = sum(check_grasp(obj, g.closure.pose).holds for g in grasps if g.ok)
+    assert held["holding"] >= 3 and held["contact"] <= 1, held

@@ -39,6 +39,8 @@ PREGRASP_FLEX_RAD = 0.0
 LIFT_M = 0.10
 HOLD_M, HOLD_DEG = 0.02, 10.0
 START_PENETRATION_M = 0.002
+FELL_M = 0.05  # an object on the table this far behind the lifting hand has fallen: the
+# check stops there (its outcome, falls, is what the full lift and hold would give)
 DIRECTIONS = {
     "down": (0, 0, -1),
     "+x": (1, 0, 0),
@@ -115,12 +117,14 @@ def check_grasp(
         return PhysicsResult(False, "penetrates_at_start", 0.0, 0.0)
     o0 = _pose(d, obj_b)
 
-    def run(seconds, update=None):
+    def run(seconds, update=None, until=None):
         n = max(1, round(seconds / m.opt.timestep))
         for i in range(n):
             if update is not None:
                 update((i + 1) / n)
             mujoco.mj_step(m, d)
+            if until is not None and i % 10 == 9 and until():
+                return
 
     def move(frac, p0=start, p1=t):
         d.mocap_pos[target] = p0 + frac * (p1 - p0)
@@ -148,8 +152,15 @@ def check_grasp(
     )
     rel0 = _relative(d, obj_b, palm_b)
     up = t + np.array([0.0, 0.0, LIFT_M])
-    run(LIFT_S, lambda f: move(f, t, up))
-    run(HOLD_S)
+
+    def fell() -> bool:  # back on the table and left behind: nothing can change that
+        on_table = d.xpos[obj_b][2] < o0[0][2] + 0.02
+        return on_table and _moved(rel0, _relative(d, obj_b, palm_b))[0] > FELL_M
+
+    run(LIFT_S, lambda f: move(f, t, up), until=fell)
+    if not fell():
+        move(1.0, t, up)
+        run(HOLD_S, until=fell)
     moved, turned = _moved(rel0, _relative(d, obj_b, palm_b))
     log.debug(
         "held: object z %.3f, moved %.3f m, %.1f deg, %d contacts",

@@ -1,0 +1,102 @@
+"""Search for handle placements that hold: a cross-entropy search on the MuJoCo protocol.
+
+    python benchmarks/placement_search.py [--types cylinder_mug,barrel_mug,...]
+        [--iterations 12] [--samples 400] [--start broad|current|FILE] [--out FILE]
+
+Each iteration draws ``--samples`` handle grasps with parameters from a Gaussian per
+parameter (``synth.grasp.HANDLE_SEARCH``'s names and bounds), each on one of three
+objects per type, closes them as synthesis does (``synth.grasp.handle_grasp``) and runs
+the accepted ones through ``physics.check_grasp``. The grasps that hold are the elite
+(or, while fewer than 8 hold, the 12 best, a slip counting 0.3); the Gaussian moves 70 %
+of the way to the elite's mean and spread (an sd never below 5 % of its range). Prints
+the share that holds per iteration (of all draws and of the checked ones) and writes
+the final distribution in ``HANDLE_SEARCH``'s form. ``--start broad`` starts from the
+middle of every range with half the range as sd, ``current`` from ``HANDLE_SEARCH``
+itself, a FILE from an earlier run's ``--out``. ``HANDLE_SEARCH`` was found by
+``--start broad --iterations 5 --samples 300 --out a.json`` and then
+``--start a.json --iterations 12 --samples 400``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from multigrasp.files import atomic_write_json
+from multigrasp.physics import check_grasp
+from multigrasp.synth.catalogue import TYPES, make_object
+from multigrasp.synth.grasp import HANDLE_SEARCH, draw_handle_params, handle_grasp
+
+SEARCH_TYPES = "cylinder_mug,barrel_mug,small_loop_mug,large_loop_mug"
+SCORE = {"holds": 1.0, "slips": 0.3}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--types", default=SEARCH_TYPES)
+    p.add_argument("--iterations", type=int, default=12)
+    p.add_argument("--samples", type=int, default=400)
+    p.add_argument("--start", default="broad", help="broad, current or an --out file")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", help="write the distribution and the per-iteration shares here")
+    args = p.parse_args()
+    rng = np.random.default_rng(args.seed)
+    objs = [
+        make_object(t, np.random.default_rng([7, list(TYPES).index(t), k]))
+        for t in args.types.split(",")
+        for k in range(3)
+    ]
+    names = list(HANDLE_SEARCH)
+    lo = np.array([HANDLE_SEARCH[n][2] for n in names])
+    hi = np.array([HANDLE_SEARCH[n][3] for n in names])
+    start = HANDLE_SEARCH
+    if args.start not in ("broad", "current"):
+        start = json.loads(Path(args.start).read_text())["distribution"]
+    mu = np.array([start[n][0] for n in names])
+    sd = np.array([start[n][1] for n in names])
+    if args.start == "broad":
+        mu, sd = (lo + hi) / 2, (hi - lo) / 2
+    history = []
+    for it in range(args.iterations):
+        search = {n: (m, s, a, b) for n, m, s, a, b in zip(names, mu, sd, lo, hi)}
+        xs, scores, checked = [], [], 0
+        for _ in range(args.samples):
+            params = draw_handle_params(rng, search)
+            obj = objs[rng.integers(len(objs))]
+            g = handle_grasp(obj, params, rng)
+            outcome = g.closure.failure
+            if g.ok:
+                checked += 1
+                outcome = check_grasp(obj, g.closure.pose).failure or "holds"
+            xs.append([params[n] for n in names])
+            scores.append(SCORE.get(outcome, 0.0))
+        xs, scores = np.array(xs), np.array(scores)
+        held = scores >= 1.0
+        elite = xs[held] if held.sum() >= 8 else xs[np.argsort(-scores)[:12]]
+        mu = 0.3 * mu + 0.7 * elite.mean(0)
+        sd = np.maximum(0.3 * sd + 0.7 * elite.std(0), 0.05 * (hi - lo))
+        row = {
+            "iteration": it,
+            "holds_of_draws": 100 * held.mean(),
+            "holds_of_checked": 100 * held.sum() / max(checked, 1),
+            "checked": checked,
+        }
+        history.append(row)
+        print(json.dumps(row), flush=True)
+    dist = {
+        n: [round(float(m), 3), round(float(s), 3), float(a), float(b)]
+        for n, m, s, a, b in zip(names, mu, sd, lo, hi)
+    }
+    print(json.dumps(dist, indent=1))
+    if args.out:
+        atomic_write_json(
+            Path(args.out), {"distribution": dist, "history": history, "load": os.getloadavg()}
+        )
+
+
+if __name__ == "__main__":
+    main()

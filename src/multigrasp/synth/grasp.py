@@ -230,17 +230,41 @@ def synthesise(
         thumb_angles=np.asarray(pre.thumb_flex, dtype=np.float64).copy(),
         thumb_abd=pre.thumb_abd,
     )
-    # keep the whole hand above the table; a side grasp's centre rises with it
+    lift = _lift_above_table(pose)
+    if kind == "side":  # a side grasp's centre rises with the hand
+        centre = centre + lift * Z
+    curl = holding and not wide and kind in CURL_KINDS
+    return _approach_and_close(obj, kind, centre, pose, R[:, 2].copy(), travel, curl, force_closure)
+
+
+def _lift_above_table(pose: HandPose) -> float:
+    """Raise ``pose`` until every capsule clears the table by TABLE_MARGIN; -> the lift."""
     ends, radii, _ = hand.capsules(pose)
     lift = max(0.0, TABLE_MARGIN - float((ends[..., 2].min(axis=1) - radii).min()))
     pose.t = pose.t + lift * Z
-    if kind == "side":
-        centre = centre + lift * Z
-    a = R[:, 2].copy()
+    return lift
+
+
+def _approach_and_close(
+    obj: SynthObject,
+    kind: str,
+    centre: np.ndarray,
+    pose: HandPose,
+    a: np.ndarray,
+    travel: float,
+    curl: bool,
+    force_closure: bool,
+    part=None,
+) -> Grasp:
+    """Move the hand along ``a`` until a link touches, close it and check the closure;
+    with ``part``, fewer than two contacts on that part fail ``off_KIND``."""
     if not hand.approach(obj.sdf, pose, a, travel):
         closure = hand.Closure(pose, [], np.zeros((0, 3)), 0.0, 0.0, "start_collision")
         return Grasp(kind, centre, a, closure)
-    closure = hand.close_hand(obj.sdf, pose, curl=holding and not wide and kind in CURL_KINDS)
+    closure = hand.close_hand(obj.sdf, pose, curl=curl)
+    if closure.failure is None and part is not None:
+        if (part.sdf(closure.contact_points) < ON_PART_M).sum() < 2:
+            closure.failure = f"off_{kind}"
     eps = closure_quality(obj, closure) if force_closure else None
     return Grasp(kind, centre, a, closure, eps)
 
@@ -283,18 +307,10 @@ def handle_grasp(
         thumb_angles=np.array([0.0, params["thumb_flex"], params["thumb_flex"]]),
         thumb_abd=params["thumb_abd"],
     )
-    ends, radii, _ = hand.capsules(pose)
-    pose.t = pose.t + max(0.0, TABLE_MARGIN - float((ends[..., 2].min(axis=1) - radii).min())) * Z
-    if not hand.approach(obj.sdf, pose, a, travel):
-        closure = hand.Closure(pose, [], np.zeros((0, 3)), 0.0, 0.0, "start_collision")
-        return Grasp("handle", centre, a, closure)
-    closure = hand.close_hand(obj.sdf, pose, curl=params["curl"] > 0.5)
-    if closure.failure is None:
-        tube = obj.part_near(region.point)
-        if (tube.sdf(closure.contact_points) < ON_PART_M).sum() < 2:
-            closure.failure = "off_handle"
-    eps = closure_quality(obj, closure) if force_closure else None
-    return Grasp("handle", centre, a, closure, eps)
+    _lift_above_table(pose)
+    curl = params["curl"] > 0.5
+    tube = obj.part_near(region.point)
+    return _approach_and_close(obj, "handle", centre, pose, a, travel, curl, force_closure, tube)
 
 
 def closure_quality(obj: SynthObject, closure: hand.Closure) -> float:

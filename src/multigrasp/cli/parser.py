@@ -57,6 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
     from multigrasp.models.registry import NETWORKS
     from multigrasp.recall import RECALL_THREADS
     from multigrasp.synth.config import SENSOR_EFFECTS, SynthConfig
+    from multigrasp.synth.grasp import PLACEMENTS
     from multigrasp.training import TrainConfig
     from multigrasp.training.loop import TRAIN_THREADS
 
@@ -125,9 +126,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--placements",
         default=syn.placements,
-        choices=["holding", "contact"],
-        help="holding: side and rim grasps placed so that they hold in physics; contact: "
-        "the first generator's (datasets made before this option)",
+        choices=PLACEMENTS,
+        help="holding: side, rim and handle grasps placed so that they hold in physics; "
+        "contact: the first generator's (datasets made before this option)",
     )
     s.add_argument(
         "--neighbours",

@@ -159,7 +159,6 @@ def check_grasp(
 
     run(LIFT_S, lambda f: move(f, t, up), until=fell)
     if not fell():
-        move(1.0, t, up)
         run(HOLD_S, until=fell)
     moved, turned = _moved(rel0, _relative(d, obj_b, palm_b))
     log.debug(

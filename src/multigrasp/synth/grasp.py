@@ -7,9 +7,10 @@ closes onto the object (``hand.close_hand``).
 
 Two sets of placements (``SynthConfig.placements``): ``"contact"``, the first
 generator's, accepted on contact geometry alone, and ``"holding"``, which changes the
-side and rim grasps so that they hold in MuJoCo (``multigrasp.physics``): the thumb
-abducted to oppose the fingers across the body, the palm back over the near rim so
-that fingers and thumb grip the wall from both sides, and the fingers closing as a fist.
+side, rim and handle grasps so that they hold in MuJoCo (``multigrasp.physics``): the
+thumb abducted to oppose the fingers across the body, the palm back over the near rim
+so that fingers and thumb grip the wall from both sides, the fingers closing as a fist,
+and handle placements drawn from a searched distribution (``HANDLE_SEARCH``).
 """
 
 from __future__ import annotations
@@ -58,8 +59,9 @@ PRESHAPES = {
 # (narrower than WIDE_RIM_M): the rim's centre HOLD_RIM_BACK_M beyond its radius along
 # the fingers (the palm over the near rim, fingers over the far wall, thumb on the near
 # wall's outside), thumb abducted 1.0 rad and bent 0.2: 0 -> 75 % held. Both close as a
-# fist (hand.close_digits' curl: +10 points each). Other kinds keep their "contact"
-# placement: no change tried so far made their grasps hold (docs/synthesis.md).
+# fist (hand.close_digits' curl: +10 points each). Handles: HANDLE_SEARCH below; knobs
+# and top handles keep their "contact" placement: no change tried so far made their
+# grasps hold (docs/synthesis.md).
 HOLDING_PRESHAPES = {
     "rim": Preshape((0.0, 0.05, 0.05), 0.2, 1.0, (0.0, 0.2, 0.2)),
     "side": Preshape((0.0, 0.1, 0.05), 0.05, 1.0, (0.0, 0.1, 0.1)),

@@ -275,22 +275,19 @@ def _digit_clearance(sdf, pose: HandPose, geo, angles: np.ndarray, first: int) -
     return clearance(sdf, ends, radii[:, first:]).min(axis=-1)
 
 
-def _curl(sdf, pose: HandPose, geo, angles, limits, coarse: int, fine: int) -> None:
-    """Sweep all three flexions of each digit together, each from its angle toward its
-    limit in proportion, until any segment touches (a fist closing): updates ``angles``."""
-    lo, hi = np.zeros(5), np.ones(5)
-    start, span = angles.copy(), limits - angles
+def _sweep_to_contact(touches, lo: np.ndarray, hi: np.ndarray, steps) -> np.ndarray:
+    """Per digit, the last value in [lo, hi] (5,) before ``touches`` (values (n, 5) ->
+    touching (n, 5)) first holds: each pass of ``steps`` samples the interval in
+    which the previous pass found the first contact."""
     rows = np.arange(5)
-    for n in (coarse, fine):
+    for n in steps:
         t = np.linspace(0.0, 1.0, n)
-        sweep = lo[None] + t[:, None] * (hi - lo)[None]  # (n, 5) shares of the way
-        trial = start[None] + sweep[..., None] * span[None]
-        touch = _digit_clearance(sdf, pose, geo, trial, 0) < CONTACT_TOL_M
-        first = np.where(touch.any(0), touch.argmax(0), n)
-        k = np.maximum(first - 1, 0)
-        new_lo = sweep[k, rows]
+        sweep = lo[None] + t[:, None] * (hi - lo)[None]  # (n, 5)
+        touch = touches(sweep)
+        first = np.where(touch.any(0), touch.argmax(0), n)  # first touching sample
+        new_lo = sweep[np.maximum(first - 1, 0), rows]  # last free sample (or the start)
         lo, hi = new_lo, np.where(first < n, sweep[np.minimum(first, n - 1), rows], new_lo)
-    angles[:] = start + lo[:, None] * span
+    return lo
 
 
 def close_digits(sdf, pose: HandPose, coarse: int = 24, fine: int = 12, curl: bool = False):
@@ -299,30 +296,33 @@ def close_digits(sdf, pose: HandPose, coarse: int = 24, fine: int = 12, curl: bo
     Joint j of all five digits sweeps at once from its angle to its limit, first in
     ``coarse`` steps, then in ``fine`` steps inside the first coarse interval that
     ends in contact (a link within CONTACT_TOL_M of the object or table); the joint
-    stops at the last angle before contact. ``curl``: the fingers first close all
-    their joints together (``_curl``), so that they wrap a bar in a gap narrower than a
-    proximal phalanx; then joint by joint as above. Updates ``pose`` in place.
+    stops at the last angle before contact. ``curl``: the digits first close as a fist,
+    all three flexions together, each the same share of the way from its angle to its
+    limit, until a segment touches (so that they wrap a bar in a gap narrower than a
+    proximal phalanx); then joint by joint as above. Updates ``pose`` in place.
     """
     base, u, w, lengths, radii, angles = _digits(pose)
     geo = (base, u, w, lengths, radii)
     limits = np.vstack([THUMB_LIMITS[None], np.tile(FINGER_LIMITS, (4, 1))])
-    rows = np.arange(5)
-    if curl:  # a fingertip moves ~5x further per step than in one joint's sweep
-        _curl(sdf, pose, geo, angles, limits, 4 * coarse, fine)
+    if curl:
+        start, span = angles.copy(), limits - angles
+
+        def fist_touches(share):
+            trial = start[None] + share[..., None] * span[None]
+            return _digit_clearance(sdf, pose, geo, trial, 0) < CONTACT_TOL_M
+
+        # a fingertip moves ~5x further per step than in one joint's sweep
+        share = _sweep_to_contact(fist_touches, np.zeros(5), np.ones(5), (4 * coarse, fine))
+        angles = start + share[:, None] * span
     for j in range(3):
+
+        def joint_touches(values, j=j):
+            trial = np.repeat(angles[None], len(values), 0)
+            trial[..., j] = values
+            return _digit_clearance(sdf, pose, geo, trial, j) < CONTACT_TOL_M
+
         lo, hi = angles[:, j].copy(), np.maximum(limits[:, j], angles[:, j])
-        for n in (coarse, fine):
-            t = np.linspace(0.0, 1.0, n)
-            sweep = lo[None] + t[:, None] * (hi - lo)[None]  # (n, 5)
-            trial = np.repeat(angles[None], n, 0)
-            trial[..., j] = sweep
-            touch = _digit_clearance(sdf, pose, geo, trial, j) < CONTACT_TOL_M  # (n, 5)
-            first = np.where(touch.any(0), touch.argmax(0), n)  # first touching sample
-            k = np.maximum(first - 1, 0)  # last free sample (or the start)
-            new_lo = sweep[k, rows]
-            hit = first < n
-            lo, hi = new_lo, np.where(hit, sweep[np.minimum(first, n - 1), rows], new_lo)
-        angles[:, j] = lo
+        angles[:, j] = _sweep_to_contact(joint_touches, lo, hi, (coarse, fine))
     pose.thumb_angles = angles[0].copy()
     pose.finger_angles = angles[1:].copy()
 

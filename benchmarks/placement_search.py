@@ -1,20 +1,22 @@
 """Search for handle placements that hold: a cross-entropy search on the MuJoCo protocol.
 
-    python benchmarks/placement_search.py [--types cylinder_mug,barrel_mug,...]
-        [--iterations 12] [--samples 400] [--start broad|current|FILE] [--out FILE]
+    python benchmarks/placement_search.py [--kind handle|top_handle]
+        [--types cylinder_mug,barrel_mug,...] [--iterations 12] [--samples 400]
+        [--start broad|current|FILE] [--out FILE]
 
-Each iteration draws ``--samples`` handle grasps with parameters from a Gaussian per
-parameter (``synth.grasp.HANDLE_SEARCH``'s names and bounds), each on one of three
-objects per type, closes them as synthesis does (``synth.grasp.handle_grasp``) and runs
+Each iteration draws ``--samples`` grasps of ``--kind`` with parameters from a Gaussian
+per parameter (``synth.grasp.SEARCHED[kind]``'s names and bounds), each on one of three
+objects per type, closes them as synthesis does (``synth.grasp.part_grasp``) and runs
 the accepted ones through ``physics.check_grasp``. The grasps that hold are the elite
 (or, while fewer than 8 hold, the 12 best, a slip counting 0.3); the Gaussian moves 70 %
 of the way to the elite's mean and spread (an sd never below 5 % of its range). Prints
 the share that holds per iteration (of all draws and of the checked ones) and writes
-the final distribution in ``HANDLE_SEARCH``'s form. ``--start broad`` starts from the
-middle of every range with half the range as sd, ``current`` from ``HANDLE_SEARCH``
+the final distribution in ``SEARCHED[kind]``'s form. ``--start broad`` starts from the
+middle of every range with half the range as sd, ``current`` from ``SEARCHED[kind]``
 itself, a FILE from an earlier run's ``--out``. ``HANDLE_SEARCH`` was found by
 ``--start broad --iterations 5 --samples 300 --out a.json`` and then
-``--start a.json --iterations 12 --samples 400``.
+``--start a.json --iterations 12 --samples 400``; ``TOP_HANDLE_SEARCH`` by
+``--kind top_handle --start current --iterations 16 --samples 300``.
 """
 
 from __future__ import annotations
@@ -29,15 +31,19 @@ import numpy as np
 from multigrasp.files import atomic_write_json
 from multigrasp.physics import check_grasp
 from multigrasp.synth.catalogue import TYPES, make_object
-from multigrasp.synth.grasp import HANDLE_SEARCH, draw_handle_params, handle_grasp
+from multigrasp.synth.grasp import SEARCHED, draw_params, part_grasp
 
-SEARCH_TYPES = "cylinder_mug,barrel_mug,small_loop_mug,large_loop_mug"
+SEARCH_TYPES = {
+    "handle": "cylinder_mug,barrel_mug,small_loop_mug,large_loop_mug",
+    "top_handle": "kettle,top_handle_can,bucket",
+}
 SCORE = {"holds": 1.0, "slips": 0.3}
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--types", default=SEARCH_TYPES)
+    p.add_argument("--kind", default="handle", choices=list(SEARCHED))
+    p.add_argument("--types", help="comma-separated object types (default: per kind)")
     p.add_argument("--iterations", type=int, default=12)
     p.add_argument("--samples", type=int, default=400)
     p.add_argument("--start", default="broad", help="broad, current or an --out file")
@@ -47,13 +53,14 @@ def main() -> None:
     rng = np.random.default_rng(args.seed)
     objs = [
         make_object(t, np.random.default_rng([7, list(TYPES).index(t), k]))
-        for t in args.types.split(",")
+        for t in (args.types or SEARCH_TYPES[args.kind]).split(",")
         for k in range(3)
     ]
-    names = list(HANDLE_SEARCH)
-    lo = np.array([HANDLE_SEARCH[n][2] for n in names])
-    hi = np.array([HANDLE_SEARCH[n][3] for n in names])
-    start = HANDLE_SEARCH
+    current = SEARCHED[args.kind]
+    names = list(current)
+    lo = np.array([current[n][2] for n in names])
+    hi = np.array([current[n][3] for n in names])
+    start = current
     if args.start not in ("broad", "current"):
         start = json.loads(Path(args.start).read_text())["distribution"]
     mu = np.array([start[n][0] for n in names])
@@ -65,9 +72,9 @@ def main() -> None:
         search = {n: (m, s, a, b) for n, m, s, a, b in zip(names, mu, sd, lo, hi)}
         xs, scores, checked = [], [], 0
         for _ in range(args.samples):
-            params = draw_handle_params(rng, search)
+            params = draw_params(rng, search)
             obj = objs[rng.integers(len(objs))]
-            g = handle_grasp(obj, params, rng)
+            g = part_grasp(obj, args.kind, params, rng)
             outcome = g.closure.failure
             if g.ok:
                 checked += 1

@@ -2,13 +2,20 @@
 make it fail; the object's MuJoCo pieces are its own geometry."""
 
 import copy
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 from scipy.spatial import ConvexHull
 
 from multigrasp.physics import check_grasp
-from multigrasp.physics.model import OVERLAP_M, _revolved_pieces, mass_properties
+from multigrasp.physics.model import (
+    DENSITY,
+    OVERLAP_M,
+    _revolved_pieces,
+    mass_properties,
+    msh,
+)
 from multigrasp.synth import hand
 from multigrasp.synth.catalogue import make_object
 from multigrasp.synth.grasp import synthesise
@@ -64,8 +71,9 @@ def test_an_object_beyond_the_hands_force_slips(power_grasp):
     assert mass * 100 > 10.0 and not r.holds and r.failure in ("falls", "slips")
 
 
-def test_the_pieces_are_the_solid_of_revolution():
-    obj = make_object("cylinder_mug", np.random.default_rng(1))
+@pytest.mark.parametrize("name", ["cylinder_mug", "barrel_mug", "round_teapot", "bowl"])
+def test_the_pieces_are_the_solid_of_revolution(name):
+    obj = make_object(name, np.random.default_rng(1))
     body = next(p for p in obj.parts if isinstance(p, Revolved))
     hulls = [ConvexHull(p) for p in _revolved_pieces(body.profile, 16)]
 
@@ -81,6 +89,65 @@ def test_the_pieces_are_the_solid_of_revolution():
     inside, outside = q[d < -0.001], q[d > OVERLAP_M + 0.002]
     assert covered(inside).mean() > 0.97  # chords of 16 sectors cut a sliver off the wall
     assert not covered(outside).any()
+
+
+def test_a_straight_wall_is_one_slab_and_a_curved_one_is_cut_to_tolerance():
+    # a cup: a disc (bottom) under a ring (wall), the wall's lines with vertices along them
+    wall = [(0.0, 0.0), (0.04, 0.0), (0.04, 0.03), (0.04, 0.06), (0.04, 0.09)]
+    inner = [(0.036, 0.09), (0.036, 0.05), (0.036, 0.02), (0.036, 0.005), (0.0, 0.005)]
+    assert len(_revolved_pieces(np.array(wall + inner), 16)) == 2 * 16
+    # a ball's profile (half circle, 40 segments): one slab per segment at tolerance 0;
+    # merged, fewer, and the ball covered to within the tolerance (plus the chords)
+    t = np.linspace(-np.pi / 2, np.pi / 2, 41)
+    circle = np.c_[0.05 * np.cos(t), 0.05 * np.sin(t)]
+    circle[[0, -1], 0] = 0.0
+    assert len(_revolved_pieces(circle, 32, overlap=0.0, tol=0.0)) == 40 * 32
+    merged = _revolved_pieces(circle, 32, overlap=0.0, tol=5e-4)
+    assert len(merged) < 20 * 32
+    hulls = [ConvexHull(p) for p in merged]
+    u = np.random.default_rng(0).normal(size=(400, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+
+    def covered(x):
+        return any((h.equations @ np.r_[x, 1.0] <= 1e-9).all() for h in hulls)
+
+    assert all(covered(x) for x in u * (0.05 - 0.0008))
+    assert not any(covered(x) for x in u * 0.0501)
+
+
+def test_mesh_files_are_the_inline_meshes():
+    import mujoco
+
+    pts = _revolved_pieces(np.array([(0, 0), (0.04, 0), (0.04, 0.05), (0, 0.05)]), 8)[3]
+    name, data = msh(pts)
+    inline = f'<mujoco><asset><mesh name="p" vertex="{" ".join(map(str, pts.ravel()))}"/>'
+    body = '</asset><worldbody><geom type="mesh" mesh="p"/></worldbody></mujoco>'
+    a = mujoco.MjModel.from_xml_string(inline + body)
+    b = mujoco.MjModel.from_xml_string(
+        f'<mujoco><asset><mesh name="p" file="{name}"/>' + body, {name: data}
+    )
+    assert a.mesh_vertnum[0] == b.mesh_vertnum[0] == len(pts)
+    np.testing.assert_allclose(a.mesh_vert, b.mesh_vert, atol=1e-7)
+    assert msh(pts + 1e-4)[0] != name  # named by content: the cache never mixes pieces
+
+
+def test_a_hollow_body_weighs_its_wall():
+    """A ball drawn solid with a 4 mm shell: the mass and inertia of a hollow ball,
+    rho 4/3 pi (R^3 - r^3) and 2/5 rho 4/3 pi (R^5 - r^5)."""
+    R, w, rho = 0.05, 0.004, DENSITY["teapot"]
+    t = np.linspace(-np.pi / 2, np.pi / 2, 61)
+    profile = np.c_[R * np.cos(t), R * np.sin(t)]
+    profile[[0, -1], 0] = 0.0
+    ball = SimpleNamespace(parts=[Revolved(profile, sections=128, shell=w)], family="teapot")
+    mass, com, inertia = mass_properties(ball)
+    r = R - w
+    np.testing.assert_allclose(mass, rho * 4 / 3 * np.pi * (R**3 - r**3), rtol=0.02)
+    np.testing.assert_allclose(com, 0.0, atol=1e-4)
+    i = 2 / 5 * rho * 4 / 3 * np.pi * (R**5 - r**5)
+    np.testing.assert_allclose(inertia[:3], i, rtol=0.02)
+    np.testing.assert_allclose(inertia[3:], 0.0, atol=1e-3 * i)
+    solid = SimpleNamespace(parts=[Revolved(profile, sections=128)], family="teapot")
+    assert mass_properties(solid)[0] > 3 * mass
 
 
 def test_mass_is_the_mesh_volume_at_the_family_density():

@@ -89,12 +89,11 @@ def check_grasp(
     joints and scale in the world frame; its joints are the grasp's, closed)."""
     import mujoco
 
-    from multigrasp.physics.model import SKIN_FRICTION, scene_xml
+    from multigrasp.physics.model import SKIN_FRICTION, scene_model
 
-    xml = scene_xml(
+    m = scene_model(
         obj, pose.scale, SKIN_FRICTION if friction is None else friction, density_factor
     )
-    m = mujoco.MjModel.from_xml_string(xml)
     d = mujoco.MjData(m)
     obj_b, palm_b = m.body("object").id, m.body("palm").id
     target = m.body("target").mocapid[0]

@@ -11,6 +11,7 @@ a density per family.
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 import weakref
 import xml.etree.ElementTree as ET
@@ -27,6 +28,10 @@ SECTORS = 16  # azimuth sectors of a solid of revolution
 TABLE_BIT, HAND_BIT, FOOT_BIT, OBJECT_BIT = 1, 2, 4, 8
 TIMESTEP = 0.004  # s: the joints' armature keeps the hand's loop ~10x slower than this
 OVERLAP_M = 0.004  # pieces overlap by this (more than a squeezed finger sinks in)
+# slabs of a profile are merged while their faces stay this near the profile: a straight
+# wall is one slab, not one per vertex height of its outer and inner lines (a palm on
+# such a wall touched 30 pieces, and the contacts cost most of the step)
+SLAB_TOL_M = 0.0005
 # Densities (kg/m^3): ceramic and glass tableware ~2,300-2,500 (stoneware, soda-lime
 # glass), polypropylene / HDPE ~900-960 (typical handbook values, e.g. the CRC Handbook
 # of Chemistry and Physics); watering cans and containers here are plastic.
@@ -86,31 +91,77 @@ def _inside(intervals, a: float, b: float, tol: float = 5e-4) -> bool:
     return any(lo - tol <= a and b <= hi + tol for lo, hi in intervals)
 
 
-def _revolved_pieces(profile: np.ndarray, sectors: int, overlap: float = OVERLAP_M):
-    """Convex pieces (corner points, (k, 3)) of a solid of revolution: the profile cut
-    into slabs at its vertices' heights, each slab's r-intervals swept over a sector.
-
-    Neighbouring pieces overlap by ``overlap`` where the solid continues (never out of
-    it): a finger pressing into the wall near a seam would otherwise find the seam's
-    internal face nearer than the wall's and be pushed along it."""
+def _slabs(profile: np.ndarray, tol: float):
+    """The profile cut at its vertices' heights into slabs, consecutive slabs merged
+    while every r-interval stays within ``tol`` of a straight line between the merged
+    slab's ends (the pieces' faces are those lines). Yields (z0, z1, below, above):
+    ``below`` the (inner, outer) edges of the first slab (inner None: the axis),
+    ``above`` those of the last; the intervals between are their lines' interpolation."""
     zs = np.unique(np.round(profile[:, 1], 7))
     edges = np.stack([profile, np.roll(profile, -1, axis=0)], 1)
     edges = edges[np.abs(edges[:, 0, 1] - edges[:, 1, 1]) > 1e-9]
-    pieces = []
+    slabs = []
     for z0, z1 in itertools.pairwise(zs):
         cross = _crossing(edges, 0.5 * (z0 + z1))
         pairs = list(zip(cross[0::2], cross[1::2]))
         if len(cross) % 2:
             pairs = [(None, cross[0]), *zip(cross[1::2], cross[2::2])]
-        for inner, outer in pairs:
+        slabs.append((z0, z1, pairs))
 
-            def interval(z, inner=inner, outer=outer):
-                return (0.0 if inner is None else max(_line_r(inner, z), 0.0)), _line_r(outer, z)
+    def ends(pairs, z):
+        return np.array([(_r(inner, z), _line_r(outer, z)) for inner, outer in pairs])
+
+    def straight(j, k):  # slabs j..k as one: every interval near the line between ends
+        if any(len(slabs[m][2]) != len(slabs[j][2]) for m in range(j, k + 1)):
+            return False
+        za, zb = slabs[j][0], slabs[k][1]
+        a, b = ends(slabs[j][2], za), ends(slabs[k][2], zb)
+        for z, _, pairs in slabs[j + 1 : k + 1]:
+            line = a + (z - za) / (zb - za) * (b - a)
+            if np.abs(ends(pairs, z) - line).max() > tol:
+                return False
+        return True
+
+    j = 0
+    while j < len(slabs):
+        k = j
+        while k + 1 < len(slabs) and straight(j, k + 1):
+            k += 1
+        yield slabs[j][0], slabs[k][1], slabs[j][2], slabs[k][2], edges
+        j = k + 1
+
+
+def _r(inner, z: float) -> float:
+    return 0.0 if inner is None else max(_line_r(inner, z), 0.0)
+
+
+def _revolved_pieces(
+    profile: np.ndarray, sectors: int, overlap: float = OVERLAP_M, tol: float = SLAB_TOL_M
+):
+    """Convex pieces (corner points, (k, 3)) of a solid of revolution: the profile cut
+    into slabs (``_slabs``), each slab's r-intervals swept over a sector.
+
+    Neighbouring pieces overlap by ``overlap`` where the solid continues (never out of
+    it): a finger pressing into the wall near a seam would otherwise find the seam's
+    internal face nearer than the wall's and be pushed along it."""
+    pieces = []
+    slabs = list(_slabs(profile, tol))
+    zmin, zmax = slabs[0][0], slabs[-1][1]
+    for z0, z1, below, above, edges in slabs:
+        for (in0, out0), (in1, out1) in zip(below, above):
+
+            def interval(z, in0=in0, out0=out0, in1=in1, out1=out1, z0=z0, z1=z1):
+                if z <= z0 or z >= z1:  # beyond the slab: its end edges' lines
+                    inner, outer = (in0, out0) if z <= z0 else (in1, out1)
+                    return _r(inner, z), _line_r(outer, z)
+                f = (z - z0) / (z1 - z0)
+                a = (1 - f) * _r(in0, z0) + f * _r(in1, z1)
+                return a, (1 - f) * _line_r(out0, z0) + f * _line_r(out1, z1)
 
             lo, hi = z0 - overlap, z1 + overlap
-            if lo < zs[0] or not _inside(_intervals(edges, lo), *interval(lo)):
+            if lo < zmin or not _inside(_intervals(edges, lo), *interval(lo)):
                 lo = z0
-            if hi > zs[-1] or not _inside(_intervals(edges, hi), *interval(hi)):
+            if hi > zmax or not _inside(_intervals(edges, hi), *interval(hi)):
                 hi = z1
             (a0, b0), (a1, b1) = interval(lo), interval(hi)
             pad = overlap / max(b0, b1, 0.01)  # radians, each side
@@ -132,15 +183,35 @@ def _revolved_pieces(profile: np.ndarray, sectors: int, overlap: float = OVERLAP
     return pieces
 
 
+def msh(points: np.ndarray) -> tuple[str, bytes]:
+    """A convex piece as MuJoCo's binary mesh file (vertices only; MuJoCo takes their
+    hull): its name, from its content, and its bytes. Meshes given as files are kept
+    in MuJoCo's asset cache, so the next scene of the same object compiles ~3x faster
+    (inline vertices are processed again every time)."""
+    pts = np.ascontiguousarray(points, np.float32)
+    data = np.array([len(pts), 0, 0, 0], np.int32).tobytes() + pts.tobytes()
+    return hashlib.sha1(data).hexdigest() + ".msh", data
+
+
+@dataclass
+class BodyGeoms:
+    """One free body of the scene: its MJCF mesh assets (name, file, the file's bytes),
+    geoms (XML attributes) and mass properties at its family's density."""
+
+    meshes: list[tuple[str, str, bytes]]
+    geoms: list[dict]
+    mass: tuple
+
+
 @dataclass
 class ObjectGeoms:
-    """An object as MJCF assets (convex meshes) and geoms (XML elements)."""
+    """An object as the scene's free body ``object`` and its footprint (mesh file)."""
 
-    meshes: list[tuple[str, np.ndarray]]
-    geoms: list[dict]
+    body: BodyGeoms
+    foot: tuple[str, bytes]
 
 
-_GEOMS: dict[tuple[int, int], tuple[weakref.ref, ObjectGeoms]] = {}  # the last few objects
+_GEOMS: dict[tuple, tuple[weakref.ref, ObjectGeoms]] = {}  # the last few objects
 
 
 def object_geoms(obj, sectors: int = SECTORS) -> ObjectGeoms:
@@ -151,35 +222,39 @@ def object_geoms(obj, sectors: int = SECTORS) -> ObjectGeoms:
     hit = _GEOMS.get(key)
     if hit is not None and hit[0]() is obj:
         return hit[1]
-    geoms = _object_geoms(obj, sectors)
+    geoms = ObjectGeoms(_body_geoms(obj.parts, obj.family, sectors), msh(foot(obj)))
     if len(_GEOMS) >= 4:
         _GEOMS.pop(next(iter(_GEOMS)))
     _GEOMS[key] = (weakref.ref(obj), geoms)
     return geoms
 
 
-def _object_geoms(obj, sectors: int) -> ObjectGeoms:
-    density = _fmt(DENSITY.get(obj.family, 1000.0))
+def _axis_profile(section) -> np.ndarray | None:
+    """A shapely polygon that rests on the axis (r = 0) as a profile from the axis to
+    the axis: its ring started after the edge that runs along the axis (None if no
+    edge does)."""
+    ring = np.asarray(section.exterior.coords)[:-1]
+    on_axis = np.abs(ring[:, 0]) < 1e-9
+    k = next((i for i in range(len(ring)) if on_axis[i] and on_axis[i - 1]), None)
+    return None if k is None else np.roll(ring, -k, axis=0)
+
+
+def _body_geoms(parts, family: str, sectors: int) -> BodyGeoms:
     meshes, geoms = [], []
-    for i, part in enumerate(obj.parts):
+    for i, part in enumerate(parts):
         if isinstance(part, Revolved):
             for k, pts in enumerate(_revolved_pieces(part.profile, sectors)):
                 if len(pts) < 4:
                     continue
                 name = f"part{i}_piece{k}"
-                meshes.append((name, pts))
-                geoms.append({"type": "mesh", "mesh": name, "density": density})
+                meshes.append((name, *msh(pts)))
+                geoms.append({"type": "mesh", "mesh": name})
         elif isinstance(part, Tube):
             for a, b, r in zip(
                 part.path[:-1], part.path[1:], 0.5 * (part.radius[:-1] + part.radius[1:])
             ):
                 geoms.append(
-                    {
-                        "type": "capsule",
-                        "fromto": _fmt(np.concatenate([a, b])),
-                        "size": _fmt(r),
-                        "density": density,
-                    }
+                    {"type": "capsule", "fromto": _fmt(np.concatenate([a, b])), "size": _fmt(r)}
                 )
         elif isinstance(part, OpenBox):
             hx, hy, h, w, bt = part.half_x, part.half_y, part.height, part.wall, part.bottom
@@ -191,12 +266,10 @@ def _object_geoms(obj, sectors: int) -> ObjectGeoms:
                 ((0, -hy + w / 2, h / 2), (hx, w / 2, h / 2)),
             ]
             for c, half in boxes:
-                geoms.append(
-                    {"type": "box", "pos": _fmt(c), "size": _fmt(half), "density": density}
-                )
+                geoms.append({"type": "box", "pos": _fmt(c), "size": _fmt(half)})
         else:
             raise TypeError(f"no MuJoCo geometry for a {type(part).__name__}")
-    return ObjectGeoms(meshes, geoms)
+    return BodyGeoms(meshes, geoms, _mass(parts, DENSITY.get(family, 1000.0)))
 
 
 def foot(obj, height: float = 0.002) -> np.ndarray:
@@ -210,22 +283,71 @@ def foot(obj, height: float = 0.002) -> np.ndarray:
     return np.vstack([np.c_[base, np.zeros(len(base))], np.c_[base, np.full(len(base), height)]])
 
 
+def cavity(profile: np.ndarray, wall: float) -> np.ndarray | None:
+    """The hollow inside a solid of revolution drawn closed, with a ``wall`` thick shell:
+    its (r, z) section eroded by the wall (mirrored about the axis first, which is no
+    surface), as a profile from axis to axis; None where nothing is left."""
+    from shapely.geometry import Polygon, box
+
+    half = np.array(profile, dtype=np.float64)
+    half[[0, -1], 0] = 0.0  # the profile runs from the axis to the axis
+    full = Polygon(np.vstack([half, half[::-1] * [-1.0, 1.0]])).buffer(0)
+    inner = full.buffer(-wall, join_style="mitre").intersection(box(0.0, -1.0, 1.0, 1.0))
+    polys = getattr(inner, "geoms", [inner])
+    inner = max(polys, key=lambda g: g.area, default=None)
+    if inner is None or inner.is_empty or inner.area < wall**2:
+        return None
+    return _axis_profile(inner)
+
+
+def _part_mass(part, rho: float):
+    """(mass, centre of mass, inertia about it (3, 3)) of one part: its solid, less the
+    cavity of a ``Revolved.shell``."""
+    mesh = part.mesh()
+    m, c, inertia = abs(mesh.volume) * rho, mesh.center_mass, mesh.moment_inertia * rho
+    inside = cavity(part.profile, part.shell) if getattr(part, "shell", 0.0) > 0 else None
+    if inside is None:
+        return m, c, inertia
+    hole = Revolved(inside, sections=part.sections).mesh()
+    mh, ch = abs(hole.volume) * rho, hole.center_mass
+    mass = m - mh
+    com = (m * c - mh * ch) / mass
+    return mass, com, _shift(inertia, m, c - com) - _shift(hole.moment_inertia * rho, mh, ch - com)
+
+
+def _shift(inertia: np.ndarray, mass: float, d: np.ndarray) -> np.ndarray:
+    """An inertia about a body's centre of mass moved to a point ``-d`` from it."""
+    return inertia + mass * (d @ d * np.eye(3) - np.outer(d, d))
+
+
 def mass_properties(obj, density_factor: float = 1.0):
     """Mass (kg), centre of mass and inertia (ixx iyy izz ixy ixz iyz) of the object's
-    own mesh at its family's density (the overlapping geoms would count twice)."""
-    mesh = obj.mesh
-    rho = DENSITY.get(obj.family, 1000.0) * density_factor
-    vol = sum(abs(p.mesh().volume) for p in obj.parts)  # parts overlap only where joined
-    inertia = np.asarray(mesh.moment_inertia) * rho * vol / max(abs(mesh.volume), 1e-12)
-    full = inertia[[0, 1, 2, 0, 0, 1], [0, 1, 2, 1, 2, 2]]
-    return rho * vol, np.asarray(mesh.center_mass), full
+    parts at its family's density (the overlapping geoms would count twice; the parts
+    overlap only where joined), a hollow body's counting only its wall."""
+    return _mass(obj.parts, DENSITY.get(obj.family, 1000.0) * density_factor)
+
+
+def _mass(parts, rho: float):
+    parts = [_part_mass(p, rho) for p in parts]
+    mass = sum(m for m, _, _ in parts)
+    com = sum(m * c for m, c, _ in parts) / mass
+    inertia = sum(_shift(i, m, c - com) for m, c, i in parts)
+    return mass, com, inertia[[0, 1, 2, 0, 0, 1], [0, 1, 2, 1, 2, 2]]
+
+
+def scene_model(obj, scale: float, friction: float = SKIN_FRICTION, density_factor: float = 1.0):
+    """The compiled ``mujoco.MjModel`` of ``scene_xml``."""
+    import mujoco
+
+    xml, assets = scene_xml(obj, scale, friction, density_factor)
+    return mujoco.MjModel.from_xml_string(xml, assets)
 
 
 def scene_xml(
     obj, scale: float, friction: float = SKIN_FRICTION, density_factor: float = 1.0
-) -> str:
+) -> tuple[str, dict[str, bytes]]:
     """The MJCF of table + object (free body ``object``) + hand (palm welded to the
-    mocap body ``target``), gravity along -z."""
+    mocap body ``target``), gravity along -z, and its mesh files."""
     root = ET.Element("mujoco", model="multigrasp_grasp")
     ET.SubElement(root, "compiler", angle="radian", autolimits="true")
     ET.SubElement(
@@ -248,9 +370,13 @@ def scene_xml(
         conaffinity=str(HAND_BIT),
     )
     geoms = object_geoms(obj)
+    foot_file, foot_data = geoms.foot
+    assets = {foot_file: foot_data}
     asset = ET.SubElement(root, "asset")
-    for name, pts in geoms.meshes:
-        ET.SubElement(asset, "mesh", name=name, vertex=_fmt(pts.ravel()))
+    ET.SubElement(asset, "mesh", name="foot", file=foot_file)
+    for mesh, file, data in geoms.body.meshes:
+        ET.SubElement(asset, "mesh", name=mesh, file=file)
+        assets[file] = data
     world = ET.SubElement(root, "worldbody")
     ET.SubElement(
         world,
@@ -264,11 +390,16 @@ def scene_xml(
     )
     body = ET.SubElement(world, "body", name="object")
     ET.SubElement(body, "freejoint", name="object")
-    mass, com, inertia = mass_properties(obj, density_factor)
-    ET.SubElement(body, "inertial", pos=_fmt(com), mass=_fmt(mass), fullinertia=_fmt(inertia))
-    for g in geoms.geoms:
-        ET.SubElement(body, "geom", {k: v for k, v in g.items() if k != "density"})
-    ET.SubElement(asset, "mesh", name="foot", vertex=_fmt(foot(obj).ravel()))
+    mass, com, inertia = geoms.body.mass
+    ET.SubElement(
+        body,
+        "inertial",
+        pos=_fmt(com),
+        mass=_fmt(mass * density_factor),
+        fullinertia=_fmt(inertia * density_factor),
+    )
+    for g in geoms.body.geoms:
+        ET.SubElement(body, "geom", g)
     ET.SubElement(
         body,
         "geom",
@@ -308,4 +439,4 @@ def scene_xml(
             j.set("damping", _fmt(JOINT_DAMPING))
             j.set("armature", _fmt(JOINT_ARMATURE))
     ET.indent(root)
-    return ET.tostring(root, encoding="unicode")
+    return ET.tostring(root, encoding="unicode"), assets

@@ -69,18 +69,19 @@ HOLDING_PRESHAPES = {
 HOLD_SIDE_Y_M = 0.05
 HOLD_RIM_BACK_M = 0.04
 CURL_KINDS = ("rim", "side")  # with "holding" placements
-# "holding" handle grasps: a distribution of placements found by a cross-entropy search
-# on the MuJoCo protocol (benchmarks/placement_search.py: mugs of four types, 400
-# grasps an iteration, the elite the grasps that hold). The approach is a direction in
-# the handle's frame (out of the body, along the tangent, up), then the roll about it;
-# grip is the handle's place in the hand frame (before scale, as in _placement); the
-# fingers pre-bend at PIP and DIP; the thumb's abduction and flexion; where along the
-# handle (a share of its slide); curl > 0.5 closes as a fist. Per name: mean, sd, low,
-# high (the draws are clipped to [low, high]).
+# "holding" handle and top-handle grasps: distributions of placements found by a
+# cross-entropy search on the MuJoCo protocol (benchmarks/placement_search.py, the
+# elite the grasps that hold): handles on mugs of four types, 400 grasps an iteration.
+# The approach is a direction in the part's frame (out of it toward the hand, the
+# tangent, along the part's axis: up a side handle, along a top handle's bar), then the
+# roll about it; grip is the part's place in the hand frame (before scale, as in
+# _placement); the fingers pre-bend at PIP and DIP; the thumb's abduction and flexion;
+# where along the part (a share of its slide); curl > 0.5 closes as a fist. Per name:
+# mean, sd, low, high (the draws are clipped to [low, high]).
 HANDLE_SEARCH = {
     "approach_out": (0.386, 0.133, -1.0, 1.0),
     "approach_tangent": (0.436, 0.116, -1.0, 1.0),
-    "approach_up": (-0.612, 0.143, -1.0, 0.3),
+    "approach_along": (-0.612, 0.143, -1.0, 0.3),
     "roll": (1.592, 0.314, -np.pi, np.pi),
     "grip_x": (0.007, 0.008, -0.03, 0.04),
     "grip_y": (0.079, 0.005, 0.0, 0.1),
@@ -92,6 +93,25 @@ HANDLE_SEARCH = {
     "slide": (0.201, 0.139, -0.5, 0.5),
     "curl": (0.424, 0.140, 0.0, 1.0),
 }
+TOP_HANDLE_SEARCH = {
+    "approach_out": (0.63, 0.15, -1.0, 1.0),
+    "approach_tangent": (0.10, 0.2, -1.0, 1.0),
+    "approach_along": (-0.51, 0.2, -1.0, 1.0),
+    "roll": (-0.35, 0.4, -np.pi, np.pi),
+    "grip_x": (0.0, 0.01, -0.03, 0.04),
+    "grip_y": (0.056, 0.01, 0.0, 0.1),
+    "grip_z": (0.030, 0.006, 0.01, 0.04),
+    "pip": (0.7, 0.2, 0.0, 1.5),
+    "dip": (0.7, 0.2, 0.0, 1.2),
+    "thumb_abd": (1.0, 0.15, 0.0, 1.4),
+    "thumb_flex": (0.2, 0.15, 0.0, 0.6),
+    "slide": (0.0, 0.2, -0.5, 0.5),
+    "curl": (0.64, 0.2, 0.0, 1.0),
+}
+SEARCHED = {"handle": HANDLE_SEARCH, "top_handle": TOP_HANDLE_SEARCH}
+# an arch looks the same turned half a turn about its apex's vertical: its grasps are
+# drawn on either side
+HALF_TURN_KINDS = ("top_handle",)
 ON_PART_M = 0.003  # a contact this near a handle's tube is on the handle
 
 
@@ -196,12 +216,13 @@ def synthesise(
         raise ValueError(f"placements must be one of {PLACEMENTS}, not {placements!r}")
     holding = placements == "holding"
     region = obj.regions[kind]
-    if holding and kind == "handle":
-        g = handle_grasp(obj, draw_handle_params(rng), rng, standoff, travel, force_closure)
+    if holding and kind in SEARCHED:
+        params = draw_params(rng, SEARCHED[kind])
+        g = part_grasp(obj, kind, params, rng, standoff, travel, force_closure)
         if g.ok or g.closure.failure == "no_force_closure":
             return g
-        holding = False  # a handle the searched placement misses (the espresso cup's,
-        # 3 cm above the table) gets the first generator's placement
+        holding = False  # a part the searched placement misses (the espresso cup's
+        # handle, 3 cm above the table) gets the first generator's placement
     wide = kind == "rim" and region.size > WIDE_RIM_M
     if wide:
         az = rng.uniform(0, 2 * np.pi) if toward is None else toward
@@ -271,29 +292,33 @@ def _approach_and_close(
     return Grasp(kind, centre, a, closure, eps)
 
 
-def draw_handle_params(rng: np.random.Generator, search: dict = HANDLE_SEARCH) -> dict:
-    """One draw of the handle placement's parameters from ``search`` (name -> mean, sd,
+def draw_params(rng: np.random.Generator, search: dict) -> dict:
+    """One draw of a searched placement's parameters from ``search`` (name -> mean, sd,
     low, high)."""
     return {k: float(np.clip(rng.normal(m, sd), lo, hi)) for k, (m, sd, lo, hi) in search.items()}
 
 
-def handle_grasp(
+def part_grasp(
     obj: SynthObject,
+    kind: str,
     params: dict,
     rng: np.random.Generator,
     standoff: float = 0.04,
     travel: float = 0.12,
     force_closure: bool = False,
 ) -> Grasp:
-    """A handle grasp placed by ``params`` (``HANDLE_SEARCH``'s names), kept above the
-    table, approached and closed as every kind is. Refused when fewer than two contacts
-    lie on the handle's tube (``off_handle``)."""
-    region = obj.regions["handle"]
-    out, tangent = region.outward, np.cross(Z, region.outward)
+    """A handle or top-handle grasp placed by ``params`` (``SEARCHED[kind]``'s names),
+    kept above the table, approached and closed as every kind is. Refused when fewer
+    than two contacts lie on the part's tube (``off_KIND``)."""
+    region = obj.regions[kind]
+    out, along = region.outward, region.axis
+    tangent = np.cross(along, out)
+    if kind in HALF_TURN_KINDS and rng.random() < 0.5:
+        tangent, along = -tangent, -along
     a = _unit(
         -params["approach_out"] * out
         + params["approach_tangent"] * tangent
-        + params["approach_up"] * Z
+        + params["approach_along"] * along
     )
     ref = np.cross(a, Z) if abs(a @ Z) < 0.95 else tangent
     R = _rotation(a, params["roll"]) @ _frame(a, _unit(ref))
@@ -312,7 +337,7 @@ def handle_grasp(
     _lift_above_table(pose)
     curl = params["curl"] > 0.5
     tube = obj.part_near(region.point)
-    return _approach_and_close(obj, "handle", centre, pose, a, travel, curl, force_closure, tube)
+    return _approach_and_close(obj, kind, centre, pose, a, travel, curl, force_closure, tube)
 
 
 def closure_quality(obj: SynthObject, closure: hand.Closure) -> float:

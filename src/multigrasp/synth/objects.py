@@ -44,6 +44,9 @@ WIDE_RIM_M = 0.065
 # A body wider than this at mid height gets no side (power) wrap: a hand of 0.16-0.2 m
 # does not close around it (the first 22 types stay at or below 60 mm).
 SIDE_MAX_RADIUS_M = 0.062
+# A teapot's body is drawn closed (the lid sits flush); its wall, for its mass: glazed
+# stoneware and porcelain teapots are thrown 3-5 mm thick
+TEAPOT_WALL_M = 0.004
 
 
 @dataclass
@@ -292,7 +295,7 @@ def teapot(rng, squat: bool = False, top_handle: bool = False) -> Body:
         )
     )
     knob_top = np.array([0.0, 0.0, top + 0.006 + 0.5 * kr])
-    parts: list[Shape] = [Revolved(body), knob]
+    parts: list[Shape] = [Revolved(body, shell=TEAPOT_WALL_M), knob]
     parts.append(_spout(body, 0.4 * H, p["spout_len"], p["spout_angle"], 0.011, 0.006))
     regions = {"knob": _knob(knob_top, kr)}
     looks = {"air": [np.array([0.0, 0.0, top + 0.06])]}
@@ -342,7 +345,7 @@ def watering_can(rng, top_handle: bool = False, round_body: bool = False) -> Bod
             [0.0, 0.6 * H],
         ]
     )
-    parts: list[Shape] = [Revolved(body)]
+    parts: list[Shape] = [Revolved(body, shell=w)]
     parts.append(_spout(body, 0.2 * H, p["spout_len"], p["spout_angle"], 0.011, 0.006))
     regions = {"rim": _rim(H, op)}
     looks = {"air": [np.array([0.0, 0.0, H + 0.05])]}

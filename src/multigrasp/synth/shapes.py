@@ -53,6 +53,10 @@ class Revolved:
 
     profile: np.ndarray  # (N, 2) metres, (r, z)
     sections: int = 48
+    # the wall of the hollow body this solid stands for (a closed teapot, a can's body),
+    # 0: as solid as drawn. The camera and the hand see only the outside; the physics
+    # counts the mass of this wall alone
+    shell: float = 0.0
     _grid: tuple | None = field(default=None, repr=False)
 
     GRID_STEP = 0.001  # metres; bilinear error of the distance stays below ~0.2 mm

@@ -1,7 +1,7 @@
 """How many synthesised grasps hold in physics, per kind and type, and what a check costs.
 
-    python benchmarks/physics.py [--objects-per-type 3] [--grasps 3] [--force-closure]
-        [--placements holding|contact] [--out FILE]
+    python benchmarks/physics.py [--objects-per-type 3] [--first-object 0] [--grasps 3]
+        [--force-closure] [--placements searched|holding|contact] [--out FILE]
 
 For every object type, ``--objects-per-type`` objects (each from its own seed), and for
 each grasp kind it affords ``--grasps`` attempts of synthesis; the accepted ones run
@@ -33,6 +33,12 @@ from multigrasp.synth.summary import physics_shares
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--objects-per-type", type=int, default=3)
+    p.add_argument(
+        "--first-object",
+        type=int,
+        default=0,
+        help="objects K, K+1, ... of each type (the placement searches used 0-2)",
+    )
     p.add_argument("--grasps", type=int, default=3)
     p.add_argument("--types", help="comma-separated object types (default: all)")
     p.add_argument("--verbose", action="store_true", help="print every check")
@@ -40,7 +46,7 @@ def main() -> None:
         "--force-closure", action="store_true", help="the generator's force-closure rule on"
     )
     p.add_argument(
-        "--placements", default="holding", choices=PLACEMENTS, help="the generator's placements"
+        "--placements", default="searched", choices=PLACEMENTS, help="the generator's placements"
     )
     p.add_argument("--out", help="write the results as JSON here")
     args = p.parse_args()
@@ -49,7 +55,7 @@ def main() -> None:
     types = args.types.split(",") if args.types else TYPES
     for name in types:
         ti = list(TYPES).index(name)
-        for k in range(args.objects_per_type):
+        for k in range(args.first_object, args.first_object + args.objects_per_type):
             rng = np.random.default_rng([7, ti, k])
             obj = make_object(name, rng)
             for kind in obj.affords:

@@ -1,22 +1,34 @@
-"""Search for handle placements that hold: a cross-entropy search on the MuJoCo protocol.
+"""Search for grasp placements that hold: a cross-entropy search on the MuJoCo protocol.
 
-    python benchmarks/placement_search.py [--kind handle|top_handle]
+    python benchmarks/placement_search.py [--kind handle|top_handle|rim]
         [--types cylinder_mug,barrel_mug,...] [--iterations 12] [--samples 400]
-        [--start broad|current|FILE] [--out FILE]
+        [--start broad|current|FILE] [--seed 0] [--out FILE]
 
 Each iteration draws ``--samples`` grasps of ``--kind`` with parameters from a Gaussian
-per parameter (``synth.grasp.SEARCHED[kind]``'s names and bounds), each on one of three
-objects per type, closes them as synthesis does (``synth.grasp.part_grasp``) and runs
-the accepted ones through ``physics.check_grasp``. The grasps that hold are the elite
-(or, while fewer than 8 hold, the 12 best, a slip counting 0.3); the Gaussian moves 70 %
-of the way to the elite's mean and spread (an sd never below 5 % of its range). Prints
-the share that holds per iteration (of all draws and of the checked ones) and writes
-the final distribution in ``SEARCHED[kind]``'s form. ``--start broad`` starts from the
-middle of every range with half the range as sd, ``current`` from ``SEARCHED[kind]``
-itself, a FILE from an earlier run's ``--out``. ``HANDLE_SEARCH`` was found by
-``--start broad --iterations 5 --samples 300 --out a.json`` and then
-``--start a.json --iterations 12 --samples 400``; ``TOP_HANDLE_SEARCH`` by
-``--kind top_handle --start current --iterations 16 --samples 300``.
+per parameter (the names and bounds of ``synth.grasp.SEARCHED["searched"][kind]``),
+each on one of three objects per type (objects 0-2 of each type), closes them as
+synthesis does (``synth.grasp.part_grasp``) and runs the accepted ones through
+``physics.check_grasp``. The grasps that hold are the elite (or, while fewer than 8
+hold, the 12 best, a slip counting 0.3); the Gaussian moves 70 % of the way to the
+elite's mean and spread (an sd never below 5 % of its range). Prints the share that
+holds per iteration (of all draws and of the checked ones) and writes the final
+distribution in the same form. ``--start broad`` starts from the middle of every range
+with half the range as sd, ``current`` from the distribution in the code, a FILE from
+an earlier run's ``--out``.
+
+How the distributions in ``synth.grasp`` were found (each a run, then a run from its
+``--out``):
+
+- ``MUG_HANDLE_SEARCH``: ``--start broad --iterations 5 --samples 300``, then
+  ``--iterations 12 --samples 400`` (the default types: four mugs).
+- ``HANDLE_SEARCH``: ``--types cylinder_mug,barrel_mug,small_loop_mug,large_loop_mug,
+  espresso_cup,pitcher,large_pitcher,round_teapot,back_handle_can,round_can
+  --start current --iterations 10 --samples 300 --seed 2``, then ``--iterations 6
+  --seed 3`` (from ``MUG_HANDLE_SEARCH``).
+- ``TOP_HANDLE_SEARCH``: ``--kind top_handle --start current --iterations 16
+  --samples 300``, then ``--iterations 8 --seed 1``.
+- ``RIM_SEARCH``: ``--kind rim --start current --iterations 12 --samples 300``, then
+  ``--iterations 10 --seed 1``.
 """
 
 from __future__ import annotations
@@ -36,13 +48,14 @@ from multigrasp.synth.grasp import SEARCHED, draw_params, part_grasp
 SEARCH_TYPES = {
     "handle": "cylinder_mug,barrel_mug,small_loop_mug,large_loop_mug",
     "top_handle": "kettle,top_handle_can,bucket",
+    "rim": "straight_cup,cylinder_mug,round_container,bowl,bucket,pitcher",
 }
 SCORE = {"holds": 1.0, "slips": 0.3}
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--kind", default="handle", choices=list(SEARCHED))
+    p.add_argument("--kind", default="handle", choices=list(SEARCHED["searched"]))
     p.add_argument("--types", help="comma-separated object types (default: per kind)")
     p.add_argument("--iterations", type=int, default=12)
     p.add_argument("--samples", type=int, default=400)
@@ -56,7 +69,7 @@ def main() -> None:
         for t in (args.types or SEARCH_TYPES[args.kind]).split(",")
         for k in range(3)
     ]
-    current = SEARCHED[args.kind]
+    current = SEARCHED["searched"][args.kind]
     names = list(current)
     lo = np.array([current[n][2] for n in names])
     hi = np.array([current[n][3] for n in names])

@@ -183,3 +183,18 @@ def test_searched_handle_grasps_hold_where_the_first_generators_fall():
         assert sum(g.ok for g in grasps) >= 6
         held[placements] = sum(check_grasp(obj, g.closure.pose).holds for g in grasps if g.ok)
     assert held["holding"] >= 3 and held["contact"] <= 1, held
+
+
+@pytest.mark.parametrize("name", ["top_handle_can", "kettle"])
+def test_searched_top_handle_grasps_hold_where_the_first_generators_fall(name):
+    """The first generator's palm comes straight down on the arch and its fingers stop
+    on the lid or body below; the searched placement comes from above and to one side
+    and hooks the fingers round the bar (objects the search did not use)."""
+    held = {}
+    for placements in ("searched", "contact"):
+        obj = make_object(name, np.random.default_rng(3))
+        rng = np.random.default_rng(4)
+        grasps = [synthesise(obj, "top_handle", rng, placements=placements) for _ in range(8)]
+        assert sum(g.ok for g in grasps) >= 6
+        held[placements] = sum(check_grasp(obj, g.closure.pose).holds for g in grasps if g.ok)
+    assert held["searched"] >= 4 and held["contact"] <= 1, held

@@ -127,8 +127,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--placements",
         default=syn.placements,
         choices=PLACEMENTS,
-        help="holding: side, rim and handle grasps placed so that they hold in physics; "
-        "contact: the first generator's (datasets made before this option)",
+        help="searched: side grasps placed and rim, handle and top-handle grasps drawn from "
+        "distributions searched on the physics protocol, so that they hold; holding: "
+        "the same but rims placed by hand and top handles as contact places them (data "
+        "made before searched); contact: the first generator's (before holding)",
     )
     s.add_argument(
         "--neighbours",

@@ -57,8 +57,9 @@ class SynthConfig:
     # store the outcome; "keep": also keep only the grasps that hold
     force_closure: bool = False  # also refuse grasps whose contacts are not in force
     # closure (synth.grasp.closure_quality; "contact" rim grasps are placed off-centre)
-    placements: str = "holding"  # synth.grasp.PLACEMENTS: "holding" places side, rim and
-    # handle grasps so that they hold in physics; "contact" is the first generator's
+    placements: str = "searched"  # synth.grasp.PLACEMENTS: "searched" places side, rim,
+    # handle and top-handle grasps so that they hold in physics; "holding" and
+    # "contact" are the earlier generators' (docs/synthesis.md)
     type_order: str = "families"  # object j's type: "families" takes the families in
     # turn, so any 5 objects cover all five; "catalogue" cycles through ``types`` as
     # listed (multigrasp before this field: the shipped model's data)

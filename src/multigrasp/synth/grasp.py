@@ -5,12 +5,14 @@ pre-shape and where the grasp centre should sit in front of the palm; the
 palm then moves along the approach until a link touches and every digit
 closes onto the object (``hand.close_hand``).
 
-Two sets of placements (``SynthConfig.placements``): ``"contact"``, the first
-generator's, accepted on contact geometry alone, and ``"holding"``, which changes the
+Three sets of placements (``SynthConfig.placements``): ``"contact"``, the first
+generator's, accepted on contact geometry alone; ``"holding"``, which changes the
 side, rim and handle grasps so that they hold in MuJoCo (``multigrasp.physics``): the
 thumb abducted to oppose the fingers across the body, the palm back over the near rim
 so that fingers and thumb grip the wall from both sides, the fingers closing as a fist,
-and handle placements drawn from a searched distribution (``HANDLE_SEARCH``).
+and handle placements drawn from a searched distribution (``HANDLE_SEARCH``); and
+``"searched"`` (the default), which draws rim and top-handle placements from searched
+distributions too (``SEARCHED``).
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ RIM_BACK = (0.5, 1.0)
 WIDE_RIM_JITTER = np.deg2rad(6.0)
 WIDE_RIM_OUT_M = (0.0, 0.015)
 
-PLACEMENTS = ("contact", "holding")
+PLACEMENTS = ("contact", "holding", "searched")
 # kind -> pre-shape ("contact" placements)
 PRESHAPES = {
     "rim": Preshape((0.0, 0.05, 0.05), 0.2, 0.9, (0.0, 0.1, 0.1)),
@@ -59,25 +61,43 @@ PRESHAPES = {
 # (narrower than WIDE_RIM_M): the rim's centre HOLD_RIM_BACK_M beyond its radius along
 # the fingers (the palm over the near rim, fingers over the far wall, thumb on the near
 # wall's outside), thumb abducted 1.0 rad and bent 0.2: 0 -> 75 % held. Both close as a
-# fist (hand.close_digits' curl: +10 points each). Handles: HANDLE_SEARCH below; knobs
-# and top handles keep their "contact" placement: no change tried so far made their
-# grasps hold (docs/synthesis.md).
+# fist (hand.close_digits' curl: +10 points each). Handles: HANDLE_SEARCH below; top
+# handles keep their "contact" placement (with "searched": TOP_HANDLE_SEARCH); knobs
+# keep it with every set: no change tried so far made their grasps hold
+# (docs/synthesis.md).
 HOLDING_PRESHAPES = {
     "rim": Preshape((0.0, 0.05, 0.05), 0.2, 1.0, (0.0, 0.2, 0.2)),
     "side": Preshape((0.0, 0.1, 0.05), 0.05, 1.0, (0.0, 0.1, 0.1)),
 }
 HOLD_SIDE_Y_M = 0.05
 HOLD_RIM_BACK_M = 0.04
-CURL_KINDS = ("rim", "side")  # with "holding" placements
-# "holding" handle and top-handle grasps: distributions of placements found by a
+CURL_KINDS = ("rim", "side")  # with "holding" and "searched" placements
+# Searched handle, top-handle and rim grasps: distributions of placements found by a
 # cross-entropy search on the MuJoCo protocol (benchmarks/placement_search.py, the
-# elite the grasps that hold): handles on mugs of four types, 400 grasps an iteration.
-# The approach is a direction in the part's frame (out of it toward the hand, the
-# tangent, along the part's axis: up a side handle, along a top handle's bar), then the
-# roll about it; grip is the part's place in the hand frame (before scale, as in
-# _placement); the fingers pre-bend at PIP and DIP; the thumb's abduction and flexion;
-# where along the part (a share of its slide); curl > 0.5 closes as a fist. Per name:
-# mean, sd, low, high (the draws are clipped to [low, high]).
+# elite the grasps that hold; its docstring gives the runs). MUG_HANDLE_SEARCH
+# ("holding") was searched on mugs of four types, HANDLE_SEARCH on the ten training
+# types with a side handle (mugs, espresso cup, pitchers, teapot, cans). The approach
+# is a direction in the part's frame (out of it toward the hand, the tangent, along
+# the part's axis: up a side handle, along a top handle's bar), then the roll about
+# it; grip is the part's place in the hand frame (before scale, as in _placement); the
+# fingers pre-bend at PIP and DIP; the thumb's abduction and flexion; where along the
+# part (a share of its slide); curl > 0.5 closes as a fist. Per name: mean, sd, low,
+# high (the draws are clipped to [low, high]).
+MUG_HANDLE_SEARCH = {
+    "approach_out": (0.396, 0.103, -1.0, 1.0),
+    "approach_tangent": (0.457, 0.1, -1.0, 1.0),
+    "approach_along": (-0.628, 0.096, -1.0, 0.3),
+    "roll": (1.631, 0.314, -np.pi, np.pi),
+    "grip_x": (0.006, 0.004, -0.03, 0.04),
+    "grip_y": (0.079, 0.005, 0.0, 0.1),
+    "grip_z": (0.027, 0.004, 0.01, 0.04),
+    "pip": (0.575, 0.151, 0.0, 1.5),
+    "dip": (0.57, 0.177, 0.0, 1.2),
+    "thumb_abd": (0.957, 0.07, 0.0, 1.4),
+    "thumb_flex": (0.198, 0.079, 0.0, 0.6),
+    "slide": (0.198, 0.113, -0.5, 0.5),
+    "curl": (0.339, 0.115, 0.0, 1.0),
+}
 HANDLE_SEARCH = {
     "approach_out": (0.386, 0.133, -1.0, 1.0),
     "approach_tangent": (0.436, 0.116, -1.0, 1.0),
@@ -94,21 +114,48 @@ HANDLE_SEARCH = {
     "curl": (0.424, 0.140, 0.0, 1.0),
 }
 TOP_HANDLE_SEARCH = {
-    "approach_out": (0.63, 0.15, -1.0, 1.0),
-    "approach_tangent": (0.10, 0.2, -1.0, 1.0),
-    "approach_along": (-0.51, 0.2, -1.0, 1.0),
-    "roll": (-0.35, 0.4, -np.pi, np.pi),
-    "grip_x": (0.0, 0.01, -0.03, 0.04),
-    "grip_y": (0.056, 0.01, 0.0, 0.1),
-    "grip_z": (0.030, 0.006, 0.01, 0.04),
-    "pip": (0.7, 0.2, 0.0, 1.5),
-    "dip": (0.7, 0.2, 0.0, 1.2),
-    "thumb_abd": (1.0, 0.15, 0.0, 1.4),
-    "thumb_flex": (0.2, 0.15, 0.0, 0.6),
-    "slide": (0.0, 0.2, -0.5, 0.5),
-    "curl": (0.64, 0.2, 0.0, 1.0),
+    "approach_out": (0.559, 0.106, -1.0, 1.0),
+    "approach_tangent": (0.195, 0.154, -1.0, 1.0),
+    "approach_along": (-0.632, 0.11, -1.0, 1.0),
+    "roll": (-0.417, 0.314, -np.pi, np.pi),
+    "grip_x": (-0.009, 0.006, -0.03, 0.04),
+    "grip_y": (0.059, 0.005, 0.0, 0.1),
+    "grip_z": (0.027, 0.004, 0.01, 0.04),
+    "pip": (0.809, 0.177, 0.0, 1.5),
+    "dip": (0.832, 0.101, 0.0, 1.2),
+    "thumb_abd": (1.09, 0.074, 0.0, 1.4),
+    "thumb_flex": (0.257, 0.09, 0.0, 0.6),
+    "slide": (-0.025, 0.142, -0.5, 0.5),
+    "curl": (0.715, 0.105, 0.0, 1.0),
 }
-SEARCHED = {"handle": HANDLE_SEARCH, "top_handle": TOP_HANDLE_SEARCH}
+# rims from SEARCHED_RIM_M to WIDE_RIM_M in radius: the part's frame is the near rim's
+# at a random azimuth (out: away from the axis; along: up), the fingers pointing
+# across the opening; the search started from the placement above (HOLD_RIM_BACK_M).
+# On rims narrower than SEARCHED_RIM_M (cups, mugs, glasses) the placement above held
+# more often (73 against 64 % of 55 grasps on 10 types), on wider ones less (bowls 1
+# against 6 of 9, pitchers 0 against 3 of 9)
+RIM_SEARCH = {
+    "approach_out": (0.044, 0.132, -0.5, 0.5),
+    "approach_tangent": (-0.127, 0.098, -0.5, 0.5),
+    "approach_along": (-0.911, 0.065, -1.0, 0.3),
+    "roll": (0.257, 0.157, -1.0, 1.0),
+    "grip_x": (-0.0, 0.005, -0.03, 0.04),
+    "grip_y": (0.035, 0.005, 0.0, 0.1),
+    "grip_z": (0.016, 0.003, 0.005, 0.04),
+    "pip": (0.142, 0.075, 0.0, 1.5),
+    "dip": (0.106, 0.06, 0.0, 1.2),
+    "thumb_abd": (0.972, 0.074, 0.0, 1.4),
+    "thumb_flex": (0.139, 0.055, 0.0, 0.6),
+    "spread": (0.26, 0.042, 0.0, 0.4),
+    "curl": (0.756, 0.109, 0.0, 1.0),
+}
+SEARCHED_RIM_M = 0.045
+# per set of placements: kind -> the distribution its placements are drawn from
+SEARCHED = {
+    "contact": {},
+    "holding": {"handle": MUG_HANDLE_SEARCH},
+    "searched": {"handle": HANDLE_SEARCH, "top_handle": TOP_HANDLE_SEARCH, "rim": RIM_SEARCH},
+}
 # an arch looks the same turned half a turn about its apex's vertical: its grasps are
 # drawn on either side
 HALF_TURN_KINDS = ("top_handle",)
@@ -203,27 +250,31 @@ def synthesise(
     travel: float = 0.12,
     force_closure: bool = False,
     toward: float | None = None,
-    placements: str = "holding",
+    placements: str = "searched",
 ) -> Grasp:
     """Draw one grasp of ``kind`` on ``obj`` with random approach, position and roll.
     ``force_closure``: a closure whose contacts are not in force closure refused
     (``closure_quality``), and "contact" rim grasps placed off-centre (``RIM_BACK``).
     ``toward``: the camera's azimuth (rad, object frame), where a wide rim is gripped
-    (random if None). ``placements``: "holding" or "contact" (``PLACEMENTS``)."""
+    (random if None). ``placements``: one of ``PLACEMENTS``."""
     if kind not in obj.regions:
         raise ValueError(f"{obj.type_name} affords {obj.affords}, not {kind!r}")
     if placements not in PLACEMENTS:
         raise ValueError(f"placements must be one of {PLACEMENTS}, not {placements!r}")
-    holding = placements == "holding"
+    holding = placements != "contact"
     region = obj.regions[kind]
-    if holding and kind in SEARCHED:
-        params = draw_params(rng, SEARCHED[kind])
+    wide = kind == "rim" and region.size > WIDE_RIM_M
+    narrow = kind == "rim" and region.size < SEARCHED_RIM_M
+    search = SEARCHED[placements].get(kind)
+    if search is not None and not (wide or narrow):
+        params = draw_params(rng, search)
         g = part_grasp(obj, kind, params, rng, standoff, travel, force_closure)
         if g.ok or g.closure.failure == "no_force_closure":
             return g
-        holding = False  # a part the searched placement misses (the espresso cup's
-        # handle, 3 cm above the table) gets the first generator's placement
-    wide = kind == "rim" and region.size > WIDE_RIM_M
+        # where the searched placement finds no closure (the espresso cup's handle, 3
+        # cm above the table), a rim gets the "holding" placement, a handle the first
+        # generator's
+        holding = kind == "rim"
     if wide:
         az = rng.uniform(0, 2 * np.pi) if toward is None else toward
         az += rng.uniform(-WIDE_RIM_JITTER, WIDE_RIM_JITTER)
@@ -307,11 +358,20 @@ def part_grasp(
     travel: float = 0.12,
     force_closure: bool = False,
 ) -> Grasp:
-    """A handle or top-handle grasp placed by ``params`` (``SEARCHED[kind]``'s names),
-    kept above the table, approached and closed as every kind is. Refused when fewer
-    than two contacts lie on the part's tube (``off_KIND``)."""
+    """A rim, handle or top-handle grasp placed by ``params`` (a ``SEARCHED`` entry's
+    names), kept above the table, approached and closed as every kind is. A handle
+    grasp is refused when fewer than two contacts lie on the handle's tube
+    (``off_KIND``)."""
     region = obj.regions[kind]
-    out, along = region.outward, region.axis
+    if kind == "rim":  # held at the near rim; the label stays the opening's centre
+        az = rng.uniform(0, 2 * np.pi)
+        out, along = np.array([np.cos(az), np.sin(az), 0.0]), Z
+        centre = region.point + np.append(rng.uniform(-0.006, 0.006, 2), 0.0)
+        held = centre + region.size * out
+    else:
+        out, along = region.outward, region.axis
+        centre = region.point + params["slide"] * region.slide[1] * region.axis
+        held = centre
     tangent = np.cross(along, out)
     if kind in HALF_TURN_KINDS and rng.random() < 0.5:
         tangent, along = -tangent, -along
@@ -320,23 +380,25 @@ def part_grasp(
         + params["approach_tangent"] * tangent
         + params["approach_along"] * along
     )
-    ref = np.cross(a, Z) if abs(a @ Z) < 0.95 else tangent
+    if kind == "rim":  # the fingers across the opening
+        ref = -out
+    else:
+        ref = np.cross(a, Z) if abs(a @ Z) < 0.95 else tangent
     R = _rotation(a, params["roll"]) @ _frame(a, _unit(ref))
     scale = rng.uniform(*HAND_SCALE)
-    centre = region.point + params["slide"] * region.slide[1] * region.axis
     grip = np.array([params["grip_x"], params["grip_y"], params["grip_z"]])
     pose = HandPose(
         R=R,
-        t=centre - R @ (grip * scale) - a * standoff,
+        t=held - R @ (grip * scale) - a * standoff,
         scale=scale,
         finger_angles=np.tile([0.0, params["pip"], params["dip"]], (4, 1)),
-        finger_abd=FINGER_SPREAD * 0.05,
+        finger_abd=FINGER_SPREAD * params.get("spread", 0.05),
         thumb_angles=np.array([0.0, params["thumb_flex"], params["thumb_flex"]]),
         thumb_abd=params["thumb_abd"],
     )
     _lift_above_table(pose)
     curl = params["curl"] > 0.5
-    tube = obj.part_near(region.point)
+    tube = None if kind == "rim" else obj.part_near(region.point)
     return _approach_and_close(obj, kind, centre, pose, a, travel, curl, force_closure, tube)
 
 

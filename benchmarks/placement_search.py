@@ -16,19 +16,21 @@ distribution in the same form. ``--start broad`` starts from the middle of every
 with half the range as sd, ``current`` from the distribution in the code, a FILE from
 an earlier run's ``--out``.
 
-How the distributions in ``synth.grasp`` were found (each a run, then a run from its
-``--out``):
+How the distributions in ``synth.grasp`` were found (each a run, then a run with
+``--start`` the first's ``--out``, 300 draws an iteration unless said):
 
-- ``MUG_HANDLE_SEARCH``: ``--start broad --iterations 5 --samples 300``, then
-  ``--iterations 12 --samples 400`` (the default types: four mugs).
-- ``HANDLE_SEARCH``: ``--types cylinder_mug,barrel_mug,small_loop_mug,large_loop_mug,
-  espresso_cup,pitcher,large_pitcher,round_teapot,back_handle_can,round_can
-  --start current --iterations 10 --samples 300 --seed 2``, then ``--iterations 6
-  --seed 3`` (from ``MUG_HANDLE_SEARCH``).
-- ``TOP_HANDLE_SEARCH``: ``--kind top_handle --start current --iterations 16
-  --samples 300``, then ``--iterations 8 --seed 1``.
-- ``RIM_SEARCH``: ``--kind rim --start current --iterations 12 --samples 300``, then
-  ``--iterations 10 --seed 1``.
+- ``HANDLE_SEARCH``: ``--types cylinder_mug,barrel_mug,small_loop_mug,large_loop_mug
+  --start broad --iterations 5``, then ``--iterations 12 --samples 400``.
+- ``ALL_HANDLE_SEARCH``: from ``HANDLE_SEARCH`` on the default types (the ten training
+  types with a side handle), ``--iterations 10 --seed 2``, then ``--iterations 6
+  --seed 3``.
+- ``TOP_HANDLE_SEARCH``: ``--kind top_handle`` from an earlier experiment's means
+  (approach out 0.63, tangent 0.10, along -0.51; roll -0.35; grip 0, 0.056, 0.030;
+  PIP and DIP 0.7; thumb 1.0 and 0.2; slide 0; curl 0.64; sd 0.15-0.4, grip 0.006-0.01)
+  ``--iterations 16``, then ``--iterations 8 --seed 1``.
+- ``RIM_SEARCH``: ``--kind rim`` from the ``holding`` rim placement (approach straight
+  down, grip 0, 0.04, 0.0175; PIP and DIP 0.05; thumb 1.0 and 0.2; spread 0.2; curl 0.8;
+  sd 0.1-0.2, grip 0.005-0.01) ``--iterations 12``, then ``--iterations 10 --seed 1``.
 """
 
 from __future__ import annotations
@@ -46,7 +48,8 @@ from multigrasp.synth.catalogue import TYPES, make_object
 from multigrasp.synth.grasp import SEARCHED, draw_params, part_grasp
 
 SEARCH_TYPES = {
-    "handle": "cylinder_mug,barrel_mug,small_loop_mug,large_loop_mug",
+    "handle": "cylinder_mug,barrel_mug,small_loop_mug,large_loop_mug,espresso_cup,pitcher,"
+    "large_pitcher,round_teapot,back_handle_can,round_can",
     "top_handle": "kettle,top_handle_can,bucket",
     "rim": "straight_cup,cylinder_mug,round_container,bowl,bucket,pitcher",
 }

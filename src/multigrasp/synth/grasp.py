@@ -74,30 +74,15 @@ HOLD_RIM_BACK_M = 0.04
 CURL_KINDS = ("rim", "side")  # with "holding" and "searched" placements
 # Searched handle, top-handle and rim grasps: distributions of placements found by a
 # cross-entropy search on the MuJoCo protocol (benchmarks/placement_search.py, the
-# elite the grasps that hold; its docstring gives the runs). MUG_HANDLE_SEARCH
-# ("holding") was searched on mugs of four types, HANDLE_SEARCH on the ten training
-# types with a side handle (mugs, espresso cup, pitchers, teapot, cans). The approach
-# is a direction in the part's frame (out of it toward the hand, the tangent, along
-# the part's axis: up a side handle, along a top handle's bar), then the roll about
-# it; grip is the part's place in the hand frame (before scale, as in _placement); the
-# fingers pre-bend at PIP and DIP; the thumb's abduction and flexion; where along the
-# part (a share of its slide); curl > 0.5 closes as a fist. Per name: mean, sd, low,
-# high (the draws are clipped to [low, high]).
-MUG_HANDLE_SEARCH = {
-    "approach_out": (0.396, 0.103, -1.0, 1.0),
-    "approach_tangent": (0.457, 0.1, -1.0, 1.0),
-    "approach_along": (-0.628, 0.096, -1.0, 0.3),
-    "roll": (1.631, 0.314, -np.pi, np.pi),
-    "grip_x": (0.006, 0.004, -0.03, 0.04),
-    "grip_y": (0.079, 0.005, 0.0, 0.1),
-    "grip_z": (0.027, 0.004, 0.01, 0.04),
-    "pip": (0.575, 0.151, 0.0, 1.5),
-    "dip": (0.57, 0.177, 0.0, 1.2),
-    "thumb_abd": (0.957, 0.07, 0.0, 1.4),
-    "thumb_flex": (0.198, 0.079, 0.0, 0.6),
-    "slide": (0.198, 0.113, -0.5, 0.5),
-    "curl": (0.339, 0.115, 0.0, 1.0),
-}
+# elite the grasps that hold; its docstring gives the runs). HANDLE_SEARCH ("holding")
+# was searched on mugs of four types, ALL_HANDLE_SEARCH ("searched") from it on the ten
+# training types with a side handle (mugs, espresso cup, pitchers, teapot, cans). The
+# approach is a direction in the part's frame (out of it toward the hand, the tangent,
+# along the part's axis: up a side handle, along a top handle's bar), then the roll
+# about it; grip is the part's place in the hand frame (before scale, as in
+# _placement); the fingers pre-bend at PIP and DIP; the thumb's abduction and flexion;
+# where along the part (a share of its slide); curl > 0.5 closes as a fist. Per name:
+# mean, sd, low, high (the draws are clipped to [low, high]).
 HANDLE_SEARCH = {
     "approach_out": (0.386, 0.133, -1.0, 1.0),
     "approach_tangent": (0.436, 0.116, -1.0, 1.0),
@@ -112,6 +97,21 @@ HANDLE_SEARCH = {
     "thumb_flex": (0.204, 0.096, 0.0, 0.6),
     "slide": (0.201, 0.139, -0.5, 0.5),
     "curl": (0.424, 0.140, 0.0, 1.0),
+}
+ALL_HANDLE_SEARCH = {
+    "approach_out": (0.396, 0.103, -1.0, 1.0),
+    "approach_tangent": (0.457, 0.1, -1.0, 1.0),
+    "approach_along": (-0.628, 0.096, -1.0, 0.3),
+    "roll": (1.631, 0.314, -np.pi, np.pi),
+    "grip_x": (0.006, 0.004, -0.03, 0.04),
+    "grip_y": (0.079, 0.005, 0.0, 0.1),
+    "grip_z": (0.027, 0.004, 0.01, 0.04),
+    "pip": (0.575, 0.151, 0.0, 1.5),
+    "dip": (0.57, 0.177, 0.0, 1.2),
+    "thumb_abd": (0.957, 0.07, 0.0, 1.4),
+    "thumb_flex": (0.198, 0.079, 0.0, 0.6),
+    "slide": (0.198, 0.113, -0.5, 0.5),
+    "curl": (0.339, 0.115, 0.0, 1.0),
 }
 TOP_HANDLE_SEARCH = {
     "approach_out": (0.559, 0.106, -1.0, 1.0),
@@ -153,8 +153,8 @@ SEARCHED_RIM_M = 0.045
 # per set of placements: kind -> the distribution its placements are drawn from
 SEARCHED = {
     "contact": {},
-    "holding": {"handle": MUG_HANDLE_SEARCH},
-    "searched": {"handle": HANDLE_SEARCH, "top_handle": TOP_HANDLE_SEARCH, "rim": RIM_SEARCH},
+    "holding": {"handle": HANDLE_SEARCH},
+    "searched": {"handle": ALL_HANDLE_SEARCH, "top_handle": TOP_HANDLE_SEARCH, "rim": RIM_SEARCH},
 }
 # an arch looks the same turned half a turn about its apex's vertical: its grasps are
 # drawn on either side

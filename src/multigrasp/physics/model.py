@@ -5,8 +5,9 @@ body that the protocol moves.
 Object parts become MuJoCo geoms with the same geometry: a solid of revolution is cut
 into convex pieces (horizontal slabs of its (r, z) profile, each swept over one of
 ``SECTORS`` azimuth sectors: the convex hull of the piece's corners), a tube is a chain
-of capsules, an open box is five boxes. Masses come from the geoms' volumes and
-a density per family.
+of capsules, an open box is five boxes. The mass comes from the parts' volumes and a
+density per family; a part drawn closed that stands for a hollow body
+(``Revolved.shell``) counts only its wall.
 """
 
 from __future__ import annotations
@@ -94,9 +95,10 @@ def _inside(intervals, a: float, b: float, tol: float = 5e-4) -> bool:
 def _slabs(profile: np.ndarray, tol: float):
     """The profile cut at its vertices' heights into slabs, consecutive slabs merged
     while every r-interval stays within ``tol`` of a straight line between the merged
-    slab's ends (the pieces' faces are those lines). Yields (z0, z1, below, above):
-    ``below`` the (inner, outer) edges of the first slab (inner None: the axis),
-    ``above`` those of the last; the intervals between are their lines' interpolation."""
+    slab's ends (the pieces' faces are those lines). Yields (z0, z1, below, above,
+    edges): ``below`` the (inner, outer) edges of the first slab (inner None: the axis),
+    ``above`` those of the last (the intervals between are their lines' interpolation),
+    ``edges`` all of the profile's non-horizontal edges."""
     zs = np.unique(np.round(profile[:, 1], 7))
     edges = np.stack([profile, np.roll(profile, -1, axis=0)], 1)
     edges = edges[np.abs(edges[:, 0, 1] - edges[:, 1, 1]) > 1e-9]
@@ -194,24 +196,18 @@ def msh(points: np.ndarray) -> tuple[str, bytes]:
 
 
 @dataclass
-class BodyGeoms:
-    """One free body of the scene: its MJCF mesh assets (name, file, the file's bytes),
-    geoms (XML attributes) and mass properties at its family's density."""
+class ObjectGeoms:
+    """An object as MJCF mesh assets (name, file, the file's bytes), geoms (XML
+    attributes), its mass properties at its family's density and its footprint's mesh
+    file."""
 
     meshes: list[tuple[str, str, bytes]]
     geoms: list[dict]
     mass: tuple
-
-
-@dataclass
-class ObjectGeoms:
-    """An object as the scene's free body ``object`` and its footprint (mesh file)."""
-
-    body: BodyGeoms
     foot: tuple[str, bytes]
 
 
-_GEOMS: dict[tuple, tuple[weakref.ref, ObjectGeoms]] = {}  # the last few objects
+_GEOMS: dict[tuple[int, int], tuple[weakref.ref, ObjectGeoms]] = {}  # the last few objects
 
 
 def object_geoms(obj, sectors: int = SECTORS) -> ObjectGeoms:
@@ -222,24 +218,15 @@ def object_geoms(obj, sectors: int = SECTORS) -> ObjectGeoms:
     hit = _GEOMS.get(key)
     if hit is not None and hit[0]() is obj:
         return hit[1]
-    geoms = ObjectGeoms(_body_geoms(obj.parts, obj.family, sectors), msh(foot(obj)))
+    meshes, parts = _part_geoms(obj.parts, sectors)
+    geoms = ObjectGeoms(meshes, parts, mass_properties(obj), msh(foot(obj)))
     if len(_GEOMS) >= 4:
         _GEOMS.pop(next(iter(_GEOMS)))
     _GEOMS[key] = (weakref.ref(obj), geoms)
     return geoms
 
 
-def _axis_profile(section) -> np.ndarray | None:
-    """A shapely polygon that rests on the axis (r = 0) as a profile from the axis to
-    the axis: its ring started after the edge that runs along the axis (None if no
-    edge does)."""
-    ring = np.asarray(section.exterior.coords)[:-1]
-    on_axis = np.abs(ring[:, 0]) < 1e-9
-    k = next((i for i in range(len(ring)) if on_axis[i] and on_axis[i - 1]), None)
-    return None if k is None else np.roll(ring, -k, axis=0)
-
-
-def _body_geoms(parts, family: str, sectors: int) -> BodyGeoms:
+def _part_geoms(parts, sectors: int) -> tuple[list, list[dict]]:
     meshes, geoms = [], []
     for i, part in enumerate(parts):
         if isinstance(part, Revolved):
@@ -269,7 +256,7 @@ def _body_geoms(parts, family: str, sectors: int) -> BodyGeoms:
                 geoms.append({"type": "box", "pos": _fmt(c), "size": _fmt(half)})
         else:
             raise TypeError(f"no MuJoCo geometry for a {type(part).__name__}")
-    return BodyGeoms(meshes, geoms, _mass(parts, DENSITY.get(family, 1000.0)))
+    return meshes, geoms
 
 
 def foot(obj, height: float = 0.002) -> np.ndarray:
@@ -300,6 +287,16 @@ def cavity(profile: np.ndarray, wall: float) -> np.ndarray | None:
     return _axis_profile(inner)
 
 
+def _axis_profile(section) -> np.ndarray | None:
+    """A shapely polygon that rests on the axis (r = 0) as a profile from the axis to
+    the axis: its ring started after the edge that runs along the axis (None if no
+    edge does)."""
+    ring = np.asarray(section.exterior.coords)[:-1]
+    on_axis = np.abs(ring[:, 0]) < 1e-9
+    k = next((i for i in range(len(ring)) if on_axis[i] and on_axis[i - 1]), None)
+    return None if k is None else np.roll(ring, -k, axis=0)
+
+
 def _part_mass(part, rho: float):
     """(mass, centre of mass, inertia about it (3, 3)) of one part: its solid, less the
     cavity of a ``Revolved.shell``."""
@@ -324,11 +321,8 @@ def mass_properties(obj, density_factor: float = 1.0):
     """Mass (kg), centre of mass and inertia (ixx iyy izz ixy ixz iyz) of the object's
     parts at its family's density (the overlapping geoms would count twice; the parts
     overlap only where joined), a hollow body's counting only its wall."""
-    return _mass(obj.parts, DENSITY.get(obj.family, 1000.0) * density_factor)
-
-
-def _mass(parts, rho: float):
-    parts = [_part_mass(p, rho) for p in parts]
+    rho = DENSITY.get(obj.family, 1000.0) * density_factor
+    parts = [_part_mass(p, rho) for p in obj.parts]
     mass = sum(m for m, _, _ in parts)
     com = sum(m * c for m, c, _ in parts) / mass
     inertia = sum(_shift(i, m, c - com) for m, c, i in parts)
@@ -375,7 +369,7 @@ def scene_xml(
     assets = {foot_file: foot_data}
     asset = ET.SubElement(root, "asset")
     ET.SubElement(asset, "mesh", name="foot", file=foot_file)
-    for mesh, file, data in geoms.body.meshes:
+    for mesh, file, data in geoms.meshes:
         ET.SubElement(asset, "mesh", name=mesh, file=file)
         assets[file] = data
     world = ET.SubElement(root, "worldbody")
@@ -391,7 +385,7 @@ def scene_xml(
     )
     body = ET.SubElement(world, "body", name="object")
     ET.SubElement(body, "freejoint", name="object")
-    mass, com, inertia = geoms.body.mass
+    mass, com, inertia = geoms.mass
     ET.SubElement(
         body,
         "inertial",
@@ -399,7 +393,7 @@ def scene_xml(
         mass=_fmt(mass * density_factor),
         fullinertia=_fmt(inertia * density_factor),
     )
-    for g in geoms.body.geoms:
+    for g in geoms.geoms:
         ET.SubElement(body, "geom", g)
     ET.SubElement(
         body,

@@ -93,12 +93,12 @@ def _inside(intervals, a: float, b: float, tol: float = 5e-4) -> bool:
 
 
 def _slabs(profile: np.ndarray, tol: float):
-    """The profile cut at its vertices' heights into slabs, consecutive slabs merged
-    while every r-interval stays within ``tol`` of a straight line between the merged
-    slab's ends (the pieces' faces are those lines). Yields (z0, z1, below, above,
-    edges): ``below`` the (inner, outer) edges of the first slab (inner None: the axis),
-    ``above`` those of the last (the intervals between are their lines' interpolation),
-    ``edges`` all of the profile's non-horizontal edges."""
+    """The profile's non-horizontal edges, and the profile cut at its vertices' heights
+    into slabs, consecutive slabs merged while every r-interval stays within ``tol`` of
+    a straight line between the merged slab's ends (the pieces' faces are those lines):
+    a list of (z0, z1, below, above), ``below`` the (inner, outer) edges of the first
+    slab (inner None: the axis), ``above`` those of the last (the intervals between
+    are their lines' interpolation)."""
     zs = np.unique(np.round(profile[:, 1], 7))
     edges = np.stack([profile, np.roll(profile, -1, axis=0)], 1)
     edges = edges[np.abs(edges[:, 0, 1] - edges[:, 1, 1]) > 1e-9]
@@ -124,13 +124,14 @@ def _slabs(profile: np.ndarray, tol: float):
                 return False
         return True
 
-    j = 0
+    merged, j = [], 0
     while j < len(slabs):
         k = j
         while k + 1 < len(slabs) and straight(j, k + 1):
             k += 1
-        yield slabs[j][0], slabs[k][1], slabs[j][2], slabs[k][2], edges
+        merged.append((slabs[j][0], slabs[k][1], slabs[j][2], slabs[k][2]))
         j = k + 1
+    return edges, merged
 
 
 def _r(inner, z: float) -> float:
@@ -147,9 +148,9 @@ def _revolved_pieces(
     it): a finger pressing into the wall near a seam would otherwise find the seam's
     internal face nearer than the wall's and be pushed along it."""
     pieces = []
-    slabs = list(_slabs(profile, tol))
+    edges, slabs = _slabs(profile, tol)
     zmin, zmax = slabs[0][0], slabs[-1][1]
-    for z0, z1, below, above, edges in slabs:
+    for z0, z1, below, above in slabs:
         for (in0, out0), (in1, out1) in zip(below, above):
 
             def interval(z, in0=in0, out0=out0, in1=in1, out1=out1, z0=z0, z1=z1):
@@ -302,7 +303,8 @@ def _part_mass(part, rho: float):
     cavity of a ``Revolved.shell``."""
     mesh = part.mesh()
     m, c, inertia = abs(mesh.volume) * rho, mesh.center_mass, mesh.moment_inertia * rho
-    inside = cavity(part.profile, part.shell) if getattr(part, "shell", 0.0) > 0 else None
+    hollow = isinstance(part, Revolved) and part.shell > 0
+    inside = cavity(part.profile, part.shell) if hollow else None
     if inside is None:
         return m, c, inertia
     hole = Revolved(inside, sections=part.sections).mesh()

@@ -1,7 +1,7 @@
 """How many synthesised grasps hold in physics, per kind and type, and what a check costs.
 
     python benchmarks/physics.py [--objects-per-type 3] [--first-object 0] [--grasps 3]
-        [--force-closure] [--placements searched|holding|contact] [--out FILE]
+        [--force-closure] [--placements searched_knobs|searched|holding|contact] [--out FILE]
 
 For every object type, ``--objects-per-type`` objects (each from its own seed), and for
 each grasp kind it affords ``--grasps`` attempts of synthesis; the accepted ones run
@@ -46,7 +46,7 @@ def main() -> None:
         "--force-closure", action="store_true", help="the generator's force-closure rule on"
     )
     p.add_argument(
-        "--placements", default="searched", choices=PLACEMENTS, help="the generator's placements"
+        "--placements", default=PLACEMENTS[-1], choices=PLACEMENTS, help="the generator's placements"
     )
     p.add_argument("--out", help="write the results as JSON here")
     args = p.parse_args()

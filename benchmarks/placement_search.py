@@ -1,11 +1,11 @@
 """Search for grasp placements that hold: a cross-entropy search on the MuJoCo protocol.
 
-    python benchmarks/placement_search.py [--kind handle|top_handle|rim]
+    python benchmarks/placement_search.py [--kind handle|top_handle|rim|knob]
         [--types cylinder_mug,barrel_mug,...] [--iterations 12] [--samples 400]
         [--start broad|current|FILE] [--seed 0] [--out FILE]
 
 Each iteration draws ``--samples`` grasps of ``--kind`` with parameters from a Gaussian
-per parameter (the names and bounds of ``synth.grasp.SEARCHED["searched"][kind]``),
+per parameter (the names and bounds of the latest set's ``synth.grasp.SEARCHED[...][kind]``),
 each on one of three objects per type (objects 0-2 of each type), closes them as
 synthesis does (``synth.grasp.part_grasp``) and runs the accepted ones through
 ``physics.check_grasp``. The grasps that hold are the elite (or, while fewer than 8
@@ -31,6 +31,11 @@ How the distributions in ``synth.grasp`` were found (each a run, then a run with
 - ``RIM_SEARCH``: ``--kind rim`` from the ``holding`` rim placement (approach straight
   down, grip 0, 0.04, 0.0175; PIP and DIP 0.05; thumb 1.0 and 0.2; spread 0.2; curl 0.8;
   sd 0.1-0.2, grip 0.005-0.01) ``--iterations 12``, then ``--iterations 10 --seed 1``.
+- ``KNOB_SEARCH``: ``--kind knob --start current`` from a palm-down placement over the
+  knob (the start in the code's history: approach straight down, grip 0.01, 0.06, 0.037;
+  PIP 0.4, DIP 0.2; thumb 1.0 and 0.2; spread 0.1; curl 0.5; sd 0.1-0.5, grip 0.008-0.01)
+  ``--iterations 8 --samples 150`` (8 -> 78 % of the checked grasps held), then
+  ``--iterations 8 --seed 1`` (79 -> 85-89 %; a third of the draws close on the knob).
 """
 
 from __future__ import annotations
@@ -45,20 +50,22 @@ import numpy as np
 from multigrasp.files import atomic_write_json
 from multigrasp.physics import check_grasp
 from multigrasp.synth.catalogue import TYPES, make_object
-from multigrasp.synth.grasp import SEARCHED, draw_params, part_grasp
+from multigrasp.synth.grasp import PLACEMENTS, SEARCHED, draw_params, part_grasp
 
 SEARCH_TYPES = {
     "handle": "cylinder_mug,barrel_mug,small_loop_mug,large_loop_mug,espresso_cup,pitcher,"
     "large_pitcher,round_teapot,back_handle_can,round_can",
     "top_handle": "kettle,top_handle_can,bucket",
     "rim": "straight_cup,cylinder_mug,round_container,bowl,bucket,pitcher",
+    "knob": "round_teapot,kettle",
 }
 SCORE = {"holds": 1.0, "slips": 0.3}
+LATEST = SEARCHED[PLACEMENTS[-1]]  # the set that searches every kind it can
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--kind", default="handle", choices=list(SEARCHED["searched"]))
+    p.add_argument("--kind", default="handle", choices=list(LATEST))
     p.add_argument("--types", help="comma-separated object types (default: per kind)")
     p.add_argument("--iterations", type=int, default=12)
     p.add_argument("--samples", type=int, default=400)
@@ -72,7 +79,7 @@ def main() -> None:
         for t in (args.types or SEARCH_TYPES[args.kind]).split(",")
         for k in range(3)
     ]
-    current = SEARCHED["searched"][args.kind]
+    current = LATEST[args.kind]
     names = list(current)
     lo = np.array([current[n][2] for n in names])
     hi = np.array([current[n][3] for n in names])

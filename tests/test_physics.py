@@ -198,3 +198,18 @@ def test_searched_top_handle_grasps_hold_where_the_first_generators_fall(name):
         assert sum(g.ok for g in grasps) >= 6
         held[placements] = sum(check_grasp(obj, g.closure.pose).holds for g in grasps if g.ok)
     assert held["searched"] >= 4 and held["contact"] <= 1, held
+
+
+@pytest.mark.parametrize("name", ["round_teapot", "squat_teapot"])
+def test_searched_knob_grasps_hold_where_the_first_generators_fall(name):
+    """The first generator's pinch from straight above lifts the whole pot by the knob and
+    loses it; the searched placement (palm down over the lid, thumb far across) holds, on
+    a teapot the search never used and on a type it never saw."""
+    held = {}
+    for placements in ("searched_knobs", "searched"):
+        obj = make_object(name, np.random.default_rng(3))
+        rng = np.random.default_rng(4)
+        grasps = [synthesise(obj, "knob", rng, placements=placements) for _ in range(8)]
+        assert sum(g.ok for g in grasps) >= 4
+        held[placements] = sum(check_grasp(obj, g.closure.pose).holds for g in grasps if g.ok)
+    assert held["searched_knobs"] >= 6 and held["searched"] <= 1, held

@@ -127,10 +127,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--placements",
         default=syn.placements,
         choices=PLACEMENTS,
-        help="searched: side grasps placed and rim, handle and top-handle grasps drawn from "
-        "distributions searched on the physics protocol, so that they hold; holding: "
-        "the same but rims placed by hand and top handles as contact places them (data "
-        "made before searched); contact: the first generator's (before holding)",
+        help="searched_knobs: side grasps placed and rim, handle, top-handle and knob grasps "
+        "drawn from distributions searched on the physics protocol, so that they hold; "
+        "searched: the same but knobs as contact places them; holding: also rims placed "
+        "by hand and top handles as contact places them; contact: the first generator's",
     )
     s.add_argument(
         "--neighbours",

@@ -11,8 +11,8 @@ side, rim and handle grasps so that they hold in MuJoCo (``multigrasp.physics``)
 thumb abducted to oppose the fingers across the body, the palm back over the near rim
 so that fingers and thumb grip the wall from both sides, the fingers closing as a fist,
 and handle placements drawn from a searched distribution (``HANDLE_SEARCH``); and
-``"searched"`` (the default), which draws rim and top-handle placements from searched
-distributions too (``SEARCHED``).
+``"searched"``, which draws rim and top-handle placements from searched distributions
+too (``SEARCHED``); and ``"searched_knobs"`` (the default), which searches knobs as well.
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ RIM_BACK = (0.5, 1.0)
 WIDE_RIM_JITTER = np.deg2rad(6.0)
 WIDE_RIM_OUT_M = (0.0, 0.015)
 
-PLACEMENTS = ("contact", "holding", "searched")
+PLACEMENTS = ("contact", "holding", "searched", "searched_knobs")
 # kind -> pre-shape ("contact" placements)
 PRESHAPES = {
     "rim": Preshape((0.0, 0.05, 0.05), 0.2, 0.9, (0.0, 0.1, 0.1)),
@@ -63,15 +63,14 @@ PRESHAPES = {
 # wall's outside), thumb abducted 1.0 rad and bent 0.2: 0 -> 75 % held. Both close as a
 # fist (hand.close_digits' curl: +10 points each). Handles: HANDLE_SEARCH below; top
 # handles keep their "contact" placement (with "searched": TOP_HANDLE_SEARCH); knobs
-# keep it with every set: no change tried so far made their grasps hold
-# (docs/synthesis.md).
+# keep it but with "searched_knobs" (KNOB_SEARCH).
 HOLDING_PRESHAPES = {
     "rim": Preshape((0.0, 0.05, 0.05), 0.2, 1.0, (0.0, 0.2, 0.2)),
     "side": Preshape((0.0, 0.1, 0.05), 0.05, 1.0, (0.0, 0.1, 0.1)),
 }
 HOLD_SIDE_Y_M = 0.05
 HOLD_RIM_BACK_M = 0.04
-CURL_KINDS = ("rim", "side")  # with "holding" and "searched" placements
+CURL_KINDS = ("rim", "side")  # with every set but "contact"
 # Searched handle, top-handle and rim grasps: distributions of placements found by a
 # cross-entropy search on the MuJoCo protocol (benchmarks/placement_search.py, the
 # elite the grasps that hold; its docstring gives the runs). HANDLE_SEARCH ("holding")
@@ -150,11 +149,37 @@ RIM_SEARCH = {
     "curl": (0.756, 0.109, 0.0, 1.0),
 }
 SEARCHED_RIM_M = 0.045
+# knobs: the knob's frame at a random azimuth (out: away from the axis; along: up),
+# the fingers pointing over the lid away from the hand
+KNOB_SEARCH = {
+    "approach_out": (-0.144, 0.061, -0.6, 0.6),
+    "approach_tangent": (-0.117, 0.06, -0.6, 0.6),
+    "approach_along": (-0.926, 0.05, -1.0, 0.0),
+    "roll": (0.084, 0.28, -1.6, 1.6),
+    "grip_x": (0.01, 0.004, -0.03, 0.04),
+    "grip_y": (0.056, 0.005, 0.0, 0.1),
+    "grip_z": (0.03, 0.006, 0.01, 0.06),
+    "pip": (0.252, 0.131, 0.0, 1.5),
+    "dip": (0.197, 0.06, 0.0, 1.2),
+    "thumb_abd": (1.345, 0.07, 0.0, 1.4),
+    "thumb_flex": (0.101, 0.051, 0.0, 0.6),
+    "spread": (0.067, 0.034, 0.0, 0.4),
+    "curl": (0.32, 0.106, 0.0, 1.0),
+}
+# searched draws per grasp before a placement set falls back: a knob draw closes on the
+# knob in about a third of the draws (the lid or a kettle's arch is in the way)
+SEARCH_TRIES = {"knob": 4}
 # per set of placements: kind -> the distribution its placements are drawn from
 SEARCHED = {
     "contact": {},
     "holding": {"handle": HANDLE_SEARCH},
     "searched": {"handle": ALL_HANDLE_SEARCH, "top_handle": TOP_HANDLE_SEARCH, "rim": RIM_SEARCH},
+    "searched_knobs": {
+        "handle": ALL_HANDLE_SEARCH,
+        "top_handle": TOP_HANDLE_SEARCH,
+        "rim": RIM_SEARCH,
+        "knob": KNOB_SEARCH,
+    },
 }
 # an arch looks the same turned half a turn about its apex's vertical: its grasps are
 # drawn on either side
@@ -250,7 +275,7 @@ def synthesise(
     travel: float = 0.12,
     force_closure: bool = False,
     toward: float | None = None,
-    placements: str = "searched",
+    placements: str = "searched_knobs",
 ) -> Grasp:
     """Draw one grasp of ``kind`` on ``obj`` with random approach, position and roll.
     ``force_closure``: a closure whose contacts are not in force closure refused
@@ -267,9 +292,12 @@ def synthesise(
     narrow = kind == "rim" and region.size < SEARCHED_RIM_M
     search = SEARCHED[placements].get(kind)
     if search is not None and not (wide or narrow):
-        params = draw_params(rng, search)
-        g = part_grasp(obj, kind, params, rng, standoff, travel, force_closure)
-        if g.ok or g.closure.failure == "no_force_closure":
+        for _ in range(SEARCH_TRIES.get(kind, 1)):
+            params = draw_params(rng, search)
+            g = part_grasp(obj, kind, params, rng, standoff, travel, force_closure)
+            if g.ok or g.closure.failure == "no_force_closure":
+                return g
+        if kind == "knob":  # the first generator's knob grasps never hold
             return g
         # where the searched placement finds no closure (the espresso cup's handle, 3
         # cm above the table), a rim gets the "holding" placement, a handle the first
@@ -358,16 +386,18 @@ def part_grasp(
     travel: float = 0.12,
     force_closure: bool = False,
 ) -> Grasp:
-    """A rim, handle or top-handle grasp placed by ``params`` (a ``SEARCHED`` entry's
-    names), kept above the table, approached and closed as every kind is. A handle
-    grasp is refused when fewer than two contacts lie on the handle's tube
+    """A rim, handle, top-handle or knob grasp placed by ``params`` (a ``SEARCHED``
+    entry's names), kept above the table, approached and closed as every kind is. A
+    handle or knob grasp is refused when fewer than two contacts lie on that part
     (``off_KIND``)."""
     region = obj.regions[kind]
-    if kind == "rim":  # held at the near rim; the label stays the opening's centre
+    if kind in ("rim", "knob"):  # the part's frame at a random azimuth about the axis
         az = rng.uniform(0, 2 * np.pi)
         out, along = np.array([np.cos(az), np.sin(az), 0.0]), Z
-        centre = region.point + np.append(rng.uniform(-0.006, 0.006, 2), 0.0)
-        held = centre + region.size * out
+        centre = held = region.point
+        if kind == "rim":  # held at the near rim; the label stays the opening's centre
+            centre = region.point + np.append(rng.uniform(-0.006, 0.006, 2), 0.0)
+            held = centre + region.size * out
     else:
         out, along = region.outward, region.axis
         centre = region.point + params["slide"] * region.slide[1] * region.axis
@@ -380,7 +410,7 @@ def part_grasp(
         + params["approach_tangent"] * tangent
         + params["approach_along"] * along
     )
-    if kind == "rim":  # the fingers across the opening
+    if kind in ("rim", "knob"):  # the fingers across the opening, or over the lid
         ref = -out
     else:
         ref = np.cross(a, Z) if abs(a @ Z) < 0.95 else tangent

@@ -46,7 +46,10 @@ def main() -> None:
         "--force-closure", action="store_true", help="the generator's force-closure rule on"
     )
     p.add_argument(
-        "--placements", default=PLACEMENTS[-1], choices=PLACEMENTS, help="the generator's placements"
+        "--placements",
+        default=PLACEMENTS[-1],
+        choices=PLACEMENTS,
+        help="the generator's placements",
     )
     p.add_argument("--out", help="write the results as JSON here")
     args = p.parse_args()

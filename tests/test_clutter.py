@@ -4,13 +4,15 @@ the finder does."""
 import numpy as np
 
 from multigrasp.evaluation import clutter
+from multigrasp.synth import scene as synth_scene
+from multigrasp.synth.scene import clutter_table
 
 
 def test_tables_have_two_to_six_objects_that_do_not_overlap_and_some_touch():
     rng = np.random.default_rng(0)
     gaps, counts = [], []
     for _ in range(20):
-        objects, poses, view = clutter.scene(rng)
+        objects, poses, view = clutter_table(rng)
         counts.append(len(objects))
         xy = [T[:2, 3] for T in poses]
         for i in range(len(xy)):
@@ -31,13 +33,13 @@ def test_objects_set_apart_are_segmented_and_touching_ones_are_counted_as_merged
     from multigrasp.recall import Recaller
 
     rec = Recaller.load()  # the shipped model: the measures need methods to count
-    monkeypatch.setattr(clutter, "TOUCH_SHARE", 0.0)
-    monkeypatch.setattr(clutter, "GAP_M", (0.1, 0.12))
+    monkeypatch.setattr(synth_scene, "CLUTTER_TOUCH_SHARE", 0.0)
+    monkeypatch.setattr(synth_scene, "CLUTTER_GAP_M", (0.1, 0.12))
     apart = clutter.evaluate_clutter(rec, scenes=3, seed=1, progress=False)
     assert apart["objects_seen"] >= 6
     # apart, most are found whole (those seen in front of another merge with it)
     assert apart["segmented_iou_0.8"] >= 60.0, apart
-    monkeypatch.setattr(clutter, "TOUCH_SHARE", 1.0)
+    monkeypatch.setattr(synth_scene, "CLUTTER_TOUCH_SHARE", 1.0)
     touching = clutter.evaluate_clutter(rec, scenes=3, seed=1, progress=False)
     assert touching["segmented_iou_0.8"] < apart["segmented_iou_0.8"]
     assert 0.0 <= touching["coverage"] <= touching["coverage_alone"] <= 100.0

@@ -24,6 +24,7 @@ from multigrasp.assets import SHIPPED_MODEL
 from multigrasp.files import atomic_write_json, check_header, read_json
 from multigrasp.models.io import ModelError, build_checked, load_model_dir, read_model_json
 from multigrasp.models.registry import NETWORKS, NetworkSpec
+from multigrasp.segmenter import FILE as SEGMENTER_FILE
 
 MANIFEST = "onnx.json"  # which ONNX files, exported from which weights
 MANIFEST_FORMAT = "multigrasp-onnx"
@@ -61,6 +62,8 @@ def export_onnx(model_dir: str | Path | None, out: str | Path) -> Path:
             _export_one(net.eval(), NETWORKS[name], out / f"{name}.onnx", batch)
     if (out / "model.json").resolve() != (src / "model.json").resolve():
         shutil.copy(src / "model.json", out / "model.json")
+        if (src / SEGMENTER_FILE).exists():  # recall's "auto" segmenter goes along
+            shutil.copy(src / SEGMENTER_FILE, out / SEGMENTER_FILE)
     manifest = {
         "format": MANIFEST_FORMAT,
         "version": MANIFEST_VERSION,

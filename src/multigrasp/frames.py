@@ -380,7 +380,13 @@ def _above(valid: np.ndarray, along: np.ndarray | None, c: float) -> np.ndarray:
 
 
 def find_objects(
-    depth_mm: np.ndarray, K: Intrinsics | None, box=None, pixel=None, plane="fit", split=True
+    depth_mm: np.ndarray,
+    K: Intrinsics | None,
+    box=None,
+    pixel=None,
+    plane="fit",
+    split=True,
+    segmenter=None,
 ):
     """Masks of the objects standing on the table, nearest the image centre first.
 
@@ -395,7 +401,8 @@ def find_objects(
     masks are those the same steps give on the whole frame (tested), at the cost of the
     object's surroundings rather than of the frame. With ``split``, a region that holds
     several objects is cut between them: where they stand apart (``split_apart``), then
-    where they touch (``split_touching``).
+    where they touch (``split_touching``); or, given a ``segmenter``
+    (``multigrasp.segmenter.Segmenter``), where it sees the objects.
     """
     h, w = depth_mm.shape
     if isinstance(plane, str):
@@ -427,20 +434,23 @@ def find_objects(
         if exact or not any(inner):
             break
         margin *= 2
-    masks, centres = [], []
+    regions = []
     for m in found:
         full = np.zeros_like(valid)
         full[win] = m
-        pieces = [full]
-        if split and along is not None:
-            apart = split_apart(full, depth_mm, K, plane)
-            pieces = [t for a in apart for t in split_touching(a, depth_mm, K, plane)]
-        for part in pieces:
-            vs, us = np.nonzero(part[win])
-            masks.append(part)
-            centres.append((us.mean() + win[1].start, vs.mean() + win[0].start))
-    if not masks:
+        regions.append(full)
+    if split and along is not None and segmenter is not None:
+        regions = segmenter.split(depth_mm, K, plane, regions, MIN_OBJECT_PX)
+    elif split and along is not None:
+        apart = [a for r in regions for a in split_apart(r, depth_mm, K, plane)]
+        regions = [t for a in apart for t in split_touching(a, depth_mm, K, plane)]
+    if not regions:
         return []
+    centres = []
+    for part in regions:
+        vs, us = np.nonzero(part[win])
+        centres.append((us.mean() + win[1].start, vs.mean() + win[0].start))
+    masks = regions
     target = np.array(pixel if pixel is not None else (w / 2, h / 2), dtype=float)
     order = np.argsort(np.linalg.norm(np.array(centres) - target, axis=1), kind="stable")
     masks = [masks[i] for i in order]

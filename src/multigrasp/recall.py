@@ -51,6 +51,7 @@ from multigrasp.results import (
     distinct_methods,
     not_on_others,
 )
+from multigrasp.segmenter import choose_segmenter
 
 RECALL_THREADS = 1  # measured: benchmarks/threads.py, docs/recall.md
 BACKENDS = ("auto", "onnx", "torch")
@@ -79,8 +80,10 @@ class Recaller:
         device: str = "cpu",
         identity: dict | None = None,
         max_pixels: int = MAX_FRAME_PIXELS,
+        segmenter=None,
     ):
         self.nets, self.meta, self.device = nets, meta, torch.device(device)
+        self.segmenter = segmenter  # segmenter.Segmenter, or None: the geometric split
         self.identity = identity or {}  # which model made the results (recall.json)
         self.max_pixels = max_pixels
         self._table = None  # (intrinsics, (plane, inlier share)) of the last frame
@@ -101,6 +104,7 @@ class Recaller:
         device: str = "cpu",
         backend: str = "auto",
         threads: int | None = None,
+        segmenter: str | Path = "auto",
     ) -> Recaller:
         """``model_dir=None`` loads the model shipped inside the package.
 
@@ -109,7 +113,10 @@ class Recaller:
         "torch" its safetensors weights with PyTorch, "auto" (the default) ONNX Runtime
         where it is installed and the files are there, else PyTorch: both compute the
         same function (tested). ``threads``: ONNX Runtime's threads (torch's are
-        process-wide: ``set_threads``)."""
+        process-wide: ``set_threads``). ``segmenter``: how touching objects are told
+        apart, "auto" the directory's ``segmenter.safetensors`` where it has one (the
+        shipped model does) and the geometric split where not, "off" the geometric
+        split, or a segmenter file."""
         if backend not in BACKENDS:
             raise MultigraspError(f"backend must be one of {BACKENDS}, not {backend!r}")
         path = Path(model_dir) if model_dir is not None else SHIPPED_MODEL
@@ -121,10 +128,14 @@ class Recaller:
             from multigrasp.export import load_onnx_nets
 
             nets, meta = load_onnx_nets(path, threads)
-            return cls(nets, meta, "cpu", model_identity(path, "onnx", meta))
-        nets, meta = load_model_dir(path, device)
-        nets = {n: for_inference(net) for n, net in nets.items()}
-        return cls(nets, meta, device, model_identity(path, "torch", meta))
+            identity = model_identity(path, "onnx", meta)
+        else:
+            nets, meta = load_model_dir(path, device)
+            nets = {n: for_inference(net) for n, net in nets.items()}
+            identity = model_identity(path, "torch", meta)
+        seg = choose_segmenter(path, segmenter)
+        identity["segmenter"] = "off" if seg is None else seg.name
+        return cls(nets, meta, "cpu" if backend == "onnx" else device, identity, segmenter=seg)
 
     # ---------------------------------------------------------------- frames
 
@@ -158,7 +169,9 @@ class Recaller:
                 f"intrinsics are for {K.width}x{K.height} frames, this frame is {w}x{h}"
             )
         plane = self._table_plane(depth, K)
-        masks = find_objects(depth, K, box=object_box, pixel=object_pixel, plane=plane)
+        masks = find_objects(
+            depth, K, box=object_box, pixel=object_pixel, plane=plane, segmenter=self.segmenter
+        )
         if not masks and object_box is not None:
             raise FrameError(f"nothing stands above the table inside the box {object_box}")
         if not masks:

@@ -39,6 +39,21 @@ def synth_cmd(args) -> int:
     return 0
 
 
+def train_segmenter_cmd(args) -> int:
+    import torch
+
+    from multigrasp.training.segmenter import load_tables, render_tables, train_segmenter
+
+    torch.set_num_threads(1)
+    files = render_tables(args.out / "tables", args.tables, progress=not args.quiet)
+    items = load_tables(files, progress=not args.quiet)
+    path = train_segmenter(
+        items, args.out, args.steps, args.batch, args.lr, args.seed, progress=not args.quiet
+    )
+    print(f"wrote {path}; recall with it: --segmenter {path}, or copy it into the model directory")
+    return 0
+
+
 def show_cmd(args) -> int:
     from multigrasp.data import format as fmt
     from multigrasp.synth.summary import summarise, summary_text
@@ -147,7 +162,9 @@ def recall_cmd(args) -> int:
     from multigrasp.recall import Recaller, set_threads
 
     threads = set_threads(args.threads)
-    recaller = Recaller.load(args.model, backend=args.backend, threads=threads)
+    recaller = Recaller.load(
+        args.model, backend=args.backend, threads=threads, segmenter=args.segmenter
+    )
     recaller.max_pixels = args.max_pixels
     if args.samples:
         args.inputs = [*args.inputs, SAMPLES]
@@ -223,7 +240,9 @@ def eval_cmd(args) -> int:
             "with --model (the shipped model is never modified)"
         )
     threads = set_threads(args.threads)
-    recaller = Recaller.load(args.model, backend=args.backend, threads=threads)
+    recaller = Recaller.load(
+        args.model, backend=args.backend, threads=threads, segmenter=args.segmenter
+    )
     out = Path(args.out)
     model = str(args.model or SHIPPED_MODEL)
     if args.scanned is not None:

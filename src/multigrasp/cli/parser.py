@@ -16,6 +16,7 @@ from multigrasp.cli.commands import (
     show_cmd,
     synth_cmd,
     train_cmd,
+    train_segmenter_cmd,
 )
 
 
@@ -47,6 +48,13 @@ def _model_options(s, backend: bool = True) -> None:
             choices=["auto", "onnx", "torch"],
             help="auto: ONNX Runtime where the model directory has ONNX files (the shipped "
             "one does; multigrasp export --onnx DIR), else PyTorch",
+        )
+        s.add_argument(
+            "--segmenter",
+            default="auto",
+            help="how touching objects are told apart: auto (the model directory's "
+            "segmenter.safetensors where it has one, the shipped one does), off (the "
+            "geometric split) or a segmenter file (multigrasp train-segmenter)",
         )
 
 
@@ -141,6 +149,25 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=synth_cmd)
+
+    s = sub.add_parser(
+        "train-segmenter",
+        help="render cluttered tables and train the segmenter that tells touching objects apart",
+        formatter_class=fmt,
+    )
+    s.add_argument(
+        "--out",
+        required=True,
+        type=Path,
+        help="run directory: OUT/tables (rendered, kept), OUT/segmenter.safetensors",
+    )
+    s.add_argument("--tables", type=int, default=1600, help="rendered tables of 2-6 objects")
+    s.add_argument("--steps", type=int, default=2500, help="training steps")
+    s.add_argument("--batch", type=int, default=8, help="crops per step")
+    s.add_argument("--lr", type=float, default=2e-3, help="peak learning rate (cosine)")
+    s.add_argument("--seed", type=int, default=0, help="training seed (tables: seed 1)")
+    s.add_argument("--quiet", action="store_true", help="no progress bars")
+    s.set_defaults(func=train_segmenter_cmd)
 
     names = list(NETWORKS)
     s = sub.add_parser("train", help=f"train the {', '.join(names)} networks", formatter_class=fmt)

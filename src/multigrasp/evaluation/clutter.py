@@ -24,43 +24,13 @@ from multigrasp.camera import project, transform
 from multigrasp.conventions import HIT_TOL_PX
 from multigrasp.evaluation.metrics import view_measures
 from multigrasp.frames import FrameError
-from multigrasp.synth.catalogue import TYPES, make_object
 from multigrasp.synth.labels import camera_azimuth
 from multigrasp.synth.objects import GRASP_KINDS
-from multigrasp.synth.scene import placed, render_placed
+from multigrasp.synth.scene import CLUTTER_OBJECTS, clutter_table, render_placed
 
-OBJECTS = (2, 6)  # objects per scene, both ends included
-TOUCH_SHARE = 0.5  # share of objects placed touching a neighbour (the others 1-6 cm away)
-GAP_M = (0.01, 0.06)
 MIN_SEEN_PX = 150  # the smallest object region recall accepts (frames.MIN_OBJECT_PX)
 FOUND_IOU = 0.8
 MATCH_IOU = 0.5  # a mask stands for the object it overlaps this much
-
-
-def scene(rng: np.random.Generator, types=None):
-    """One table: (objects, world-from-object poses, camera (distance, elevation,
-    azimuth)). Each object after the first stands by a random one already placed, its
-    body touching (or ``GAP_M`` from) that one's and clear of every other's."""
-    names = list(types or TYPES)
-    n = int(rng.integers(OBJECTS[0], OBJECTS[1] + 1))
-    objects = [make_object(str(rng.choice(names)), rng) for _ in range(n)]
-    xy = [np.zeros(2)]
-    for obj in objects[1:]:
-        for _ in range(50):
-            j = int(rng.integers(len(xy)))
-            gap = 0.002 if rng.random() < TOUCH_SHARE else rng.uniform(*GAP_M)
-            a = rng.uniform(0, 2 * np.pi)
-            p = xy[j] + (objects[j].radius + obj.radius + gap) * np.array([np.cos(a), np.sin(a)])
-            clear = all(
-                np.linalg.norm(p - q) >= objects[k].radius + obj.radius + 0.001
-                for k, q in enumerate(xy)
-            )
-            if clear:
-                break
-        xy.append(p)
-    poses = [placed(p, rng.uniform(0, 2 * np.pi)) for p in xy]
-    view = (rng.uniform(0.8, 1.3), rng.uniform(30.0, 60.0), rng.uniform(0.0, 360.0))
-    return objects, poses, view
 
 
 def _recall_all(recaller, depth, K) -> list:
@@ -108,7 +78,7 @@ def evaluate_clutter(
     ious, cov, cov_alone, by_count = [], [], [], {}
     graspable = on_neighbour = stray_masks = 0
     for _ in tqdm(range(scenes), desc="clutter", disable=not progress):
-        objects, poses, view = scene(rng, types)
+        objects, poses, view = clutter_table(rng, types)
         render_seed = int(rng.integers(1 << 30))
         depth, K, T_wc, _, inst = render_placed(
             objects, poses, np.random.default_rng(render_seed), "kinect_v2", True, *view
@@ -174,9 +144,10 @@ def clutter_text(res: dict) -> str:
     by = ", ".join(
         f"{k} objects {v:.0f} %" for k, v in res["segmented_by_objects_in_scene"].items()
     )
+    lo, hi = CLUTTER_OBJECTS
     return "\n".join(
         [
-            f"clutter: {res['scenes']} scenes of {OBJECTS[0]}-{OBJECTS[1]} objects, "
+            f"clutter: {res['scenes']} scenes of {lo}-{hi} objects, "
             f"{res['objects_seen']} objects seen",
             f"segmented with IoU >= {FOUND_IOU}: {res['segmented_iou_0.8']:.1f} % "
             f"(goal 95; {by}), mean IoU {res['mean_iou']:.2f}, "

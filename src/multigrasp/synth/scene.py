@@ -23,7 +23,7 @@ from multigrasp.camera import (
 )
 from multigrasp.conventions import MM_PER_M, depth_to_disk
 from multigrasp.errors import MultigraspError
-from multigrasp.synth.catalogue import make_object
+from multigrasp.synth.catalogue import TYPES, make_object
 from multigrasp.synth.config import SynthConfig
 from multigrasp.synth.labels import Neighbour, camera_azimuth, view_positions
 from multigrasp.synth.objects import GRASP_KINDS, SynthObject
@@ -59,6 +59,10 @@ NEIGHBOUR_GAP_M = (0.002, 0.04)  # between the bodies (rims where wider); half t
 NEIGHBOUR_TRIES = 6  # placements tried, each 1 cm further out, before one is dropped
 CLEAR_M = 0.001  # surfaces of two objects at least this far apart
 CLEAR_POINTS = 1500  # surface points of each mesh checked against the other's solid
+CLUTTER_OBJECTS = (2, 6)  # objects per scene, both ends included
+CLUTTER_TOUCH_SHARE = 0.5  # share of objects placed touching a neighbour
+CLUTTER_GAP_M_TOUCH = 0.002  # between touching bodies
+CLUTTER_GAP_M = (0.01, 0.06)  # between the others' bodies
 
 
 def _footprint(obj: SynthObject) -> float:
@@ -324,3 +328,35 @@ def render_placed(
     inst = np.where(r.label >= first, r.label - first + 1, 0).astype(np.uint8)
     inst[r.depth_mm <= 0] = 0
     return depth_to_disk(r.depth_mm), K, T_wc, objects, inst
+
+
+def clutter_table(rng: np.random.Generator, types=None):
+    """A cluttered table (the clutter benchmark's, and the segmenter's training data):
+    (objects, world-from-object poses, camera (distance, elevation, azimuth)). Each
+    object after the first stands by a random one already placed, its body touching
+    (``CLUTTER_GAP_M_TOUCH``) or ``CLUTTER_GAP_M`` from that one's and clear of every
+    other's."""
+    names = list(types or TYPES)
+    n = int(rng.integers(CLUTTER_OBJECTS[0], CLUTTER_OBJECTS[1] + 1))
+    objects = [make_object(str(rng.choice(names)), rng) for _ in range(n)]
+    xy = [np.zeros(2)]
+    for obj in objects[1:]:
+        for _ in range(50):
+            j = int(rng.integers(len(xy)))
+            gap = (
+                CLUTTER_GAP_M_TOUCH
+                if rng.random() < CLUTTER_TOUCH_SHARE
+                else rng.uniform(*CLUTTER_GAP_M)
+            )
+            a = rng.uniform(0, 2 * np.pi)
+            p = xy[j] + (objects[j].radius + obj.radius + gap) * np.array([np.cos(a), np.sin(a)])
+            clear = all(
+                np.linalg.norm(p - q) >= objects[k].radius + obj.radius + 0.001
+                for k, q in enumerate(xy)
+            )
+            if clear:
+                break
+        xy.append(p)
+    poses = [placed(p, rng.uniform(0, 2 * np.pi)) for p in xy]
+    view = (rng.uniform(0.8, 1.3), rng.uniform(30.0, 60.0), rng.uniform(0.0, 360.0))
+    return objects, poses, view

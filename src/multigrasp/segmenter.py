@@ -1,0 +1,288 @@
+"""A learned object splitter: which object each pixel of a cluttered table belongs to.
+
+The object finder (``frames.find_objects``) finds the regions standing on the table;
+touching objects share one region. The segmenter cuts a region between its objects. A
+small residual U-Net sees the frame's objects on a metric grid (``GRID_MM`` a cell at
+their median depth, so that every camera and distance looks alike) and gives, per cell,
+whether it is an object's and the offset from it to the centre of the object it belongs
+to (the centre of that object's seen cells). Cells vote for centres; each peak of the
+votes is an object, each cell goes to the peak nearest its vote, and each pixel of a
+region takes the label of its cell (pieces under ``frames.MIN_OBJECT_PX`` join their
+nearest neighbour). The idea is that of centre-voting instance segmentation (e.g. the
+seeding network of Xie et al., "Unseen Object Instance Segmentation for Robotic
+Environments", T-RO 2021); the network and the rules here are our own.
+
+It is trained on rendered tables of 2-6 touching or nearby objects of the training
+types (``multigrasp train-segmenter``; ``training/segmenter.py``) and stored beside a
+model's networks as ``segmenter.safetensors`` (weights, its config as metadata).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+from safetensors import SafetensorError, safe_open
+from safetensors.torch import load_file, save
+from torch import nn
+
+from multigrasp.errors import MultigraspError
+from multigrasp.files import atomic_write_bytes
+from multigrasp.models._blocks import ResUNet
+
+FILE = "segmenter.safetensors"
+FORMAT = "multigrasp-segmenter"
+VERSION = 1
+GRID_MM = 4.0  # one grid cell at the objects' median depth
+MARGIN_MM = 60.0  # the grid reaches this far past the objects seen
+OFFSET_UNIT = 16.0  # the network's offsets are in units of this many cells
+HEIGHT_UNIT_M = 0.1  # input scale of heights above the table and relative depths
+PEAK_SIGMA = 1.5  # cells: the votes are smoothed with this Gaussian before peaks are found
+PEAK_MIN_VOTES = 15.0  # a peak needs about this many votes to be an object
+PEAK_WINDOW = 5  # cells: a peak is the largest vote in this window
+
+
+class SegmenterError(MultigraspError):
+    """A segmenter file that cannot be used; the message says why and what to do."""
+
+
+@dataclass
+class SegmenterConfig:
+    widths: tuple[int, ...] = (8, 16, 32, 64, 64)  # encoder widths, each stage half the size
+
+    def to_dict(self) -> dict:
+        return {**asdict(self), "widths": list(self.widths)}
+
+
+class SegmenterNet(nn.Module):
+    """(B, 3, H, W) grid features -> (B, 3, H, W): object logit, offset to the object's
+    centre (u, v) in ``OFFSET_UNIT`` cells."""
+
+    def __init__(self, cfg: SegmenterConfig | None = None):
+        super().__init__()
+        self.cfg = cfg or SegmenterConfig()
+        self.net = ResUNet(3, 3, tuple(self.cfg.widths))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net(x)
+
+
+@dataclass
+class Grid:
+    """The segmenter's view of a frame: ``x`` (3, h, w) features over the frame's
+    ``window`` (slices), resampled by ``scale`` cells per pixel."""
+
+    x: np.ndarray
+    window: tuple[slice, slice]
+    scale: float
+
+    def to_frame(self, cells: np.ndarray) -> np.ndarray:
+        """A (h, w) map of cells -> the window's pixels (nearest cell)."""
+        rows, cols = self.window
+        size = (cols.stop - cols.start, rows.stop - rows.start)
+        return cv2.resize(cells, size, interpolation=cv2.INTER_NEAREST)
+
+    def from_frame(self, image: np.ndarray) -> np.ndarray:
+        """The window of a frame-sized map -> cells (nearest pixel)."""
+        h, w = self.x.shape[1:]
+        return cv2.resize(image[self.window], (w, h), interpolation=cv2.INTER_NEAREST)
+
+
+def frame_grid(depth_mm: np.ndarray, K, plane) -> Grid | None:
+    """The grid of a frame whose table is ``plane`` (n, c) (None when nothing stands on
+    it), over the cleaned object mask (the sensor's isolated noise would widen the
+    window) and ``MARGIN_MM`` around it. Features: height above the table, the object
+    mask and depth relative to the objects' median, heights and depths in
+    ``HEIGHT_UNIT_M``."""
+    from multigrasp import frames
+
+    depth_mm = np.asarray(depth_mm, dtype=np.float32)
+    valid = depth_mm > 0
+    c = float(plane[1])
+    along = frames._height(depth_mm, K, plane)
+    above = frames._above(valid, along, c)
+    core = frames.opened(frames._standing(valid, along, c))
+    return _grid(depth_mm, K.fx, along - c, above, core)
+
+
+def _grid(depth_mm: np.ndarray, fx: float, height_m: np.ndarray, above: np.ndarray, core):
+    vs, us = np.nonzero(core)
+    if len(vs) == 0:
+        return None
+    med = float(np.median(depth_mm[vs, us]))
+    scale = med / fx / GRID_MM
+    m = int(MARGIN_MM / GRID_MM / scale)
+    h, w = depth_mm.shape
+    window = (
+        slice(max(0, vs.min() - m), min(h, vs.max() + m + 1)),
+        slice(max(0, us.min() - m), min(w, us.max() + m + 1)),
+    )
+    unit_mm = HEIGHT_UNIT_M * 1000.0
+    d, a = depth_mm[window], above[window]
+    height = np.clip(height_m[window] / HEIGHT_UNIT_M, -1, 3) * a
+    rel = np.clip((d - med) / unit_mm, -3, 3) * (d > 0)
+    f = np.stack([height, a.astype(np.float32), rel], axis=-1).astype(np.float32)
+    size = (max(1, round(f.shape[1] * scale)), max(1, round(f.shape[0] * scale)))
+    x = cv2.resize(f, size, interpolation=cv2.INTER_NEAREST).transpose(2, 0, 1)
+    return Grid(np.ascontiguousarray(x), window, scale)
+
+
+def targets(grid: Grid, instances: np.ndarray):
+    """Training targets from a frame's instance image (0 none, i object i) restricted to
+    the object mask: (labels (h, w), offsets (2, h, w) in ``OFFSET_UNIT`` cells)."""
+    labels = grid.from_frame(instances) * (grid.x[1] > 0)
+    offsets = np.zeros((2, *labels.shape), np.float32)
+    vv, uu = np.mgrid[0 : labels.shape[0], 0 : labels.shape[1]].astype(np.float32)
+    for i in np.unique(labels):
+        if i == 0:
+            continue
+        m = labels == i
+        offsets[0][m] = (uu[m].mean() - uu[m]) / OFFSET_UNIT
+        offsets[1][m] = (vv[m].mean() - vv[m]) / OFFSET_UNIT
+    return labels, offsets
+
+
+def cluster(out: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Labels (h, w) from the network's output (3, h, w) on the cells of ``mask``: 0
+    where no object, k for the k-th peak of the votes."""
+    fg = (out[0] > 0) & mask
+    fv, fu = np.nonzero(fg)
+    labels = np.zeros(mask.shape, np.int32)
+    if len(fv) == 0:
+        return labels
+    cu = fu + out[1][fg] * OFFSET_UNIT
+    cv = fv + out[2][fg] * OFFSET_UNIT
+    h, w = mask.shape
+    votes = np.zeros((h, w), np.float32)
+    iv = np.clip(np.rint(cv).astype(int), 0, h - 1)
+    iu = np.clip(np.rint(cu).astype(int), 0, w - 1)
+    np.add.at(votes, (iv, iu), 1.0)
+    votes = cv2.GaussianBlur(votes, (0, 0), PEAK_SIGMA)
+    peaks = votes == cv2.dilate(votes, np.ones((PEAK_WINDOW, PEAK_WINDOW), np.uint8))
+    # a Gaussian's peak is its mass over 2 pi sigma^2
+    peaks &= votes * (2 * np.pi * PEAK_SIGMA**2) >= PEAK_MIN_VOTES
+    pv, pu = np.nonzero(peaks)
+    if len(pv) == 0:
+        return labels
+    d2 = (cu[:, None] - pu[None]) ** 2 + (cv[:, None] - pv[None]) ** 2
+    labels[fv, fu] = d2.argmin(axis=1) + 1
+    return labels
+
+
+def _nearest_fill(labels: np.ndarray, region: np.ndarray) -> np.ndarray:
+    """Every pixel of ``region`` takes the label of the nearest labelled pixel."""
+    missing = (labels == 0).astype(np.uint8)
+    if not missing.any() or missing.all():
+        return labels * region
+    # each pixel's nearest zero of ``missing`` (a labelled pixel), by index
+    _, idx = cv2.distanceTransformWithLabels(
+        missing, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL
+    )
+    zv, zu = np.nonzero(missing == 0)
+    return labels[zv, zu][idx - 1] * region
+
+
+class Segmenter:
+    """A trained ``SegmenterNet`` and the rules that turn its output into masks."""
+
+    def __init__(self, net: SegmenterNet, name: str = "segmenter"):
+        self.net = net.eval()
+        self.name = name  # where it came from (recall.json)
+
+    def labels(self, grid: Grid) -> np.ndarray:
+        with torch.inference_mode():
+            out = self.net(torch.from_numpy(grid.x[None]))[0].numpy()
+        return cluster(out, grid.x[1] > 0)
+
+    def split(self, depth_mm: np.ndarray, K, plane, regions, min_px: int) -> list:
+        """Each of ``regions`` (frame-sized masks of one frame) cut into one mask per
+        object the segmenter sees in it, in order; pieces under ``min_px`` pixels join
+        their nearest neighbour. A region stays whole where it holds one object or none."""
+        grid = frame_grid(depth_mm, K, plane)
+        if grid is None:
+            return list(regions)
+        cells = self.labels(grid)
+        frame = np.zeros(depth_mm.shape, np.int32)
+        frame[grid.window] = grid.to_frame(cells)
+        return [m for region in regions for m in _cut(frame, region, min_px)]
+
+
+def _cut(frame: np.ndarray, region: np.ndarray, min_px: int) -> list:
+    x, y, w, h = cv2.boundingRect(region.view(np.uint8))
+    box = np.s_[y : y + h, x : x + w]
+    inside = region[box]
+    lab = frame[box] * inside
+    for _ in range(3):
+        ids, counts = np.unique(lab[inside], return_counts=True)
+        small = ids[(ids > 0) & (counts < min_px)]
+        lab[np.isin(lab, small)] = 0
+        lab = _nearest_fill(lab, inside)
+        if not len(small):
+            break
+    ids = [i for i in np.unique(lab[inside]) if i > 0]
+    if len(ids) <= 1:
+        return [region]
+    masks = []
+    for i in ids:
+        m = np.zeros_like(region)
+        m[box] = lab == i
+        masks.append(m)
+    return masks
+
+
+def save_segmenter(path: str | Path, net: SegmenterNet, info: dict | None = None) -> Path:
+    """Write ``net`` as ``path`` (a ``.safetensors`` file) atomically, its config and
+    ``info`` as metadata."""
+    meta = {
+        "format": FORMAT,
+        "version": str(VERSION),
+        "config": json.dumps(net.cfg.to_dict()),
+        "info": json.dumps(info or {}),
+    }
+    tensors = {k: v.detach().cpu().contiguous() for k, v in net.state_dict().items()}
+    atomic_write_bytes(Path(path), save(tensors, metadata=meta))
+    return Path(path)
+
+
+def load_segmenter(path: str | Path) -> Segmenter:
+    """A segmenter from a file ``save_segmenter`` wrote. Raises SegmenterError with
+    advice for a missing, corrupt or foreign file."""
+    path = Path(path)
+    advice = "train one with multigrasp train-segmenter, or recall without it (--segmenter off)"
+    if not path.exists():
+        raise SegmenterError(f"no segmenter at {path}; {advice}")
+    try:
+        with safe_open(str(path), "pt") as f:
+            meta = f.metadata() or {}
+        tensors = load_file(str(path))
+    except (SafetensorError, OSError, ValueError) as e:
+        raise SegmenterError(f"{path} is not a readable segmenter ({e}); {advice}") from None
+    if meta.get("format") != FORMAT or meta.get("version") != str(VERSION):
+        raise SegmenterError(
+            f"{path} is not a version-{VERSION} {FORMAT} file (format {meta.get('format')!r},"
+            f" version {meta.get('version')!r}); {advice}"
+        )
+    cfg = json.loads(meta["config"])
+    net = SegmenterNet(SegmenterConfig(widths=tuple(cfg["widths"])))
+    try:
+        net.load_state_dict(tensors)
+    except RuntimeError as e:
+        raise SegmenterError(f"{path}: its weights do not fit its config ({e}); {advice}") from None
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+    return Segmenter(net, f"{path.name} sha256:{digest}")
+
+
+def choose_segmenter(model_dir: str | Path, which: str | Path = "auto") -> Segmenter | None:
+    """The segmenter that ``which`` names: "auto" ``model_dir``'s ``FILE`` where it has
+    one (None where not), "off" None (the geometric split), else a segmenter file."""
+    if str(which) == "off":
+        return None
+    if str(which) == "auto":
+        path = Path(model_dir) / FILE
+        return load_segmenter(path) if path.exists() else None
+    return load_segmenter(which)

@@ -1,0 +1,131 @@
+"""The learned object splitter: its targets, its vote clustering, its files, and the
+shipped one on rendered tables."""
+
+import numpy as np
+import pytest
+import torch
+from scipy import ndimage
+
+from multigrasp import segmenter as seg
+from multigrasp.camera import PRESETS
+from multigrasp.frames import MIN_OBJECT_PX, find_objects, fit_table
+
+
+def _grid(labels: np.ndarray) -> seg.Grid:
+    """A grid whose object mask is ``labels > 0``, one cell per pixel."""
+    x = np.zeros((3, *labels.shape), np.float32)
+    x[1] = labels > 0
+    return seg.Grid(x, (slice(0, labels.shape[0]), slice(0, labels.shape[1])), 1.0)
+
+
+def _blobs() -> np.ndarray:
+    lab = np.zeros((40, 60), np.int32)
+    lab[5:15, 5:20] = 1  # a 10 x 15 box: centre (u, v) = (12, 9.5)
+    lab[20:35, 10:20] = 2
+    lab[10:30, 35:55] = 3
+    return lab
+
+
+def test_targets_point_every_object_cell_at_its_objects_centre():
+    lab = _blobs()
+    labels, offsets = seg.targets(_grid(lab), lab)
+    assert (labels == lab).all()
+    # the cell (u, v) = (5, 5) of the first box: its centre is 7 right and 4.5 down
+    assert offsets[:, 5, 5] * seg.OFFSET_UNIT == pytest.approx([7.0, 4.5])
+    assert (offsets[:, lab == 0] == 0).all()
+    vv, uu = np.mgrid[0:40, 0:60]
+    for i in (1, 2, 3):
+        m = lab == i
+        cu = uu[m] + offsets[0][m] * seg.OFFSET_UNIT
+        cv = vv[m] + offsets[1][m] * seg.OFFSET_UNIT
+        assert np.allclose(cu, uu[m].mean(), atol=1e-4) and np.allclose(cv, vv[m].mean(), atol=1e-4)
+
+
+def _oracle(lab: np.ndarray) -> np.ndarray:
+    """The output a perfect network would give: logits and the true offsets."""
+    _, offsets = seg.targets(_grid(lab), lab)
+    return np.concatenate([np.where(lab > 0, 5.0, -5.0)[None], offsets]).astype(np.float32)
+
+
+def test_clustering_a_perfect_networks_votes_gives_the_objects_back():
+    lab = _blobs()
+    labels = seg.cluster(_oracle(lab), lab > 0)
+    assert len(np.unique(labels[labels > 0])) == 3
+    for i in (1, 2, 3):  # each object one label, a label for no other object
+        got = np.unique(labels[lab == i])
+        assert len(got) == 1 and got[0] > 0
+        assert (lab[labels == got[0]] == i).all()
+
+
+def test_clustering_needs_enough_votes_and_an_object_cell():
+    lab = np.zeros((30, 30), np.int32)
+    lab[10:13, 10:13] = 1  # 9 cells: fewer votes than a peak needs
+    assert (seg.cluster(_oracle(lab), lab > 0) == 0).all()
+    out = _oracle(_blobs())
+    out[0] = -5.0  # the network sees no object: no labels
+    assert (seg.cluster(out, _blobs() > 0) == 0).all()
+
+
+def test_nearest_fill_gives_every_pixel_a_nearest_label():
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        lab = np.zeros((40, 50), np.int32)
+        for k, (v, u) in enumerate(rng.integers(0, [40, 50], (6, 2))):
+            lab[max(0, v - 2) : v + 2, max(0, u - 2) : u + 2] = k + 1
+        filled = seg._nearest_fill(lab, np.ones(lab.shape, bool))
+        dist = ndimage.distance_transform_edt(lab == 0)
+        # the chosen label's own nearest pixel is as near as the nearest of any (to 1 px:
+        # OpenCV's 5x5 distance is approximate)
+        for i in np.unique(filled):
+            own = ndimage.distance_transform_edt(lab != i)
+            assert (own[filled == i] <= dist[filled == i] + 1.0).all()
+
+
+def test_a_saved_segmenter_loads_and_bad_files_are_refused(tmp_path):
+    net = seg.SegmenterNet(seg.SegmenterConfig(widths=(4, 8)))
+    path = seg.save_segmenter(tmp_path / "s.safetensors", net, {"steps": 1})
+    x = torch.randn(1, 3, 20, 24)
+    loaded = seg.load_segmenter(path)
+    assert torch.allclose(loaded.net(x), net.eval()(x))
+    with pytest.raises(seg.SegmenterError, match="no segmenter"):
+        seg.load_segmenter(tmp_path / "none.safetensors")
+    bad = tmp_path / "bad.safetensors"
+    bad.write_bytes(b"not a safetensors file")
+    with pytest.raises(seg.SegmenterError, match="not a readable segmenter"):
+        seg.load_segmenter(bad)
+    from safetensors.torch import save_file
+
+    other = tmp_path / "other.safetensors"
+    save_file({"w": torch.zeros(2)}, str(other), metadata={"format": "something-else"})
+    with pytest.raises(seg.SegmenterError, match="not a version-1"):
+        seg.load_segmenter(other)
+
+
+def _touching_pair():
+    """Two mugs side by side, their bodies 2 mm apart, seen from 1 m."""
+    from multigrasp.synth.catalogue import make_object
+    from multigrasp.synth.scene import placed, render_placed
+
+    a = make_object("straight_cup", np.random.default_rng(11))
+    b = make_object("round_container", np.random.default_rng(12))
+    gap = a.radius + b.radius + 0.002
+    poses = [placed(np.zeros(2), 0.0), placed(np.array([gap, 0.0]), 1.0)]
+    depth, K, _, _, inst = render_placed(
+        [a, b], poses, np.random.default_rng(3), "kinect_v2", True, 1.0, 40.0, 90.0
+    )
+    return depth.astype(np.float32), K, inst
+
+
+def test_the_shipped_segmenter_tells_two_touching_objects_apart():
+    from multigrasp.recall import SHIPPED_MODEL
+
+    s = seg.load_segmenter(SHIPPED_MODEL / seg.FILE)
+    depth, K, inst = _touching_pair()
+    plane = fit_table(depth, K)
+    masks = find_objects(depth, K, plane=plane, segmenter=s)
+    for i in (1, 2):
+        truth = inst == i
+        iou = max((m & truth).sum() / (m | truth).sum() for m in masks)
+        assert iou >= 0.8, (i, iou)
+    assert all(m.sum() >= MIN_OBJECT_PX for m in masks)
+    assert PRESETS["kinect_v2"] == K

@@ -7,14 +7,14 @@ import torch
 from scipy import ndimage
 
 from multigrasp import segmenter as seg
-from multigrasp.camera import PRESETS
 from multigrasp.frames import MIN_OBJECT_PX, find_objects, fit_table
 
 
 def _grid(labels: np.ndarray) -> seg.Grid:
-    """A grid whose object mask is ``labels > 0``, one cell per pixel."""
-    x = np.zeros((3, *labels.shape), np.float32)
+    """A grid whose object mask is ``labels > 0``, every cell valid, one cell per pixel."""
+    x = np.zeros((seg.INPUTS, *labels.shape), np.float32)
     x[1] = labels > 0
+    x[3] = 1.0
     return seg.Grid(x, (slice(0, labels.shape[0]), slice(0, labels.shape[1])), 1.0)
 
 
@@ -84,7 +84,7 @@ def test_nearest_fill_gives_every_pixel_a_nearest_label():
 def test_a_saved_segmenter_loads_and_bad_files_are_refused(tmp_path):
     net = seg.SegmenterNet(seg.SegmenterConfig(widths=(4, 8)))
     path = seg.save_segmenter(tmp_path / "s.safetensors", net, {"steps": 1})
-    x = torch.randn(1, 3, 20, 24)
+    x = torch.randn(1, seg.INPUTS, 20, 24)
     loaded = seg.load_segmenter(path)
     assert torch.allclose(loaded.net(x), net.eval()(x))
     with pytest.raises(seg.SegmenterError, match="no segmenter"):
@@ -101,31 +101,59 @@ def test_a_saved_segmenter_loads_and_bad_files_are_refused(tmp_path):
         seg.load_segmenter(other)
 
 
-def _touching_pair():
-    """Two mugs side by side, their bodies 2 mm apart, seen from 1 m."""
-    from multigrasp.synth.catalogue import make_object
-    from multigrasp.synth.scene import placed, render_placed
+def _pair(rng):
+    """Two objects of random types whose bodies touch, or one alone (every other
+    scene), seen from a random side at 0.7-1.2 m; -> depth, intrinsics, instances."""
+    from multigrasp.synth.catalogue import TYPES, make_object
+    from multigrasp.synth.scene import render_group
 
-    a = make_object("straight_cup", np.random.default_rng(11))
-    b = make_object("round_container", np.random.default_rng(12))
-    gap = a.radius + b.radius + 0.002
-    poses = [placed(np.zeros(2), 0.0), placed(np.array([gap, 0.0]), 1.0)]
-    depth, K, _, _, inst = render_placed(
-        [a, b], poses, np.random.default_rng(3), "kinect_v2", True, 1.0, 40.0, 90.0
+    a, b = (str(t) for t in rng.choice(list(TYPES), 2))
+    place = [(a, (0.0, 0.0), float(rng.uniform(0, 2 * np.pi)))]
+    if rng.random() < 0.5:
+        from multigrasp.synth.catalogue import make_object
+
+        r = 1.02 * sum(
+            make_object(t, np.random.default_rng(i)).radius for i, t in enumerate((a, b))
+        )
+        bearing = rng.uniform(0, 2 * np.pi)
+        place.append((b, (r * np.cos(bearing), r * np.sin(bearing)), float(rng.uniform(0, 6))))
+    view = dict(distance_m=rng.uniform(0.7, 1.2), elevation_deg=rng.uniform(30, 60))
+    depth, K, _, _, inst = render_group(
+        place, int(rng.integers(1 << 30)), azimuth_deg=rng.uniform(0, 360), **view
     )
-    return depth.astype(np.float32), K, inst
+    return depth.astype(np.float32), K, inst, len(place)
 
 
-def test_the_shipped_segmenter_tells_two_touching_objects_apart():
+def test_the_shipped_segmenter_finds_touching_objects_and_keeps_single_ones_whole():
+    """On rendered objects alone or touching a neighbour (types the segmenter was not
+    trained on among them), most objects are found whole, and no object alone is cut."""
     from multigrasp.recall import SHIPPED_MODEL
 
     s = seg.load_segmenter(SHIPPED_MODEL / seg.FILE)
-    depth, K, inst = _touching_pair()
-    plane = fit_table(depth, K)
-    masks = find_objects(depth, K, plane=plane, segmenter=s)
-    for i in (1, 2):
-        truth = inst == i
-        iou = max((m & truth).sum() / (m | truth).sum() for m in masks)
-        assert iou >= 0.8, (i, iou)
-    assert all(m.sum() >= MIN_OBJECT_PX for m in masks)
-    assert PRESETS["kinect_v2"] == K
+    rng = np.random.default_rng(5)
+    found, objects = 0, 0
+    for _ in range(12):
+        depth, K, inst, n = _pair(rng)
+        masks = find_objects(depth, K, plane=fit_table(depth, K), segmenter=s)
+        if n == 1:
+            assert len(masks) == 1
+        for i in range(1, n + 1):
+            truth = inst == i
+            objects += 1
+            found += max((m & truth).sum() / (m | truth).sum() for m in masks) >= 0.8
+        assert all(m.sum() >= MIN_OBJECT_PX for m in masks)
+    assert found >= 0.8 * objects, (found, objects)
+
+
+def test_recall_uses_the_model_directorys_segmenter_else_the_shipped_one(tmp_path):
+    from multigrasp.recall import SHIPPED_MODEL
+
+    assert seg.choose_segmenter(tmp_path, "off") is None
+    shipped = seg.choose_segmenter(tmp_path, "auto")  # no segmenter here: the shipped one
+    assert shipped is not None and shipped.name.startswith(seg.FILE)
+    own = seg.save_segmenter(tmp_path / seg.FILE, seg.SegmenterNet(seg.SegmenterConfig((4, 8))))
+    mine = seg.choose_segmenter(tmp_path, "auto")
+    assert mine.net.cfg.widths == (4, 8) and mine.name != shipped.name
+    assert seg.choose_segmenter(SHIPPED_MODEL, own).net.cfg.widths == (4, 8)
+    with pytest.raises(seg.SegmenterError):
+        seg.choose_segmenter(SHIPPED_MODEL, tmp_path / "missing.safetensors")

@@ -114,9 +114,8 @@ class Recaller:
         where it is installed and the files are there, else PyTorch: both compute the
         same function (tested). ``threads``: ONNX Runtime's threads (torch's are
         process-wide: ``set_threads``). ``segmenter``: how touching objects are told
-        apart, "auto" the directory's ``segmenter.safetensors`` where it has one (the
-        shipped model does) and the geometric split where not, "off" the geometric
-        split, or a segmenter file."""
+        apart, "auto" the directory's ``segmenter.safetensors``, or where it has none
+        the shipped model's, "off" the geometric split, or a segmenter file."""
         if backend not in BACKENDS:
             raise MultigraspError(f"backend must be one of {BACKENDS}, not {backend!r}")
         path = Path(model_dir) if model_dir is not None else SHIPPED_MODEL

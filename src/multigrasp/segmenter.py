@@ -5,10 +5,13 @@ touching objects share one region. The segmenter cuts a region between its objec
 small residual U-Net sees the frame's objects on a metric grid (``GRID_MM`` a cell at
 their median depth, so that every camera and distance looks alike) and gives, per cell,
 whether it is an object's and the offset from it to the centre of the object it belongs
-to (the centre of that object's seen cells). Cells vote for centres; each peak of the
-votes is an object, each cell goes to the peak nearest its vote, and each pixel of a
-region takes the label of its cell (pieces under ``frames.MIN_OBJECT_PX`` join their
-nearest neighbour). The idea is that of centre-voting instance segmentation (e.g. the
+to (the centre of that object's seen cells). It sees every valid cell of the grid, the
+table's too, so it also finds an object's lowest centimetre, which the finder's height
+threshold gives to the table. Cells vote for centres; each peak of the votes is an
+object, each cell goes to the peak nearest its vote, each pixel of a region takes the
+label of its cell (pieces under ``frames.MIN_OBJECT_PX`` join their nearest neighbour),
+and an object's cells below the finder's threshold (up to ``LOW_M`` above the table)
+join its mask. The idea is that of centre-voting instance segmentation (e.g. the
 seeding network of Xie et al., "Unseen Object Instance Segmentation for Robotic
 Environments", T-RO 2021); the network and the rules here are our own.
 
@@ -45,6 +48,9 @@ HEIGHT_UNIT_M = 0.1  # input scale of heights above the table and relative depth
 PEAK_SIGMA = 1.5  # cells: the votes are smoothed with this Gaussian before peaks are found
 PEAK_MIN_VOTES = 15.0  # a peak needs about this many votes to be an object
 PEAK_WINDOW = 5  # cells: a peak is the largest vote in this window
+LOW_M = 0.03  # an object's cells up to this height join its mask (below the finder's
+# threshold, frames.TABLE_TOL_MM * 1.5, they are the table's)
+INPUTS = 4  # height, the finder's object mask, relative depth, valid
 
 
 class SegmenterError(MultigraspError):
@@ -60,13 +66,13 @@ class SegmenterConfig:
 
 
 class SegmenterNet(nn.Module):
-    """(B, 3, H, W) grid features -> (B, 3, H, W): object logit, offset to the object's
+    """(B, INPUTS, H, W) grid features -> (B, 3, H, W): object logit, offset to the object's
     centre (u, v) in ``OFFSET_UNIT`` cells."""
 
     def __init__(self, cfg: SegmenterConfig | None = None):
         super().__init__()
         self.cfg = cfg or SegmenterConfig()
-        self.net = ResUNet(3, 3, tuple(self.cfg.widths))
+        self.net = ResUNet(INPUTS, 3, tuple(self.cfg.widths))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.net(x)
@@ -74,12 +80,14 @@ class SegmenterNet(nn.Module):
 
 @dataclass
 class Grid:
-    """The segmenter's view of a frame: ``x`` (3, h, w) features over the frame's
-    ``window`` (slices), resampled by ``scale`` cells per pixel."""
+    """The segmenter's view of a frame: ``x`` (INPUTS, h, w) features over the frame's
+    ``window`` (slices), resampled by ``scale`` cells per pixel; ``height_m`` the
+    window's pixels' heights above the table."""
 
     x: np.ndarray
     window: tuple[slice, slice]
     scale: float
+    height_m: np.ndarray | None = None
 
     def to_frame(self, cells: np.ndarray) -> np.ndarray:
         """A (h, w) map of cells -> the window's pixels (nearest cell)."""
@@ -96,9 +104,9 @@ class Grid:
 def frame_grid(depth_mm: np.ndarray, K, plane) -> Grid | None:
     """The grid of a frame whose table is ``plane`` (n, c) (None when nothing stands on
     it), over the cleaned object mask (the sensor's isolated noise would widen the
-    window) and ``MARGIN_MM`` around it. Features: height above the table, the object
-    mask and depth relative to the objects' median, heights and depths in
-    ``HEIGHT_UNIT_M``."""
+    window) and ``MARGIN_MM`` around it. Features: height above the table, the finder's
+    object mask, depth relative to the objects' median (heights and depths in
+    ``HEIGHT_UNIT_M``) and the valid pixels."""
     from multigrasp import frames
 
     depth_mm = np.asarray(depth_mm, dtype=np.float32)
@@ -123,19 +131,20 @@ def _grid(depth_mm: np.ndarray, fx: float, height_m: np.ndarray, above: np.ndarr
         slice(max(0, us.min() - m), min(w, us.max() + m + 1)),
     )
     unit_mm = HEIGHT_UNIT_M * 1000.0
-    d, a = depth_mm[window], above[window]
-    height = np.clip(height_m[window] / HEIGHT_UNIT_M, -1, 3) * a
-    rel = np.clip((d - med) / unit_mm, -3, 3) * (d > 0)
-    f = np.stack([height, a.astype(np.float32), rel], axis=-1).astype(np.float32)
+    d, a, hw = depth_mm[window], above[window], height_m[window]
+    valid = d > 0
+    height = np.clip(hw / HEIGHT_UNIT_M, -1, 3) * valid
+    rel = np.clip((d - med) / unit_mm, -3, 3) * valid
+    f = np.stack([height, a, rel, valid], axis=-1).astype(np.float32)
     size = (max(1, round(f.shape[1] * scale)), max(1, round(f.shape[0] * scale)))
     x = cv2.resize(f, size, interpolation=cv2.INTER_NEAREST).transpose(2, 0, 1)
-    return Grid(np.ascontiguousarray(x), window, scale)
+    return Grid(np.ascontiguousarray(x), window, scale, hw)
 
 
 def targets(grid: Grid, instances: np.ndarray):
-    """Training targets from a frame's instance image (0 none, i object i) restricted to
-    the object mask: (labels (h, w), offsets (2, h, w) in ``OFFSET_UNIT`` cells)."""
-    labels = grid.from_frame(instances) * (grid.x[1] > 0)
+    """Training targets from a frame's instance image (0 none, i object i) on the valid
+    cells: (labels (h, w), offsets (2, h, w) in ``OFFSET_UNIT`` cells)."""
+    labels = grid.from_frame(instances) * (grid.x[3] > 0)
     offsets = np.zeros((2, *labels.shape), np.float32)
     vv, uu = np.mgrid[0 : labels.shape[0], 0 : labels.shape[1]].astype(np.float32)
     for i in np.unique(labels):
@@ -197,22 +206,38 @@ class Segmenter:
     def labels(self, grid: Grid) -> np.ndarray:
         with torch.inference_mode():
             out = self.net(torch.from_numpy(grid.x[None]))[0].numpy()
-        return cluster(out, grid.x[1] > 0)
+        return cluster(out, grid.x[3] > 0)
 
     def split(self, depth_mm: np.ndarray, K, plane, regions, min_px: int) -> list:
         """Each of ``regions`` (frame-sized masks of one frame) cut into one mask per
         object the segmenter sees in it, in order; pieces under ``min_px`` pixels join
-        their nearest neighbour. A region stays whole where it holds one object or none."""
+        their nearest neighbour. A region stays whole where it holds one object or none.
+        Each object's low cells (below the finder's threshold, up to ``LOW_M``) outside
+        every region join its largest piece."""
         grid = frame_grid(depth_mm, K, plane)
         if grid is None:
             return list(regions)
         cells = self.labels(grid)
         frame = np.zeros(depth_mm.shape, np.int32)
-        frame[grid.window] = grid.to_frame(cells)
-        return [m for region in regions for m in _cut(frame, region, min_px)]
+        frame[grid.window] = grid.to_frame(cells) * (depth_mm[grid.window] > 0)
+        pieces = [p for region in regions for p in _cut(frame, region, min_px)]
+        low = np.zeros(depth_mm.shape, bool)
+        low[grid.window] = grid.height_m < LOW_M
+        if regions:
+            low &= ~np.logical_or.reduce(regions)
+        largest: dict[int, int] = {}
+        for j, (mask, k) in enumerate(pieces):
+            if k and (k not in largest or mask.sum() > pieces[largest[k]][0].sum()):
+                largest[k] = j
+        masks = [mask for mask, _ in pieces]
+        for k, j in largest.items():
+            masks[j] = masks[j] | (low & (frame == k))
+        return masks
 
 
 def _cut(frame: np.ndarray, region: np.ndarray, min_px: int) -> list:
+    """``region`` cut by the labels of ``frame`` -> [(mask, label)], label 0 where the
+    segmenter labelled none of it."""
     x, y, w, h = cv2.boundingRect(region.view(np.uint8))
     box = np.s_[y : y + h, x : x + w]
     inside = region[box]
@@ -226,13 +251,13 @@ def _cut(frame: np.ndarray, region: np.ndarray, min_px: int) -> list:
             break
     ids = [i for i in np.unique(lab[inside]) if i > 0]
     if len(ids) <= 1:
-        return [region]
-    masks = []
+        return [(region, int(ids[0]) if ids else 0)]
+    pieces = []
     for i in ids:
         m = np.zeros_like(region)
         m[box] = lab == i
-        masks.append(m)
-    return masks
+        pieces.append((m, int(i)))
+    return pieces
 
 
 def save_segmenter(path: str | Path, net: SegmenterNet, info: dict | None = None) -> Path:
@@ -278,11 +303,16 @@ def load_segmenter(path: str | Path) -> Segmenter:
 
 
 def choose_segmenter(model_dir: str | Path, which: str | Path = "auto") -> Segmenter | None:
-    """The segmenter that ``which`` names: "auto" ``model_dir``'s ``FILE`` where it has
-    one (None where not), "off" None (the geometric split), else a segmenter file."""
+    """The segmenter that ``which`` names: "auto" ``model_dir``'s ``FILE``, or where it
+    has none the shipped model's (it does not depend on the networks); "off" None (the
+    geometric split); else a segmenter file."""
+    from multigrasp.assets import SHIPPED_MODEL
+
     if str(which) == "off":
         return None
     if str(which) == "auto":
-        path = Path(model_dir) / FILE
-        return load_segmenter(path) if path.exists() else None
+        for path in (Path(model_dir) / FILE, SHIPPED_MODEL / FILE):
+            if path.exists():
+                return load_segmenter(path)
+        return None
     return load_segmenter(which)

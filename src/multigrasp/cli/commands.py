@@ -297,6 +297,7 @@ def bench_cmd(args) -> int:
         synthesis=not args.recall_only,
         log=print,
         peers=not args.no_peers,
+        segmenter=args.segmenter,
     )
     print(bench.report(res))
     if args.out:

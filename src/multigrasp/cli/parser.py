@@ -39,8 +39,16 @@ def _threads_option(s, default, what: str) -> None:
     )
 
 
-def _model_options(s, backend: bool = True) -> None:
+def _model_options(s, backend: bool = True, segmenter: bool = True) -> None:
     s.add_argument("--model", type=Path, help="model directory (default: the shipped one)")
+    if segmenter:
+        s.add_argument(
+            "--segmenter",
+            default="auto",
+            help="how touching objects are told apart: auto (the model directory's "
+            "segmenter.safetensors, else the shipped model's), off (the geometric split) "
+            "or a segmenter file (multigrasp train-segmenter)",
+        )
     if backend:
         s.add_argument(
             "--backend",
@@ -48,13 +56,6 @@ def _model_options(s, backend: bool = True) -> None:
             choices=["auto", "onnx", "torch"],
             help="auto: ONNX Runtime where the model directory has ONNX files (the shipped "
             "one does; multigrasp export --onnx DIR), else PyTorch",
-        )
-        s.add_argument(
-            "--segmenter",
-            default="auto",
-            help="how touching objects are told apart: auto (the model directory's "
-            "segmenter.safetensors where it has one, the shipped one does), off (the "
-            "geometric split) or a segmenter file (multigrasp train-segmenter)",
         )
 
 
@@ -337,7 +338,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=Path,
         help="output directory; a model directory without --model: that model, in place",
     )
-    _model_options(s, backend=False)
+    _model_options(s, backend=False, segmenter=False)
     s.set_defaults(func=export_cmd)
 
     s = sub.add_parser(

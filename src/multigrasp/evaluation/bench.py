@@ -279,9 +279,11 @@ def run(
     synthesis: bool = True,
     log=None,
     peers: bool = True,
+    segmenter: str = "auto",
 ) -> dict:
     """Every measurement, for each thread count in ``threads``; ``log(message)`` is told
-    what is being timed (default: the module's logger at INFO)."""
+    what is being timed (default: the module's logger at INFO). ``segmenter``: as
+    ``Recaller.load``'s."""
     from multigrasp.recall import Recaller, set_threads
 
     log = log or logger.info
@@ -303,7 +305,7 @@ def run(
         log(res["warning"])
     frames = sample_frames()
     res["frames"] = {"count": len(frames), "size": list(frames[0][0].shape[::-1])}
-    rec = Recaller.load(model, backend="torch")
+    rec = Recaller.load(model, backend="torch", segmenter=segmenter)
     flops = network_flops(rec)
     src = None
     if onnx:
@@ -320,7 +322,7 @@ def run(
         rate = matmul_gflops(n)
         backends = {"torch": rec}
         if src is not None:
-            backends["onnx"] = Recaller.load(src, backend="onnx", threads=n)
+            backends["onnx"] = Recaller.load(src, backend="onnx", threads=n, segmenter=segmenter)
         for name, r in backends.items():
             log(f"timing recall, {name} backend, {n} thread(s) ({iters} frames after warm-up)")
             t = time_recall(r, frames, iters)

@@ -5,9 +5,11 @@ benchmark does (``synth.scene.clutter_table``: touching or a few cm apart, the K
 model with its noise, 0.8-1.3 m, 30-60 degrees) and stores each chunk of tables as one
 ``.npz`` (depth in mm, instances, the fitted table), written atomically: an interrupted
 run resumes at the first missing chunk. ``train_segmenter`` trains on random
-``CROP``-cell crops of their grids: binary cross-entropy on the object cells, a smooth L1
+``CROP``-cell crops of their grids: binary cross-entropy on the valid cells, a smooth L1
 loss on the offsets of the cells of an object, AdamW with a cosine learning rate;
-checkpoints every ``checkpoint_every`` steps, from which a run resumes.
+checkpoints every ``checkpoint_every`` steps, from which a run resumes (the crops after
+a resume come from a new random stream, so a resumed run does not end bit for bit as
+an uninterrupted one would).
 """
 
 from __future__ import annotations
@@ -119,9 +121,9 @@ def _crop(item, rng: np.random.Generator):
 
 
 def losses(out: torch.Tensor, x: torch.Tensor, labels: torch.Tensor, offsets: torch.Tensor):
-    """(object loss, offset loss) of a batch: the first over the object mask's cells, the
-    second over the cells of an object."""
-    mask = x[:, 1] > 0
+    """(object loss, offset loss) of a batch: the first over the valid cells, the second
+    over the cells of an object."""
+    mask = x[:, 3] > 0
     fg = labels > 0
     l_obj = F.binary_cross_entropy_with_logits(out[:, 0][mask], fg[mask].float())
     pred = out[:, 1:].permute(0, 2, 3, 1)[fg]

@@ -10,8 +10,8 @@ table's too, so it also finds an object's lowest centimetre, which the finder's 
 threshold gives to the table. Cells vote for centres; each peak of the votes is an
 object, each cell goes to the peak nearest its vote, each pixel of a region takes the
 label of its cell (pieces under ``frames.MIN_OBJECT_PX`` join their nearest neighbour),
-and an object's cells below the finder's threshold (up to ``LOW_M`` above the table)
-join its mask. The idea is that of centre-voting instance segmentation (e.g. the
+and an object's pixels below the finder's threshold (``LOW_M`` above the table) join
+its mask. The idea is that of centre-voting instance segmentation (e.g. the
 seeding network of Xie et al., "Unseen Object Instance Segmentation for Robotic
 Environments", T-RO 2021); the network and the rules here are our own.
 
@@ -48,8 +48,9 @@ HEIGHT_UNIT_M = 0.1  # input scale of heights above the table and relative depth
 PEAK_SIGMA = 1.5  # cells: the votes are smoothed with this Gaussian before peaks are found
 PEAK_MIN_VOTES = 15.0  # a peak needs about this many votes to be an object
 PEAK_WINDOW = 5  # cells: a peak is the largest vote in this window
-LOW_M = 0.03  # an object's cells up to this height join its mask (below the finder's
-# threshold, frames.TABLE_TOL_MM * 1.5, they are the table's)
+LOW_M = (0.004, 0.03)  # an object's pixels this high join its mask (below the finder's
+# threshold, frames.TABLE_TOL_MM * 1.5, they are the table's; under 4 mm they are the
+# table's as far as the sensor can tell)
 INPUTS = 4  # height, the finder's object mask, relative depth, valid
 
 
@@ -212,8 +213,8 @@ class Segmenter:
         """Each of ``regions`` (frame-sized masks of one frame) cut into one mask per
         object the segmenter sees in it, in order; pieces under ``min_px`` pixels join
         their nearest neighbour. A region stays whole where it holds one object or none.
-        Each object's low cells (below the finder's threshold, up to ``LOW_M``) outside
-        every region join its largest piece."""
+        Each object's low pixels (below the finder's threshold, ``LOW_M``) outside every
+        region join its largest piece."""
         grid = frame_grid(depth_mm, K, plane)
         if grid is None:
             return list(regions)
@@ -222,7 +223,7 @@ class Segmenter:
         frame[grid.window] = grid.to_frame(cells) * (depth_mm[grid.window] > 0)
         pieces = [p for region in regions for p in _cut(frame, region, min_px)]
         low = np.zeros(depth_mm.shape, bool)
-        low[grid.window] = grid.height_m < LOW_M
+        low[grid.window] = (grid.height_m >= LOW_M[0]) & (grid.height_m < LOW_M[1])
         if regions:
             low &= ~np.logical_or.reduce(regions)
         largest: dict[int, int] = {}

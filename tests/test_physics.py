@@ -157,17 +157,25 @@ def test_mass_is_the_mesh_volume_at_the_family_density():
     assert abs(com[0]) < 1e-3 and abs(com[1]) < 1e-3 and 0 < com[2] < obj.height
 
 
+def _held(name: str, kind: str, sets, n: int = 8, min_ok: int = 0) -> dict:
+    """How many of ``n`` grasps of ``kind`` synthesised on object ``name`` (seed 3) hold,
+    per set of placements; each set closes at least ``min_ok`` of them."""
+    held = {}
+    for placements in sets:
+        obj = make_object(name, np.random.default_rng(3))
+        rng = np.random.default_rng(4)
+        grasps = [synthesise(obj, kind, rng, placements=placements) for _ in range(n)]
+        assert sum(g.ok for g in grasps) >= min_ok
+        held[placements] = sum(check_grasp(obj, g.closure.pose).holds for g in grasps if g.ok)
+    return held
+
+
 @pytest.mark.parametrize("name", ["straight_cup", "tumbler"])
 def test_holding_rim_grasps_hold_where_the_first_generators_fall(name):
     """Rim grasps placed with the palm over the opening's centre rest the fingers on the
     rim and nothing grips the wall; placed over the near rim, fingers and thumb grip the
     wall from both sides."""
-    held = {}
-    for placements in ("holding", "contact"):
-        obj = make_object(name, np.random.default_rng(3))
-        rng = np.random.default_rng(4)
-        grasps = [synthesise(obj, "rim", rng, placements=placements) for _ in range(6)]
-        held[placements] = sum(check_grasp(obj, g.closure.pose).holds for g in grasps if g.ok)
+    held = _held(name, "rim", ("holding", "contact"), n=6)
     assert held["holding"] >= 5 and held["contact"] <= 1, held
 
 
@@ -175,13 +183,7 @@ def test_searched_handle_grasps_hold_where_the_first_generators_fall():
     """The first generator's palm presses on the outside of the handle and its fingers
     stop on the body behind: nothing pulls the mug up. The searched placements come from
     above the handle and wrap it (a tapered mug: a type the search did not use)."""
-    held = {}
-    for placements in ("holding", "contact"):
-        obj = make_object("tapered_mug", np.random.default_rng(3))
-        rng = np.random.default_rng(4)
-        grasps = [synthesise(obj, "handle", rng, placements=placements) for _ in range(8)]
-        assert sum(g.ok for g in grasps) >= 6
-        held[placements] = sum(check_grasp(obj, g.closure.pose).holds for g in grasps if g.ok)
+    held = _held("tapered_mug", "handle", ("holding", "contact"), min_ok=6)
     assert held["holding"] >= 3 and held["contact"] <= 1, held
 
 
@@ -190,13 +192,7 @@ def test_searched_top_handle_grasps_hold_where_the_first_generators_fall(name):
     """The first generator's palm comes straight down on the arch and its fingers stop
     on the lid or body below; the searched placement comes from above and to one side
     and hooks the fingers round the bar (objects the search did not use)."""
-    held = {}
-    for placements in ("searched", "contact"):
-        obj = make_object(name, np.random.default_rng(3))
-        rng = np.random.default_rng(4)
-        grasps = [synthesise(obj, "top_handle", rng, placements=placements) for _ in range(8)]
-        assert sum(g.ok for g in grasps) >= 6
-        held[placements] = sum(check_grasp(obj, g.closure.pose).holds for g in grasps if g.ok)
+    held = _held(name, "top_handle", ("searched", "contact"), min_ok=6)
     assert held["searched"] >= 4 and held["contact"] <= 1, held
 
 
@@ -205,11 +201,5 @@ def test_searched_knob_grasps_hold_where_the_first_generators_fall(name):
     """The first generator's pinch from straight above lifts the whole pot by the knob and
     loses it; the searched placement (palm down over the lid, thumb far across) holds, on
     a teapot the search never used and on a type it never saw."""
-    held = {}
-    for placements in ("searched_knobs", "searched"):
-        obj = make_object(name, np.random.default_rng(3))
-        rng = np.random.default_rng(4)
-        grasps = [synthesise(obj, "knob", rng, placements=placements) for _ in range(8)]
-        assert sum(g.ok for g in grasps) >= 4
-        held[placements] = sum(check_grasp(obj, g.closure.pose).holds for g in grasps if g.ok)
+    held = _held(name, "knob", ("searched_knobs", "searched"), min_ok=4)
     assert held["searched_knobs"] >= 6 and held["searched"] <= 1, held

@@ -32,15 +32,19 @@ def test_tables_have_two_to_six_objects_that_do_not_overlap_and_some_touch():
 def test_objects_set_apart_are_segmented_and_touching_ones_are_counted_as_merged(monkeypatch):
     from multigrasp.recall import Recaller
 
-    rec = Recaller.load()  # the shipped model: the measures need methods to count
+    # the shipped networks (the measures need methods to count), the geometric split
+    geometric = Recaller.load(segmenter="off")
     monkeypatch.setattr(synth_scene, "CLUTTER_TOUCH_SHARE", 0.0)
     monkeypatch.setattr(synth_scene, "CLUTTER_GAP_M", (0.1, 0.12))
-    apart = clutter.evaluate_clutter(rec, scenes=3, seed=1, progress=False)
+    apart = clutter.evaluate_clutter(geometric, scenes=3, seed=1, progress=False)
     assert apart["objects_seen"] >= 6
     # apart, most are found whole (those seen in front of another merge with it)
     assert apart["segmented_iou_0.8"] >= 60.0, apart
     monkeypatch.setattr(synth_scene, "CLUTTER_TOUCH_SHARE", 1.0)
-    touching = clutter.evaluate_clutter(rec, scenes=3, seed=1, progress=False)
+    touching = clutter.evaluate_clutter(geometric, scenes=3, seed=1, progress=False)
     assert touching["segmented_iou_0.8"] < apart["segmented_iou_0.8"]
     assert 0.0 <= touching["coverage"] <= touching["coverage_alone"] <= 100.0
     assert "segmented with IoU" in clutter.clutter_text(touching)
+    # the segmenter finds more of the touching objects whole than the geometric split
+    learned = clutter.evaluate_clutter(Recaller.load(), scenes=3, seed=1, progress=False)
+    assert learned["segmented_iou_0.8"] > touching["segmented_iou_0.8"], (learned, touching)

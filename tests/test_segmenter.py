@@ -86,7 +86,8 @@ def test_a_saved_segmenter_loads_and_bad_files_are_refused(tmp_path):
     path = seg.save_segmenter(tmp_path / "s.safetensors", net, {"steps": 1})
     x = torch.randn(1, seg.INPUTS, 20, 24)
     loaded = seg.load_segmenter(path)
-    assert torch.allclose(loaded.net(x), net.eval()(x))
+    with torch.inference_mode():  # loaded in inference form: batch norm folded
+        assert torch.allclose(loaded.net(x), net.eval()(x), atol=1e-4)
     with pytest.raises(seg.SegmenterError, match="no segmenter"):
         seg.load_segmenter(tmp_path / "none.safetensors")
     bad = tmp_path / "bad.safetensors"

@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import socket
 import subprocess
 import sys
@@ -244,8 +245,8 @@ def test_two_cpu_ranks_end_with_identical_weights(tiny_dataset, tmp_path):
     ]
     out = subprocess.run(cmd, check=False, capture_output=True, text=True, env=env, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
-    hashes = {}
-    for line in out.stdout.splitlines():
-        if line.startswith("[rank") and "weights" in line:
-            hashes[line.split("]")[0]] = line.rsplit("weights ", 1)[1]
+    # torchrun prefixes each rank's lines, but two ranks' output can meet on one line
+    # (one rank's last message without its newline yet): find every rank's hash
+    pattern = r"\[rank (\d+)\](?:(?!\[rank)[^\n])*?weights ([0-9a-f]{16})"
+    hashes = dict(re.findall(pattern, out.stdout))
     assert len(hashes) == 2 and len(set(hashes.values())) == 1, out.stdout

@@ -166,20 +166,17 @@ KNOB_SEARCH = {
     "spread": (0.067, 0.034, 0.0, 0.4),
     "curl": (0.32, 0.106, 0.0, 1.0),
 }
-# searched draws per grasp before a placement set falls back: a knob draw closes on the
-# knob in about a third of the draws (the lid or a kettle's arch is in the way)
+# searched draws per grasp before it falls back (or, for a knob, is refused): a knob
+# draw closes on the knob in about a third of the draws (the lid or a kettle's arch is
+# in the way)
 SEARCH_TRIES = {"knob": 4}
 # per set of placements: kind -> the distribution its placements are drawn from
+_SEARCHED = {"handle": ALL_HANDLE_SEARCH, "top_handle": TOP_HANDLE_SEARCH, "rim": RIM_SEARCH}
 SEARCHED = {
     "contact": {},
     "holding": {"handle": HANDLE_SEARCH},
-    "searched": {"handle": ALL_HANDLE_SEARCH, "top_handle": TOP_HANDLE_SEARCH, "rim": RIM_SEARCH},
-    "searched_knobs": {
-        "handle": ALL_HANDLE_SEARCH,
-        "top_handle": TOP_HANDLE_SEARCH,
-        "rim": RIM_SEARCH,
-        "knob": KNOB_SEARCH,
-    },
+    "searched": _SEARCHED,
+    "searched_knobs": {**_SEARCHED, "knob": KNOB_SEARCH},
 }
 # an arch looks the same turned half a turn about its apex's vertical: its grasps are
 # drawn on either side

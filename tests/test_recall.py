@@ -473,13 +473,18 @@ def test_the_shipped_onnx_files_compute_the_shipped_weights_function():
 def test_onnx_files_of_other_weights_are_refused(untrained_model, tmp_path):
     import shutil
 
+    from multigrasp import segmenter as seg
     from multigrasp.export import export_onnx
     from multigrasp.models.io import ModelError
 
     d = tmp_path / "m"
     shutil.copytree(untrained_model, d)
+    seg.save_segmenter(d / seg.FILE, seg.SegmenterNet(seg.SegmenterConfig((4, 8))))
     export_onnx(d, d)  # ONNX beside the weights, as the shipped model has them
     assert Recaller.load(d).identity["backend"] == "onnx"
+    # the segmenter is exported too and runs in ONNX Runtime with the networks
+    assert Recaller.load(d).identity["segmenter"].endswith("(onnx)")
+    assert not Recaller.load(d, backend="torch").identity["segmenter"].endswith("(onnx)")
     from safetensors.torch import load_file, save_file
 
     w = load_file(d / "model.safetensors")

@@ -1,6 +1,7 @@
 """The learned object splitter: its targets, its vote clustering, its files, and the
 shipped one on rendered tables."""
 
+import cv2
 import numpy as np
 import pytest
 import torch
@@ -158,3 +159,60 @@ def test_recall_uses_the_model_directorys_segmenter_else_the_shipped_one(tmp_pat
     assert seg.choose_segmenter(SHIPPED_MODEL, own).net.cfg.widths == (4, 8)
     with pytest.raises(seg.SegmenterError):
         seg.choose_segmenter(SHIPPED_MODEL, tmp_path / "missing.safetensors")
+
+
+def _whole_frame_grid(depth, K, plane) -> seg.Grid:
+    """The grid as first written: every mask of the whole frame, then its window."""
+    from multigrasp import frames
+
+    valid, c = depth > 0, float(plane[1])
+    along = frames._height(depth, K, plane)
+    above = frames._above(valid, along, c)
+    grid = seg.frame_grid(depth, K, plane)
+    x = above[grid.window]
+    cells = cv2.resize(x.astype(np.float32), grid.x.shape[:0:-1], interpolation=cv2.INTER_NEAREST)
+    return grid, cells, (along - c)[grid.window]
+
+
+def test_the_grid_of_the_objects_window_is_the_whole_frames():
+    """The object mask is computed on the grid's window only (the frame's floors that
+    objects enclose lie inside it): the features are those of the whole frame's masks."""
+    from multigrasp import frames
+    from multigrasp.synth.catalogue import DEFAULT_VAL_TYPES, TYPES
+    from multigrasp.synth.scene import clutter_table, render_placed
+
+    rng = np.random.default_rng(11)
+    types = [t for t in TYPES if t not in DEFAULT_VAL_TYPES]
+    for _ in range(6):
+        objects, poses, view = clutter_table(rng, types)
+        d, K, _, _, _ = render_placed(objects, poses, rng, "kinect_v2", True, *view)
+        d = d.astype(np.float32)
+        plane = fit_table(d, K)
+        grid, above, height = _whole_frame_grid(d, K, plane)
+        assert np.array_equal(grid.x[1], above) and np.array_equal(grid.height_m, height)
+        # the finder's own heights and cleaned mask, passed in, give the same grid
+        along = frames._height(d, K, plane)
+        core = frames.opened(frames._standing(d > 0, along, float(plane[1])))
+        again = seg.frame_grid(d, K, plane, along, core)
+        assert again.window == grid.window and np.array_equal(again.x, grid.x)
+
+
+def test_the_segmenters_onnx_file_gives_its_labels_and_a_stale_one_is_ignored(tmp_path):
+    import shutil
+
+    from multigrasp.recall import SHIPPED_MODEL
+
+    shipped = SHIPPED_MODEL / seg.FILE
+    a, b = seg.load_segmenter(shipped), seg.load_segmenter(shipped, onnx=True)
+    assert b.session is not None and b.name == a.name + " (onnx)"
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        depth, K, _, _ = _pair(rng)
+        grid = seg.frame_grid(depth, K, fit_table(depth, K))
+        assert np.abs(a.outputs(grid.x) - b.outputs(grid.x)).max() < 1e-3
+        assert np.array_equal(a.labels(grid), b.labels(grid))
+    # an ONNX file beside other weights (a retrained segmenter) is not run
+    for f in (seg.FILE, seg.ONNX_FILE, "onnx.json"):
+        shutil.copy(SHIPPED_MODEL / f, tmp_path / f)
+    seg.save_segmenter(tmp_path / seg.FILE, seg.SegmenterNet(seg.SegmenterConfig((4, 8))))
+    assert seg.load_segmenter(tmp_path / seg.FILE, onnx=True).session is None

@@ -25,6 +25,7 @@ from multigrasp.files import atomic_write_json, check_header, read_json
 from multigrasp.models.io import ModelError, build_checked, load_model_dir, read_model_json
 from multigrasp.models.registry import NETWORKS, NetworkSpec
 from multigrasp.segmenter import FILE as SEGMENTER_FILE
+from multigrasp.segmenter import ONNX_FILE as SEGMENTER_ONNX
 
 MANIFEST = "onnx.json"  # which ONNX files, exported from which weights
 MANIFEST_FORMAT = "multigrasp-onnx"
@@ -70,6 +71,15 @@ def export_onnx(model_dir: str | Path | None, out: str | Path) -> Path:
         "weights_sha256": sha256(src / "model.safetensors"),
         "networks": {n: sha256(out / f"{n}.onnx") for n in nets},
     }
+    if (out / SEGMENTER_FILE).exists():
+        from multigrasp.segmenter import load_segmenter
+
+        with _quiet_exporter():
+            _export_segmenter(load_segmenter(out / SEGMENTER_FILE).net, out / SEGMENTER_ONNX)
+        manifest["segmenter"] = {
+            "onnx_sha256": sha256(out / SEGMENTER_ONNX),
+            "weights_sha256": sha256(out / SEGMENTER_FILE),
+        }
     atomic_write_json(out / MANIFEST, manifest)
     return out
 
@@ -137,19 +147,62 @@ def _export_one(net, spec: NetworkSpec, path: Path, batch) -> None:
     )
 
 
+def _export_segmenter(net, path: Path) -> None:
+    """The segmenter as ONNX, its grid's height and width dynamic (every frame's differ)."""
+    from multigrasp.segmenter import INPUTS
+
+    dims = {
+        2: torch.export.Dim("rows", min=8, max=4096),
+        3: torch.export.Dim("cols", min=8, max=4096),
+    }
+    torch.onnx.export(
+        net.eval(),
+        (torch.zeros(1, INPUTS, 96, 120),),
+        str(path),
+        input_names=["grid"],
+        output_names=["out"],
+        dynamic_shapes=(dims,),
+        external_data=False,
+        verbose=False,
+    )
+
+
+def onnx_segmenter(weights: Path, threads: int | None = None):
+    """An ONNX Runtime session of the segmenter ``weights`` (a ``segmenter.safetensors``),
+    or None where ONNX Runtime is missing or the directory has no ``segmenter.onnx``
+    exported from those weights (its manifest says which): recall then runs it in torch."""
+    d = Path(weights).parent
+    onnx_path, manifest = d / SEGMENTER_ONNX, d / MANIFEST
+    if importlib.util.find_spec("onnxruntime") is None or not onnx_path.exists():
+        return None
+    try:
+        entry = read_json(manifest, ModelError).get("segmenter") or {}
+    except ModelError:
+        return None
+    if entry.get("weights_sha256") != sha256(weights) or entry.get("onnx_sha256") != sha256(
+        onnx_path
+    ):
+        return None  # exported from other weights, or changed since
+    return _session(onnx_path, threads)
+
+
+def _session(path: Path, threads: int | None):
+    import onnxruntime as ort
+
+    opts = ort.SessionOptions()
+    if threads:
+        opts.intra_op_num_threads = threads
+    # idle threads sleep instead of spinning: recall interleaves three sessions and
+    # torch's own thread pool, which spinning workers would starve
+    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+
+
 class OnnxNet:
     """An ONNX Runtime session that recall can call like the torch network it replaces."""
 
     def __init__(self, path: Path, spec: NetworkSpec, cfg, threads: int | None = None):
-        import onnxruntime as ort
-
-        opts = ort.SessionOptions()
-        if threads:
-            opts.intra_op_num_threads = threads
-        # idle threads sleep instead of spinning: recall interleaves three sessions and
-        # torch's own thread pool, which spinning workers would starve
-        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
-        self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+        self.session = _session(path, threads)
         self.spec, self.cfg = spec, cfg
         self.output_names = [o.name for o in self.session.get_outputs()]
 

@@ -440,7 +440,7 @@ def find_objects(
         full[win] = m
         regions.append(full)
     if split and along is not None and segmenter is not None:
-        regions = segmenter.split(depth_mm, K, plane, regions, MIN_OBJECT_PX)
+        regions = segmenter.split(depth_mm, K, plane, regions, MIN_OBJECT_PX, along, core)
     elif split and along is not None:
         apart = [a for r in regions for a in split_apart(r, depth_mm, K, plane)]
         regions = [t for a in apart for t in split_touching(a, depth_mm, K, plane)]

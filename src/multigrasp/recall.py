@@ -132,7 +132,7 @@ class Recaller:
             nets, meta = load_model_dir(path, device)
             nets = {n: for_inference(net) for n, net in nets.items()}
             identity = model_identity(path, "torch", meta)
-        seg = choose_segmenter(path, segmenter)
+        seg = choose_segmenter(path, segmenter, backend == "onnx", threads)
         identity["segmenter"] = "off" if seg is None else seg.name
         return cls(nets, meta, "cpu" if backend == "onnx" else device, identity, segmenter=seg)
 

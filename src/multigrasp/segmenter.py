@@ -39,6 +39,7 @@ from multigrasp.files import atomic_write_bytes
 from multigrasp.models._blocks import ResUNet, for_inference
 
 FILE = "segmenter.safetensors"
+ONNX_FILE = "segmenter.onnx"  # the same network for ONNX Runtime (multigrasp export --onnx)
 FORMAT = "multigrasp-segmenter"
 VERSION = 1
 GRID_MM = 4.0  # one grid cell at the objects' median depth
@@ -51,6 +52,7 @@ PEAK_WINDOW = 5  # cells: a peak is the largest vote in this window
 LOW_M = (0.004, 0.03)  # an object's pixels this high join its mask (below the finder's
 # threshold, frames.TABLE_TOL_MM * 1.5, they are the table's; under 4 mm they are the
 # table's as far as the sensor can tell)
+ABOVE_PAD_PX = 4  # the object mask is computed this far past the window
 INPUTS = 4  # height, the finder's object mask, relative depth, valid
 
 
@@ -102,44 +104,52 @@ class Grid:
         return cv2.resize(image[self.window], (w, h), interpolation=cv2.INTER_NEAREST)
 
 
-def frame_grid(depth_mm: np.ndarray, K, plane) -> Grid | None:
+def frame_grid(depth_mm: np.ndarray, K, plane, along=None, core=None) -> Grid | None:
     """The grid of a frame whose table is ``plane`` (n, c) (None when nothing stands on
     it), over the cleaned object mask (the sensor's isolated noise would widen the
     window) and ``MARGIN_MM`` around it. Features: height above the table, the finder's
     object mask, depth relative to the objects' median (heights and depths in
-    ``HEIGHT_UNIT_M``) and the valid pixels."""
+    ``HEIGHT_UNIT_M``) and the valid pixels. ``along`` and ``core``, the finder's
+    heights (``frames._height``) and cleaned mask of this frame, are reused when given."""
     from multigrasp import frames
 
     depth_mm = np.asarray(depth_mm, dtype=np.float32)
-    valid = depth_mm > 0
     c = float(plane[1])
-    along = frames._height(depth_mm, K, plane)
-    above = frames._above(valid, along, c)
-    core = frames.opened(frames._standing(valid, along, c))
-    return _grid(depth_mm, K.fx, along - c, above, core)
-
-
-def _grid(depth_mm: np.ndarray, fx: float, height_m: np.ndarray, above: np.ndarray, core):
+    if along is None:
+        along = frames._height(depth_mm, K, plane)
+    if core is None:
+        core = frames.opened(frames._standing(depth_mm > 0, along, c))
     vs, us = np.nonzero(core)
     if len(vs) == 0:
         return None
     med = float(np.median(depth_mm[vs, us]))
-    scale = med / fx / GRID_MM
+    scale = med / K.fx / GRID_MM
     m = int(MARGIN_MM / GRID_MM / scale)
     h, w = depth_mm.shape
     window = (
         slice(max(0, vs.min() - m), min(h, vs.max() + m + 1)),
         slice(max(0, us.min() - m), min(w, us.max() + m + 1)),
     )
+    d, hw = depth_mm[window], along[window]
+    # the object mask of the window and a few pixels around (the dilation that bridges
+    # a floor's rim reaches 2): the floors that objects enclose lie inside their box
+    rows, cols = window
+    p = ABOVE_PAD_PX
+    big = np.s_[max(0, rows.start - p) : rows.stop + p, max(0, cols.start - p) : cols.stop + p]
+    a = frames._above(depth_mm[big] > 0, along[big], c)
+    a = a[rows.start - big[0].start :, cols.start - big[1].start :][: d.shape[0], : d.shape[1]]
+    return _grid(d, med, window, scale, hw - c, a)
+
+
+def _grid(d, med: float, window, scale: float, height_m: np.ndarray, above: np.ndarray) -> Grid:
     unit_mm = HEIGHT_UNIT_M * 1000.0
-    d, a, hw = depth_mm[window], above[window], height_m[window]
     valid = d > 0
-    height = np.clip(hw / HEIGHT_UNIT_M, -1, 3) * valid
+    height = np.clip(height_m / HEIGHT_UNIT_M, -1, 3) * valid
     rel = np.clip((d - med) / unit_mm, -3, 3) * valid
-    f = np.stack([height, a, rel, valid], axis=-1).astype(np.float32)
+    f = np.stack([height, above, rel, valid], axis=-1).astype(np.float32)
     size = (max(1, round(f.shape[1] * scale)), max(1, round(f.shape[0] * scale)))
     x = cv2.resize(f, size, interpolation=cv2.INTER_NEAREST).transpose(2, 0, 1)
-    return Grid(np.ascontiguousarray(x), window, scale, hw)
+    return Grid(np.ascontiguousarray(x), window, scale, height_m)
 
 
 def targets(grid: Grid, instances: np.ndarray):
@@ -200,22 +210,30 @@ def _nearest_fill(labels: np.ndarray, region: np.ndarray) -> np.ndarray:
 class Segmenter:
     """A trained ``SegmenterNet`` and the rules that turn its output into masks."""
 
-    def __init__(self, net: SegmenterNet, name: str = "segmenter"):
+    def __init__(self, net: SegmenterNet, name: str = "segmenter", session=None):
         self.net = net.eval()
         self.name = name  # where it came from (recall.json)
+        self.session = session  # ONNX Runtime's session of the same network, or None
+
+    def outputs(self, x: np.ndarray) -> np.ndarray:
+        """The network on one grid's features (INPUTS, h, w) -> (3, h, w)."""
+        if self.session is not None:
+            return self.session.run(None, {"grid": x[None]})[0][0]
+        with torch.inference_mode():
+            return self.net(torch.from_numpy(x[None]))[0].numpy()
 
     def labels(self, grid: Grid) -> np.ndarray:
-        with torch.inference_mode():
-            out = self.net(torch.from_numpy(grid.x[None]))[0].numpy()
-        return cluster(out, grid.x[3] > 0)
+        return cluster(self.outputs(grid.x), grid.x[3] > 0)
 
-    def split(self, depth_mm: np.ndarray, K, plane, regions, min_px: int) -> list:
+    def split(
+        self, depth_mm: np.ndarray, K, plane, regions, min_px: int, along=None, core=None
+    ) -> list:
         """Each of ``regions`` (frame-sized masks of one frame) cut into one mask per
         object the segmenter sees in it, in order; pieces under ``min_px`` pixels join
         their nearest neighbour. A region stays whole where it holds one object or none.
         Each object's low pixels (below the finder's threshold, ``LOW_M``) outside every
-        region join its largest piece."""
-        grid = frame_grid(depth_mm, K, plane)
+        region join its largest piece. ``along`` and ``core``: the finder's, reused."""
+        grid = frame_grid(depth_mm, K, plane, along, core)
         if grid is None:
             return list(regions)
         cells = self.labels(grid)
@@ -275,9 +293,10 @@ def save_segmenter(path: str | Path, net: SegmenterNet, info: dict | None = None
     return Path(path)
 
 
-def load_segmenter(path: str | Path) -> Segmenter:
+def load_segmenter(path: str | Path, onnx: bool = False, threads: int | None = None) -> Segmenter:
     """A segmenter from a file ``save_segmenter`` wrote. Raises SegmenterError with
-    advice for a missing, corrupt or foreign file."""
+    advice for a missing, corrupt or foreign file. ``onnx``: run it with ONNX Runtime
+    (``threads`` threads) where ``ONNX_FILE`` beside it was exported from it."""
     path = Path(path)
     advice = "train one with multigrasp train-segmenter, or recall without it (--segmenter off)"
     if not path.exists():
@@ -300,14 +319,22 @@ def load_segmenter(path: str | Path) -> Segmenter:
     except RuntimeError as e:
         raise SegmenterError(f"{path}: its weights do not fit its config ({e}); {advice}") from None
     digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+    session = None
+    if onnx:
+        from multigrasp.export import onnx_segmenter
+
+        session = onnx_segmenter(path, threads)
+    name = f"{path.name} sha256:{digest}" + (" (onnx)" if session is not None else "")
     # batch norm folded, channels-last: the same labels, 20 % faster on the sample frames
-    return Segmenter(for_inference(net), f"{path.name} sha256:{digest}")
+    return Segmenter(for_inference(net), name, session)
 
 
-def choose_segmenter(model_dir: str | Path, which: str | Path = "auto") -> Segmenter | None:
+def choose_segmenter(
+    model_dir: str | Path, which: str | Path = "auto", onnx: bool = False, threads=None
+) -> Segmenter | None:
     """The segmenter that ``which`` names: "auto" ``model_dir``'s ``FILE``, or where it
     has none the shipped model's (it does not depend on the networks); "off" None (the
-    geometric split); else a segmenter file."""
+    geometric split); else a segmenter file. ``onnx``, ``threads``: as ``load_segmenter``."""
     from multigrasp.assets import SHIPPED_MODEL
 
     if str(which) == "off":
@@ -315,6 +342,6 @@ def choose_segmenter(model_dir: str | Path, which: str | Path = "auto") -> Segme
     if str(which) == "auto":
         for path in (Path(model_dir) / FILE, SHIPPED_MODEL / FILE):
             if path.exists():
-                return load_segmenter(path)
+                return load_segmenter(path, onnx, threads)
         return None
-    return load_segmenter(which)
+    return load_segmenter(which, onnx, threads)

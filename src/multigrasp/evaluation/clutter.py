@@ -7,7 +7,10 @@ beside the same object alone on the table, seen by the same camera:
   >= 0.8), and the masks that cover no object or several;
 - coverage: the share of an object's afforded kinds that a graspable method hits (the
   evaluation's rule, in the crop of the mask that matches the object), in the clutter
-  and alone;
+  and alone. A kind whose place a neighbour leaves no room to grasp
+  (``synth.labels.blocked_kinds``, the rule that makes it a look-alike in the training
+  data) is not afforded in the clutter: coverage counts the kinds the neighbours leave
+  free, in the clutter and alone, and ``coverage_every_kind`` every kind as before;
 - methods on a neighbour: the share of graspable methods whose frame pixel lies on
   another object than the one its mask matches.
 
@@ -24,7 +27,7 @@ from multigrasp.camera import project, transform
 from multigrasp.conventions import HIT_TOL_PX
 from multigrasp.evaluation.metrics import view_measures
 from multigrasp.frames import FrameError
-from multigrasp.synth.labels import camera_azimuth
+from multigrasp.synth.labels import Neighbour, blocked_kinds, camera_azimuth
 from multigrasp.synth.objects import GRASP_KINDS
 from multigrasp.synth.scene import CLUTTER_OBJECTS, clutter_table, render_placed
 
@@ -43,6 +46,15 @@ def _recall_all(recaller, depth, K) -> list:
 
 def _iou(a: np.ndarray, b: np.ndarray) -> float:
     return float((a & b).sum() / max((a | b).sum(), 1))
+
+
+def _free_kinds(objects, poses, i: int, T_cw) -> list[bool]:
+    """For each afforded kind of object ``i``: whether its neighbours leave room to grasp
+    its place (synthesis's rule, in object ``i``'s frame)."""
+    inv = np.linalg.inv(poses[i])
+    others = [Neighbour(o, inv @ poses[j]) for j, o in enumerate(objects) if j != i]
+    blocked = blocked_kinds(objects[i], others, camera_azimuth(T_cw, poses[i]))
+    return [k not in blocked for k in objects[i].regions]
 
 
 def _covered(r, obj, T_wo, T_cw, K, threshold: float, tol_px: float, cert_tol: float):
@@ -75,7 +87,7 @@ def evaluate_clutter(
 
     cert_tol = training_setting(recaller.meta, "certainty_tol_px", CERTAINTY_TOL_PX)
     rng = np.random.default_rng([seed, 31337])
-    ious, cov, cov_alone, by_count = [], [], [], {}
+    ious, cov, cov_alone, free, by_count = [], [], [], [], {}
     graspable = on_neighbour = stray_masks = 0
     for _ in tqdm(range(scenes), desc="clutter", disable=not progress):
         objects, poses, view = clutter_table(rng, types)
@@ -98,6 +110,7 @@ def evaluate_clutter(
             by_count.setdefault(len(objects), []).append(best >= FOUND_IOU)
             r = results[int(iou[:, i].argmax())] if best >= MATCH_IOU else None
             cov += _covered(r, obj, poses[i], *rule)
+            free += _free_kinds(objects, poses, i, T_cw)
             for meth in r.methods if r is not None else ():
                 if meth.graspable:
                     graspable += 1
@@ -120,6 +133,13 @@ def evaluate_clutter(
             found_alone = best_alone >= 0 and match[best_alone] >= MATCH_IOU
             cov_alone += _covered(ra[best_alone] if found_alone else None, obj, poses[i], *rule)
     found = np.array(ious) >= FOUND_IOU
+    free = np.array(free, bool)
+
+    def share(hits, sel=None):
+        hits = np.array(hits, bool)
+        hits = hits if sel is None else hits[sel]
+        return 100 * float(hits.mean()) if len(hits) else None
+
     return {
         "scenes": scenes,
         "seed": seed,
@@ -130,8 +150,11 @@ def evaluate_clutter(
             str(k): 100 * float(np.mean(v)) for k, v in sorted(by_count.items())
         },
         "masks_on_no_object": stray_masks,
-        "coverage": 100 * float(np.mean(cov)) if cov else None,
-        "coverage_alone": 100 * float(np.mean(cov_alone)) if cov_alone else None,
+        "coverage": share(cov, free),
+        "coverage_alone": share(cov_alone, free),
+        "kinds_blocked_by_neighbours": int((~free).sum()),
+        "coverage_every_kind": share(cov),
+        "coverage_every_kind_alone": share(cov_alone),
         "graspable_methods": graspable,
         "graspable_on_neighbour": 100 * on_neighbour / graspable if graspable else 0.0,
         "goals": {"segmented_iou_0.8": 95.0, "coverage_drop_points": 3.0, "on_neighbour": 2.0},
@@ -153,7 +176,9 @@ def clutter_text(res: dict) -> str:
             f"(goal 95; {by}), mean IoU {res['mean_iou']:.2f}, "
             f"{res['masks_on_no_object']} masks on no single object",
             f"coverage in clutter {res['coverage']:.1f} %, the same objects alone "
-            f"{res['coverage_alone']:.1f} % (goal: within 3 points)",
+            f"{res['coverage_alone']:.1f} % (goal: within 3 points; the kinds the "
+            f"neighbours leave free; {res['kinds_blocked_by_neighbours']} blocked, every "
+            f"kind {res['coverage_every_kind']:.1f} / {res['coverage_every_kind_alone']:.1f} %)",
             f"graspable methods on a neighbour: {res['graspable_on_neighbour']:.1f} % of "
             f"{res['graspable_methods']} (goal < 2 %)",
         ]

@@ -87,7 +87,7 @@ def evaluate_clutter(
 
     cert_tol = training_setting(recaller.meta, "certainty_tol_px", CERTAINTY_TOL_PX)
     rng = np.random.default_rng([seed, 31337])
-    ious, cov, cov_alone, free, by_count = [], [], [], [], {}
+    ious, cov, cov_alone, free, whole, by_count = [], [], [], [], [], {}
     graspable = on_neighbour = stray_masks = 0
     for _ in tqdm(range(scenes), desc="clutter", disable=not progress):
         objects, poses, view = clutter_table(rng, types)
@@ -111,6 +111,7 @@ def evaluate_clutter(
             r = results[int(iou[:, i].argmax())] if best >= MATCH_IOU else None
             cov += _covered(r, obj, poses[i], *rule)
             free += _free_kinds(objects, poses, i, T_cw)
+            whole += [best >= FOUND_IOU] * len(obj.regions)
             for meth in r.methods if r is not None else ():
                 if meth.graspable:
                     graspable += 1
@@ -133,7 +134,7 @@ def evaluate_clutter(
             found_alone = best_alone >= 0 and match[best_alone] >= MATCH_IOU
             cov_alone += _covered(ra[best_alone] if found_alone else None, obj, poses[i], *rule)
     found = np.array(ious) >= FOUND_IOU
-    free = np.array(free, bool)
+    free, whole = np.array(free, bool), np.array(whole, bool)
 
     def share(hits, sel=None):
         hits = np.array(hits, bool)
@@ -153,6 +154,8 @@ def evaluate_clutter(
         "coverage": share(cov, free),
         "coverage_alone": share(cov_alone, free),
         "kinds_blocked_by_neighbours": int((~free).sum()),
+        "coverage_segmented": share(cov, free & whole),  # of the objects found whole
+        "coverage_segmented_alone": share(cov_alone, free & whole),
         "coverage_every_kind": share(cov),
         "coverage_every_kind_alone": share(cov_alone),
         "graspable_methods": graspable,
@@ -178,7 +181,9 @@ def clutter_text(res: dict) -> str:
             f"coverage in clutter {res['coverage']:.1f} %, the same objects alone "
             f"{res['coverage_alone']:.1f} % (goal: within 3 points; the kinds the "
             f"neighbours leave free; {res['kinds_blocked_by_neighbours']} blocked, every "
-            f"kind {res['coverage_every_kind']:.1f} / {res['coverage_every_kind_alone']:.1f} %)",
+            f"kind {res['coverage_every_kind']:.1f} / {res['coverage_every_kind_alone']:.1f} %); "
+            f"of the objects segmented whole {res['coverage_segmented']:.1f} / "
+            f"{res['coverage_segmented_alone']:.1f} %",
             f"graspable methods on a neighbour: {res['graspable_on_neighbour']:.1f} % of "
             f"{res['graspable_methods']} (goal < 2 %)",
         ]

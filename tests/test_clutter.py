@@ -48,3 +48,23 @@ def test_objects_set_apart_are_segmented_and_touching_ones_are_counted_as_merged
     # the segmenter finds more of the touching objects whole than the geometric split
     learned = clutter.evaluate_clutter(Recaller.load(), scenes=3, seed=1, progress=False)
     assert learned["segmented_iou_0.8"] > touching["segmented_iou_0.8"], (learned, touching)
+
+
+def test_a_handle_with_a_neighbour_at_it_is_not_afforded_in_the_clutter():
+    from multigrasp.synth.catalogue import make_object
+    from multigrasp.synth.labels import BLOCK_M, camera_azimuth
+
+    mug = make_object("cylinder_mug", np.random.default_rng(3))
+    glass = make_object("tall_glass", np.random.default_rng(4))
+    T_cw = np.eye(4)
+    T_cw[:3, 3] = [0.0, 0.0, 1.0]  # a camera 1 m above, looking down
+    handle = mug.afforded_point("handle", camera_azimuth(T_cw, np.eye(4)))
+    out = handle[:2] / np.linalg.norm(handle[:2])
+
+    def free(gap_m):  # the glass's body this far beyond the handle's place, outward
+        T = np.eye(4)
+        T[:2, 3] = handle[:2] + out * (glass.radius + gap_m)
+        return dict(zip(mug.regions, clutter._free_kinds([mug, glass], [np.eye(4), T], 0, T_cw)))
+
+    assert free(0.005)["handle"] is False and free(0.005)["rim"] is True
+    assert free(BLOCK_M + 0.02)["handle"] is True

@@ -3,6 +3,7 @@
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -93,3 +94,27 @@ def test_gradients_flow_only_through_selected_channel_in_term1():
     t1.sum().backward()
     grads = phi.grad.flatten(2).abs().sum(-1)[0]
     assert grads[int(k)] > 0 and all(grads[i] == 0 for i in range(3) if i != int(k))
+
+
+def test_pose_loss_matches_its_terms_worked_by_hand():
+    from multigrasp.losses import pose_loss
+
+    c, s = np.cos(np.pi / 2), np.sin(np.pi / 2)
+    R = torch.eye(3)[None]
+    R_true = torch.tensor([[[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]], dtype=torch.float32)
+    off = torch.tensor([[0.03, 0.005, 0.0]])  # 3 cm and 5 mm off: 1 cm units, smooth L1
+    joints = torch.full((1, 20), 0.05)
+    loss, terms = pose_loss(
+        R,
+        off,
+        joints,
+        torch.tensor([1.01]),
+        R_true,
+        torch.zeros(1, 3),
+        torch.zeros(1, 20),
+        torch.tensor([1.0]),
+    )
+    # 4 x 8 sin^2(45 deg) = 16; (3 - 0.5) + 0.5 x 0.5^2 = 2.625; 0.05 / 0.1; 0.01 / 0.05
+    assert loss.item() == pytest.approx(16.0 + 2.625 + 0.5 + 0.2, rel=1e-5)
+    assert terms["rotation_deg"].item() == pytest.approx(90.0, abs=1e-3)
+    assert terms["offset_mm"].item() == pytest.approx(1000 * np.hypot(0.03, 0.005), rel=1e-5)

@@ -270,6 +270,9 @@ def test_recall_maps_methods_back_to_the_frame(mug_frame, untrained_model):
     assert r.crop.su * 64 == pytest.approx(0.32 * K.fx / z, rel=0.15)
     d = r.to_dict()
     assert set(d["timings_s"]) >= {"crop", "position", "certainty", "hand", "total"}
+    t = d["timings_s"]  # the table fit and the object finding are parts of the crop
+    assert 0 < t["crop.table"] and 0 < t["crop.objects"]
+    assert t["crop.table"] + t["crop.objects"] <= t["crop"]
 
 
 def test_recall_errors(mug_frame, untrained_model, tmp_path):
@@ -519,7 +522,7 @@ def test_stream_gives_the_one_by_one_results_in_order(mug_frame, untrained_model
         assert [m.uv_frame.tolist() for m in g.methods] == [
             m.uv_frame.tolist() for m in want.methods
         ]
-        assert g.timings["total"] >= g.timings["crop"]
+        assert g.timings["total"] >= g.timings["crop"] >= g.timings["crop.objects"]
     before = []
     with pytest.raises(MultigraspError):
         for r in rec.stream(frames, K):

@@ -167,10 +167,13 @@ class Recaller:
             raise FrameError(
                 f"intrinsics are for {K.width}x{K.height} frames, this frame is {w}x{h}"
             )
+        t0 = time.perf_counter()
         plane = self._table_plane(depth, K)
+        t1 = time.perf_counter()
         masks = find_objects(
             depth, K, box=object_box, pixel=object_pixel, plane=plane, segmenter=self.segmenter
         )
+        parts = {"crop.table": t1 - t0, "crop.objects": time.perf_counter() - t1}
         if not masks and object_box is not None:
             raise FrameError(f"nothing stands above the table inside the box {object_box}")
         if not masks:
@@ -183,7 +186,7 @@ class Recaller:
             warn = self._size_warnings(mask, depth, K)
             normal = None if plane is None else plane[0]
             others = None if every is None else every & ~mask
-            out.append(FrameCrop(crop, img, mask, K, warn, normal, others))
+            out.append(FrameCrop(crop, img, mask, K, warn, normal, others, dict(parts)))
         return out
 
     @torch.no_grad()
@@ -238,7 +241,7 @@ class Recaller:
     def _recall(self, depth, intrinsics, object_box, object_pixel, all_channels):
         t0 = time.perf_counter()
         f = self.crop_frame(depth, intrinsics, object_box, object_pixel)
-        return self._finish(f, {"crop": time.perf_counter() - t0}, all_channels, t0)
+        return self._finish(f, {"crop": time.perf_counter() - t0, **f.timings}, all_channels, t0)
 
     def _finish(self, f: FrameCrop, timings: dict, all_channels: bool, t0: float):
         """The networks on a cropped frame, and everything mapped back to the frame."""
@@ -312,7 +315,7 @@ class Recaller:
                     # (not the time it waited while the consumer handled the one before)
                     t0 = time.perf_counter() - crop_s
                     methods, timings = self.recall_crops([f.depth_mm], all_channels)
-                    timings["crop"] = crop_s
+                    timings.update(crop=crop_s, **f.timings)
                     out.append(mapper.submit(self._mapped, f, methods[0], timings, t0))
                 while out and (out[0].done() or len(out) > 1):
                     yield out.popleft().result()

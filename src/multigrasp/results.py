@@ -89,6 +89,9 @@ class FrameCrop:
     warnings: list[str] = field(default_factory=list)  # what the user should know
     table_normal: np.ndarray | None = None  # unit, camera frame, toward the camera
     others: np.ndarray | None = None  # frame mask of the other objects found beside it
+    # seconds of the parts of cropping (per frame): "crop.table" fitting or checking the
+    # table, "crop.objects" finding and splitting the objects (the segmenter's share)
+    timings: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass

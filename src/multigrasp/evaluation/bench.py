@@ -162,7 +162,10 @@ def time_recall(recaller, frames, iters: int, warmup: int = 5, batch: int = 16) 
     recaller.recall_crops(many)
     per = [_timed(lambda: recaller.recall_crops(many)) / batch for _ in range(max(3, iters // 8))]
     total = float(np.median(stages["total"]))
-    share = {k: float(np.median(v)) / total for k, v in stages.items() if k != "total"}
+    # the stages in sequence ("crop.table" and "crop.objects" are parts of "crop")
+    share = {
+        k: float(np.median(v)) / total for k, v in stages.items() if k != "total" and "." not in k
+    }
     share["other"] = max(0.0, 1.0 - sum(share.values()))  # Python between the stages
     static = [frames[0]] * iters  # one camera on one scene: its table is kept
     stream, stream_static = (

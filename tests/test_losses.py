@@ -102,7 +102,7 @@ def test_pose_loss_matches_its_terms_worked_by_hand():
     c, s = np.cos(np.pi / 2), np.sin(np.pi / 2)
     R = torch.eye(3)[None]
     R_true = torch.tensor([[[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]], dtype=torch.float32)
-    off = torch.tensor([[0.03, 0.005, 0.0]])  # 3 cm and 5 mm off: 1 cm units, smooth L1
+    off = torch.tensor([[0.03, 0.005, 0.0]])  # 3 cm and 5 mm off: 2 cm units, smooth L1
     joints = torch.full((1, 20), 0.05)
     loss, terms = pose_loss(
         R,
@@ -114,7 +114,7 @@ def test_pose_loss_matches_its_terms_worked_by_hand():
         torch.zeros(1, 20),
         torch.tensor([1.0]),
     )
-    # 4 x 8 sin^2(45 deg) = 16; (3 - 0.5) + 0.5 x 0.5^2 = 2.625; 0.05 / 0.1; 0.01 / 0.05
-    assert loss.item() == pytest.approx(16.0 + 2.625 + 0.5 + 0.2, rel=1e-5)
+    # 4 x 8 sin^2(45 deg) = 16; (1.5 - 0.5) + 0.5 x 0.25^2 = 1.03125; 0.05 / 0.1; 0.01 / 0.05
+    assert loss.item() == pytest.approx(16.0 + 1.03125 + 0.5 + 0.2, rel=1e-5)
     assert terms["rotation_deg"].item() == pytest.approx(90.0, abs=1e-3)
     assert terms["offset_mm"].item() == pytest.approx(1000 * np.hypot(0.03, 0.005), rel=1e-5)

@@ -122,12 +122,9 @@ def logit(p: torch.Tensor, eps: float = 1e-12) -> torch.Tensor:
 
 
 # The pose network's loss (ours: the paper recalls no configuration). Each term is in
-# units where 1 is a clearly wrong grasp: ~20 deg, 0.1 rad per joint, 0.05 scale; the
-# wrist offset in 1 cm units (smooth L1: squared below 1 cm an axis, linear above). With
-# 2 cm units a side grasp's wrist 2.5 cm off cost 0.7 against 1.7 for its joints 10 deg
-# off, and a held side grasp needs its wrist within about 1 cm (docs/evaluation.md)
+# units where 1 is a clearly wrong grasp: ~20 deg, 2 cm, 0.1 rad per joint, 0.05 scale.
 ROTATION_WEIGHT = 4.0  # |R - R*|_F^2 = 8 sin^2(angle / 2): 0.24 at 20 deg, x 4 ~ 1
-OFFSET_UNIT_M = 0.01
+OFFSET_UNIT_M = 0.02
 JOINT_UNIT_RAD = 0.1
 SCALE_UNIT = 0.05
 

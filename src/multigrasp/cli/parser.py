@@ -162,8 +162,8 @@ def build_parser() -> argparse.ArgumentParser:
         type=Path,
         help="run directory: OUT/tables (rendered, kept), OUT/segmenter.safetensors",
     )
-    s.add_argument("--tables", type=int, default=1600, help="rendered tables of 2-6 objects")
-    s.add_argument("--steps", type=int, default=2500, help="training steps")
+    s.add_argument("--tables", type=int, default=3200, help="rendered tables of 2-6 objects")
+    s.add_argument("--steps", type=int, default=6000, help="training steps")
     s.add_argument("--batch", type=int, default=8, help="crops per step")
     s.add_argument("--lr", type=float, default=2e-3, help="peak learning rate (cosine)")
     s.add_argument("--seed", type=int, default=0, help="training seed (tables: seed 1)")

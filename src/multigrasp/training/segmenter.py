@@ -134,7 +134,7 @@ def losses(out: torch.Tensor, x: torch.Tensor, labels: torch.Tensor, offsets: to
 def train_segmenter(
     items,
     out: Path,
-    steps: int = 3000,
+    steps: int = 6000,
     batch: int = 8,
     lr: float = 2e-3,
     seed: int = 0,

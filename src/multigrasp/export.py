@@ -192,8 +192,9 @@ def _session(path: Path, threads: int | None):
     opts = ort.SessionOptions()
     if threads:
         opts.intra_op_num_threads = threads
-    # idle threads sleep instead of spinning: recall interleaves three sessions and
-    # torch's own thread pool, which spinning workers would starve
+    # idle threads sleep instead of spinning: recall interleaves its sessions (the
+    # networks', the segmenter's) and torch's own thread pool, which spinning workers
+    # would starve
     opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
     return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
 

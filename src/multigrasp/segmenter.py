@@ -137,7 +137,8 @@ def frame_grid(depth_mm: np.ndarray, K, plane, along=None, core=None) -> Grid | 
     p = ABOVE_PAD_PX
     big = np.s_[max(0, rows.start - p) : rows.stop + p, max(0, cols.start - p) : cols.stop + p]
     a = frames._above(depth_mm[big] > 0, along[big], c)
-    a = a[rows.start - big[0].start :, cols.start - big[1].start :][: d.shape[0], : d.shape[1]]
+    r0, c0 = rows.start - big[0].start, cols.start - big[1].start
+    a = a[r0 : r0 + d.shape[0], c0 : c0 + d.shape[1]]
     return _grid(d, med, window, scale, hw - c, a)
 
 

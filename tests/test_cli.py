@@ -23,6 +23,14 @@ def test_train_flags_reach_the_config():
     cfg = train_config(args)
     assert cfg.position["widths"] == [4, 12, 24, 32] and cfg.position["channels"] == 4
     assert cfg.hand["widths"] == [3, 6, 12, 24] and cfg.certainty["widths"] == [8, 16, 32, 64]
+    args = build_parser().parse_args(
+        "train --data d --out r --widths pose=8,16,32,64 --pose-convs 2 --pose-points 0.5".split()
+    )
+    cfg = train_config(args)
+    assert cfg.pose["widths"] == [8, 16, 32, 64] and cfg.pose["convs"] == 2
+    assert cfg.pose_points == 0.5 and train_config(
+        build_parser().parse_args("train --data d --out r".split())
+    ).pose == {**cfg.pose, "widths": [16, 32, 64, 128], "convs": 1}
 
 
 def test_bad_widths_are_messages(capsys):
@@ -34,6 +42,10 @@ def test_bad_widths_are_messages(capsys):
     ]:
         assert main(["train", "--data", "d", "--out", "r", "--widths", bad]) == 2
         assert says in capsys.readouterr().err
+    assert main(["train", "--data", "d", "--out", "r", "--pose-convs", "0"]) == 2
+    assert "--pose-convs 0" in capsys.readouterr().err
+    assert main(["train", "--data", "d", "--out", "r", "--pose-points", "-1"]) == 2
+    assert "pose_points" in capsys.readouterr().err
 
 
 def test_synth_and_show_from_the_command_line(tmp_path, capsys):

@@ -118,3 +118,30 @@ def test_pose_loss_matches_its_terms_worked_by_hand():
     assert loss.item() == pytest.approx(16.0 + 1.03125 + 0.5 + 0.2, rel=1e-5)
     assert terms["rotation_deg"].item() == pytest.approx(90.0, abs=1e-3)
     assert terms["offset_mm"].item() == pytest.approx(1000 * np.hypot(0.03, 0.005), rel=1e-5)
+
+
+def test_the_hand_points_are_the_capsules_ends():
+    # the differentiable kinematics against the numpy hand that synthesis closes
+    from multigrasp.synth.hand import HandPose, capsules, joint_points_torch
+
+    rng = np.random.default_rng(0)
+    for _ in range(4):
+        j, s = rng.uniform(-0.5, 1.2, 20), rng.uniform(0.8, 1.2)
+        ends, _, _ = capsules(HandPose.from_joint_vector(j, s))
+        digits = [np.concatenate([ends[i : i + 1, 0], ends[i : i + 3, 1]]) for i in range(4, 19, 3)]
+        want = np.concatenate([ends[:4].reshape(8, 3), *digits])
+        got = joint_points_torch(torch.tensor(j)[None], torch.tensor([s]))[0].numpy()
+        np.testing.assert_allclose(got, want, atol=1e-9)
+
+
+def test_the_pose_points_term_worked_by_hand():
+    from multigrasp.losses import pose_loss
+
+    R, joints, scale = torch.eye(3)[None], torch.full((1, 20), 0.3), torch.ones(1)
+    off = torch.tensor([[0.03, 0.0, 0.0]])  # every point 3 cm off along x
+    args = (R, off, joints, scale, R, torch.zeros(1, 3), joints, scale)
+    without, terms = pose_loss(*args)
+    with_points, _ = pose_loss(*args, points=2.0)
+    # each point: smooth L1 of 1.5 offset units = 1.0; the mean over points 1.0, x 2
+    assert (with_points - without).item() == pytest.approx(2.0, rel=1e-5)
+    assert terms["points_mm"].item() == pytest.approx(30.0, rel=1e-5)

@@ -74,6 +74,16 @@ def test_hand_net_one_channel_variant():
     assert set(out) == {"depth"} and out["depth"].shape == (1, 64, 64)
 
 
+def test_pose_net_with_more_convolutions_a_stage():
+    net = build("pose", {"convs": 2})
+    convs = [m for m in net.modules() if isinstance(m, nn.Conv2d)]
+    assert [c.stride for c in convs] == [(2, 2), (1, 1)] * 4
+    out = net(*NETWORKS["pose"].example_inputs(2, 64))
+    assert out["offset"].shape == (2, 3) and out["joints"].shape == (2, 20)
+    with pytest.raises(ValueError, match="convs"):
+        build("pose", {"convs": 0})
+
+
 def test_count_flops_of_one_conv():
     # a 3x3 conv, 1 -> 2 channels, on 4x4 with padding: 2 * (2 * 16 outputs) * 9 MACs
     assert count_flops(nn.Conv2d(1, 2, 3, padding=1), torch.zeros(1, 1, 4, 4)) == 576

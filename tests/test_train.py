@@ -14,6 +14,7 @@ from safetensors.torch import load_file
 from multigrasp.heatmaps import near_labels, shifted
 from multigrasp.models.io import ModelError, load_model_dir, save_model_dir
 from multigrasp.training import TrainConfig, train
+from multigrasp.training.loop import summary_text
 
 
 def _cfg(data, out, **kw):
@@ -168,9 +169,18 @@ def test_init_starts_every_network_from_a_model(tiny_dataset, tmp_path):
     b = train(_cfg(tiny_dataset, tmp_path / "b", init=a["model"], lr=0.0), progress=False)
     for stage in ("position", "hand", "certainty"):
         assert b["stages"][stage]["weights_sha256"] == a["stages"][stage]["weights_sha256"]
+    for stage in ("position", "hand", "certainty"):
+        assert b["stages"][stage]["began"] == "from the --init model's weights"
+    # a network whose config differs from the --init model's starts from scratch, and says so
     two = TrainConfig(data="", out="").position | {"channels": 2}
-    with pytest.raises(ValueError, match="another architecture"):
-        train(_cfg(tiny_dataset, tmp_path / "c", init=a["model"], position=two), progress=False)
+    c = train(
+        _cfg(tiny_dataset, tmp_path / "c", init=a["model"], position=two, lr=0.0),
+        only="position",
+        progress=False,
+    )
+    assert c["stages"]["position"]["began"].startswith("from scratch: its config differs")
+    assert c["stages"]["position"]["weights_sha256"] != a["stages"]["position"]["weights_sha256"]
+    assert "trained from scratch" in summary_text(c)
 
 
 def test_only_one_network_on_an_init_model_adds_it(tiny_dataset, tmp_path):

@@ -129,10 +129,23 @@ JOINT_UNIT_RAD = 0.1
 SCALE_UNIT = 0.05
 
 
-def pose_loss(R, offset_m, joints, scale, R_true, offset_true, joints_true, scale_true):
+def hand_points(R, offset_m, joints, scale):
+    """The hand's 28 joint points (B, 28, 3) in m, relative to the grasp point: where a
+    configuration puts the palm and every digit (``synth.hand.joint_points_torch``)."""
+    from multigrasp.synth.hand import joint_points_torch
+
+    return joint_points_torch(joints, scale) @ R.transpose(1, 2) + offset_m[:, None]
+
+
+def pose_loss(
+    R, offset_m, joints, scale, R_true, offset_true, joints_true, scale_true, points: float = 0.0
+):
     """Per-sample loss (B,) of a predicted hand configuration: squared Frobenius distance
     of the rotations (Zhou et al. 2019), smooth L1 of the wrist offset, mean absolute
-    joint error, absolute scale error; and the terms (B,) to log, in degrees and mm."""
+    joint error, absolute scale error, plus ``points`` x the smooth L1 of the hand's joint
+    points (``hand_points``, mean over the points, in the offset's units), which weighs
+    rotation, offset and joints by where they put the fingers; and the terms (B,) to
+    log, in degrees and mm."""
     rot = (R - R_true).pow(2).sum((1, 2))
     off = torch.nn.functional.smooth_l1_loss(
         offset_m / OFFSET_UNIT_M, offset_true / OFFSET_UNIT_M, reduction="none"
@@ -140,11 +153,18 @@ def pose_loss(R, offset_m, joints, scale, R_true, offset_true, joints_true, scal
     jnt = (joints - joints_true).abs().mean(1)
     sc = (scale - scale_true).abs()
     loss = ROTATION_WEIGHT * rot + off + jnt / JOINT_UNIT_RAD + sc / SCALE_UNIT
+    pts = hand_points(R, offset_m, joints, scale)
+    pts_true = hand_points(R_true, offset_true, joints_true, scale_true)
+    if points > 0:
+        loss = loss + points * torch.nn.functional.smooth_l1_loss(
+            pts / OFFSET_UNIT_M, pts_true / OFFSET_UNIT_M, reduction="none"
+        ).sum(2).mean(1)
     cos = ((R * R_true).sum((1, 2)) - 1) / 2
     terms = {
         "rotation_deg": torch.rad2deg(torch.acos(cos.clamp(-1, 1))).detach(),
         "offset_mm": 1000.0 * (offset_m - offset_true).norm(dim=1).detach(),
         "joint_deg": torch.rad2deg(jnt).detach(),
         "scale": sc.detach(),
+        "points_mm": 1000.0 * (pts - pts_true).norm(dim=2).mean(1).detach(),
     }
     return loss, terms

@@ -101,13 +101,15 @@ def train_config(args):
         init=str(args.init) if args.init else None,
         certainty_extra=not args.no_certainty_extra,
         certainty_shift_px=args.certainty_shift,
+        pose_points=args.pose_points,
         **steps,
-        **network_configs(args.widths, args.channels),
+        **network_configs(args.widths, args.channels, args.pose_convs),
     )
 
 
-def network_configs(widths: list[str], channels: int | None) -> dict:
-    """The network config dicts that ``--widths NAME=W1,W2,...`` and ``--channels`` change."""
+def network_configs(widths: list[str], channels: int | None, pose_convs: int | None = None) -> dict:
+    """The network config dicts that ``--widths NAME=W1,W2,...``, ``--channels`` and
+    ``--pose-convs`` change."""
     from multigrasp.models.registry import NETWORKS
     from multigrasp.training import TrainConfig
 
@@ -127,6 +129,10 @@ def network_configs(widths: list[str], channels: int | None) -> dict:
                 f"--widths {item!r}: give positive whole numbers, e.g. {name}=4,12,24,32"
             )
         out[name] = {**TrainConfig.defaults()[name], **out.get(name, {}), "widths": w}
+    if pose_convs is not None:
+        if pose_convs < 1:
+            raise MultigraspError(f"--pose-convs {pose_convs}: give a whole number >= 1")
+        out["pose"] = {**TrainConfig.defaults()["pose"], **out.get("pose", {}), "convs": pose_convs}
     if channels:
         out["position"] = {
             **TrainConfig.defaults()["position"],

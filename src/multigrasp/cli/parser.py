@@ -210,7 +210,15 @@ def build_parser() -> argparse.ArgumentParser:
         + "; ".join(f"{n}={','.join(map(str, trn[n]['widths']))}" for n in names)
         + ")",
     )
-    s.add_argument("--teacher-forcing", action="store_true", help="psi sees the true heatmap")
+    s.add_argument(
+        "--pose-convs",
+        type=int,
+        metavar="N",
+        help=f"3x3 convolutions per stage of the pose network (default {trn['pose']['convs']})",
+    )
+    s.add_argument(
+        "--teacher-forcing", action="store_true", help="psi and pose see the true heatmap"
+    )
     s.add_argument(
         "--relaxed-wta",
         type=float,
@@ -244,6 +252,13 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=trn["certainty_shift_px"],
         help="also train Phi on phi's channels moved by up to N pixels (0: off)",
+    )
+    s.add_argument(
+        "--pose-points",
+        type=float,
+        default=trn["pose_points"],
+        metavar="W",
+        help="weight of the pose loss on the hand's joint points (0: off)",
     )
     s.add_argument("--stop-after", type=int, help="end this call after N steps (resumable)")
     _threads_option(s, TRAIN_THREADS, "the training process (data workers are extra processes)")

@@ -17,7 +17,8 @@ OFFSET_UNIT_M = 0.1  # the offset output is in these units (the palm sits ~2-12 
 
 @dataclass
 class PoseConfig:
-    widths: tuple[int, ...] = (16, 32, 64, 128)  # a stride-2 3x3 convolution each
+    widths: tuple[int, ...] = (16, 32, 64, 128)  # one stage each, at half the size
+    convs: int = 1  # 3x3 convolutions a stage: the first of stride 2, the rest of 1
     hidden: int = 256
     size: int = 64  # input crop size (the flattened features depend on it)
 
@@ -41,9 +42,13 @@ class PoseNet(nn.Module):
         super().__init__()
         self.cfg = cfg or PoseConfig()
         layers, c = [], 2
+        if self.cfg.convs < 1:
+            raise ValueError(f"convs must be at least 1, not {self.cfg.convs}")
         for w in self.cfg.widths:
-            layers += [nn.Conv2d(c, w, 3, 2, 1, bias=False), nn.BatchNorm2d(w), nn.ReLU()]
-            c = w
+            for i in range(self.cfg.convs):
+                stride = 2 if i == 0 else 1
+                layers += [nn.Conv2d(c, w, 3, stride, 1, bias=False), nn.BatchNorm2d(w), nn.ReLU()]
+                c = w
         self.features = nn.Sequential(*layers)
         side = self.cfg.size // 2 ** len(self.cfg.widths)
         self.head = nn.Sequential(

@@ -396,3 +396,59 @@ def close_hand(
     elif len(links) < min_links or len(digits) < min_digits:
         failure = "no_contact"
     return Closure(pose, links, points, pen, table_gap, failure, normals)
+
+
+def joint_points_torch(joints, scale):
+    """The hand's joint points in its own frame, differentiably: (B, 28, 3) for joints
+    (B, 20) rad in ``JOINT_NAMES`` order and scale (B,). The palm's 8 capsule ends, then
+    each digit's base and the ends of its 3 segments (``capsules``' endpoints, thumb
+    first): the points a pose loss weighs a configuration by."""
+    import torch
+
+    def const(a):
+        return torch.as_tensor(np.asarray(a), dtype=joints.dtype, device=joints.device)
+
+    B = joints.shape[0]
+    s = scale.reshape(B, 1, 1)
+    palm, _ = palm_capsules(1.0)
+    pts = [const(palm.reshape(8, 3)).expand(B, 8, 3) * s]
+    j = joints.reshape(B, 20)
+    # the thumb: abduction turns its base frame about a fixed axis (Rodrigues, batched)
+    a = const(THUMB_ABD_AXIS)
+    K = const([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    ab = j[:, 17].reshape(B, 1, 1)
+    rot = (
+        torch.eye(3, dtype=j.dtype, device=j.device)
+        + torch.sin(ab) * K
+        + (1 - torch.cos(ab)) * (K @ K)
+    )
+    frame = rot @ const(THUMB_FRAME0)
+    chains = [
+        (
+            const(THUMB_CMC).expand(B, 3),
+            frame[:, :, 1],
+            frame[:, :, 2],
+            HAND_LENGTH_M * const(THUMB_RATIOS),
+            j[:, [16, 18, 19]],
+        )
+    ]
+    z = const([0.0, 0.0, 1.0]).expand(B, 3)
+    for i, f in enumerate(FINGERS):
+        abd = j[:, 4 * i + 1]
+        u = torch.stack([torch.sin(abd), torch.cos(abd), torch.zeros_like(abd)], 1)
+        base = const([*MCP_XY[f], 0.0]).expand(B, 3)
+        chains.append(
+            (
+                base,
+                u,
+                z,
+                HAND_LENGTH_M * const(FINGER_RATIOS[f]),
+                j[:, [4 * i, 4 * i + 2, 4 * i + 3]],
+            )
+        )
+    for base, u, w, lengths, ang in chains:
+        cum = torch.cumsum(ang, 1)[..., None]  # (B, 3, 1)
+        steps = lengths[None, :, None] * (torch.cos(cum) * u[:, None] + torch.sin(cum) * w[:, None])
+        digit = torch.cat([base[:, None], base[:, None] + torch.cumsum(steps, 1)], 1)
+        pts.append(digit * s)
+    return torch.cat(pts, 1)

@@ -61,6 +61,8 @@ class TrainConfig:
     certainty_labels: str = "auto"  # auto: y = 1 where a channel's peak is near an
     # afforded place; per_type: the paper's Sec. 2.3 rule, y = 1 for the channels chosen
     # in advance for the object's family (stages.per_type_channels)
+    # the pose network: weight of the loss on the hand's joint points (losses.pose_loss)
+    pose_points: float = 0.0
     norm: dict = field(default_factory=lambda: InputNorm().to_dict())
     position: dict = field(default_factory=lambda: NETWORKS["position"].config().to_dict())
     hand: dict = field(default_factory=lambda: NETWORKS["hand"].config().to_dict())
@@ -78,7 +80,15 @@ class TrainConfig:
                 raise MultigraspError(f"{name} must be at least 1, not {getattr(self, name)}")
         if self.workers < 0:
             raise MultigraspError(f"workers must be >= 0, not {self.workers}")
-        for name in ("lr", "weight_decay", "w", "eps", "relaxed_wta", "certainty_tol_px"):
+        for name in (
+            "lr",
+            "weight_decay",
+            "w",
+            "eps",
+            "relaxed_wta",
+            "certainty_tol_px",
+            "pose_points",
+        ):
             v = getattr(self, name)
             if not math.isfinite(v) or v < 0:
                 raise MultigraspError(f"{name} must be a finite number >= 0, not {v}")

@@ -202,15 +202,20 @@ def _train_network(run: _Run, name: str, si: int, upstream: dict) -> dict:
     stage: Stage = STAGES[name](cfg, run.items, upstream, device, run.norm)
     total = cfg.steps(name)
     last = run.ckpt_dir / f"{name}-last"
-    start = 0
+    start, began = 0, "from scratch"
+    init_net = (run.init_nets or {}).get(name)
     if run.resume and exists(last):
         meta = load_checkpoint(last, net, opt, device)
         start = meta["step"]
         stage.load_state(meta)
         run.log.truncate(name, start)
-    elif run.init_nets is not None and name in run.init_nets:  # fine-tuning
+        began = f"resumed at step {start}"
+    elif init_net is not None and init_net.cfg.to_dict() != net.cfg.to_dict():
+        began = f"from scratch: its config differs from the --init model's {name} network"
+    elif init_net is not None:  # fine-tuning
+        began = "from the --init model's weights"
         try:
-            net.load_state_dict(run.init_nets[name].state_dict())
+            net.load_state_dict(init_net.state_dict())
         except RuntimeError as e:
             raise TrainingError(
                 f"--init {cfg.init}: its {name} network has another architecture ({e})"
@@ -283,6 +288,7 @@ def _train_network(run: _Run, name: str, si: int, upstream: dict) -> dict:
     return {
         "steps": stop,
         "resumed_from": start,
+        "began": began,
         "stopped_early": not done,
         "weights_sha256": digest.hexdigest(),
         "seconds": seconds,
@@ -353,6 +359,8 @@ def summary_text(summary: dict) -> str:
             f"{who}{name}: {s['steps']} steps, {s['samples_per_s']:.0f} samples/s{extra}, "
             f"weights {s['weights_sha256'][:16]}"
         )
+        if s.get("began", "").startswith("from scratch:"):
+            lines.append(f"{who}{name}: trained {s['began']}")
         if s["stopped_early"]:
             lines.append(f"{who}stopped after --stop-after steps; continue with --resume")
         if s.get("dead_channels"):

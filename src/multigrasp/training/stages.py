@@ -288,6 +288,7 @@ class PoseStage(Stage):
             batch["pose_offset_m"],
             batch["joints"],
             batch["hand_scale"],
+            points=self.cfg.pose_points,
         )
         w = keep.float()
         n = w.sum()

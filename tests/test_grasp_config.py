@@ -14,8 +14,10 @@ from multigrasp.grasp_config import (
     crop_rotation,
     decode,
     depth_at,
+    gravity_frame,
     in_plane,
     joint_limits,
+    label_frame,
     rotation_from_6d,
 )
 from multigrasp.grasp_pose import rotation_angle_deg
@@ -78,28 +80,45 @@ def test_canonical_azimuth_points_the_fingers_away_and_keeps_the_centre_distance
     assert f3 @ view >= 0
 
 
-def _label_decodes(items, arrays, s):
-    b = items.pose_targets(s, np.eye(2))
+def _label_decodes(items, arrays, s, M=None):
+    b = items.pose_targets(s, np.eye(2) if M is None else M)
     v = int(arrays["view"][s])
     crop = Crop(*arrays["crop"][v], size=arrays["object_depth_mm"].shape[-1])
     Ki = Intrinsics.from_row(arrays["intrinsics"][v])
     uv = arrays["grasp_uv"][s]
     anchor = unproject(crop.to_frame(uv), depth_at(arrays["object_depth_mm"][v], uv) / 1e3, Ki)
     d6 = np.concatenate([b["pose_rotation"][:, 0], b["pose_rotation"][:, 1]])
-    return decode(
-        d6, b["pose_offset_m"], b["joints"], b["hand_scale"], anchor, crop_rotation(crop, Ki)
-    )
+    up = arrays["camera_pose"][v][:3, :3].T.astype(np.float64) @ [0.0, 0.0, 1.0]
+    F = label_frame(items.pose_frame, crop, Ki, up)
+    return decode(d6, b["pose_offset_m"], b["joints"], b["hand_scale"], anchor, F)
 
 
-def test_labels_decode_to_the_true_wrist_pose(tiny_dataset):
+def test_the_gravity_frame_stands_on_the_table_and_looks_away():
+    Rc = crop_rotation(Crop(300.0, 200.0, 1.5, 1.5, 64), K)
+    up = np.array([0.0, -np.cos(0.6), -np.sin(0.6)])  # a table seen from 34 degrees up
+    G = gravity_frame(Rc, up)
+    np.testing.assert_allclose(G.T @ G, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(G[:, 2], up, atol=1e-12)
+    assert abs(G[:, 0] @ up) < 1e-12 and G[:, 0] @ Rc[:, 2] > 0.5  # away, horizontal
+    # looking straight down, the crop's image-up made horizontal takes the ray's place
+    G = gravity_frame(np.eye(3), np.array([0.0, 0.0, -1.0]))
+    np.testing.assert_allclose(G[:, 0], [0.0, -1.0, 0.0], atol=1e-12)
+
+
+@pytest.mark.parametrize("frame", ["crop", "gravity"])
+def test_labels_decode_to_the_true_wrist_pose(tiny_dataset, frame):
     ds = GraspDataset(tiny_dataset, "training")
-    items, a = TrainItems(ds, InputNorm()), ds.arrays
+    items, a = TrainItems(ds, InputNorm(), frame), ds.arrays
     kinds = ds.info["grasp_kinds"]
     checked = 0
+    a15 = np.deg2rad(15.0)
+    turned = np.array([[np.cos(a15), -np.sin(a15)], [np.sin(a15), np.cos(a15)]])
     for s in ds.indices[:60]:
         if kinds[a["grasp_kind"][s]] in SYMMETRIC_KINDS:
             continue  # turned to the canonical azimuth: tested above
-        cfg = _label_decodes(items, a, int(s))
+        # gravity labels do not turn with the image: a turned image is a rolled camera
+        M = turned if frame == "gravity" else None
+        cfg = _label_decodes(items, a, int(s), M)
         T = a["wrist_pose"][s].astype(np.float64)
         np.testing.assert_allclose(cfg.position_m, T[:3, 3], atol=1e-5)
         assert rotation_angle_deg(cfg.rotation, T[:3, :3]) < 0.05  # float32 storage

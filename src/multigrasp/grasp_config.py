@@ -6,7 +6,12 @@ method's 3-D grasp point, the 20 joint angles and the hand scale. Rotation and o
 are expressed in the **crop frame**: the camera frame turned so that its z axis is the
 ray through the crop centre (x stays as close as possible to the camera's x). An object
 looks the same in its crop wherever it stands in the image and however far, so the same
-image gives the same numbers; ``decode`` turns them back into the camera frame.
+image gives the same numbers; ``decode`` turns them back into the camera frame. A pose
+network may instead use the **gravity frame** (its config's ``frame``): z the table's
+up, x the crop's ray made horizontal. A grasp placed relative to the object and the
+table then has the same numbers at every camera elevation (in the crop frame they turn
+with it, and the network had to read the elevation from the image); recall takes the up
+from the table it fits.
 
 Labels come from each observation's true grasp (``wrist_pose``, ``joints``,
 ``hand_scale``). The *anchor* is the grasp point as recall computes it (the object
@@ -78,6 +83,34 @@ def crop_rotation(crop: Crop, K: Intrinsics) -> np.ndarray:
     return np.stack([x, np.cross(z, x), z], axis=1)
 
 
+POSE_FRAMES = ("crop", "gravity")
+
+
+def gravity_frame(Rc: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """Camera-from-gravity rotation (3, 3): z the table's up, x the horizontal part of the
+    crop's ray (away from the camera), y = z x x. Looking straight down, x is the
+    horizontal part of the crop's image-up direction instead."""
+    z = np.asarray(up, float) / np.linalg.norm(up)
+    for ref in (Rc[:, 2], -Rc[:, 1]):
+        x = ref - (ref @ z) * z
+        if np.linalg.norm(x) > 1e-3:
+            break
+    x /= np.linalg.norm(x)
+    return np.stack([x, np.cross(z, x), z], axis=1)
+
+
+def label_frame(frame: str, crop: Crop, K: Intrinsics, up: np.ndarray | None) -> np.ndarray:
+    """The camera-from-label rotation a pose network's outputs are expressed in: the crop
+    frame, or the gravity frame (``gravity_frame``; ``up`` the table's normal in the
+    camera frame, None: the camera's image-up, -y)."""
+    if frame not in POSE_FRAMES:
+        raise ValueError(f"pose frame must be one of {POSE_FRAMES}, not {frame!r}")
+    Rc = crop_rotation(crop, K)
+    if frame == "crop":
+        return Rc
+    return gravity_frame(Rc, np.array([0.0, -1.0, 0.0]) if up is None else up)
+
+
 def in_plane(angle: float) -> np.ndarray:
     """Rotation about the crop's z axis matching an image rotation by ``angle`` (rad,
     u toward v): augmentation turns the labels with the image."""
@@ -125,15 +158,17 @@ def pose_label(
     crop: Crop,
     K: Intrinsics,
     camera_pose: np.ndarray,
+    frame: str = "crop",
 ) -> PoseLabel:
-    """The label of one observation from the dataset's arrays (before augmentation)."""
+    """The label of one observation from the dataset's arrays (before augmentation), in
+    the ``frame`` of ``label_frame``."""
     R, t = np.asarray(wrist_pose[:3, :3], float), np.asarray(wrist_pose[:3, 3], float)
+    up = np.asarray(camera_pose, float)[:3, :3].T @ np.array([0.0, 0.0, 1.0])
     if kind in SYMMETRIC_KINDS:
-        up = np.asarray(camera_pose, float)[:3, :3].T @ np.array([0.0, 0.0, 1.0])
         R, t = canonical_azimuth(R, t, np.asarray(grasp_xyz, float), up, SYMMETRIC_KINDS[kind])
     anchor = grasp_point(depth_mm, grasp_uv, crop, K)
-    Rc = crop_rotation(crop, K)
-    return PoseLabel(Rc.T @ R, Rc.T @ (t - anchor), np.asarray(joints, float), float(hand_scale))
+    F = label_frame(frame, crop, K, up)
+    return PoseLabel(F.T @ R, F.T @ (t - anchor), np.asarray(joints, float), float(hand_scale))
 
 
 def rotation_from_6d(d6: np.ndarray) -> np.ndarray:
@@ -253,7 +288,8 @@ def decode(
     anchor: np.ndarray,
     Rc: np.ndarray,
 ) -> HandConfiguration:
-    """The pose network's output for one method -> a configuration in the camera frame."""
+    """The pose network's output for one method -> a configuration in the camera frame
+    (``Rc``: the camera-from-label rotation of ``label_frame``)."""
     lo, hi = joint_limits()
     R = Rc @ rotation_from_6d(np.asarray(d6, float))
     return HandConfiguration(

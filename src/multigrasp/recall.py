@@ -36,7 +36,7 @@ from multigrasp.frames import (
     guess_intrinsics,
     to_millimetres,
 )
-from multigrasp.grasp_config import crop_rotation, decode, grasp_point
+from multigrasp.grasp_config import decode, grasp_point, label_frame
 from multigrasp.grasp_pose import estimate_grasp_pose
 from multigrasp.heatmaps import peaks
 from multigrasp.models._blocks import for_inference
@@ -83,6 +83,8 @@ class Recaller:
         segmenter=None,
     ):
         self.nets, self.meta, self.device = nets, meta, torch.device(device)
+        # the frame the pose network's rotation and offset are in (grasp_config)
+        self.pose_frame = meta.get("networks", {}).get("pose", {}).get("frame", "crop")
         self.segmenter = segmenter  # segmenter.Segmenter, or None: the geometric split
         self.identity = identity or {}  # which model made the results (recall.json)
         self.max_pixels = max_pixels
@@ -472,7 +474,7 @@ class Recaller:
         if r.intrinsics is None:
             return
         # grasp poses for the methods kept (a duplicate's would be thrown away)
-        obj, Rc = None, crop_rotation(r.crop, r.intrinsics)
+        obj, Rc = None, label_frame(self.pose_frame, r.crop, r.intrinsics, r.table_normal)
         for m in r.methods:
             if not m.graspable:
                 continue

@@ -103,13 +103,18 @@ def train_config(args):
         certainty_shift_px=args.certainty_shift,
         pose_points=args.pose_points,
         **steps,
-        **network_configs(args.widths, args.channels, args.pose_convs),
+        **network_configs(args.widths, args.channels, args.pose_convs, args.pose_frame),
     )
 
 
-def network_configs(widths: list[str], channels: int | None, pose_convs: int | None = None) -> dict:
-    """The network config dicts that ``--widths NAME=W1,W2,...``, ``--channels`` and
-    ``--pose-convs`` change."""
+def network_configs(
+    widths: list[str],
+    channels: int | None,
+    pose_convs: int | None = None,
+    pose_frame: str | None = None,
+) -> dict:
+    """The network config dicts that ``--widths NAME=W1,W2,...``, ``--channels``,
+    ``--pose-convs`` and ``--pose-frame`` change."""
     from multigrasp.models.registry import NETWORKS
     from multigrasp.training import TrainConfig
 
@@ -133,6 +138,8 @@ def network_configs(widths: list[str], channels: int | None, pose_convs: int | N
         if pose_convs < 1:
             raise MultigraspError(f"--pose-convs {pose_convs}: give a whole number >= 1")
         out["pose"] = {**TrainConfig.defaults()["pose"], **out.get("pose", {}), "convs": pose_convs}
+    if pose_frame is not None:
+        out["pose"] = {**TrainConfig.defaults()["pose"], **out.get("pose", {}), "frame": pose_frame}
     if channels:
         out["position"] = {
             **TrainConfig.defaults()["position"],

@@ -217,6 +217,12 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"3x3 convolutions per stage of the pose network (default {trn['pose']['convs']})",
     )
     s.add_argument(
+        "--pose-frame",
+        choices=("crop", "gravity"),
+        help="the frame of the pose network's rotation and offset: the crop's, or the "
+        f"table's up and the crop's ray made horizontal (default {trn['pose']['frame']})",
+    )
+    s.add_argument(
         "--teacher-forcing", action="store_true", help="psi and pose see the true heatmap"
     )
     s.add_argument(

@@ -13,9 +13,9 @@ from multigrasp.grasp_config import (
     SYMMETRIC_KINDS,
     HandConfiguration,
     canonical_azimuth,
-    crop_rotation,
     decode,
     grasp_point,
+    label_frame,
 )
 from multigrasp.grasp_pose import rotation_angle_deg
 from multigrasp.models.pose import OFFSET_UNIT_M
@@ -34,11 +34,9 @@ def recalled(pose_net, x, heats, arrays, views, peaks_uv) -> list[HandConfigurat
         crop = Crop(*arrays["crop"][v], size=arrays["object_depth_mm"].shape[-1])
         K = Intrinsics.from_row(arrays["intrinsics"][v])
         anchor = grasp_point(arrays["object_depth_mm"][v], peaks_uv[n], crop, K)
-        configs.append(
-            decode(
-                d6[n], OFFSET_UNIT_M * off[n], jnt[n], float(sc[n]), anchor, crop_rotation(crop, K)
-            )
-        )
+        up = arrays["camera_pose"][v][:3, :3].T.astype(np.float64) @ np.array([0.0, 0.0, 1.0])
+        F = label_frame(pose_net.cfg.frame, crop, K, up)
+        configs.append(decode(d6[n], OFFSET_UNIT_M * off[n], jnt[n], float(sc[n]), anchor, F))
     return configs
 
 

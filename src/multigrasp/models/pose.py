@@ -10,6 +10,7 @@ from dataclasses import asdict, dataclass
 import torch
 from torch import nn
 
+from multigrasp.grasp_config import POSE_FRAMES
 from multigrasp.synth.hand import JOINT_NAMES
 
 OFFSET_UNIT_M = 0.1  # the offset output is in these units (the palm sits ~2-12 cm off)
@@ -21,6 +22,7 @@ class PoseConfig:
     convs: int = 1  # 3x3 convolutions a stage: the first of stride 2, the rest of 1
     hidden: int = 256
     size: int = 64  # input crop size (the flattened features depend on it)
+    frame: str = "crop"  # the frame of rotation and offset (grasp_config.label_frame)
 
     def to_dict(self) -> dict:
         return {**asdict(self), "widths": list(self.widths)}
@@ -42,6 +44,8 @@ class PoseNet(nn.Module):
         super().__init__()
         self.cfg = cfg or PoseConfig()
         layers, c = [], 2
+        if self.cfg.frame not in POSE_FRAMES:
+            raise ValueError(f"frame must be one of {POSE_FRAMES}, not {self.cfg.frame!r}")
         if self.cfg.convs < 1:
             raise ValueError(f"convs must be at least 1, not {self.cfg.convs}")
         for w in self.cfg.widths:

@@ -18,8 +18,8 @@ NO_PLACE_PX = -1e3  # where a padded (absent) afforded / look-alike place is put
 class TrainItems(Dataset):
     """Observations as network-ready arrays; items are addressed by (index, epoch)."""
 
-    def __init__(self, ds: GraspDataset, norm: InputNorm):
-        self.ds, self.norm = ds, norm
+    def __init__(self, ds: GraspDataset, norm: InputNorm, pose_frame: str = "crop"):
+        self.ds, self.norm, self.pose_frame = ds, norm, pose_frame
         self.families = sorted({t["family"] for t in ds.info["object_types"]})
         self.family_of_type = np.array(
             [self.families.index(t["family"]) for t in ds.info["object_types"]], np.int64
@@ -73,8 +73,11 @@ class TrainItems(Dataset):
             Crop(*a["crop"][v], size=size),
             Intrinsics.from_row(a["intrinsics"][v]),
             a["camera_pose"][v],
+            self.pose_frame,
         )
-        turn = in_plane(np.arctan2(M[1, 0], M[0, 0]))
+        # an image turned in its plane is a camera rolled about the crop's ray: labels in
+        # the crop frame turn with it, labels in the gravity frame do not
+        turn = in_plane(np.arctan2(M[1, 0], M[0, 0]) if self.pose_frame == "crop" else 0.0)
         zoom = float(np.sqrt(abs(np.linalg.det(M))))
         return {
             "pose_rotation": (turn @ lab.rotation).astype(np.float32),

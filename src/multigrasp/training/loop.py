@@ -140,7 +140,7 @@ def train(
     ds = GraspDataset(cfg.data, "training", augment=cfg.augment, seed=cfg.seed, arrays=arrays)
     run = _Run(
         cfg,
-        TrainItems(ds, norm),
+        TrainItems(ds, norm, cfg.network("pose").get("frame", "crop")),
         norm,
         device,
         rank,

@@ -84,6 +84,20 @@ def test_pose_net_with_more_convolutions_a_stage():
         build("pose", {"convs": 0})
 
 
+def test_a_pose_net_that_sees_the_place_gets_a_gaussian_at_the_peak():
+    from multigrasp.models.pose import method_heatmaps
+
+    heats = torch.rand(2, 1, 64, 64)
+    peaks = torch.tensor([[10.0, 20.0], [33.0, 5.0]])
+    assert method_heatmaps(build("pose").cfg, heats, peaks) is heats
+    g = method_heatmaps(build("pose", {"sees": "place"}).cfg, heats, peaks)
+    assert g.shape == (2, 1, 64, 64) and g[0, 0, 20, 10] == 1 and g[1, 0, 5, 33] == 1
+    # sigma 2 px: two pixels off the peak, exp(-1/2)
+    assert g[0, 0, 22, 10].item() == pytest.approx(np.exp(-0.5), rel=1e-6)
+    with pytest.raises(ValueError, match="sees"):
+        build("pose", {"sees": "everything"})
+
+
 def test_count_flops_of_one_conv():
     # a 3x3 conv, 1 -> 2 channels, on 4x4 with padding: 2 * (2 * 16 outputs) * 9 MACs
     assert count_flops(nn.Conv2d(1, 2, 3, padding=1), torch.zeros(1, 1, 4, 4)) == 576

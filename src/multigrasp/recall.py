@@ -42,7 +42,7 @@ from multigrasp.heatmaps import peaks
 from multigrasp.models._blocks import for_inference
 from multigrasp.models.io import load_model_dir, model_identity
 from multigrasp.models.normalise import normalise
-from multigrasp.models.pose import OFFSET_UNIT_M
+from multigrasp.models.pose import OFFSET_UNIT_M, method_heatmaps
 from multigrasp.models.registry import NETWORKS
 from multigrasp.results import (
     FrameCrop,
@@ -414,9 +414,13 @@ class Recaller:
         poses = {}
         graspable = (cert > self.threshold).flatten()
         if "pose" in self.nets and graspable.any():
-            out = self.nets["pose"](
-                x.repeat_interleave(C, 0)[graspable], phi.reshape(B * C, 1, S, S)[graspable]
+            pose = self.nets["pose"]
+            heats = method_heatmaps(
+                pose.cfg,
+                phi.reshape(B * C, 1, S, S)[graspable],
+                peaks(phi).reshape(B * C, 2)[graspable],
             )
+            out = pose(x.repeat_interleave(C, 0)[graspable], heats)
             d6, off, jnt, sc = (out[k].cpu().numpy() for k in NETWORKS["pose"].output_keys)
             if not all(np.isfinite(a).all() for a in (d6, off, jnt, sc)):
                 raise MultigraspError(

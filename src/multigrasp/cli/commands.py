@@ -103,18 +103,22 @@ def train_config(args):
         certainty_shift_px=args.certainty_shift,
         pose_points=args.pose_points,
         **steps,
-        **network_configs(args.widths, args.channels, args.pose_convs, args.pose_frame),
+        **network_configs(
+            args.widths,
+            args.channels,
+            {"convs": args.pose_convs, "frame": args.pose_frame, "sees": args.pose_sees},
+        ),
     )
 
 
 def network_configs(
     widths: list[str],
     channels: int | None,
-    pose_convs: int | None = None,
-    pose_frame: str | None = None,
+    pose: dict | None = None,
 ) -> dict:
-    """The network config dicts that ``--widths NAME=W1,W2,...``, ``--channels``,
-    ``--pose-convs`` and ``--pose-frame`` change."""
+    """The network config dicts that ``--widths NAME=W1,W2,...``, ``--channels`` and
+    the pose network's options (``pose``: convs, frame, sees; None where not given)
+    change."""
     from multigrasp.models.registry import NETWORKS
     from multigrasp.training import TrainConfig
 
@@ -134,12 +138,11 @@ def network_configs(
                 f"--widths {item!r}: give positive whole numbers, e.g. {name}=4,12,24,32"
             )
         out[name] = {**TrainConfig.defaults()[name], **out.get(name, {}), "widths": w}
-    if pose_convs is not None:
-        if pose_convs < 1:
-            raise MultigraspError(f"--pose-convs {pose_convs}: give a whole number >= 1")
-        out["pose"] = {**TrainConfig.defaults()["pose"], **out.get("pose", {}), "convs": pose_convs}
-    if pose_frame is not None:
-        out["pose"] = {**TrainConfig.defaults()["pose"], **out.get("pose", {}), "frame": pose_frame}
+    pose = {k: v for k, v in (pose or {}).items() if v is not None}
+    if pose.get("convs", 1) < 1:
+        raise MultigraspError(f"--pose-convs {pose['convs']}: give a whole number >= 1")
+    if pose:
+        out["pose"] = {**TrainConfig.defaults()["pose"], **out.get("pose", {}), **pose}
     if channels:
         out["position"] = {
             **TrainConfig.defaults()["position"],

@@ -223,6 +223,12 @@ def build_parser() -> argparse.ArgumentParser:
         f"table's up and the crop's ray made horizontal (default {trn['pose']['frame']})",
     )
     s.add_argument(
+        "--pose-sees",
+        choices=("heatmap", "place"),
+        help="what the pose network sees of a method: phi's heatmap, or a Gaussian at its "
+        f"peak (the true heatmap in training) (default {trn['pose']['sees']})",
+    )
+    s.add_argument(
         "--teacher-forcing", action="store_true", help="psi and pose see the true heatmap"
     )
     s.add_argument(

@@ -18,14 +18,14 @@ from multigrasp.grasp_config import (
     label_frame,
 )
 from multigrasp.grasp_pose import rotation_angle_deg
-from multigrasp.models.pose import OFFSET_UNIT_M
+from multigrasp.models.pose import OFFSET_UNIT_M, method_heatmaps
 from multigrasp.synth.hand import HandPose
 
 
 def recalled(pose_net, x, heats, arrays, views, peaks_uv) -> list[HandConfiguration]:
     """The pose network on images ``x`` (N, 1, S, S) and heatmaps (N, 1, S, S) of the
     dataset views ``views`` (N,), anchored at each heatmap's peak ``peaks_uv`` (N, 2)."""
-    out = pose_net(x, heats)
+    out = pose_net(x, method_heatmaps(pose_net.cfg, heats, peaks_uv))
     d6, off, jnt, sc = (
         out[k].detach().cpu().numpy() for k in ("rotation6d", "offset", "joints", "scale")
     )

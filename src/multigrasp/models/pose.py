@@ -11,6 +11,7 @@ import torch
 from torch import nn
 
 from multigrasp.grasp_config import POSE_FRAMES
+from multigrasp.heatmaps import gaussian_torch
 from multigrasp.synth.hand import JOINT_NAMES
 
 OFFSET_UNIT_M = 0.1  # the offset output is in these units (the palm sits ~2-12 cm off)
@@ -23,9 +24,23 @@ class PoseConfig:
     hidden: int = 256
     size: int = 64  # input crop size (the flattened features depend on it)
     frame: str = "crop"  # the frame of rotation and offset (grasp_config.label_frame)
+    sees: str = "heatmap"  # the method's heatmap as phi gives it, or "place": a Gaussian
+    # at its peak (in training the true heatmap, at the grasp its label is measured from)
 
     def to_dict(self) -> dict:
         return {**asdict(self), "widths": list(self.widths)}
+
+
+POSE_SEES = ("heatmap", "place")
+
+
+def method_heatmaps(cfg: PoseConfig, heats: torch.Tensor, peaks_uv) -> torch.Tensor:
+    """What the pose network sees of each method at recall: its heatmaps (N, 1, S, S) as
+    they are, or (``sees`` "place") a Gaussian at each peak ``peaks_uv`` (N, 2)."""
+    if cfg.sees == "heatmap":
+        return heats
+    uv = torch.as_tensor(peaks_uv, dtype=heats.dtype, device=heats.device).reshape(-1, 1, 2)
+    return gaussian_torch(uv, heats.shape[-1])
 
 
 def rotation_6d_to_matrix(d6: torch.Tensor) -> torch.Tensor:
@@ -46,6 +61,8 @@ class PoseNet(nn.Module):
         layers, c = [], 2
         if self.cfg.frame not in POSE_FRAMES:
             raise ValueError(f"frame must be one of {POSE_FRAMES}, not {self.cfg.frame!r}")
+        if self.cfg.sees not in POSE_SEES:
+            raise ValueError(f"sees must be one of {POSE_SEES}, not {self.cfg.sees!r}")
         if self.cfg.convs < 1:
             raise ValueError(f"convs must be at least 1, not {self.cfg.convs}")
         for w in self.cfg.widths:

@@ -277,7 +277,9 @@ class PoseStage(Stage):
                 "cannot train the pose network; train without it (--only position|hand|"
                 "certainty) or make the data with multigrasp synth"
             )
-        out = model(batch["x"], _method_heatmap(self, batch)[:, None])
+        sees_place = self.cfg.network("pose").get("sees") == "place"
+        heat = batch["heatmap"] if sees_place else _method_heatmap(self, batch)
+        out = model(batch["x"], heat[:, None])
         R = rotation_6d_to_matrix(out["rotation6d"])
         per, terms = pose_loss(
             R,

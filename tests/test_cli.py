@@ -1,6 +1,7 @@
 """The command line: arguments reach the library; errors are messages, not tracebacks."""
 
 from multigrasp.cli import build_parser, main, train_config
+from multigrasp.models.registry import build
 
 
 def test_train_flags_reach_the_config():
@@ -28,9 +29,17 @@ def test_train_flags_reach_the_config():
     )
     cfg = train_config(args)
     assert cfg.pose["widths"] == [8, 16, 32, 64] and cfg.pose["convs"] == 2
-    assert cfg.pose_points == 0.5 and train_config(
-        build_parser().parse_args("train --data d --out r".split())
-    ).pose == {**cfg.pose, "widths": [16, 32, 64, 128], "convs": 1}
+    assert cfg.pose_points == 0.5 and cfg.pose["frame"] == "gravity"
+    args = "train --data d --out r --pose-convs 1 --pose-frame crop --pose-sees heatmap"
+    old = train_config(build_parser().parse_args(args.split()))
+    assert old.pose == {
+        **cfg.pose,
+        "widths": [16, 32, 64, 128],
+        "convs": 1,
+        "frame": "crop",
+        "sees": "heatmap",
+    }
+    assert build("pose", old.pose).cfg == build("pose").cfg  # the options before: the net's own
 
 
 def test_bad_widths_are_messages(capsys):

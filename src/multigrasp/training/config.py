@@ -16,6 +16,9 @@ class TrainingError(MultigraspError):
 
 
 CERTAINTY_LABELS = ("auto", "per_type")
+# the pose network's measured best options (docs/training.md). PoseConfig's own defaults
+# are those of the models made before the options, so their model.json reads as trained
+POSE_RECIPE = {"convs": 2, "frame": "gravity", "sees": "place"}
 PAPER_RECIPE = {"w": 1.0, "relaxed_wta": 0.0}  # Eq. 1 with w = 1 (after the warm-up), hard Eq. 2
 
 
@@ -62,12 +65,14 @@ class TrainConfig:
     # afforded place; per_type: the paper's Sec. 2.3 rule, y = 1 for the channels chosen
     # in advance for the object's family (stages.per_type_channels)
     # the pose network: weight of the loss on the hand's joint points (losses.pose_loss)
-    pose_points: float = 0.0
+    pose_points: float = 1.0
     norm: dict = field(default_factory=lambda: InputNorm().to_dict())
     position: dict = field(default_factory=lambda: NETWORKS["position"].config().to_dict())
     hand: dict = field(default_factory=lambda: NETWORKS["hand"].config().to_dict())
     certainty: dict = field(default_factory=lambda: NETWORKS["certainty"].config().to_dict())
-    pose: dict = field(default_factory=lambda: NETWORKS["pose"].config().to_dict())
+    pose: dict = field(
+        default_factory=lambda: {**NETWORKS["pose"].config().to_dict(), **POSE_RECIPE}
+    )
 
     def __post_init__(self):
         for name in [f"{n}_steps" for n in NETWORKS] + ["warmup_steps", "wta_warmup_steps"]:

@@ -1,7 +1,7 @@
 """Hand configuration network: depth image + one heatmap -> wrist rotation (6-D),
 wrist offset from the grasp point, 20 joint angles and hand scale, in the crop frame
 (``grasp_config`` says what each means). A small strided CNN and two linear layers:
-it runs beside psi on every graspable channel for well under a millisecond each."""
+it runs beside psi on every graspable channel for about a millisecond each."""
 
 from __future__ import annotations
 
@@ -58,13 +58,13 @@ class PoseNet(nn.Module):
     def __init__(self, cfg: PoseConfig | None = None):
         super().__init__()
         self.cfg = cfg or PoseConfig()
-        layers, c = [], 2
         if self.cfg.frame not in POSE_FRAMES:
             raise ValueError(f"frame must be one of {POSE_FRAMES}, not {self.cfg.frame!r}")
         if self.cfg.sees not in POSE_SEES:
             raise ValueError(f"sees must be one of {POSE_SEES}, not {self.cfg.sees!r}")
         if self.cfg.convs < 1:
             raise ValueError(f"convs must be at least 1, not {self.cfg.convs}")
+        layers, c = [], 2
         for w in self.cfg.widths:
             for i in range(self.cfg.convs):
                 stride = 2 if i == 0 else 1

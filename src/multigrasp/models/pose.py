@@ -1,7 +1,8 @@
 """Hand configuration network: depth image + one heatmap -> wrist rotation (6-D),
-wrist offset from the grasp point, 20 joint angles and hand scale, in the crop frame
-(``grasp_config`` says what each means). A small strided CNN and two linear layers:
-it runs beside psi on every graspable channel for about a millisecond each."""
+wrist offset from the grasp point, 20 joint angles and hand scale, in the crop or the
+gravity frame (``grasp_config`` says what each means). A small strided CNN and two
+linear layers: it runs beside psi on every graspable channel for about a millisecond
+each."""
 
 from __future__ import annotations
 

@@ -86,6 +86,12 @@ def crop_rotation(crop: Crop, K: Intrinsics) -> np.ndarray:
 POSE_FRAMES = ("crop", "gravity")
 
 
+def camera_up(camera_pose: np.ndarray) -> np.ndarray:
+    """The table's up (world +z) in the camera frame of a view's ``camera_pose``
+    (camera-to-world, 4 x 4)."""
+    return np.asarray(camera_pose, float)[:3, :3].T @ np.array([0.0, 0.0, 1.0])
+
+
 def gravity_frame(Rc: np.ndarray, up: np.ndarray) -> np.ndarray:
     """Camera-from-gravity rotation (3, 3): z the table's up, x the horizontal part of the
     crop's ray (away from the camera), y = z x x. Looking straight down, x is the
@@ -163,7 +169,7 @@ def pose_label(
     """The label of one observation from the dataset's arrays (before augmentation), in
     the ``frame`` of ``label_frame``."""
     R, t = np.asarray(wrist_pose[:3, :3], float), np.asarray(wrist_pose[:3, 3], float)
-    up = np.asarray(camera_pose, float)[:3, :3].T @ np.array([0.0, 0.0, 1.0])
+    up = camera_up(camera_pose)
     if kind in SYMMETRIC_KINDS:
         R, t = canonical_azimuth(R, t, np.asarray(grasp_xyz, float), up, SYMMETRIC_KINDS[kind])
     anchor = grasp_point(depth_mm, grasp_uv, crop, K)

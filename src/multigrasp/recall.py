@@ -83,8 +83,6 @@ class Recaller:
         segmenter=None,
     ):
         self.nets, self.meta, self.device = nets, meta, torch.device(device)
-        # the frame the pose network's rotation and offset are in (grasp_config)
-        self.pose_frame = meta.get("networks", {}).get("pose", {}).get("frame", "crop")
         self.segmenter = segmenter  # segmenter.Segmenter, or None: the geometric split
         self.identity = identity or {}  # which model made the results (recall.json)
         self.max_pixels = max_pixels
@@ -478,7 +476,9 @@ class Recaller:
         if r.intrinsics is None:
             return
         # grasp poses for the methods kept (a duplicate's would be thrown away)
-        obj, Rc = None, label_frame(self.pose_frame, r.crop, r.intrinsics, r.table_normal)
+        # the frame the pose network's rotation and offset are in (grasp_config)
+        frame = self.nets["pose"].cfg.frame if "pose" in self.nets else "crop"
+        obj, Rc = None, label_frame(frame, r.crop, r.intrinsics, r.table_normal)
         for m in r.methods:
             if not m.graspable:
                 continue

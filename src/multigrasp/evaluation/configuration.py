@@ -12,6 +12,7 @@ from multigrasp.conventions import MM_PER_M
 from multigrasp.grasp_config import (
     SYMMETRIC_KINDS,
     HandConfiguration,
+    camera_up,
     canonical_azimuth,
     decode,
     grasp_point,
@@ -34,8 +35,7 @@ def recalled(pose_net, x, heats, arrays, views, peaks_uv) -> list[HandConfigurat
         crop = Crop(*arrays["crop"][v], size=arrays["object_depth_mm"].shape[-1])
         K = Intrinsics.from_row(arrays["intrinsics"][v])
         anchor = grasp_point(arrays["object_depth_mm"][v], peaks_uv[n], crop, K)
-        up = arrays["camera_pose"][v][:3, :3].T.astype(np.float64) @ np.array([0.0, 0.0, 1.0])
-        F = label_frame(pose_net.cfg.frame, crop, K, up)
+        F = label_frame(pose_net.cfg.frame, crop, K, camera_up(arrays["camera_pose"][v]))
         configs.append(decode(d6[n], OFFSET_UNIT_M * off[n], jnt[n], float(sc[n]), anchor, F))
     return configs
 
@@ -53,7 +53,7 @@ def errors(cfg: HandConfiguration, arrays, v: int, s: int, kind: str) -> dict:
         "scale_abs": abs(cfg.scale - float(arrays["hand_scale"][s])),
     }
     if kind in SYMMETRIC_KINDS:
-        up = arrays["camera_pose"][v][:3, :3].T.astype(np.float64) @ np.array([0.0, 0.0, 1.0])
+        up = camera_up(arrays["camera_pose"][v])
         g = arrays["grasp_xyz"][s].astype(np.float64)
         fold = SYMMETRIC_KINDS[kind]
         R, t = canonical_azimuth(R, t, g, up, fold)

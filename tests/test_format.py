@@ -72,6 +72,19 @@ def test_other_settings_in_same_dir_refused(tmp_path):
         )
 
 
+def test_resume_with_other_per_type_placements_refused(tmp_path):
+    """A dataset's bytes depend on the per-type placements' file: a run begun with one
+    version of it is not finished with another."""
+    cfg = SynthConfig(objects=1, types=("tumbler",), val_types=(), objects_per_shard=1)
+    generate(cfg, tmp_path, progress=False)
+    info = json.loads((tmp_path / "dataset.json").read_text())
+    assert len(info["type_placements_sha256"]) == 64
+    info["type_placements_sha256"] = "0" * 64
+    (tmp_path / "dataset.json").write_text(json.dumps(info))
+    with pytest.raises(ValueError, match="per-type placements"):
+        generate(cfg, tmp_path, progress=False)
+
+
 def test_corrupt_and_foreign_files_get_clear_errors(tmp_path, tiny_dataset):
     bad = tmp_path / "shard-000000.npz"
     bad.write_bytes(b"not a zip")

@@ -6,7 +6,15 @@ import pytest
 from multigrasp.conventions import PENETRATION_TOL_M
 from multigrasp.synth import hand
 from multigrasp.synth.catalogue import TYPES, make_object
-from multigrasp.synth.grasp import synthesise
+from multigrasp.synth.grasp import (
+    SEARCHED,
+    SIDE_START,
+    TYPE_SEARCH_FILE,
+    draw_params,
+    part_grasp,
+    synthesise,
+    type_search,
+)
 
 
 def _flat_pose(scale=1.0):
@@ -76,7 +84,7 @@ def test_closure_ends_in_contact_without_penetration_on_every_type(name):
         # the searched knob placement closes on a kettle's knob in 1 of 48 attempts (8
         # kettles; the arch stands over the lid): kettles' knobs are checked with the
         # first generator's placement ("searched" keeps it), which closes there
-        placements = "searched" if (name, kind) == ("kettle", "knob") else "searched_knobs"
+        placements = "searched" if (name, kind) == ("kettle", "knob") else "per_type"
         ok = 0
         for _ in range(4):
             g = synthesise(obj, kind, rng, placements=placements)
@@ -89,6 +97,38 @@ def test_closure_ends_in_contact_without_penetration_on_every_type(name):
             ends, radii, _ = hand.capsules(g.closure.pose)
             assert hand.clearance(obj.sdf, ends, radii).min() >= -PENETRATION_TOL_M
         assert ok >= 2, f"{name}/{kind}: only {ok} of 4 grasps closed"
+
+
+def test_per_type_placements_are_distributions_of_the_kinds_their_types_afford():
+    """Every stored per-type distribution names a type that affords its kind and the
+    parameters of that kind's searched placement, each mean inside its bounds."""
+    stored = type_search()
+    assert stored, f"no per-type placements in {TYPE_SEARCH_FILE}"
+    for name, kinds in stored.items():
+        obj = make_object(name, np.random.default_rng(0))
+        for kind, dist in kinds.items():
+            assert kind in obj.affords, (name, kind)
+            assert set(dist) == set(SEARCHED["per_type"].get(kind, SIDE_START)), (name, kind)
+            for m, sd, lo, hi in dist.values():
+                assert lo <= m <= hi and 0 < sd <= hi - lo
+
+
+def test_a_searched_side_wrap_holds_the_body_where_the_label_says():
+    """A side wrap drawn in the part's frame: the palm faces the body's axis, the label
+    is on the axis at the height of the hand, and most contacts are on the body."""
+    obj = make_object("straight_cup", np.random.default_rng(2))
+    rng = np.random.default_rng(5)
+    region = obj.regions["side"]
+    grasps = [part_grasp(obj, "side", draw_params(rng, SIDE_START), rng) for _ in range(6)]
+    assert sum(g.ok for g in grasps) >= 4, [g.closure.failure for g in grasps]
+    for g in (g for g in grasps if g.ok):
+        pose = g.closure.pose
+        palm_to_axis = g.centre - pose.t
+        assert np.linalg.norm(g.centre[:2]) < 1e-9  # on the axis
+        assert pose.R[:, 2] @ palm_to_axis > 0  # the palm faces it
+        lo, hi = region.point[2] + np.array(region.slide) - 1e-9
+        assert lo <= g.centre[2] <= hi + 0.05  # up its slide, raised at most with the hand
+        assert len(g.closure.contact_links) >= 3
 
 
 def test_unafforded_kind_is_refused():

@@ -136,8 +136,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--placements",
         default=syn.placements,
         choices=PLACEMENTS,
-        help="searched_knobs: side grasps placed and rim, handle, top-handle and knob grasps "
-        "drawn from distributions searched on the physics protocol, so that they hold; "
+        help="per_type: every kind drawn from distributions searched on the physics "
+        "protocol, on each object type where one was searched (synth/type_placements.json), "
+        "else as searched_knobs; searched_knobs: side grasps placed and rim, handle, "
+        "top-handle and knob grasps drawn from distributions searched on the physics "
+        "protocol per kind, so that they hold; "
         "searched: the same but knobs as contact places them; holding: also rims placed "
         "by hand and top handles as contact places them; contact: the first generator's",
     )

@@ -57,9 +57,10 @@ class SynthConfig:
     # store the outcome; "keep": also keep only the grasps that hold
     force_closure: bool = False  # also refuse grasps whose contacts are not in force
     # closure (synth.grasp.closure_quality; "contact" rim grasps are placed off-centre)
-    placements: str = "searched_knobs"  # synth.grasp.PLACEMENTS: "searched_knobs"
-    # places every kind so that it holds in physics; "searched" (no knob search),
-    # "holding" and "contact" are the earlier generators' (docs/synthesis.md)
+    placements: str = "per_type"  # synth.grasp.PLACEMENTS: "per_type" draws each kind's
+    # placements from distributions searched on the physics protocol, per object type
+    # where one was searched; "searched_knobs" (per kind only), "searched" (no knob
+    # search), "holding" and "contact" are the earlier generators' (docs/synthesis.md)
     type_order: str = "families"  # object j's type: "families" takes the families in
     # turn, so any 5 objects cover all five; "catalogue" cycles through ``types`` as
     # listed (multigrasp before this field: the shipped model's data)

@@ -24,6 +24,7 @@ from multigrasp.files import atomic_write_json
 from multigrasp.synth import hand as handmod
 from multigrasp.synth.catalogue import TYPES
 from multigrasp.synth.config import LEGACY, SynthConfig
+from multigrasp.synth.grasp import type_placements_sha256
 from multigrasp.synth.labels import MAX_AFFORDED, MAX_LOOKALIKES
 from multigrasp.synth.objects import GRASP_KINDS, LOOKALIKE_KINDS
 from multigrasp.synth.observe import PHYSICS_OUTCOMES, make_object_samples
@@ -108,6 +109,11 @@ def dataset_info(cfg: SynthConfig) -> dict:
         "intrinsics": cfg.intrinsics.to_dict(),
         "sensor": cfg.sensor.to_dict(),
         "hand_background_mm": HAND_BACKGROUND_MM,
+        **(
+            {"type_placements_sha256": type_placements_sha256()}
+            if cfg.placements == "per_type"
+            else {}
+        ),
     }
 
 
@@ -163,6 +169,12 @@ def generate(
             raise MultigraspError(
                 f"{root} holds a dataset made with other settings; resume with the same "
                 "settings or choose a new --out"
+            )
+        if old.get("type_placements_sha256") != info.get("type_placements_sha256"):
+            raise MultigraspError(
+                f"{root} was made with other per-type placements (synth/type_placements.json "
+                "changed since); finish it with the multigrasp version that began it, or "
+                "choose a new --out"
             )
     else:
         atomic_write_json(existing, info)

@@ -12,12 +12,19 @@ thumb abducted to oppose the fingers across the body, the palm back over the nea
 so that fingers and thumb grip the wall from both sides, the fingers closing as a fist,
 and handle placements drawn from a searched distribution (``HANDLE_SEARCH``); and
 ``"searched"``, which draws rim and top-handle placements from searched distributions
-too (``SEARCHED``); and ``"searched_knobs"`` (the default), which searches knobs as well.
+too (``SEARCHED``); ``"searched_knobs"``, which searches knobs as well; and
+``"per_type"`` (the default), which draws a kind's placements from a distribution
+searched on that object type where one was searched (``TYPE_SEARCH``, side wraps
+included), and otherwise as ``"searched_knobs"`` does.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
 
 import numpy as np
 
@@ -45,7 +52,7 @@ RIM_BACK = (0.5, 1.0)
 WIDE_RIM_JITTER = np.deg2rad(6.0)
 WIDE_RIM_OUT_M = (0.0, 0.015)
 
-PLACEMENTS = ("contact", "holding", "searched", "searched_knobs")
+PLACEMENTS = ("contact", "holding", "searched", "searched_knobs", "per_type")
 # kind -> pre-shape ("contact" placements)
 PRESHAPES = {
     "rim": Preshape((0.0, 0.05, 0.05), 0.2, 0.9, (0.0, 0.1, 0.1)),
@@ -178,6 +185,49 @@ SEARCHED = {
     "searched": _SEARCHED,
     "searched_knobs": {**_SEARCHED, "knob": KNOB_SEARCH},
 }
+SEARCHED["per_type"] = SEARCHED["searched_knobs"]
+# where a per-type search of a side wrap starts: the "holding" side placement in the
+# part's frame (the palm on the body's surface at a random azimuth, thumb up)
+SIDE_START = {
+    "approach_out": (1.0, 0.1, -1.0, 1.0),
+    "approach_tangent": (0.0, 0.1, -1.0, 1.0),
+    "approach_along": (0.0, 0.1, -1.0, 1.0),
+    "roll": (0.0, 0.15, -np.pi, np.pi),
+    "grip_x": (0.0, 0.005, -0.03, 0.04),
+    "grip_y": (HOLD_SIDE_Y_M, 0.005, 0.0, 0.1),
+    "grip_z": (PALM_RADIUS, 0.003, 0.0, 0.04),
+    "pip": (0.1, 0.1, 0.0, 1.5),
+    "dip": (0.05, 0.1, 0.0, 1.2),
+    "thumb_abd": (1.0, 0.1, 0.0, 1.4),
+    "thumb_flex": (0.1, 0.05, 0.0, 0.6),
+    "spread": (0.05, 0.03, 0.0, 0.4),
+    "slide": (0.0, 0.3, -1.0, 1.0),
+    "curl": (0.8, 0.1, 0.0, 1.0),
+}
+# per object type, the kinds whose placements were searched on that type alone
+# (benchmarks/placement_search.py --save): type -> kind -> distribution
+TYPE_SEARCH_FILE = Path(__file__).with_name("type_placements.json")
+
+
+def type_placements_sha256() -> str | None:
+    """The per-type placements' file hash (a dataset records it: its bytes depend on it)."""
+    if not TYPE_SEARCH_FILE.exists():
+        return None
+    return hashlib.sha256(TYPE_SEARCH_FILE.read_bytes()).hexdigest()
+
+
+@cache
+def type_search() -> dict:
+    """The per-type searched distributions (``TYPE_SEARCH_FILE``), read once."""
+    if not TYPE_SEARCH_FILE.exists():
+        return {}
+    raw = json.loads(TYPE_SEARCH_FILE.read_text())
+    return {
+        t: {k: {n: tuple(v) for n, v in d.items()} for k, d in kinds.items()}
+        for t, kinds in raw["types"].items()
+    }
+
+
 # an arch looks the same turned half a turn about its apex's vertical: its grasps are
 # drawn on either side
 HALF_TURN_KINDS = ("top_handle",)
@@ -272,7 +322,7 @@ def synthesise(
     travel: float = 0.12,
     force_closure: bool = False,
     toward: float | None = None,
-    placements: str = "searched_knobs",
+    placements: str = "per_type",
 ) -> Grasp:
     """Draw one grasp of ``kind`` on ``obj`` with random approach, position and roll.
     ``force_closure``: a closure whose contacts are not in force closure refused
@@ -287,19 +337,20 @@ def synthesise(
     region = obj.regions[kind]
     wide = kind == "rim" and region.size > WIDE_RIM_M
     narrow = kind == "rim" and region.size < SEARCHED_RIM_M
-    search = SEARCHED[placements].get(kind)
-    if search is not None and not (wide or narrow):
+    typed = type_search().get(obj.type_name, {}).get(kind) if placements == "per_type" else None
+    search = typed or SEARCHED[placements].get(kind)
+    if search is not None and (typed or not (wide or narrow)):
         for _ in range(SEARCH_TRIES.get(kind, 1)):
             params = draw_params(rng, search)
-            g = part_grasp(obj, kind, params, rng, standoff, travel, force_closure)
+            g = part_grasp(obj, kind, params, rng, standoff, travel, force_closure, toward)
             if g.ok or g.closure.failure == "no_force_closure":
                 return g
         if kind == "knob":  # the first generator's knob grasps never hold
             return g
         # where the searched placement finds no closure (the espresso cup's handle, 3
-        # cm above the table), a rim gets the "holding" placement, a handle the first
-        # generator's
-        holding = kind == "rim"
+        # cm above the table), a rim or side gets the "holding" placement, a handle the
+        # first generator's
+        holding = kind in ("rim", "side")
     if wide:
         az = rng.uniform(0, 2 * np.pi) if toward is None else toward
         az += rng.uniform(-WIDE_RIM_JITTER, WIDE_RIM_JITTER)
@@ -382,18 +433,27 @@ def part_grasp(
     standoff: float = 0.04,
     travel: float = 0.12,
     force_closure: bool = False,
+    toward: float | None = None,
 ) -> Grasp:
-    """A rim, handle, top-handle or knob grasp placed by ``params`` (a ``SEARCHED``
-    entry's names), kept above the table, approached and closed as every kind is. A
-    handle or knob grasp is refused when fewer than two contacts lie on that part
-    (``off_KIND``)."""
+    """A rim, side, handle, top-handle or knob grasp placed by ``params`` (a
+    ``SEARCHED`` entry's names), kept above the table, approached and closed as every
+    kind is. A handle or knob grasp is refused when fewer than two contacts lie on that
+    part (``off_KIND``). ``toward``: the camera's azimuth, where a wide rim is held."""
     region = obj.regions[kind]
-    if kind in ("rim", "knob"):  # the part's frame at a random azimuth about the axis
+    wide = kind == "rim" and region.size > WIDE_RIM_M
+    if kind in ("rim", "knob", "side"):  # the part's frame at an azimuth about the axis
         az = rng.uniform(0, 2 * np.pi)
+        if wide and toward is not None:
+            az = toward + rng.uniform(-WIDE_RIM_JITTER, WIDE_RIM_JITTER)
         out, along = np.array([np.cos(az), np.sin(az), 0.0]), Z
         centre = held = region.point
-        if kind == "rim":  # held at the near rim; the label stays the opening's centre
+        if kind == "rim":  # held at the near rim; the label is the opening's centre
             centre = region.point + np.append(rng.uniform(-0.006, 0.006, 2), 0.0)
+            held = centre + region.size * out
+            if wide:  # or, on a wide rim, the edge held (objects.afforded_point)
+                centre = held = obj.afforded_point(kind, az)
+        if kind == "side":  # held on the body's surface, up or down its slide
+            centre = region.point + params["slide"] * region.slide[1] * region.axis
             held = centre + region.size * out
     else:
         out, along = region.outward, region.axis
@@ -423,9 +483,11 @@ def part_grasp(
         thumb_angles=np.array([0.0, params["thumb_flex"], params["thumb_flex"]]),
         thumb_abd=params["thumb_abd"],
     )
-    _lift_above_table(pose)
+    lift = _lift_above_table(pose)
+    if kind == "side":  # a side grasp's centre rises with the hand
+        centre = centre + lift * Z
     curl = params["curl"] > 0.5
-    tube = None if kind == "rim" else obj.part_near(region.point)
+    tube = None if kind in ("rim", "side") else obj.part_near(region.point)
     return _approach_and_close(obj, kind, centre, pose, a, travel, curl, force_closure, tube)
 
 

@@ -113,6 +113,12 @@ def main() -> None:
         help="rank the draws by margin and take this share as the elite (0: the grasps that hold)",
     )
     p.add_argument("--floor", type=float, default=0.05, help="least sd, a share of the range")
+    p.add_argument(
+        "--objects",
+        type=int,
+        default=3,
+        help="objects per type: 0-2, then 6 on (3-5 are benchmarks/physics.py's held-out set)",
+    )
     p.add_argument("--out", help="write the distribution and the per-iteration shares here")
     p.add_argument(
         "--save",
@@ -131,7 +137,7 @@ def main() -> None:
     objs = [
         make_object(t, np.random.default_rng([7, list(TYPES).index(t), k]))
         for t in types
-        for k in range(3)
+        for k in [*range(min(args.objects, 3)), *range(6, args.objects + 3)]
     ]
     lo = np.array([current[n][2] for n in names])
     hi = np.array([current[n][3] for n in names])

@@ -203,3 +203,12 @@ def test_searched_knob_grasps_hold_where_the_first_generators_fall(name):
     a teapot the search never used and on a type it never saw."""
     held = _held(name, "knob", ("searched_knobs", "searched"), min_ok=4)
     assert held["searched_knobs"] >= 6 and held["searched"] <= 1, held
+
+
+@pytest.mark.parametrize("name,kind", [("pitcher", "rim"), ("espresso_cup", "handle")])
+def test_per_type_placements_hold_where_the_per_kind_ones_fall(name, kind):
+    """One distribution per kind fits a pitcher's wide rim and an espresso cup's low
+    handle badly; the distributions searched on each type alone hold there (on an
+    object the searches did not use; 7 against 3 and 6 against 2 of 8 when written)."""
+    held = _held(name, kind, ("per_type", "searched_knobs"))
+    assert held["per_type"] >= 5 and held["per_type"] - held["searched_knobs"] >= 3, held

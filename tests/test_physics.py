@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull
 
-from multigrasp.physics import check_grasp
+from multigrasp.physics import check, check_grasp
 from multigrasp.physics.model import (
     DENSITY,
     OVERLAP_M,
@@ -212,3 +212,20 @@ def test_per_type_placements_hold_where_the_per_kind_ones_fall(name, kind):
     object the searches did not use; 7 against 3 and 6 against 2 of 8 when written)."""
     held = _held(name, kind, ("per_type", "searched_knobs"))
     assert held["per_type"] >= 5 and held["per_type"] - held["searched_knobs"] >= 3, held
+
+
+def test_a_hold_that_ends_at_rest_gives_the_full_holds_outcome(monkeypatch):
+    """The hold stops once the object is at rest in the hand; run to its end instead
+    (no creep counts as rest), every outcome and displacement is the same."""
+    obj = make_object("straight_cup", np.random.default_rng(3))
+    rng = np.random.default_rng(4)
+    grasps = [synthesise(obj, kind, rng) for kind in ("rim", "side") for _ in range(2)]
+    early = [check_grasp(obj, g.closure.pose) for g in grasps if g.ok]
+    monkeypatch.setattr(check, "REST_M", 0.0)
+    full = [check_grasp(obj, g.closure.pose) for g in grasps if g.ok]
+    assert len(early) >= 3 and any(r.holds for r in full)
+    for a, b in zip(early, full):
+        assert a.holds == b.holds and a.failure == b.failure
+        assert abs(a.moved_m - b.moved_m) < 2e-3 and abs(a.turned_deg - b.turned_deg) < 1.0
+        if b.holds:
+            assert a.simulated_s < b.simulated_s - 0.3  # it did stop early

@@ -10,7 +10,9 @@
    flexion (``CLOSE_S``, then ``SETTLE_S``);
 4. the wrist lifts ``LIFT_M`` (``LIFT_S``) and holds ``HOLD_S``, gravity along -z (or,
    for the ``directions`` variant, the hold repeated with gravity along each given
-   direction).
+   direction). The hold ends early once the object is at rest in the hand (``REST_S``)
+   or has fallen back on the table (``FELL_M``): the rest of it cannot change the
+   outcome.
 
 It holds when, at the end, the object's pose relative to the hand differs from the
 one at the start of the lift by less than ``HOLD_M`` and ``HOLD_DEG``; otherwise the
@@ -41,6 +43,11 @@ HOLD_M, HOLD_DEG = 0.02, 10.0
 START_PENETRATION_M = 0.002
 FELL_M = 0.05  # an object on the table this far behind the lifting hand has fallen: the
 # check stops there (its outcome, falls, is what the full lift and hold would give)
+# An object at rest in the hand partway through the hold (it moved less than
+# REST_M / REST_DEG over the last REST_S, and less than half the tolerances in all) is
+# held: the forces are constant, and even a creep at that rate would move it at most
+# 2 mm and 1 degree more over the rest of the hold, inside the tolerances
+REST_S, REST_M, REST_DEG = 0.2, 5e-4, 0.25
 DIRECTIONS = {
     "down": (0, 0, -1),
     "+x": (1, 0, 0),
@@ -58,6 +65,7 @@ class PhysicsResult:
     moved_m: float  # object displacement relative to the hand over the lift and hold
     turned_deg: float
     per_direction: dict = field(default_factory=dict)  # direction -> holds (variant)
+    simulated_s: float = 0.0  # how far the protocol ran (it stops at a fall or at rest)
 
 
 def _pose(d, bid):
@@ -156,9 +164,23 @@ def check_grasp(
         on_table = d.xpos[obj_b][2] < o0[0][2] + 0.02
         return on_table and _moved(rel0, _relative(d, obj_b, palm_b))[0] > FELL_M
 
+    recent = []  # (time, relative pose) at each look during the hold
+
+    def at_rest() -> bool:
+        now = _relative(d, obj_b, palm_b)
+        recent.append((d.time, now))
+        while recent[0][0] < d.time - REST_S - 1e-9:
+            recent.pop(0)
+        if recent[-1][0] - recent[0][0] < REST_S - 0.05:
+            return False
+        creep = max(_moved(rel, now)[0] for _, rel in recent)
+        twist = max(_moved(rel, now)[1] for _, rel in recent)
+        moved, turned = _moved(rel0, now)
+        return creep < REST_M and twist < REST_DEG and moved < HOLD_M / 2 and turned < HOLD_DEG / 2
+
     run(LIFT_S, lambda f: move(f, t, up), until=fell)
     if not fell():
-        run(HOLD_S, until=fell)
+        run(HOLD_S, until=lambda: fell() or at_rest())
     moved, turned = _moved(rel0, _relative(d, obj_b, palm_b))
     log.debug(
         "held: object z %.3f, moved %.3f m, %.1f deg, %d contacts",
@@ -171,7 +193,7 @@ def check_grasp(
     failure = None
     if not holds:
         failure = "falls" if d.xpos[obj_b][2] < o0[0][2] + 0.02 else "slips"
-    result = PhysicsResult(holds, failure, moved, turned)
+    result = PhysicsResult(holds, failure, moved, turned, simulated_s=float(d.time))
     for name in directions if holds else ():
         m.opt.gravity[:] = 9.81 * np.asarray(DIRECTIONS[name], float)
         run(HOLD_S)

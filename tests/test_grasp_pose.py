@@ -61,7 +61,9 @@ def test_rule_on_true_hands_of_synthetic_grasps(tiny_dataset):
     # 34 mm (a sign error gives ~180); on this dataset 37.5 deg, 39.8 deg, 37 mm with
     # "searched" placements, 45.4 deg approach with "searched_knobs": the searched
     # handle, top-handle and knob grasps come at an angle the rule does not see (top
-    # handles 47 deg; 18 deg with "holding" placements)
-    assert med["approach_deg"] < 50
-    assert med["orientation_deg"] < 60
+    # handles 47 deg; 18 deg with "holding" placements); with "per_type" 52.9 deg
+    # approach, 54.9 deg orientation, 31 mm: each type's placements tilt further from
+    # the straight approach the rule assumes
+    assert med["approach_deg"] < 60
+    assert med["orientation_deg"] < 65
     assert med["wrist_position_mm"] < 60

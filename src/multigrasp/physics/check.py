@@ -173,8 +173,7 @@ def check_grasp(
             recent.pop(0)
         if recent[-1][0] - recent[0][0] < REST_S - 0.05:
             return False
-        creep = max(_moved(rel, now)[0] for _, rel in recent)
-        twist = max(_moved(rel, now)[1] for _, rel in recent)
+        creep, twist = np.max([_moved(rel, now) for _, rel in recent], axis=0)
         moved, turned = _moved(rel0, now)
         return creep < REST_M and twist < REST_DEG and moved < HOLD_M / 2 and turned < HOLD_DEG / 2
 

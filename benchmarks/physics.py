@@ -1,7 +1,8 @@
 """How many synthesised grasps hold in physics, per kind and type, and what a check costs.
 
     python benchmarks/physics.py [--objects-per-type 3] [--first-object 0] [--grasps 3]
-        [--force-closure] [--placements searched_knobs|searched|holding|contact] [--out FILE]
+        [--force-closure] [--placements per_type|searched_knobs|searched|holding|contact]
+        [--full-hold] [--out FILE]
 
 For every object type, ``--objects-per-type`` objects (each from its own seed), and for
 each grasp kind it affords ``--grasps`` attempts of synthesis; the accepted ones run
@@ -24,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from multigrasp.files import atomic_write_json
-from multigrasp.physics import check_grasp
+from multigrasp.physics import check, check_grasp
 from multigrasp.synth.catalogue import TYPES, make_object
 from multigrasp.synth.grasp import PLACEMENTS, synthesise
 from multigrasp.synth.summary import physics_shares
@@ -51,8 +52,15 @@ def main() -> None:
         choices=PLACEMENTS,
         help="the generator's placements",
     )
+    p.add_argument(
+        "--full-hold",
+        action="store_true",
+        help="run every hold to its end (no early end at rest): the same outcomes, slower",
+    )
     p.add_argument("--out", help="write the results as JSON here")
     args = p.parse_args()
+    if args.full_hold:
+        check.REST_M = 0.0
     counts, ms = Counter(), []
     tried, accepted, refused = Counter(), Counter(), Counter()
     types = args.types.split(",") if args.types else TYPES

@@ -25,7 +25,8 @@ the distribution's own and the search stalls (round container rims, 100 draws an
 iteration: 62 % of the checked grasps held in the first iteration and 63 % in the
 eighth, at best 70 %, against 62 -> 85 % ranked). ``--save`` stores the result as the
 per-type placement of the one type in ``--types`` (``synth.grasp.TYPE_SEARCH_FILE``,
-with the command that made it), which ``--placements per_type`` draws from.
+with this run's command; a later run with ``--start current`` starts from it), which
+``--placements per_type`` draws from.
 
 How the distributions in ``synth.grasp`` were found (each a run, then a run with
 ``--start`` the first's ``--out``, 300 draws an iteration unless said):

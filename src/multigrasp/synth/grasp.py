@@ -14,7 +14,7 @@ and handle placements drawn from a searched distribution (``HANDLE_SEARCH``); an
 ``"searched"``, which draws rim and top-handle placements from searched distributions
 too (``SEARCHED``); ``"searched_knobs"``, which searches knobs as well; and
 ``"per_type"`` (the default), which draws a kind's placements from a distribution
-searched on that object type where one was searched (``TYPE_SEARCH``, side wraps
+searched on that object type where one was searched (``type_search``, side wraps
 included), and otherwise as ``"searched_knobs"`` does.
 """
 

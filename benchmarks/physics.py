@@ -2,14 +2,16 @@
 
     python benchmarks/physics.py [--objects-per-type 3] [--first-object 0] [--grasps 3]
         [--force-closure] [--placements per_type|searched_knobs|searched|holding|contact]
-        [--full-hold] [--out FILE]
+        [--full-hold] [--mass-factor F] [--out FILE]
 
 For every object type, ``--objects-per-type`` objects (each from its own seed), and for
 each grasp kind it affords ``--grasps`` attempts of synthesis; the accepted ones run
 through the MuJoCo protocol of ``multigrasp.physics.check`` on one core. Prints the
 share of attempts accepted per kind (and why the others were refused), the share of the
 accepted that holds per kind and type, the failures by reason, and the median
-milliseconds per check.
+milliseconds per check. ``--mass-factor`` scales every object's mass (its density):
+whether the grasps that fail would hold a lighter object, i.e. whether the hand's
+strength is what they lack.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ import numpy as np
 
 from multigrasp.files import atomic_write_json
 from multigrasp.physics import check, check_grasp
+from multigrasp.physics.model import mass_properties
 from multigrasp.synth.catalogue import TYPES, make_object
 from multigrasp.synth.grasp import PLACEMENTS, synthesise
 from multigrasp.synth.summary import physics_shares
@@ -57,18 +60,26 @@ def main() -> None:
         action="store_true",
         help="run every hold to its end (no early end at rest): the same outcomes, slower",
     )
+    p.add_argument(
+        "--mass-factor",
+        type=float,
+        default=1.0,
+        help="scale every object's mass by this (1: the stated densities)",
+    )
     p.add_argument("--out", help="write the results as JSON here")
     args = p.parse_args()
     if args.full_hold:
         check.REST_M = 0.0
     counts, ms = Counter(), []
     tried, accepted, refused = Counter(), Counter(), Counter()
+    masses = {}
     types = args.types.split(",") if args.types else TYPES
     for name in types:
         ti = list(TYPES).index(name)
         for k in range(args.first_object, args.first_object + args.objects_per_type):
             rng = np.random.default_rng([7, ti, k])
             obj = make_object(name, rng)
+            masses.setdefault(name, []).append(mass_properties(obj, args.mass_factor)[0])
             for kind in obj.affords:
                 for _ in range(args.grasps):
                     g = synthesise(
@@ -84,7 +95,7 @@ def main() -> None:
                         continue
                     accepted[kind] += 1
                     t0 = time.perf_counter()
-                    r = check_grasp(obj, g.closure.pose)
+                    r = check_grasp(obj, g.closure.pose, density_factor=args.mass_factor)
                     ms.append(1e3 * (time.perf_counter() - t0))
                     counts[f"{kind}|{name}|{r.failure or 'holds'}"] += 1
                     if args.verbose:
@@ -94,6 +105,8 @@ def main() -> None:
         **physics_shares(counts),
         "accepted_per_kind": {k: 100.0 * accepted[k] / n for k, n in tried.items()},
         "refused": dict(refused),
+        "mass_factor": args.mass_factor,
+        "mass_kg_per_type": {k: [min(v), max(v)] for k, v in masses.items()},
         "ms_per_check_median": statistics.median(ms) if ms else None,
         "load_average": os.getloadavg(),
     }

@@ -120,6 +120,11 @@ def main() -> None:
         default=3,
         help="objects per type: 0-2, then 6 on (3-5 are benchmarks/physics.py's held-out set)",
     )
+    p.add_argument(
+        "--azimuth",
+        action="store_true",
+        help="search a rim, knob or side grasp's azimuth too (a knob under an arch)",
+    )
     p.add_argument("--out", help="write the distribution and the per-iteration shares here")
     p.add_argument(
         "--save",
@@ -134,6 +139,8 @@ def main() -> None:
     current = LATEST.get(args.kind, SIDE_START)
     if len(types) == 1:
         current = type_search().get(types[0], {}).get(args.kind, current)
+    if args.azimuth and "azimuth" not in current:
+        current = {**current, "azimuth": (np.pi / 2, 0.8, 0.0, np.pi)}
     names = list(current)
     objs = [
         make_object(t, np.random.default_rng([7, list(TYPES).index(t), k]))

@@ -201,11 +201,15 @@ def test_physics_labels_are_stored_counted_and_kept(tmp_path):
     assert s["physics"]["checked"] == len(arrays["physics"])  # one check per kept grasp
     held = 100 * float((arrays["physics"] == 0).mean())
     assert s["physics"]["holds"] == pytest.approx(held)
+    assert s["physics_first"] == s["physics"]  # label: no grasp is drawn again
     s = generate(SynthConfig(**cfg, physics="keep"), tmp_path / "keep", 1, progress=False)
     arrays, _ = load_arrays(tmp_path / "keep")
     assert (arrays["physics"] == 0).all()  # only grasps that hold are kept
     dropped = sum(v for k, v in s["rejections"].items() if ":physics_" in k)
     assert s["physics"]["checked"] == len(arrays["physics"]) + dropped
+    # each of the 2 x 2 observations counts its first checked grasp once
+    first = s["physics_first"]["checked"]
+    assert len(arrays["physics"]) <= first <= min(4, s["physics"]["checked"])
     # a dataset made without physics has no such array, and loads as before
     plain = generate(SynthConfig(**cfg), tmp_path / "plain", 1, progress=False)
     assert "physics" not in plain and "physics" not in load_arrays(tmp_path / "plain")[0]

@@ -54,7 +54,8 @@ def make_shard(cfg: SynthConfig, root: Path, index: int) -> dict:
     """Make and atomically write shard ``index``; returns its statistics."""
     t0 = time.perf_counter()
     backgrounds = Backgrounds(cfg.backgrounds) if cfg.backgrounds else None
-    views, samples, rejections, physics = [], [], Counter(), Counter()
+    views, samples, rejections = [], [], Counter()
+    physics, physics_first = Counter(), Counter()
     per_type, skipped = Counter(), 0
     first = index * cfg.objects_per_shard
     for j in range(first, min(first + cfg.objects_per_shard, cfg.objects)):
@@ -65,6 +66,7 @@ def make_shard(cfg: SynthConfig, root: Path, index: int) -> dict:
         samples += s
         rejections.update(st["rejections"])
         physics.update(st["physics"])
+        physics_first.update(st["physics_first"])
         per_type[st["type"]] += len(s)
         skipped += st["views_skipped"]
     meta = {
@@ -73,7 +75,14 @@ def make_shard(cfg: SynthConfig, root: Path, index: int) -> dict:
         "rejections": dict(sorted(rejections.items())),
         "samples_per_type": dict(sorted(per_type.items())),
         "views_skipped": skipped,
-        **({"physics": dict(sorted(physics.items()))} if cfg.physics != "off" else {}),
+        **(
+            {
+                "physics": dict(sorted(physics.items())),
+                "physics_first": dict(sorted(physics_first.items())),
+            }
+            if cfg.physics != "off"
+            else {}
+        ),
     }
     arrays = {**_stack(views, fmt.VIEW_FIELDS, cfg), **_stack(samples, fmt.SAMPLE_FIELDS, cfg)}
     if cfg.physics != "off":

@@ -438,11 +438,17 @@ def part_grasp(
     """A rim, side, handle, top-handle or knob grasp placed by ``params`` (a
     ``SEARCHED`` entry's names), kept above the table, approached and closed as every
     kind is. A handle or knob grasp is refused when fewer than two contacts lie on that
-    part (``off_KIND``). ``toward``: the camera's azimuth, where a wide rim is held."""
+    part (``off_KIND``). ``toward``: the camera's azimuth, where a wide rim is held. A rim,
+    knob or side placement with an ``azimuth`` parameter (rad from +x, 0-pi) sits at that
+    azimuth or its mirror image through the x-z plane, otherwise at a random one."""
     region = obj.regions[kind]
     wide = kind == "rim" and region.size > WIDE_RIM_M
     if kind in ("rim", "knob", "side"):  # the part's frame at an azimuth about the axis
-        az = rng.uniform(0, 2 * np.pi)
+        if "azimuth" in params:  # searched: handles, spouts and arches lie in the x-z
+            # plane, so the azimuth and its mirror image through that plane are alike
+            az = params["azimuth"] * rng.choice((-1.0, 1.0))
+        else:
+            az = rng.uniform(0, 2 * np.pi)
         if wide and toward is not None:
             az = toward + rng.uniform(-WIDE_RIM_JITTER, WIDE_RIM_JITTER)
         out, along = np.array([np.cos(az), np.sin(az), 0.0]), Z

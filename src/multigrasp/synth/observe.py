@@ -48,7 +48,12 @@ def make_object_samples(cfg: SynthConfig, j: int, backgrounds: Backgrounds | Non
     az0 = rng.uniform(0, 2 * np.pi)
     add_wall(scene, cfg, rng)
     neighbours = add_neighbours(cfg, obj, scene, split, rng)
-    stats = {"rejections": Counter(), "views_skipped": 0, "physics": Counter()}
+    stats = {
+        "rejections": Counter(),
+        "views_skipped": 0,
+        "physics": Counter(),
+        "physics_first": Counter(),
+    }
     views, samples = [], []
     for k in range(cfg.views):
         seen = render_view(cfg, obj, scene, k, az0, rng, backgrounds, neighbours)
@@ -83,6 +88,7 @@ def observe(cfg: SynthConfig, obj: SynthObject, view: View, rng, stats: dict) ->
     kinds = [k for k in obj.affords if k not in view.blocked]
     if not kinds:
         return None
+    checked = False
     for _ in range(cfg.max_attempts):
         kind = kinds[rng.integers(len(kinds))]
         g = synthesise(
@@ -99,7 +105,8 @@ def observe(cfg: SynthConfig, obj: SynthObject, view: View, rng, stats: dict) ->
         if _touches(g.closure.pose, view.neighbours):
             stats["rejections"][f"{kind}:neighbour"] += 1
             continue
-        outcome = _physics(cfg, obj, g, stats)
+        outcome = _physics(cfg, obj, g, stats, first=not checked)
+        checked = True
         if cfg.physics == "keep" and outcome != "holds":
             stats["rejections"][f"{kind}:physics_{outcome}"] += 1
             continue
@@ -147,16 +154,22 @@ def _touches(pose, neighbours) -> bool:
     return any(handmod.clearance(n.sdf, ends, radii, table=False).min() < 0 for n in neighbours)
 
 
-def _physics(cfg: SynthConfig, obj: SynthObject, g, stats: dict) -> str | None:
+def _physics(cfg: SynthConfig, obj: SynthObject, g, stats: dict, first: bool) -> str | None:
     """The physics outcome of a closed grasp ("holds" or the failure), counted per kind
-    and type; None when the config does not ask for it."""
+    and type, and apart for an observation's first checked grasp (with ``keep`` a failed
+    grasp is drawn again, so the objects it fails on are checked more often than the
+    others: the first checks are the generator's own share); None when the config does
+    not ask for it."""
     if cfg.physics == "off":
         return None
     from multigrasp.physics import check_grasp
 
     r = check_grasp(obj, g.closure.pose)
     outcome = r.failure or "holds"
-    stats["physics"][f"{g.kind}|{obj.type_name}|{outcome}"] += 1
+    key = f"{g.kind}|{obj.type_name}|{outcome}"
+    stats["physics"][key] += 1
+    if first:
+        stats["physics_first"][key] += 1
     return outcome
 
 

@@ -17,13 +17,14 @@ def summarise(root: str | Path) -> dict:
     names = [t["name"] for t in info["object_types"]]
     done = fmt.complete_shards(root, info["num_shards"])
     per_type, per_split, per_kind, rejections = Counter(), Counter(), Counter(), Counter()
-    physics = Counter()
+    physics, physics_first = Counter(), Counter()
     views = samples = visible = 0
     depth_lo, depth_hi, hand_px = [], [], []
     for i in done:
         a, meta = fmt.read_shard(fmt.shard_path(root, i))
         rejections.update(meta["rejections"])
         physics.update(meta.get("physics", {}))
+        physics_first.update(meta.get("physics_first", {}))  # absent before it was kept
         views += len(a["split"])
         samples += len(a["view"])
         visible += int(a["visible"].sum())
@@ -63,6 +64,7 @@ def summarise(root: str | Path) -> dict:
         },
         "contacts_visible_fraction": visible / samples if samples else 0.0,
         **({"physics": physics_shares(physics)} if physics else {}),
+        **({"physics_first": physics_shares(physics_first)} if physics_first else {}),
     }
 
 
@@ -111,6 +113,15 @@ def summary_text(s: dict) -> str:
             + "; failures: "
             + ", ".join(f"{k} {v}" for k, v in p["failures"].items())
         )
+        per_type = p["holds_per_type"].items()
+        lines.append("physics per type: " + ", ".join(f"{k} {v:.0f} %" for k, v in per_type))
+        f = s.get("physics_first")
+        if f and f["checked"] != p["checked"]:  # keep: failed grasps were drawn again
+            lines.append(
+                f"physics, each observation's first checked grasp: {f['holds']:.1f} % of "
+                f"{f['checked']} hold; per kind: "
+                + ", ".join(f"{k} {v:.0f} %" for k, v in f["holds_per_kind"].items())
+            )
     d = s["object_depth_mm"]
     lines.append(f"object depth range: {d['min']} - {d['max']} mm")
     run = s.get("this_run")

@@ -3,7 +3,7 @@
     python benchmarks/placement_search.py [--kind handle|top_handle|rim|knob|side]
         [--types cylinder_mug,barrel_mug,...] [--iterations 12] [--samples 400]
         [--start broad|current|FILE] [--seed 0] [--elite SHARE] [--floor SHARE]
-        [--out FILE] [--save]
+        [--objects N] [--azimuth] [--out FILE] [--save]
 
 Each iteration draws ``--samples`` grasps of ``--kind`` with parameters from a Gaussian
 per parameter (the names and bounds of the latest set's ``synth.grasp.SEARCHED[...][kind]``),
@@ -27,6 +27,12 @@ eighth, at best 70 %, against 62 -> 85 % ranked). ``--save`` stores the result a
 per-type placement of the one type in ``--types`` (``synth.grasp.TYPE_SEARCH_FILE``,
 with this run's command; a later run with ``--start current`` starts from it), which
 ``--placements per_type`` draws from.
+
+``--azimuth`` searches a rim, knob or side grasp's azimuth about the axis as well (and
+its mirror image through the x-z plane, where handles, spouts and arches lie), for a
+part that another one blocks from some sides. Tried on the kettle's knob (under 5
+% of the draws closed on it) and the bucket's rim (no better on held-out objects); no
+stored cell uses it.
 
 How the distributions in ``synth.grasp`` were found (each a run, then a run with
 ``--start`` the first's ``--out``, 300 draws an iteration unless said):

@@ -131,6 +131,22 @@ def test_a_searched_side_wrap_holds_the_body_where_the_label_says():
         assert len(g.closure.contact_links) >= 3
 
 
+def test_a_searched_azimuth_puts_the_hand_on_that_side_or_its_mirror_image():
+    """A side wrap with an ``azimuth`` parameter of 90 degrees comes in along -y or +y
+    (never along x), both are drawn, and without the parameter the azimuth is free."""
+    obj = make_object("straight_cup", np.random.default_rng(2))
+    rng = np.random.default_rng(5)
+    fixed = {**SIDE_START, "azimuth": (np.pi / 2, 1e-6, 0.0, np.pi)}
+
+    def approach(search):
+        return part_grasp(obj, "side", draw_params(rng, search), rng).closure.pose.R[:, 2]
+
+    along = [approach(fixed) for _ in range(8)]
+    assert all(abs(a[1]) > 3 * abs(a[0]) for a in along), along
+    assert {np.sign(a[1]) for a in along} == {-1.0, 1.0}
+    assert any(abs(a[0]) > abs(a[1]) for a in (approach(SIDE_START) for _ in range(8)))
+
+
 def test_unafforded_kind_is_refused():
     obj = make_object("straight_cup", np.random.default_rng(0))
     with pytest.raises(ValueError, match="affords"):

@@ -23,20 +23,21 @@ PAPER_FIG9 = {
         "certainty_precision": 96.5,
     },
 }
-# The goals for the shipped model on held-out types (issue 5).
+# The goals for the shipped model on held-out types: issue 14's (issue 5 had asked for
+# 2.04 px, the paper's, 25 mm of hand depth and under 5 % false recalls).
 GOALS = {
-    "position_px": 2.04,
+    "position_px": 1.0,
     "position_mm": 10.0,
-    "hand_depth_mm": 25.0,
+    "hand_depth_mm": 20.0,
     "certainty_accuracy": 95.0,
     "certainty_precision": 97.0,
     "coverage": 95.0,
-    "false_recalls": 5.0,
+    "false_recalls": 1.0,
 }
 
 
 def goal_check(m: dict | None) -> dict:
-    """Each issue-5 goal on one split's metrics: value, goal, met."""
+    """Each goal on one split's metrics: value, goal, met."""
     if m is None:
         return {}
     val = {

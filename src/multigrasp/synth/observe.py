@@ -105,17 +105,18 @@ def observe(cfg: SynthConfig, obj: SynthObject, view: View, rng, stats: dict) ->
         if _touches(g.closure.pose, view.neighbours):
             stats["rejections"][f"{kind}:neighbour"] += 1
             continue
-        outcome = _physics(cfg, obj, g, stats, first=not checked)
-        checked = True
-        if cfg.physics == "keep" and outcome != "holds":
-            stats["rejections"][f"{kind}:physics_{outcome}"] += 1
-            continue
         ends, radii, _ = handmod.capsules(g.closure.pose)
         ends_cam = ends @ T_cw[:3, :3].T + T_cw[:3, 3]
         hand_mm, _ = render_hand(ends_cam, radii, K, render.clean_mm, view.window)
         hand_c, frac = resample(hand_mm, crop, invalid=HAND_BACKGROUND_MM)
         if (frac >= 0.5).sum() == 0:
             stats["rejections"][f"{kind}:hidden"] += 1
+            continue
+        # the check last, as it costs the most: with label, one check per observation
+        outcome = _physics(cfg, obj, g, stats, first=not checked)
+        checked = True
+        if cfg.physics == "keep" and outcome != "holds":
+            stats["rejections"][f"{kind}:physics_{outcome}"] += 1
             continue
         centre_cam, centre_uv = to_crop(g.centre[None], T_cw, K, crop)
         contact_cam, _ = to_crop(g.contact_centroid[None], T_cw, K, crop)

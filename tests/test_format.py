@@ -201,7 +201,7 @@ def test_physics_labels_are_stored_counted_and_kept(tmp_path):
     assert s["physics"]["checked"] == len(arrays["physics"])  # one check per kept grasp
     held = 100 * float((arrays["physics"] == 0).mean())
     assert s["physics"]["holds"] == pytest.approx(held)
-    assert s["physics_first"] == s["physics"]  # label: no grasp is drawn again
+    assert s["physics_first"] == s["physics"]  # label: one check per observation
     s = generate(SynthConfig(**cfg, physics="keep"), tmp_path / "keep", 1, progress=False)
     arrays, _ = load_arrays(tmp_path / "keep")
     assert (arrays["physics"] == 0).all()  # only grasps that hold are kept

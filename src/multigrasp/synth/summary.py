@@ -24,7 +24,7 @@ def summarise(root: str | Path) -> dict:
         a, meta = fmt.read_shard(fmt.shard_path(root, i))
         rejections.update(meta["rejections"])
         physics.update(meta.get("physics", {}))
-        physics_first.update(meta.get("physics_first", {}))  # absent before it was kept
+        physics_first.update(meta.get("physics_first", {}))  # absent in older datasets
         views += len(a["split"])
         samples += len(a["view"])
         visible += int(a["visible"].sum())

@@ -211,5 +211,5 @@ def test_physics_labels_are_stored_counted_and_kept(tmp_path):
     first = s["physics_first"]["checked"]
     assert len(arrays["physics"]) <= first <= min(4, s["physics"]["checked"])
     # a dataset made without physics has no such array, and loads as before
-    plain = generate(SynthConfig(**cfg), tmp_path / "plain", 1, progress=False)
+    plain = generate(SynthConfig(**cfg, physics="off"), tmp_path / "plain", 1, progress=False)
     assert "physics" not in plain and "physics" not in load_arrays(tmp_path / "plain")[0]

@@ -106,7 +106,11 @@ def test_observations_never_put_the_hand_into_a_neighbour(monkeypatch):
     from multigrasp.synth.scene import add_wall, make_scene
 
     cfg = SynthConfig(
-        objects=10, neighbours=1.0, types=("cylinder_mug", "straight_cup"), val_types=()
+        objects=10,
+        neighbours=1.0,
+        types=("cylinder_mug", "straight_cup"),
+        val_types=(),
+        physics="off",  # the physics check is tested in test_format
     )
     obj, rng, split = object_of(cfg, 0)
     scene = make_scene(cfg, obj, rng)

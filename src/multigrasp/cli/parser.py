@@ -123,8 +123,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--physics",
         default=syn.physics,
         choices=["off", "label", "keep"],
-        help="check every grasp in MuJoCo (~0.1 s each): label stores whether it holds, "
-        "keep also drops the ones that do not",
+        help="check every grasp in MuJoCo (~0.1 s each): keep (the default) stores only "
+        "the grasps that hold, label stores every grasp with its outcome, off checks none",
     )
     s.add_argument(
         "--force-closure",

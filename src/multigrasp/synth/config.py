@@ -53,8 +53,9 @@ class SynthConfig:
     val_fraction: float = 0.2  # for split = "instance"
     objects_per_shard: int = 8
     max_attempts: int = 8  # grasp attempts per observation before giving up
-    physics: str = "off"  # "label": check each grasp in MuJoCo (multigrasp.physics) and
-    # store the outcome; "keep": also keep only the grasps that hold
+    physics: str = "keep"  # check each grasp in MuJoCo (multigrasp.physics): "keep" stores
+    # only the grasps that hold, "label" stores every one with its outcome, "off" checks none
+    # (about twice as fast; 86 % of the per_type grasps hold)
     force_closure: bool = False  # also refuse grasps whose contacts are not in force
     # closure (synth.grasp.closure_quality; "contact" rim grasps are placed off-centre)
     placements: str = "per_type"  # synth.grasp.PLACEMENTS: "per_type" draws each kind's

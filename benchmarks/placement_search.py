@@ -1,6 +1,6 @@
 """Search for grasp placements that hold: a cross-entropy search on the MuJoCo protocol.
 
-    python benchmarks/placement_search.py [--kind handle|top_handle|rim|knob|side]
+    python benchmarks/placement_search.py [--kind handle|top_handle|rim|knob|side|tab]
         [--types cylinder_mug,barrel_mug,...] [--iterations 12] [--samples 400]
         [--start broad|current|FILE] [--seed 0] [--elite SHARE] [--floor SHARE]
         [--objects N] [--azimuth] [--out FILE] [--save]
@@ -57,7 +57,7 @@ How the distributions in ``synth.grasp`` were found (each a run, then a run with
 - The per-type placements: for each type and kind, ``--kind KIND --types TYPE --start
   current --iterations 10 --samples 100 --elite 0.2 --floor 0.02 --save`` (the file
   records each command); a side wrap starts from ``SIDE_START``, the ``holding`` side
-  placement in the part's frame.
+  placement in the part's frame, a tab from ``TAB_START`` (palm above it).
 """
 
 from __future__ import annotations
@@ -77,8 +77,8 @@ from multigrasp.physics.check import HOLD_DEG, HOLD_M
 from multigrasp.synth.catalogue import TYPES, make_object
 from multigrasp.synth.grasp import (
     PLACEMENTS,
+    SEARCH_STARTS,
     SEARCHED,
-    SIDE_START,
     TYPE_SEARCH_FILE,
     draw_params,
     part_grasp,
@@ -92,6 +92,7 @@ SEARCH_TYPES = {
     "rim": "straight_cup,cylinder_mug,round_container,bowl,bucket,pitcher",
     "knob": "round_teapot,kettle",
     "side": "straight_cup,tapered_cup,tumbler,wide_cup,round_container,bowl",
+    "tab": "tab_bowl",
 }
 SCORE = {"holds": 1.0, "slips": 0.3}
 LATEST = SEARCHED[PLACEMENTS[-1]]  # the set that searches every kind it can
@@ -107,7 +108,7 @@ def margin(r) -> float:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--kind", default="handle", choices=[*LATEST, "side"])
+    p.add_argument("--kind", default="handle", choices=[*LATEST, *SEARCH_STARTS])
     p.add_argument("--types", help="comma-separated object types (default: per kind)")
     p.add_argument("--iterations", type=int, default=12)
     p.add_argument("--samples", type=int, default=400)
@@ -142,7 +143,7 @@ def main() -> None:
     types = (args.types or SEARCH_TYPES[args.kind]).split(",")
     if args.save and len(types) != 1:
         p.error("--save stores a per-type placement: give one type in --types")
-    current = LATEST.get(args.kind, SIDE_START)
+    current = LATEST.get(args.kind) or SEARCH_STARTS[args.kind]
     if len(types) == 1:
         current = type_search().get(types[0], {}).get(args.kind, current)
     if args.azimuth and "azimuth" not in current:

@@ -2,14 +2,17 @@
 
 import json
 import zipfile
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from multigrasp.conventions import HAND_BACKGROUND_MM
 from multigrasp.data import format as fmt
+from multigrasp.data.dataset import load_arrays
 from multigrasp.synth.config import SynthConfig
 from multigrasp.synth.generate import generate
+from multigrasp.synth.objects import GRASP_KINDS
 from multigrasp.synth.summary import summarise
 
 
@@ -188,7 +191,6 @@ def test_instance_split_and_real_backgrounds(tmp_path):
 
 
 def test_physics_labels_are_stored_counted_and_kept(tmp_path):
-    from multigrasp.data.dataset import load_arrays
     from multigrasp.synth.config import SynthConfig
     from multigrasp.synth.generate import generate
 
@@ -213,3 +215,21 @@ def test_physics_labels_are_stored_counted_and_kept(tmp_path):
     # a dataset made without physics has no such array, and loads as before
     plain = generate(SynthConfig(**cfg, physics="off"), tmp_path / "plain", 1, progress=False)
     assert "physics" not in plain and "physics" not in load_arrays(tmp_path / "plain")[0]
+
+
+def test_shards_from_before_the_tab_kind_join_the_newer_ones(tmp_path):
+    """A dataset resumed by a version with more grasp kinds has shards with fewer
+    afforded places a view; they load padded with empty places, the rest unchanged."""
+    cfg = SynthConfig(objects=2, types=("tumbler",), val_types=(), objects_per_shard=1)
+    generate(replace(cfg, physics="off"), tmp_path, progress=False)
+    before, _ = load_arrays(tmp_path)
+    arrays, meta = fmt.read_shard(fmt.shard_path(tmp_path, 0))
+    old = len(GRASP_KINDS) - 1  # the five kinds before "tab"
+    assert (arrays["afforded_kind"][:, old:] == -1).all()
+    arrays["afforded_kind"] = arrays["afforded_kind"][:, :old]
+    for name in ("afforded_uv", "afforded_xyz"):
+        arrays[name] = arrays[name][:, :old]
+    fmt.write_shard(tmp_path, 0, arrays, meta)
+    after, _ = load_arrays(tmp_path)
+    for name, a in before.items():
+        np.testing.assert_array_equal(after[name], a, err_msg=name)

@@ -7,6 +7,7 @@ from multigrasp.conventions import PENETRATION_TOL_M
 from multigrasp.synth import hand
 from multigrasp.synth.catalogue import TYPES, make_object
 from multigrasp.synth.grasp import (
+    SEARCH_STARTS,
     SEARCHED,
     SIDE_START,
     TYPE_SEARCH_FILE,
@@ -108,7 +109,8 @@ def test_per_type_placements_are_distributions_of_the_kinds_their_types_afford()
         obj = make_object(name, np.random.default_rng(0))
         for kind, dist in kinds.items():
             assert kind in obj.affords, (name, kind)
-            assert set(dist) == set(SEARCHED["per_type"].get(kind, SIDE_START)), (name, kind)
+            start = SEARCHED["per_type"].get(kind) or SEARCH_STARTS[kind]
+            assert set(dist) == set(start), (name, kind)
             for m, sd, lo, hi in dist.values():
                 assert lo <= m <= hi and 0 < sd <= hi - lo
 

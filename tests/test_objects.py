@@ -5,10 +5,10 @@ import pytest
 
 from multigrasp.synth.catalogue import TYPES, make_object
 from multigrasp.synth.objects import FAMILIES, GRASP_KINDS
-from multigrasp.synth.shapes import OpenBox, Revolved, Tube
+from multigrasp.synth.shapes import OpenBox, Revolved, Slab, Tube
 
 OPEN_TOP = {n for n, t in TYPES.items() if t.family in ("cup_with_handle", "cup_without_handle")}
-OPEN_TOP |= {"round_container", "rect_container", "bowl", "serving_bowl", "bucket"}
+OPEN_TOP |= {"round_container", "rect_container", "bowl", "serving_bowl", "bucket", "tab_bowl"}
 
 
 def test_catalogue_covers_the_papers_categories():
@@ -56,6 +56,24 @@ def test_handle_loop_lets_a_finger_through(name):
         assert obj.sdf(inside[None])[0] >= 0.008
 
 
+def test_a_tab_is_one_solid_with_the_bowl_and_leaves_room_for_fingers_below():
+    for seed in range(3):
+        obj = make_object("tab_bowl", np.random.default_rng(seed))
+        tab = obj.regions["tab"]
+        t = obj.params["tab_half_thickness"]
+        assert tab.size == t and np.allclose(tab.outward, [1, 0, 0])
+        # the grip point is inside the tab, its middle layer; just above and below is air
+        assert obj.sdf(tab.point[None])[0] == pytest.approx(-t, abs=1e-6)
+        up = np.array([0.0, 0.0, t + 0.002])
+        above, below = tab.point + up, tab.point - up
+        assert obj.sdf(np.array([above, below])).min() > 0.001
+        # the tab reaches from inside the wall: no gap between it and the bowl
+        joint = np.array([[obj.params["r_top"] - 0.5 * obj.params["wall"], 0.0, tab.point[2]]])
+        assert obj.sdf(joint)[0] < 0
+        # flush with the rim: its top at the bowl's height
+        assert obj.mesh.bounds[1, 2] == pytest.approx(obj.height, abs=1e-9)
+
+
 def test_unknown_type_is_a_clear_error():
     with pytest.raises(ValueError, match="unknown object type 'saucepan'"):
         make_object("saucepan", np.random.default_rng(0))
@@ -76,3 +94,7 @@ def test_tube_and_box_sdf():
     assert box.sdf(np.array([[0, 0, 0.03]]))[0] > 0  # the inside is air
     assert box.sdf(np.array([[0.048, 0, 0.03]]))[0] < 0  # inside the wall
     assert box.mesh().volume == pytest.approx(0.1 * 0.08 * 0.06 - 0.092 * 0.072 * 0.05, rel=1e-6)
+    slab = Slab(np.array([0.1, 0.0, 0.05]), np.array([0.02, 0.01, 0.004]))
+    p = np.array([[0.1, 0.0, 0.05], [0.1, 0.0, 0.06], [0.13, 0.0, 0.05]])
+    assert slab.sdf(p) == pytest.approx([-0.004, 0.006, 0.01])
+    assert slab.mesh().volume == pytest.approx(0.04 * 0.02 * 0.008)

@@ -205,11 +205,14 @@ def test_searched_knob_grasps_hold_where_the_first_generators_fall(name):
     assert held["searched_knobs"] >= 6 and held["searched"] <= 1, held
 
 
-@pytest.mark.parametrize("name,kind", [("pitcher", "rim"), ("espresso_cup", "handle")])
+@pytest.mark.parametrize(
+    "name,kind", [("pitcher", "rim"), ("espresso_cup", "handle"), ("tab_bowl", "tab")]
+)
 def test_per_type_placements_hold_where_the_per_kind_ones_fall(name, kind):
     """One distribution per kind fits a pitcher's wide rim and an espresso cup's low
-    handle badly; the distributions searched on each type alone hold there (on an
-    object the searches did not use; 7 against 3 and 6 against 2 of 8 when written)."""
+    handle badly, and a tab held like a top handle (palm straight down) slips off; the
+    distributions searched on each type alone hold there (on an object the searches did
+    not use; 7 against 3, 6 against 2 and 8 against 0 of 8 when written)."""
     held = _held(name, kind, ("per_type", "searched_knobs"))
     assert held["per_type"] >= 5 and held["per_type"] - held["searched_knobs"] >= 3, held
 

@@ -711,11 +711,13 @@ def test_an_object_beside_a_body_that_makes_no_circle_of_its_own_is_found(monkey
     # the pixels well outside every body's disc that stand on the table and are wider
     # than a handle are another object, and the pitcher is found whole
     from multigrasp import frames
+    from multigrasp.synth.catalogue import TYPES
     from multigrasp.synth.scene import clutter_table, render_placed
 
     rng = np.random.default_rng([0, 31337])
+    before_tabs = [t for t in TYPES if t != "tab_bowl"]  # the types when it was found
     for _ in range(26):
-        objects, poses, view = clutter_table(rng, None)
+        objects, poses, view = clutter_table(rng, before_tabs)
         render_seed = int(rng.integers(1 << 30))
     depth, K, _, _, inst = render_placed(
         objects, poses, np.random.default_rng(render_seed), "kinect_v2", True, *view

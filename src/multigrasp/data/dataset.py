@@ -35,6 +35,7 @@ def load_arrays(root: str | Path) -> tuple[dict[str, np.ndarray], dict]:
     for a in parts:
         views.append(a["view"].astype(np.int64) + offset)
         offset += len(a["split"])
+    _pad_places(parts)
     for name in (*fmt.VIEW_FIELDS, *fmt.SAMPLE_FIELDS):
         out[name] = np.concatenate([a[name] for a in parts])
     for name in fmt.OPTIONAL_SAMPLE_FIELDS:
@@ -44,6 +45,18 @@ def load_arrays(root: str | Path) -> tuple[dict[str, np.ndarray], dict]:
     if info.get("joints_order") != "joint_names":  # made before the thumb's order was fixed
         out["joints"] = out["joints"][:, list(OLD_THUMB_ORDER)]
     return out, info
+
+
+def _pad_places(parts: list[dict]) -> None:
+    """Shards made before a grasp kind was added hold fewer afforded places a view (one
+    per kind): padded, in place, to the widest (kind -1, NaN positions) so they join."""
+    width = max(a["afforded_kind"].shape[1] for a in parts)
+    for a in parts:
+        n = width - a["afforded_kind"].shape[1]
+        if n:
+            a["afforded_kind"] = np.pad(a["afforded_kind"], ((0, 0), (0, n)), constant_values=-1)
+            for name in ("afforded_uv", "afforded_xyz"):
+                a[name] = np.pad(a[name], ((0, 0), (0, n), (0, 0)), constant_values=np.nan)
 
 
 class GraspDataset(Dataset):

@@ -272,7 +272,9 @@ def evaluate_split(r: Recaller, arrays, info, split: str, cfg: EvalConfig, progr
         obs = _observations(r, arrays, info, vb, srows, x, ref, phi, peaks, binary, cfg, tally)
         for j, v in enumerate(vb):
             v = int(v)
-            vm = view_measures(peaks[j], cert[j], arrays, v, r.threshold, cfg.tol_px, cert_tol)
+            vm = view_measures(
+                peaks[j], cert[j], arrays, v, r.threshold, cfg.tol_px, cert_tol, len(tally.kinds)
+            )
             per_type = None
             if chosen:
                 fam = family[arrays["object_type"][v]]

@@ -93,11 +93,21 @@ def best_threshold(cert: np.ndarray, label: np.ndarray) -> tuple[float, float]:
     return best
 
 
-def view_measures(peaks, cert, arrays, v: int, threshold: float, tol: float, cert_tol: float):
+def view_measures(
+    peaks,
+    cert,
+    arrays,
+    v: int,
+    threshold: float,
+    tol: float,
+    cert_tol: float,
+    kinds: int = len(GRASP_KINDS),
+):
     """One object image's channels (peaks (C, 2), certainties (C,)) against its afforded
     and look-alike places: certainty labels, which afforded kinds are recalled, the kind
-    each channel's peak is on (len(GRASP_KINDS) = none), off-target and look-alike hits,
-    and per afforded kind the nearest channel's distance and certainty."""
+    each channel's peak is on (``kinds``, the number of the dataset's kinds, = none),
+    off-target and look-alike hits, and per afforded kind the nearest channel's distance
+    and certainty."""
     C = len(peaks)
     ak = arrays["afforded_kind"][v]
     ok = ak >= 0
@@ -113,7 +123,7 @@ def view_measures(peaks, cert, arrays, v: int, threshold: float, tol: float, cer
         "covered": [],
         "covered_any": [],
         "nearest": [],
-        "channel_kind": np.full(C, len(GRASP_KINDS), int),
+        "channel_kind": np.full(C, kinds, int),
         "off_target": 0,
         "on_lookalike": 0,
     }

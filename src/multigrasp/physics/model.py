@@ -5,7 +5,7 @@ body that the protocol moves.
 Object parts become MuJoCo geoms with the same geometry: a solid of revolution is cut
 into convex pieces (horizontal slabs of its (r, z) profile, each swept over one of
 ``SECTORS`` azimuth sectors: the convex hull of the piece's corners), a tube is a chain
-of capsules, an open box is five boxes. The mass comes from the parts' volumes and a
+of capsules, an open box is five boxes, a tab one box. The mass comes from the parts' volumes and a
 density per family; a part drawn closed that stands for a hollow body
 (``Revolved.shell``) counts only its wall.
 """
@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from multigrasp.hand_export import _fmt, joints, mjcf_body
-from multigrasp.synth.shapes import OpenBox, Revolved, Tube
+from multigrasp.synth.shapes import OpenBox, Revolved, Slab, Tube
 
 SECTORS = 16  # azimuth sectors of a solid of revolution
 # collision bits: the hand touches the table and the object's parts, the object's
@@ -43,6 +43,7 @@ DENSITY = {
     "watering_can": 950.0,
     "container": 950.0,
 }
+TYPE_DENSITY = {"tab_bowl": 2300.0}  # a lug soup bowl is stoneware, unlike the containers
 # Sliding friction of dry skin on smooth hard surfaces lies between about 0.5 and 1
 # (Derler and Gerhardt 2012, "Tribology of skin", Tribology Letters 45:1-27): 0.6, on
 # the low side; object on a wooden or laminate table: 0.5.
@@ -255,6 +256,8 @@ def _part_geoms(parts, sectors: int) -> tuple[list, list[dict]]:
             ]
             for c, half in boxes:
                 geoms.append({"type": "box", "pos": _fmt(c), "size": _fmt(half)})
+        elif isinstance(part, Slab):
+            geoms.append({"type": "box", "pos": _fmt(part.centre), "size": _fmt(part.half)})
         else:
             raise TypeError(f"no MuJoCo geometry for a {type(part).__name__}")
     return meshes, geoms
@@ -323,7 +326,10 @@ def mass_properties(obj, density_factor: float = 1.0):
     """Mass (kg), centre of mass and inertia (ixx iyy izz ixy ixz iyz) of the object's
     parts at its family's density (the overlapping geoms would count twice; the parts
     overlap only where joined), a hollow body's counting only its wall."""
-    rho = DENSITY.get(obj.family, 1000.0) * density_factor
+    rho = (
+        TYPE_DENSITY.get(getattr(obj, "type_name", None), DENSITY.get(obj.family, 1000.0))
+        * density_factor
+    )
     parts = [_part_mass(p, rho) for p in obj.parts]
     mass = sum(m for m, _, _ in parts)
     com = sum(m * c for m, c, _ in parts) / mass

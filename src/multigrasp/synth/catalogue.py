@@ -120,6 +120,9 @@ TYPES: dict[str, TypeSpec] = {
                 "spout": True,
             },
         ),
+        # A bowl with a flat tab handle (a lug soup bowl, a porringer): 11-14 cm across,
+        # the tab 3-4.5 cm beyond the rim, 3.4-5 cm wide and 5-8 mm thick.
+        TypeSpec("tab_bowl", "container", "tab_bowl"),
     )
 }
 

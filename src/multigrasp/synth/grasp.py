@@ -60,6 +60,7 @@ PRESHAPES = {
     "handle": Preshape((0.0, 0.1, 0.05), 0.03, 0.5, (0.0, 0.1, 0.1)),
     "knob": Preshape((0.5, 0.4, 0.2), 0.1, 1.0, (0.3, 0.2, 0.2)),
     "top_handle": Preshape((0.0, 0.1, 0.05), 0.03, 0.5, (0.0, 0.1, 0.1)),
+    "tab": Preshape((0.0, 0.1, 0.05), 0.03, 0.5, (0.0, 0.1, 0.1)),
 }
 # "holding" placements, chosen on the MuJoCo protocol (benchmarks/physics.py; 48
 # grasps over 8 types each). Side: thumb abducted 1.0 rad (0.5 left it in the palm
@@ -204,6 +205,17 @@ SIDE_START = {
     "slide": (0.0, 0.3, -1.0, 1.0),
     "curl": (0.8, 0.1, 0.0, 1.0),
 }
+# where a per-type search of a tab starts: palm above the tab, the fingers across it to
+# curl under its edge, the thumb on top (the top handle's names and bounds; in the tab's
+# frame out is away from the bowl, along across the tab, the tangent down)
+TAB_START = {
+    **TOP_HANDLE_SEARCH,
+    "approach_out": (0.4, 0.3, -1.0, 1.0),
+    "approach_tangent": (0.6, 0.3, -1.0, 1.0),
+    "approach_along": (0.0, 0.3, -1.0, 1.0),
+    "roll": (0.0, 1.0, -np.pi, np.pi),
+}
+SEARCH_STARTS = {"side": SIDE_START, "tab": TAB_START}  # kinds no set of placements has
 # per object type, the kinds whose placements were searched on that type alone
 # (benchmarks/placement_search.py --save): type -> kind -> distribution
 TYPE_SEARCH_FILE = Path(__file__).with_name("type_placements.json")
@@ -299,7 +311,7 @@ def _placement(kind: str, region: GraspRegion, rng: np.random.Generator, holding
         out = region.outward
         R = _frame(-out, np.cross(-out, Z))  # palm faces the body, thumb up
         return R, np.array([0.0, 0.06, PALM_RADIUS + region.size + 0.004]), ROLL_JITTER
-    if kind == "top_handle":
+    if kind in ("top_handle", "tab"):  # palm down, the fingers across the bar or tab
         side = 1.0 if rng.random() < 0.5 else -1.0
         bar = region.axis
         R = _frame(-Z, side * np.cross(Z, bar))

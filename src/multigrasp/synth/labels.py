@@ -17,7 +17,7 @@ LOOKALIKE_MIN_DIST_PX = 2.0  # ... and this far in crop pixels
 # A place on a part (handle, knob, arch, a wide rim's edge) with a neighbour's surface
 # this close leaves no room for the fingers: it is no longer afforded
 BLOCK_M = 0.03
-ON_PART = ("handle", "knob", "top_handle")
+ON_PART = ("handle", "knob", "top_handle", "tab")
 
 
 @dataclass

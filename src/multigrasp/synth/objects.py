@@ -18,6 +18,7 @@ from multigrasp.synth.shapes import (
     OpenBox,
     Revolved,
     Shape,
+    Slab,
     Tube,
     closed_profile,
     radius_at,
@@ -27,7 +28,7 @@ from multigrasp.synth.shapes import (
 )
 
 FAMILIES = ("cup_with_handle", "cup_without_handle", "teapot", "watering_can", "container")
-GRASP_KINDS = ("rim", "side", "handle", "knob", "top_handle")
+GRASP_KINDS = ("rim", "side", "handle", "knob", "top_handle", "tab")
 LOOKALIKE_KINDS = (
     "imaginary_handle",
     "handle_inside",
@@ -163,6 +164,7 @@ def _spout(body, z0: float, length: float, angle: float, r0: float, r1: float) -
 
 Z = np.array([0.0, 0.0, 1.0])
 X = np.array([1.0, 0.0, 0.0])
+Y = np.array([0.0, 1.0, 0.0])
 
 
 def _rim(top: float, r_top: float) -> GraspRegion:
@@ -382,6 +384,26 @@ def rect_container(rng) -> Body:
     return Body(p, [box], regions, looks, H, p["half_y"])
 
 
+def tab_bowl(rng) -> Body:
+    """A bowl with one flat tab handle at +x, flush with the rim (a lug soup bowl or a
+    porringer): the tab is held between the thumb above and the fingers below."""
+    p = _cup_params(rng, r=(0.055, 0.07), h=(0.05, 0.07), taper=(0.25, 0.4))
+    b = _vessel_body(p, handle=False)
+    reach, half_w, half_t = _u(rng, 0.03, 0.045), _u(rng, 0.017, 0.025), _u(rng, 0.0025, 0.004)
+    H, r = p["height"], p["r_top"]
+    x0, x1 = r - p["wall"], r + reach  # from inside the wall, so the two are one solid
+    b.parts.append(
+        Slab(
+            np.array([0.5 * (x0 + x1), 0.0, H - half_t]),
+            np.array([0.5 * (x1 - x0), half_w, half_t]),
+        )
+    )
+    grip = np.array([r + 0.6 * reach, 0.0, H - half_t])
+    b.regions["tab"] = GraspRegion("tab", grip, Y, (-0.4 * half_w, 0.4 * half_w), half_t, X)
+    b.params.update(tab_reach=reach, tab_half_width=half_w, tab_half_thickness=half_t)
+    return b
+
+
 def bucket(rng) -> Body:
     p = _cup_params(rng, r=(0.045, 0.058), h=(0.08, 0.12), taper=(0.1, 0.2))
     body = vessel_profile(p["r_bot"], p["r_top"], p["height"], p["wall"], p["bottom"])
@@ -416,4 +438,5 @@ BUILDERS = {
     "watering_can": watering_can,
     "rect_container": rect_container,
     "bucket": bucket,
+    "tab_bowl": tab_bowl,
 }

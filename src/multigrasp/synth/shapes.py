@@ -206,7 +206,22 @@ class OpenBox:
         return np.maximum(_box_sdf(p, oc, oh), -_box_sdf(p, ic, ih))
 
 
-Shape = Revolved | Tube | OpenBox
+@dataclass
+class Slab:
+    """A solid box, axis-aligned (a flat tab handle)."""
+
+    centre: np.ndarray
+    half: np.ndarray  # half extents along x, y, z
+
+    def mesh(self) -> trimesh.Trimesh:
+        tf = trimesh.transformations.translation_matrix(self.centre)
+        return trimesh.creation.box(2 * np.asarray(self.half), tf)
+
+    def sdf(self, p: np.ndarray) -> np.ndarray:
+        return _box_sdf(p, np.asarray(self.centre), np.asarray(self.half))
+
+
+Shape = Revolved | Tube | OpenBox | Slab
 
 
 def union_sdf(shapes: list[Shape], p: np.ndarray) -> np.ndarray:

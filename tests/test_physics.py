@@ -138,7 +138,9 @@ def test_a_hollow_body_weighs_its_wall():
     t = np.linspace(-np.pi / 2, np.pi / 2, 61)
     profile = np.c_[R * np.cos(t), R * np.sin(t)]
     profile[[0, -1], 0] = 0.0
-    ball = SimpleNamespace(parts=[Revolved(profile, sections=128, shell=w)], family="teapot")
+    ball = SimpleNamespace(
+        parts=[Revolved(profile, sections=128, shell=w)], family="teapot", type_name="ball"
+    )
     mass, com, inertia = mass_properties(ball)
     r = R - w
     np.testing.assert_allclose(mass, rho * 4 / 3 * np.pi * (R**3 - r**3), rtol=0.02)
@@ -146,7 +148,9 @@ def test_a_hollow_body_weighs_its_wall():
     i = 2 / 5 * rho * 4 / 3 * np.pi * (R**5 - r**5)
     np.testing.assert_allclose(inertia[:3], i, rtol=0.02)
     np.testing.assert_allclose(inertia[3:], 0.0, atol=1e-3 * i)
-    solid = SimpleNamespace(parts=[Revolved(profile, sections=128)], family="teapot")
+    solid = SimpleNamespace(
+        parts=[Revolved(profile, sections=128)], family="teapot", type_name="ball"
+    )
     assert mass_properties(solid)[0] > 3 * mass
 
 

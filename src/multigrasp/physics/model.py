@@ -325,8 +325,8 @@ def _shift(inertia: np.ndarray, mass: float, d: np.ndarray) -> np.ndarray:
 def mass_properties(obj, density_factor: float = 1.0):
     """Mass (kg), centre of mass and inertia (ixx iyy izz ixy ixz iyz) of the object's
     parts at its type's density where it has one (``TYPE_DENSITY``), else its family's
-    (the overlapping geoms would count twice; the parts
-    overlap only where joined), a hollow body's counting only its wall."""
+    (the overlapping geoms would count twice; the parts overlap only where joined), a
+    hollow body's counting only its wall."""
     rho = TYPE_DENSITY.get(obj.type_name, DENSITY.get(obj.family, 1000.0)) * density_factor
     parts = [_part_mass(p, rho) for p in obj.parts]
     mass = sum(m for m, _, _ in parts)

@@ -103,6 +103,33 @@ def test_a_saved_segmenter_loads_and_bad_files_are_refused(tmp_path):
         seg.load_segmenter(other)
 
 
+def test_fine_tuning_starts_from_the_init_segmenters_weights(tmp_path):
+    """With a learning rate of zero nothing moves the weights, so a run started from a
+    file ends with that file's convolutions and one started afresh does not."""
+    from multigrasp.training.segmenter import train_segmenter
+
+    labels = _blobs()
+    grid = _grid(labels)
+    offsets = np.zeros((2, *labels.shape), np.float16)
+    items = [(grid.x.astype(np.float16), labels.astype(np.int16), offsets)]
+    torch.manual_seed(7)
+    start = seg.SegmenterNet(seg.SegmenterConfig(widths=(4, 8)))
+    init = seg.save_segmenter(tmp_path / "init.safetensors", start)
+    cfg = seg.SegmenterConfig(widths=(4, 8))
+    for name, kwargs in (("tuned", {"init": init}), ("fresh", {})):
+        train_segmenter(items, tmp_path / name, 2, 1, 0.0, 0, progress=False, cfg=cfg, **kwargs)
+    tuned, fresh = (
+        seg.read_segmenter(tmp_path / n / "segmenter.safetensors") for n in ("tuned", "fresh")
+    )
+    convs = [k for k, v in start.state_dict().items() if k.endswith("weight") and v.dim() == 4]
+    assert convs
+    for k in convs:
+        assert torch.equal(tuned.state_dict()[k], start.state_dict()[k])
+    assert not all(torch.equal(fresh.state_dict()[k], start.state_dict()[k]) for k in convs)
+    with pytest.raises(seg.SegmenterError, match="no segmenter"):
+        train_segmenter(items, tmp_path / "x", 1, 1, 0.0, 0, progress=False, init=tmp_path / "no")
+
+
 def _pair(rng):
     """Two objects of random types whose bodies touch, or one alone (every other
     scene), seen from a random side at 0.7-1.2 m; -> depth, intrinsics, instances."""

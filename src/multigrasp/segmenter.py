@@ -294,10 +294,10 @@ def save_segmenter(path: str | Path, net: SegmenterNet, info: dict | None = None
     return Path(path)
 
 
-def load_segmenter(path: str | Path, onnx: bool = False, threads: int | None = None) -> Segmenter:
-    """A segmenter from a file ``save_segmenter`` wrote. Raises SegmenterError with
-    advice for a missing, corrupt or foreign file. ``onnx``: run it with ONNX Runtime
-    (``threads`` threads) where ``ONNX_FILE`` beside it was exported from it."""
+def read_segmenter(path: str | Path) -> SegmenterNet:
+    """The network of a file ``save_segmenter`` wrote, as trained (batch norm unfolded:
+    to fine-tune it). Raises SegmenterError with advice for a missing, corrupt or
+    foreign file."""
     path = Path(path)
     advice = "train one with multigrasp train-segmenter, or recall without it (--segmenter off)"
     if not path.exists():
@@ -319,6 +319,16 @@ def load_segmenter(path: str | Path, onnx: bool = False, threads: int | None = N
         net.load_state_dict(tensors)
     except RuntimeError as e:
         raise SegmenterError(f"{path}: its weights do not fit its config ({e}); {advice}") from None
+    return net
+
+
+def load_segmenter(path: str | Path, onnx: bool = False, threads: int | None = None) -> Segmenter:
+    """A segmenter from a file ``save_segmenter`` wrote, for inference. Raises
+    SegmenterError with advice for a missing, corrupt or foreign file. ``onnx``: run it
+    with ONNX Runtime (``threads`` threads) where ``ONNX_FILE`` beside it was exported
+    from it."""
+    path = Path(path)
+    net = read_segmenter(path)
     digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
     session = None
     if onnx:

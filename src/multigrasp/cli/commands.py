@@ -48,7 +48,14 @@ def train_segmenter_cmd(args) -> int:
     files = render_tables(args.out / "tables", args.tables, progress=not args.quiet)
     items = load_tables(files, progress=not args.quiet)
     path = train_segmenter(
-        items, args.out, args.steps, args.batch, args.lr, args.seed, progress=not args.quiet
+        items,
+        args.out,
+        args.steps,
+        args.batch,
+        args.lr,
+        args.seed,
+        progress=not args.quiet,
+        init=args.init,
     )
     print(f"wrote {path}; recall with it: --segmenter {path}, or copy it into the model directory")
     return 0

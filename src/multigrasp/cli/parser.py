@@ -170,6 +170,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--batch", type=int, default=8, help="crops per step")
     s.add_argument("--lr", type=float, default=2e-3, help="peak learning rate (cosine)")
     s.add_argument("--seed", type=int, default=0, help="training seed (tables: seed 1)")
+    s.add_argument(
+        "--init",
+        type=Path,
+        help="start from this segmenter file's weights (fine-tuning) instead of random ones",
+    )
     s.add_argument("--quiet", action="store_true", help="no progress bars")
     s.set_defaults(func=train_segmenter_cmd)
 

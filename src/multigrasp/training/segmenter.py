@@ -26,7 +26,14 @@ from torch.nn import functional as F
 from tqdm import tqdm
 
 from multigrasp.errors import MultigraspError
-from multigrasp.segmenter import SegmenterConfig, SegmenterNet, frame_grid, save_segmenter, targets
+from multigrasp.segmenter import (
+    SegmenterConfig,
+    SegmenterNet,
+    frame_grid,
+    read_segmenter,
+    save_segmenter,
+    targets,
+)
 from multigrasp.training import checkpoint
 
 CHUNK = 50  # tables per file
@@ -141,12 +148,15 @@ def train_segmenter(
     checkpoint_every: int = 250,
     progress: bool = True,
     cfg: SegmenterConfig | None = None,
+    init: Path | None = None,
 ) -> Path:
     """Train on ``items`` (``load_tables``) and write ``out``/segmenter.safetensors;
-    resumes from ``out``/checkpoint.safetensors."""
+    resumes from ``out``/checkpoint.safetensors. ``init``: start from that segmenter
+    file's weights (fine-tuning, with a fresh learning-rate schedule) instead of random
+    ones; a checkpoint in ``out`` takes precedence."""
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(seed)
-    net = SegmenterNet(cfg)
+    net = SegmenterNet(cfg) if init is None else read_segmenter(init)
     opt = torch.optim.AdamW(net.parameters(), lr, weight_decay=1e-4)
     ckpt = out / "checkpoint"
     start = (
@@ -183,4 +193,6 @@ def train_segmenter(
         if (step + 1) % checkpoint_every == 0 and step + 1 < steps:
             checkpoint.save_checkpoint(ckpt, net, opt, step + 1, {})
     info = {"steps": steps, "batch": batch, "lr": lr, "seed": seed, "tables": len(items)}
+    if init is not None:
+        info["init"] = str(init)
     return save_segmenter(out / "segmenter.safetensors", net.eval(), info)

@@ -554,7 +554,7 @@ def test_each_graspable_method_is_distinct_and_has_a_hand(untrained_model):
     from multigrasp.camera import Crop
     from multigrasp.results import GraspMethod, RecallResult, distinct_methods
 
-    def method(c, cert, uv, point_mm, hand):
+    def method(c, cert, uv, point_mm, hand, hand_mm=700.0):
         mask = np.zeros((64, 64), bool)
         if hand is not None:
             mask[hand] = True
@@ -567,22 +567,29 @@ def test_each_graspable_method_is_distinct_and_has_a_hand(untrained_model):
             certainty=cert,
             graspable=True,
             hand_mask=mask,
-            hand_depth_mm=np.where(mask, 700.0, np.nan),
+            hand_depth_mm=np.where(mask, hand_mm, np.nan),
         )
 
     hand = np.s_[10:20, 10:20]  # 100 pixels
     ms = [
         method(0, 0.9, (30, 30), (0, 0, 800), hand),
         method(1, 0.8, (31, 30), (10, 0, 800), np.s_[15:25, 12:22]),  # 10 mm, shares 40 %
-        method(2, 0.7, (40, 30), (60, 0, 800), hand),  # same hand, 60 mm away: distinct
+        # the same hand 40 mm nearer the camera, 60 mm away: another grasp
+        method(2, 0.7, (40, 30), (60, 0, 800), hand, hand_mm=660.0),
         method(3, 0.6, (50, 30), (120, 0, 800), np.s_[0:2, 0:3]),  # 6 pixels of hand
+        # 60 % of method 0's hand at its depth + 10 mm, its point 100 mm behind (a peak
+        # across a depth edge): the same grasp
+        method(4, 0.5, (30, 31), (0, 0, 900), np.s_[14:24, 10:20], hand_mm=710.0),
+        # the same hand as 4 but 20 mm from both kept hands' depths: another grasp
+        method(5, 0.4, (30, 31), (0, 0, 900), np.s_[14:24, 10:20], hand_mm=680.0),
     ]
     r = RecallResult(ms, Crop(0, 0, 1, 1, 64), np.zeros((64, 64)), None, None)
     distinct_methods(r.methods, mm_per_px=5.0)
-    assert [m.graspable for m in ms] == [True, False, True, False]
-    assert ms[0].channels == [0, 1] and ms[1].reason == "the same grasp as channel 0"
+    assert [m.graspable for m in ms] == [True, False, True, False, False, True]
+    assert ms[0].channels == [0, 1, 4] and ms[1].reason == "the same grasp as channel 0"
     assert ms[3].reason == "the hand network drew no hand for it"
-    assert r.to_dict()["graspable"] == [0, 2]
+    assert ms[4].reason == "the same grasp as channel 0"
+    assert r.to_dict()["graspable"] == [0, 2, 5]
 
 
 def test_batch_recall_equals_one_by_one(mug_frame, untrained_model):

@@ -15,6 +15,10 @@ from multigrasp.grasp_pose import MIN_HAND_POINTS, GraspPose
 DUPLICATE_MM = 15.0  # graspable methods whose 3-D points are this close ...
 DUPLICATE_OVERLAP = 0.25  # ... and whose hands share this part of the smaller hand are
 # one grasp (the demo mug's channels 0 and 2: one pixel, hands sharing 36 %)
+DUPLICATE_SAME_HAND = 0.5  # so are two whose hands share this part, DUPLICATE_MM apart in
+# depth over it (median), whatever their points: a peak on a depth edge takes its point
+# from the surface on either side (a real bowl's three channels on its near rim: one
+# hand, shared 93-99 %, 6-11 mm apart; points 63-125 mm apart)
 
 
 @dataclass
@@ -190,10 +194,12 @@ def not_on_others(methods: list[GraspMethod], own: np.ndarray, others: np.ndarra
 
 def distinct_methods(methods: list[GraspMethod], mm_per_px: float) -> None:
     """Each graspable method once, with a hand: a method whose hand network drew
-    (almost) no hand is not graspable, and one at the place of a more certain one
-    (3-D points within ``DUPLICATE_MM``, hands overlapping by ``DUPLICATE_OVERLAP``) is
-    folded into it, its channel listed there. ``reason`` says which. ``mm_per_px``: the
-    crop's scale, for methods without 3-D points."""
+    (almost) no hand is not graspable, and one that is the grasp of a more certain one
+    is folded into it, its channel listed there: at its place (3-D points within
+    ``DUPLICATE_MM``, hands overlapping by ``DUPLICATE_OVERLAP``) or with its hand (hands
+    overlapping by ``DUPLICATE_SAME_HAND``, their depths there within ``DUPLICATE_MM``).
+    ``reason`` says which. ``mm_per_px``: the crop's scale, for methods without 3-D
+    points."""
     kept: list[GraspMethod] = []
     for m in methods:  # most certain first
         m.channels = [m.channel]
@@ -208,12 +214,23 @@ def distinct_methods(methods: list[GraspMethod], mm_per_px: float) -> None:
                 d_mm = MM_PER_M * float(np.linalg.norm(m.point_m - k.point_m))
             else:
                 d_mm = mm_per_px * float(np.linalg.norm(m.uv_crop - k.uv_crop))
-            inter = np.logical_and(m.hand_mask, k.hand_mask).sum()
-            share = inter / max(min(m.hand_mask.sum(), k.hand_mask.sum()), 1)
-            if d_mm <= DUPLICATE_MM and share >= DUPLICATE_OVERLAP:
+            inter = np.logical_and(m.hand_mask, k.hand_mask)
+            share = inter.sum() / max(min(m.hand_mask.sum(), k.hand_mask.sum()), 1)
+            same_place = d_mm <= DUPLICATE_MM and share >= DUPLICATE_OVERLAP
+            if same_place or (
+                share >= DUPLICATE_SAME_HAND and _depth_gap_mm(m, k, inter) <= DUPLICATE_MM
+            ):
                 m.graspable, m.grasp_pose, m.configuration = False, None, None
                 m.reason = f"the same grasp as channel {k.channel}"
                 k.channels.append(m.channel)
                 break
         else:
             kept.append(m)
+
+
+def _depth_gap_mm(a: GraspMethod, b: GraspMethod, shared: np.ndarray) -> float:
+    """The median depth difference of two hands over their ``shared`` pixels (inf
+    without hand depths)."""
+    if a.hand_depth_mm is None or b.hand_depth_mm is None or not shared.any():
+        return float("inf")
+    return float(np.nanmedian(np.abs(a.hand_depth_mm[shared] - b.hand_depth_mm[shared])))

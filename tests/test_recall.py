@@ -633,6 +633,33 @@ def test_shipped_model_on_real_frames():
                 assert lo <= m.uv_frame[0] <= hi, f"{name}: channel {m.channel} off the bowl"
 
 
+def test_shipped_model_finds_a_tab_bowl_whole_and_recalls_its_tab():
+    """Rendered tab-handled bowls from 12 sides: one object each (the tab is not cut off
+    as an object of its own), and a graspable method within the evaluation's 3 crop
+    pixels of the tab's place wherever the tab faces the camera. The segmenter before
+    the shipped one, which had not seen tab bowls, cut the tab off in 11 of 48 such
+    views; the model before the tab kind recalled it in 2 % of the images."""
+    from multigrasp.conventions import HIT_TOL_PX
+
+    rec = Recaller.load()
+    recalled = 0
+    for seed in (0, 1):
+        for az in (-80, -40, 0, 30, 60, 90):
+            depth, K, T_wc, obj = render_frame(
+                "tab_bowl", seed=seed, distance_m=0.8, azimuth_deg=az
+            )
+            results = rec.recall_objects(depth.astype(np.float32), K)
+            assert len(results) == 1, f"seed {seed}, azimuth {az}: {len(results)} objects"
+            r = results[0]
+            tab = r.crop.from_frame(
+                project(transform(np.linalg.inv(T_wc), obj.regions["tab"].point[None]), K)
+            )[0]
+            recalled += any(
+                np.linalg.norm(m.uv_crop - tab) <= HIT_TOL_PX for m in r.methods if m.graspable
+            )
+    assert recalled >= 10, f"the tab recalled in {recalled} of 12 views"
+
+
 def test_objects_apart_but_one_region_in_the_image_are_told_apart():
     # one object 3 cm in front of another (handles and spouts included), seen along the
     # line between them: the front one hides part of the other, so the image shows one

@@ -592,6 +592,22 @@ def test_each_graspable_method_is_distinct_and_has_a_hand(untrained_model):
     assert r.to_dict()["graspable"] == [0, 2, 5]
 
 
+def test_a_hand_unsure_of_its_outline_is_drawn_at_a_share_of_its_peak():
+    from multigrasp.recall import HAND_MIN_PEAK, HAND_PEAK_SHARE, hand_region
+
+    yy, xx = np.mgrid[:64, :64]
+    blob = np.exp(-((yy - 30) ** 2 + (xx - 20) ** 2) / (2 * 6.0**2))  # peak 1 at (30, 20)
+    p = torch.tensor(np.stack([0.9 * blob, 0.45 * blob, 0.2 * blob]), dtype=torch.float32)
+    region = hand_region(p, 0.5).numpy()
+    # a sure hand: the pixels above 0.5, i.e. blob > 0.5 / 0.9
+    assert (region[0] == (0.9 * blob > 0.5)).all()
+    # none above 0.5, the peak 0.45 >= HAND_MIN_PEAK: blob >= HAND_PEAK_SHARE, a disc of
+    # radius 6 * sqrt(-2 ln 0.6) = 6.1 px, about 117 pixels
+    assert 0.45 >= HAND_MIN_PEAK
+    assert (region[1] == (blob >= HAND_PEAK_SHARE)).all() and 100 < region[1].sum() < 135
+    assert not region[2].any()  # peak 0.2: no hand, so the method is not graspable
+
+
 def test_batch_recall_equals_one_by_one(mug_frame, untrained_model):
     depth, K, _, _ = mug_frame
     rec = Recaller.load(untrained_model)

@@ -37,7 +37,7 @@ from multigrasp.frames import (
     to_millimetres,
 )
 from multigrasp.grasp_config import decode, grasp_point, label_frame
-from multigrasp.grasp_pose import estimate_grasp_pose
+from multigrasp.grasp_pose import MIN_HAND_POINTS, estimate_grasp_pose
 from multigrasp.heatmaps import peaks
 from multigrasp.models._blocks import for_inference
 from multigrasp.models.io import load_model_dir, model_identity
@@ -54,6 +54,10 @@ from multigrasp.results import (
 from multigrasp.segmenter import choose_segmenter
 
 RECALL_THREADS = 1  # measured: benchmarks/threads.py, docs/recall.md
+HAND_PEAK_SHARE = 0.6  # a hand none of whose pixels passes the region threshold is the
+HAND_MIN_PEAK = 0.25  # pixels at this share of its likelihood's peak, where the peak
+# reaches HAND_MIN_PEAK: the network sure of the place, unsure of the outline (a tab
+# bowl's side: peak 0.41-0.46, 178-316 pixels above 0.3; docs/evaluation.md)
 BACKENDS = ("auto", "onnx", "torch")
 
 
@@ -376,7 +380,9 @@ class Recaller:
         out = self.nets["hand"](x, heats)
         depth = ref_mm[:, None, None] + self.norm.scale_mm * out["depth"]
         if "region_logit" in out:
-            region = torch.sigmoid(out["region_logit"]) > self.nets["hand"].cfg.region_threshold
+            region = hand_region(
+                torch.sigmoid(out["region_logit"]), self.nets["hand"].cfg.region_threshold
+            )
         else:  # a depth-only network (the Fig. 4 ablation) draws the background far away
             region = depth < 0.5 * HAND_BACKGROUND_MM
         return region, depth
@@ -488,3 +494,16 @@ class Recaller:
             elif m.hand_points_m is not None:  # a model without a pose network
                 obj = r.object_points(only_object=True) if obj is None else obj
                 m.grasp_pose = estimate_grasp_pose(m.hand_points_m, obj, m.point_m)
+
+
+def hand_region(likelihood: torch.Tensor, threshold: float) -> torch.Tensor:
+    """The hand region (N, S, S) bool from psi's region likelihood (N, S, S): above
+    ``threshold``; where fewer than ``MIN_HAND_POINTS`` pixels pass it, the pixels at
+    ``HAND_PEAK_SHARE`` of the likelihood's peak if that peak reaches ``HAND_MIN_PEAK``
+    (else no hand: the method is not graspable)."""
+    region = likelihood > threshold
+    peak = likelihood.amax(dim=(1, 2))
+    weak = (region.sum(dim=(1, 2)) < MIN_HAND_POINTS) & (peak >= HAND_MIN_PEAK)
+    if weak.any():
+        region[weak] = likelihood[weak] >= HAND_PEAK_SHARE * peak[weak, None, None]
+    return region

@@ -40,6 +40,9 @@ def test_train_flags_reach_the_config():
         "sees": "heatmap",
     }
     assert build("pose", old.pose).cfg == build("pose").cfg  # the options before: the net's own
+    assert cfg.hand["stride"] == cfg.certainty["stride"] == 2  # half the size unless told
+    full = train_config(build_parser().parse_args("train --data d --out r --stride hand=1".split()))
+    assert build("hand", full.hand).cfg == build("hand").cfg  # the paper's, the older models'
 
 
 def test_bad_widths_are_messages(capsys):
@@ -53,6 +56,10 @@ def test_bad_widths_are_messages(capsys):
         assert says in capsys.readouterr().err
     assert main(["train", "--data", "d", "--out", "r", "--pose-convs", "0"]) == 2
     assert "--pose-convs 0" in capsys.readouterr().err
+    assert main(["train", "--data", "d", "--out", "r", "--stride", "hand=3"]) == 2
+    assert "--stride 'hand=3': give 1, 2 or 4" in capsys.readouterr().err
+    assert main(["train", "--data", "d", "--out", "r", "--stride", "position=2"]) == 2
+    assert "'position' takes no stride; these do: hand, certainty" in capsys.readouterr().err
     assert main(["train", "--data", "d", "--out", "r", "--pose-points", "-1"]) == 2
     assert "pose_points" in capsys.readouterr().err
 

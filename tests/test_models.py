@@ -74,6 +74,40 @@ def test_hand_net_one_channel_variant():
     assert set(out) == {"depth"} and out["depth"].shape == (1, 64, 64)
 
 
+def test_hand_net_at_half_the_size_draws_the_whole_crop_for_a_quarter_of_the_flops():
+    full, half = build("hand"), build("hand", {"stride": 2})
+    half.load_state_dict(full.state_dict())  # the same weights fit: only the size changes
+    x, h = NETWORKS["hand"].example_inputs(2, 64)
+    out = half.eval()(x, h)
+    assert out["region_logit"].shape == out["depth"].shape == (2, 64, 64)
+    one = NETWORKS["hand"].example_inputs(1, 64)
+    assert count_flops(half, *one) / count_flops(full, *one) == pytest.approx(0.25, abs=0.01)
+    # a crop whose 2 x 2 blocks are constant is the half-size crop, seen by the same weights
+    x2, h2 = (
+        t.repeat_interleave(2, -1).repeat_interleave(2, -2)
+        for t in (x[..., ::2, ::2], h[..., ::2, ::2])
+    )
+    with torch.no_grad():
+        got = half(x2, h2)["depth"][:, None]
+        want = full.eval().net(torch.cat([x[..., ::2, ::2], h[..., ::2, ::2]], 1))[:, 1:]
+    want = torch.nn.functional.interpolate(
+        want, size=(64, 64), mode="bilinear", align_corners=False
+    )
+    assert torch.allclose(got, want, atol=1e-5)
+
+
+def test_certainty_net_at_half_the_size_is_its_weights_on_the_half_size_crop():
+    full, half = build("certainty"), build("certainty", {"stride": 2})
+    half.load_state_dict(full.state_dict())
+    x, h = NETWORKS["certainty"].example_inputs(3, 64)
+    small = x[..., ::2, ::2], h[..., ::2, ::2]
+    big = (t.repeat_interleave(2, -1).repeat_interleave(2, -2) for t in small)
+    with torch.no_grad():
+        assert torch.allclose(half.eval()(*big), full.eval()(*small), atol=1e-5)
+    one = NETWORKS["certainty"].example_inputs(1, 64)
+    assert count_flops(half, *one) / count_flops(full, *one) == pytest.approx(0.25, abs=0.01)
+
+
 def test_pose_net_with_more_convolutions_a_stage():
     net = build("pose", {"convs": 2})
     convs = [m for m in net.modules() if isinstance(m, nn.Conv2d)]

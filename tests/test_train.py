@@ -181,6 +181,15 @@ def test_init_starts_every_network_from_a_model(tiny_dataset, tmp_path):
     assert c["stages"]["position"]["began"].startswith("from scratch: its config differs")
     assert c["stages"]["position"]["weights_sha256"] != a["stages"]["position"]["weights_sha256"]
     assert "trained from scratch" in summary_text(c)
+    # a config that changes no weight (psi at the crop's full size) fine-tunes from them
+    full = TrainConfig(data="", out="").hand | {"stride": 1}
+    d = train(
+        _cfg(tiny_dataset, tmp_path / "d", init=a["model"], hand=full, lr=0.0),
+        only="hand",
+        progress=False,
+    )
+    assert d["stages"]["hand"]["began"].endswith("(its config differs: stride 2 -> 1)")
+    assert d["stages"]["hand"]["weights_sha256"] == a["stages"]["hand"]["weights_sha256"]
 
 
 def test_only_one_network_on_an_init_model_adds_it(tiny_dataset, tmp_path):

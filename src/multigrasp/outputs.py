@@ -103,16 +103,27 @@ def recall_files(
     figures: bool = True,
     all_objects: bool = False,
 ):
-    """Recall on depth files, streamed (``Recaller.stream``: the next file is read and
-    cropped while the networks run), each frame's results written to its own folder of
-    ``out`` (``output_names``). Yields (path, folder, result) per frame in order, or
-    (path, None, the MultigraspError) for a frame that could not be used: the others go
-    on. ``all_objects``: every object of each frame (``Recaller.recall_objects``), one
-    (path, folder/object_ID, result) per object."""
+    """Recall on depth files, streamed without figures (``Recaller.stream``: the next
+    file is read and cropped while the networks run), each frame's results written to
+    its own folder of ``out`` (``output_names``). Yields (path, folder, result) per
+    frame in order, or (path, None, the MultigraspError) for a frame that could not be
+    used: the others go on. ``all_objects``: every object of each frame
+    (``Recaller.recall_objects``), one (path, folder/object_ID, result) per object."""
     if all_objects:
         yield from _all_objects(
             recaller, frames, out, intrinsics, depth_scale, max_pixels, all_channels, figures
         )
+        return
+    if figures:
+        # a frame's figures take about a second and hold the GIL: streamed, they would
+        # slow the next frame's object finding several times over and its timings with it
+        for path, name in zip(frames, output_names(frames)):
+            try:
+                depth, K = _read_frame(path, intrinsics, depth_scale, max_pixels)
+                r = recaller.recall(depth, K, object_box=object_box, all_channels=all_channels)
+                yield path, write_recall(recaller, r, path, depth, out / name, figures), r
+            except MultigraspError as e:
+                yield path, None, e
         return
     depths: list = []  # the frames read and not yet written, in order
 

@@ -114,6 +114,7 @@ def train_config(args):
             args.widths,
             args.channels,
             {"convs": args.pose_convs, "frame": args.pose_frame, "sees": args.pose_sees},
+            args.stride,
         ),
     )
 
@@ -122,10 +123,11 @@ def network_configs(
     widths: list[str],
     channels: int | None,
     pose: dict | None = None,
+    strides: list[str] = (),
 ) -> dict:
-    """The network config dicts that ``--widths NAME=W1,W2,...``, ``--channels`` and
-    the pose network's options (``pose``: convs, frame, sees; None where not given)
-    change."""
+    """The network config dicts that ``--widths NAME=W1,W2,...``, ``--channels``,
+    the pose network's options (``pose``: convs, frame, sees; None where not given) and
+    ``--stride NAME=N`` change."""
     from multigrasp.models.registry import NETWORKS
     from multigrasp.training import TrainConfig
 
@@ -150,6 +152,23 @@ def network_configs(
         raise MultigraspError(f"--pose-convs {pose['convs']}: give a whole number >= 1")
     if pose:
         out["pose"] = {**TrainConfig.defaults()["pose"], **out.get("pose", {}), **pose}
+    for item in strides:
+        name, _, value = item.partition("=")
+        if "stride" not in TrainConfig.defaults().get(name, {}):
+            takes = [
+                n
+                for n, c in TrainConfig.defaults().items()
+                if isinstance(c, dict) and "stride" in c
+            ]
+            raise MultigraspError(
+                f"--stride {item!r}: {name!r} takes no stride; these do: {', '.join(takes)}"
+            )
+        if value not in ("1", "2", "4"):
+            raise MultigraspError(
+                f"--stride {item!r}: give 1, 2 or 4 (the network halves the crop three "
+                "times more at that size)"
+            )
+        out[name] = {**TrainConfig.defaults()[name], **out.get(name, {}), "stride": int(value)}
     if channels:
         out["position"] = {
             **TrainConfig.defaults()["position"],

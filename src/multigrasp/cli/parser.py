@@ -219,6 +219,16 @@ def build_parser() -> argparse.ArgumentParser:
         + ")",
     )
     s.add_argument(
+        "--stride",
+        action="append",
+        default=[],
+        metavar="NAME=N",
+        help="a network sees the crop at 1/N of its size, N x N times fewer pixels a layer "
+        "(repeatable; default: "
+        + "; ".join(f"{n}={trn[n]['stride']}" for n in names if "stride" in trn[n])
+        + ")",
+    )
+    s.add_argument(
         "--pose-convs",
         type=int,
         metavar="N",

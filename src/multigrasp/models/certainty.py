@@ -14,6 +14,7 @@ from multigrasp.models._blocks import Encoder
 @dataclass
 class CertaintyConfig:
     widths: tuple[int, ...] = (8, 16, 32, 64)  # encoder widths at 64, 32, 16, 8 px
+    stride: int = 1  # Phi sees the crop averaged down by this factor (1: the older models)
 
     def to_dict(self) -> dict:
         return {**asdict(self), "widths": list(self.widths)}
@@ -34,7 +35,10 @@ class CertaintyNet(nn.Module):
         self.head = nn.Sequential(nn.Linear(2 * c, c), nn.ReLU(), nn.Linear(c, 1))
 
     def forward(self, x: torch.Tensor, heat: torch.Tensor) -> torch.Tensor:
-        f = self.encoder(torch.cat([x, heat], dim=1))[-1]  # (B, c, s, s)
+        inp = torch.cat([x, heat], dim=1)
+        if self.cfg.stride > 1:
+            inp = nn.functional.avg_pool2d(inp, self.cfg.stride)
+        f = self.encoder(inp)[-1]  # (B, c, s, s)
         h = nn.functional.adaptive_avg_pool2d(heat, f.shape[-2:])
         h = h / h.flatten(1).sum(1).clamp_min(1e-6)[:, None, None, None]
         local = (f * h).flatten(2).sum(-1)

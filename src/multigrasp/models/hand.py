@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass
 
 import torch
 from torch import nn
+from torch.nn import functional as F
 
 from multigrasp.models._blocks import ResUNet
 
@@ -16,6 +17,9 @@ class HandConfig:
     outputs: int = 2  # 2 = region likelihood + depth (the paper); 1 = depth only (Fig. 4 c)
     widths: tuple[int, ...] = (8, 24, 48, 64)  # encoder widths at 64, 32, 16, 8 px
     region_threshold: float = 0.5  # recall binarises the region at this likelihood
+    # psi sees the crop averaged down by this factor and its outputs are resized back
+    # (its cost is per layer at that size); 1 is the paper's and the older models'
+    stride: int = 1
 
     def to_dict(self) -> dict:
         return {**asdict(self), "widths": list(self.widths)}
@@ -31,7 +35,12 @@ class HandNet(nn.Module):
         self.net = ResUNet(2, self.cfg.outputs, tuple(self.cfg.widths))
 
     def forward(self, x: torch.Tensor, heat: torch.Tensor) -> dict[str, torch.Tensor]:
-        out = self.net(torch.cat([x, heat], dim=1))
+        out = torch.cat([x, heat], dim=1)
+        if self.cfg.stride > 1:
+            out = F.avg_pool2d(out, self.cfg.stride)
+        out = self.net(out)
+        if self.cfg.stride > 1:
+            out = F.interpolate(out, size=x.shape[-2:], mode="bilinear", align_corners=False)
         if self.cfg.outputs == 1:
             return {"depth": out[:, 0]}
         return {"region_logit": out[:, 0], "depth": out[:, 1]}

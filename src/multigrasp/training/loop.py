@@ -210,16 +210,13 @@ def _train_network(run: _Run, name: str, si: int, upstream: dict) -> dict:
         stage.load_state(meta)
         run.log.truncate(name, start)
         began = f"resumed at step {start}"
-    elif init_net is not None and init_net.cfg.to_dict() != net.cfg.to_dict():
+    elif init_net is not None and not _same_weights(init_net, net):
         began = f"from scratch: its config differs from the --init model's {name} network"
-    elif init_net is not None:  # fine-tuning
+    elif init_net is not None:  # fine-tuning (a config that changes no weight may differ)
         began = "from the --init model's weights"
-        try:
-            net.load_state_dict(init_net.state_dict())
-        except RuntimeError as e:
-            raise TrainingError(
-                f"--init {cfg.init}: its {name} network has another architecture ({e})"
-            ) from e
+        if init_net.cfg.to_dict() != net.cfg.to_dict():
+            began += f" (its config differs: {_config_change(init_net, net)})"
+        net.load_state_dict(init_net.state_dict())
     model = net
     if run.world > 1:
         model = torch.nn.parallel.DistributedDataParallel(
@@ -295,6 +292,17 @@ def _train_network(run: _Run, name: str, si: int, upstream: dict) -> dict:
         "samples_per_s": (stop - start) * cfg.batch_size / max(seconds, 1e-9),
         **stage.summary(),
     }
+
+
+def _same_weights(a: torch.nn.Module, b: torch.nn.Module) -> bool:
+    """Whether ``a``'s weights fit ``b`` (the same names and shapes)."""
+    sa, sb = a.state_dict(), b.state_dict()
+    return sa.keys() == sb.keys() and all(sa[k].shape == sb[k].shape for k in sa)
+
+
+def _config_change(a: torch.nn.Module, b: torch.nn.Module) -> str:
+    ca, cb = a.cfg.to_dict(), b.cfg.to_dict()
+    return ", ".join(f"{k} {ca.get(k)} -> {cb.get(k)}" for k in cb if ca.get(k) != cb.get(k))
 
 
 def _write_model(cfg: TrainConfig, run: Path, norm: InputNorm) -> str | None:

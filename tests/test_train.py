@@ -171,25 +171,21 @@ def test_init_starts_every_network_from_a_model(tiny_dataset, tmp_path):
         assert b["stages"][stage]["weights_sha256"] == a["stages"][stage]["weights_sha256"]
     for stage in ("position", "hand", "certainty"):
         assert b["stages"][stage]["began"] == "from the --init model's weights"
+
+    def changed(name, **change):  # network ``name`` alone from a, its config changed
+        net = TrainConfig(data="", out="").network(name) | change
+        run = _cfg(tiny_dataset, tmp_path / name, init=a["model"], lr=0.0, **{name: net})
+        return train(run, only=name, progress=False)
+
     # a network whose config differs from the --init model's starts from scratch, and says so
-    two = TrainConfig(data="", out="").position | {"channels": 2}
-    c = train(
-        _cfg(tiny_dataset, tmp_path / "c", init=a["model"], position=two, lr=0.0),
-        only="position",
-        progress=False,
-    )
+    c = changed("position", channels=2)
     assert c["stages"]["position"]["began"].startswith("from scratch: its config differs")
     assert c["stages"]["position"]["weights_sha256"] != a["stages"]["position"]["weights_sha256"]
     assert "trained from scratch" in summary_text(c)
     # a config that changes no weight (psi at the crop's full size) fine-tunes from them
-    full = TrainConfig(data="", out="").hand | {"stride": 1}
-    d = train(
-        _cfg(tiny_dataset, tmp_path / "d", init=a["model"], hand=full, lr=0.0),
-        only="hand",
-        progress=False,
-    )
-    assert d["stages"]["hand"]["began"].endswith("(its config differs: stride 2 -> 1)")
-    assert d["stages"]["hand"]["weights_sha256"] == a["stages"]["hand"]["weights_sha256"]
+    d = changed("hand", stride=1)["stages"]["hand"]
+    assert d["began"].endswith("(its config differs: stride 2 -> 1)")
+    assert d["weights_sha256"] == a["stages"]["hand"]["weights_sha256"]
 
 
 def test_only_one_network_on_an_init_model_adds_it(tiny_dataset, tmp_path):

@@ -60,6 +60,8 @@ def test_bad_widths_are_messages(capsys):
     assert "--stride 'hand=3': give 1, 2 or 4" in capsys.readouterr().err
     assert main(["train", "--data", "d", "--out", "r", "--stride", "position=2"]) == 2
     assert "'position' takes no stride; these do: hand, certainty" in capsys.readouterr().err
+    assert main(["train", "--data", "d", "--out", "r", "--stride", "seed=2"]) == 2
+    assert "'seed' takes no stride" in capsys.readouterr().err
     assert main(["train", "--data", "d", "--out", "r", "--pose-points", "-1"]) == 2
     assert "pose_points" in capsys.readouterr().err
 

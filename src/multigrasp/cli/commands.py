@@ -152,14 +152,10 @@ def network_configs(
         raise MultigraspError(f"--pose-convs {pose['convs']}: give a whole number >= 1")
     if pose:
         out["pose"] = {**TrainConfig.defaults()["pose"], **out.get("pose", {}), **pose}
+    takes = [n for n in NETWORKS if "stride" in TrainConfig.defaults()[n]]
     for item in strides:
         name, _, value = item.partition("=")
-        if "stride" not in TrainConfig.defaults().get(name, {}):
-            takes = [
-                n
-                for n, c in TrainConfig.defaults().items()
-                if isinstance(c, dict) and "stride" in c
-            ]
+        if name not in takes:
             raise MultigraspError(
                 f"--stride {item!r}: {name!r} takes no stride; these do: {', '.join(takes)}"
             )

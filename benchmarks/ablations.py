@@ -171,7 +171,8 @@ def main() -> None:
         for ext in ("safetensors", "json"):
             src = runs[3] / "checkpoints" / f"position-final.{ext}"
             shutil.copy(src, run / "checkpoints" / src.name)
-        cfg = replace(base, out=str(run), hand={**base.hand, "outputs": outputs})
+        # the paper's psi, at the crop's full size, as the numbers in evaluation.md were
+        cfg = replace(base, out=str(run), hand={**base.hand, "outputs": outputs, "stride": 1})
         _train(cfg, "hand")
         hand = Recaller(
             {"hand": _net(run, "hand", cfg.hand)}, {"norm": InputNorm(), "certainty_threshold": 0.5}

@@ -109,28 +109,23 @@ def recall_files(
     frame in order, or (path, None, the MultigraspError) for a frame that could not be
     used: the others go on. ``all_objects``: every object of each frame
     (``Recaller.recall_objects``), one (path, folder/object_ID, result) per object."""
-    if all_objects:
-        yield from _all_objects(
-            recaller, frames, out, intrinsics, depth_scale, max_pixels, all_channels, figures
-        )
-        return
-    if figures:
+
+    def load(path):
+        return _read_frame(path, intrinsics, depth_scale, max_pixels)
+
+    if all_objects or figures:
         # a frame's figures take about a second and hold the GIL: streamed, they would
         # slow the next frame's object finding several times over and its timings with it
-        for path, name in zip(frames, output_names(frames)):
-            try:
-                depth, K = _read_frame(path, intrinsics, depth_scale, max_pixels)
-                r = recaller.recall(depth, K, object_box=object_box, all_channels=all_channels)
-                yield path, write_recall(recaller, r, path, depth, out / name, figures), r
-            except MultigraspError as e:
-                yield path, None, e
+        yield from _one_at_a_time(
+            recaller, frames, out, load, object_box, all_channels, figures, all_objects
+        )
         return
     depths: list = []  # the frames read and not yet written, in order
 
     def read():  # on the stream's second thread
         for path in frames:
             try:
-                depth, K = _read_frame(path, intrinsics, depth_scale, max_pixels)
+                depth, K = load(path)
             except MultigraspError as e:
                 depths.append(None)
                 yield e
@@ -159,13 +154,21 @@ def _read_frame(path: Path, intrinsics: Path | None, depth_scale, max_pixels: in
     return depth, K
 
 
-def _all_objects(recaller, frames, out, intrinsics, depth_scale, max_pixels, all_channels, figures):
+def _one_at_a_time(recaller, frames, out, load, object_box, all_channels, figures, all_objects):
+    """``recall_files`` frame after frame, unstreamed (``load``: path -> depth mm,
+    intrinsics; with ``all_objects``, one result per object, in ``folder/object_ID``)."""
     for path, name in zip(frames, output_names(frames)):
         try:
-            depth, K = _read_frame(path, intrinsics, depth_scale, max_pixels)
-            results = recaller.recall_objects(depth, K, all_channels)
-            for r in results:
-                folder = out / name / f"object_{r.object_id}"
+            depth, K = load(path)
+            if all_objects:
+                found = [
+                    (out / name / f"object_{r.object_id}", r)
+                    for r in recaller.recall_objects(depth, K, all_channels)
+                ]
+            else:
+                r = recaller.recall(depth, K, object_box=object_box, all_channels=all_channels)
+                found = [(out / name, r)]
+            for folder, r in found:
                 yield path, write_recall(recaller, r, path, depth, folder, figures), r
         except MultigraspError as e:
             yield path, None, e

@@ -1,5 +1,7 @@
 """The command line: arguments reach the library; errors are messages, not tracebacks."""
 
+import pytest
+
 from multigrasp.cli import build_parser, main, train_config
 from multigrasp.models.registry import build
 
@@ -64,6 +66,22 @@ def test_bad_widths_are_messages(capsys):
     assert "'seed' takes no stride" in capsys.readouterr().err
     assert main(["train", "--data", "d", "--out", "r", "--pose-points", "-1"]) == 2
     assert "pose_points" in capsys.readouterr().err
+    for bad in ("8,x", "8,0", ""):
+        with pytest.raises(SystemExit):
+            main(["train-segmenter", "--out", "r", "--widths", bad])
+        assert "give positive whole numbers" in capsys.readouterr().err
+
+
+def test_train_segmenter_widths_parse():
+    parse = build_parser().parse_args
+    assert parse("train-segmenter --out r".split()).widths == (8, 16, 32, 64, 64)
+    assert parse("train-segmenter --out r --widths 8,16,32,96,128".split()).widths == (
+        8,
+        16,
+        32,
+        96,
+        128,
+    )
 
 
 def test_synth_and_show_from_the_command_line(tmp_path, capsys):

@@ -45,6 +45,16 @@ def test_objects_set_apart_are_segmented_and_touching_ones_are_counted_as_merged
     assert touching["segmented_iou_0.8"] < apart["segmented_iou_0.8"]
     assert 0.0 <= touching["coverage"] <= touching["coverage_alone"] <= 100.0
     assert "segmented with IoU" in clutter.clutter_text(touching)
+    # the objects found whole are either partly hidden or in view, never both
+    n_h, n_v = touching["kinds_partly_hidden"], touching["kinds_in_view"]
+    assert n_h + n_v > 0
+    parts = [
+        (touching[f"coverage_{k}"] or 0.0) * n
+        for k, n in (("partly_hidden", n_h), ("in_view", n_v))
+    ]
+    assert np.isclose(sum(parts) / (n_h + n_v), touching["coverage_segmented"])
+    lost = touching["lost_in_clutter"]
+    assert sum(lost["kinds"].values()) == sum(lost["causes"].values()) >= lost["place_on_neighbour"]
     # the segmenter finds more of the touching objects whole than the geometric split
     learned = clutter.evaluate_clutter(Recaller.load(), scenes=3, seed=1, progress=False)
     assert learned["segmented_iou_0.8"] > touching["segmented_iou_0.8"], (learned, touching)
@@ -68,3 +78,24 @@ def test_a_handle_with_a_neighbour_at_it_is_not_afforded_in_the_clutter():
 
     assert free(0.005)["handle"] is False and free(0.005)["rim"] is True
     assert free(BLOCK_M + 0.02)["handle"] is True
+
+
+def test_coverage_is_counted_per_kind_whatever_the_order_of_an_objects_regions():
+    """A teapot lists its knob before its handle, the evaluation's kinds go the other
+    way: a channel on the handle covers the handle, not the knob."""
+    from types import SimpleNamespace
+
+    from multigrasp.camera import PRESETS, look_at, metric_crop
+    from multigrasp.synth.catalogue import make_object
+
+    pot = make_object("round_teapot", np.random.default_rng(0))
+    assert list(pot.regions) == ["knob", "handle"]
+    K = PRESETS["kinect_v2"]
+    T_cw = np.linalg.inv(look_at(np.array([0.9, 0.3, 0.5]), np.array([0.0, 0.0, 0.08])))
+    uv = clutter._places(pot, np.eye(4), T_cw, K)
+    crop = metric_crop(uv.mean(axis=0), 0.9, K)
+    on_handle = SimpleNamespace(channel=0, uv_crop=crop.from_frame(uv[1]), certainty=0.9)
+    r = SimpleNamespace(crop=crop, methods=[on_handle])
+    got = clutter._measured(r, pot, uv, 0.5, 3.0, 2.0)
+    assert [c for c, _, _ in got] == [False, True]
+    assert got[1][1] < 1e-6 and got[0][1] > 3.0  # the nearest channel's distances

@@ -42,6 +42,7 @@ def synth_cmd(args) -> int:
 def train_segmenter_cmd(args) -> int:
     import torch
 
+    from multigrasp.segmenter import SegmenterConfig
     from multigrasp.training.segmenter import load_tables, render_tables, train_segmenter
 
     torch.set_num_threads(1)
@@ -55,6 +56,7 @@ def train_segmenter_cmd(args) -> int:
         args.lr,
         args.seed,
         progress=not args.quiet,
+        cfg=SegmenterConfig(widths=args.widths),
         init=args.init,
     )
     print(f"wrote {path}; recall with it: --segmenter {path}, or copy it into the model directory")

@@ -29,6 +29,19 @@ class _Help(argparse.ArgumentDefaultsHelpFormatter):
         return super()._get_help_string(action)
 
 
+def _widths(text: str) -> tuple[int, ...]:
+    """``--widths W1,W2,...`` of train-segmenter."""
+    try:
+        widths = tuple(int(w) for w in text.split(","))
+    except ValueError:
+        widths = ()
+    if not widths or min(widths) < 1:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: give positive whole numbers, comma-separated, e.g. 8,16,32,64,64"
+        )
+    return widths
+
+
 def _threads_option(s, default, what: str) -> None:
     s.add_argument(
         "--threads",
@@ -65,6 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
     from multigrasp.frames import MAX_FRAME_PIXELS
     from multigrasp.models.registry import NETWORKS
     from multigrasp.recall import RECALL_THREADS
+    from multigrasp.segmenter import SegmenterConfig
     from multigrasp.synth.config import SENSOR_EFFECTS, SynthConfig
     from multigrasp.synth.grasp import PLACEMENTS
     from multigrasp.training import TrainConfig
@@ -170,6 +184,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--batch", type=int, default=8, help="crops per step")
     s.add_argument("--lr", type=float, default=2e-3, help="peak learning rate (cosine)")
     s.add_argument("--seed", type=int, default=0, help="training seed (tables: seed 1)")
+    s.add_argument(
+        "--widths",
+        type=_widths,
+        default=",".join(map(str, SegmenterConfig().widths)),
+        help="the network's encoder widths, comma-separated, each stage half the size "
+        "(ignored with --init, whose network keeps its own)",
+    )
     s.add_argument(
         "--init",
         type=Path,

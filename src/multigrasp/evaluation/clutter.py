@@ -12,13 +12,18 @@ beside the same object alone on the table, seen by the same camera:
   data) is not afforded in the clutter: coverage counts the kinds the neighbours leave
   free, in the clutter and alone, and ``coverage_every_kind`` every kind as before;
 - methods on a neighbour: the share of graspable methods whose frame pixel lies on
-  another object than the one its mask matches.
+  another object than the one its mask matches;
+- where coverage goes: over the objects segmented whole, the coverage of those that
+  their neighbours partly hide (fewer than ``IN_VIEW_SHARE`` of the pixels seen alone
+  are seen in the clutter) and of the others.
 
 Objects of which fewer than ``MIN_SEEN_PX`` pixels are seen (hidden behind others) are
 left out.
 """
 
 from __future__ import annotations
+
+from collections import Counter
 
 import numpy as np
 from tqdm import tqdm
@@ -34,6 +39,7 @@ from multigrasp.synth.scene import CLUTTER_OBJECTS, clutter_table, render_placed
 MIN_SEEN_PX = 150  # the smallest object region recall accepts (frames.MIN_OBJECT_PX)
 FOUND_IOU = 0.8
 MATCH_IOU = 0.5  # a mask stands for the object it overlaps this much
+IN_VIEW_SHARE = 0.8  # an object seen less than this share of itself alone is partly hidden
 
 
 def _recall_all(recaller, depth, K) -> list:
@@ -57,25 +63,51 @@ def _free_kinds(objects, poses, i: int, T_cw) -> list[bool]:
     return [k not in blocked for k in objects[i].regions]
 
 
-def _covered(r, obj, T_wo, T_cw, K, threshold: float, tol_px: float, cert_tol: float):
-    """Which of ``obj``'s afforded kinds the result ``r`` covers (the evaluation's rule,
-    in ``r``'s crop); none when ``r`` is None (the object was not found)."""
-    if r is None:
-        return [False] * len(obj.regions)
-    kinds = list(obj.regions)
+def _places(obj, T_wo, T_cw, K) -> np.ndarray:
+    """The frame pixels (A, 2) of ``obj``'s afforded places, in its regions' order."""
     toward = camera_azimuth(T_cw, T_wo)
-    points = np.array([obj.afforded_point(k, toward) for k in kinds])
-    cam = transform(T_cw, transform(T_wo, points))
+    points = np.array([obj.afforded_point(k, toward) for k in obj.regions])
+    return project(transform(T_cw, transform(T_wo, points)), K)
+
+
+def _measured(r, obj, uv, threshold: float, tol_px: float, cert_tol: float) -> list[tuple]:
+    """Per afforded kind of ``obj`` (its regions' order; frame pixels ``uv``): whether
+    the result ``r`` covers it (the evaluation's rule, in ``r``'s crop), the nearest
+    channel's distance (crop px) and certainty; not covered when ``r`` is None (the
+    object was not found)."""
+    if r is None:
+        return [(False, np.inf, 0.0)] * len(obj.regions)
+    kinds = [GRASP_KINDS.index(k) for k in obj.regions]
     arrays = {
-        "afforded_kind": np.array([[GRASP_KINDS.index(k) for k in kinds]]),
-        "afforded_uv": r.crop.from_frame(project(cam, K))[None],
+        "afforded_kind": np.array([kinds]),
+        "afforded_uv": r.crop.from_frame(uv)[None],
         "lookalike_kind": np.zeros((1, 0), int),
         "lookalike_uv": np.zeros((1, 0, 2)),
     }
     ms = sorted(r.methods, key=lambda m: m.channel)
     peaks = np.array([m.uv_crop for m in ms])
     cert = np.array([m.certainty for m in ms])
-    return view_measures(peaks, cert, arrays, 0, threshold, tol_px, cert_tol)["covered"]
+    out = view_measures(peaks, cert, arrays, 0, threshold, tol_px, cert_tol)
+    # view_measures goes by kind index; an object's regions need not be in that order
+    by_kind = {a: (c, d, q) for c, (a, d, q) in zip(out["covered"], out["nearest"])}
+    return [by_kind[a] for a in kinds]
+
+
+def _count_lost(lost: dict, obj, here, alone, free, uv, inst, own: int, threshold, tol_px):
+    """Tally the free kinds of ``obj`` (found whole) that it covers alone but not in the
+    clutter (``here``, ``alone``: ``_measured``): by kind, by cause (the nearest channel
+    is more than ``tol_px`` off the place, or on it with its certainty under
+    ``threshold``), and
+    those whose place's pixel shows another object."""
+    for kind, (c, d, q), (c_alone, _, _), f, p in zip(obj.regions, here, alone, free, uv):
+        if not f or c or not c_alone:
+            continue
+        lost["kinds"][kind] += 1
+        moved = "moved off its place" if d > tol_px else "on its place"
+        lost["causes"][f"{moved}, {'certain' if q > threshold else 'uncertain'}"] += 1
+        u, v = np.rint(p).astype(int)
+        inside = 0 <= v < inst.shape[0] and 0 <= u < inst.shape[1]
+        lost["place_on_neighbour"] += bool(inside and inst[v, u] not in (0, own))
 
 
 def evaluate_clutter(
@@ -87,8 +119,9 @@ def evaluate_clutter(
 
     cert_tol = training_setting(recaller.meta, "certainty_tol_px", CERTAINTY_TOL_PX)
     rng = np.random.default_rng([seed, 31337])
-    ious, cov, cov_alone, free, whole, by_count = [], [], [], [], [], {}
+    ious, cov, cov_alone, free, whole, in_view, by_count = [], [], [], [], [], [], {}
     graspable = on_neighbour = stray_masks = 0
+    lost = {"kinds": Counter(), "causes": Counter(), "place_on_neighbour": 0}
     for _ in tqdm(range(scenes), desc="clutter", disable=not progress):
         objects, poses, view = clutter_table(rng, types)
         render_seed = int(rng.integers(1 << 30))
@@ -96,7 +129,7 @@ def evaluate_clutter(
             objects, poses, np.random.default_rng(render_seed), "kinect_v2", True, *view
         )
         T_cw = np.linalg.inv(T_wc)
-        rule = (T_cw, K, recaller.threshold, tol_px, cert_tol)
+        rule = (recaller.threshold, tol_px, cert_tol)
         results = _recall_all(recaller, depth, K)
         masks = [r.object_mask for r in results]
         truth = [inst == i + 1 for i in range(len(objects))]
@@ -109,8 +142,10 @@ def evaluate_clutter(
             ious.append(best)
             by_count.setdefault(len(objects), []).append(best >= FOUND_IOU)
             r = results[int(iou[:, i].argmax())] if best >= MATCH_IOU else None
-            cov += _covered(r, obj, poses[i], *rule)
-            free += _free_kinds(objects, poses, i, T_cw)
+            uv = _places(obj, poses[i], T_cw, K)
+            here = _measured(r, obj, uv, *rule)
+            free_i = _free_kinds(objects, poses, i, T_cw)
+            free += free_i
             whole += [best >= FOUND_IOU] * len(obj.regions)
             for meth in r.methods if r is not None else ():
                 if meth.graspable:
@@ -132,9 +167,16 @@ def evaluate_clutter(
             match = [_iou(x.object_mask, inst_a == i + 1) for x in ra]
             best_alone = int(np.argmax(match)) if match else -1
             found_alone = best_alone >= 0 and match[best_alone] >= MATCH_IOU
-            cov_alone += _covered(ra[best_alone] if found_alone else None, obj, poses[i], *rule)
+            there = _measured(ra[best_alone] if found_alone else None, obj, uv, *rule)
+            cov += [c for c, _, _ in here]
+            cov_alone += [c for c, _, _ in there]
+            if best >= FOUND_IOU:
+                _count_lost(lost, obj, here, there, free_i, uv, inst, i + 1, *rule[:2])
+            seen = truth[i].sum() >= IN_VIEW_SHARE * (inst_a == i + 1).sum()
+            in_view += [bool(seen)] * len(obj.regions)
     found = np.array(ious) >= FOUND_IOU
-    free, whole = np.array(free, bool), np.array(whole, bool)
+    free, whole, in_view = (np.array(a, bool) for a in (free, whole, in_view))
+    hidden = free & whole & ~in_view
 
     def share(hits, sel=None):
         hits = np.array(hits, bool)
@@ -156,6 +198,19 @@ def evaluate_clutter(
         "kinds_blocked_by_neighbours": int((~free).sum()),
         "coverage_segmented": share(cov, free & whole),  # of the objects found whole
         "coverage_segmented_alone": share(cov_alone, free & whole),
+        # of those, the ones their neighbours partly hide, and the others
+        "kinds_partly_hidden": int(hidden.sum()),
+        "coverage_partly_hidden": share(cov, hidden),
+        "coverage_partly_hidden_alone": share(cov_alone, hidden),
+        "kinds_in_view": int((free & whole & in_view).sum()),
+        "coverage_in_view": share(cov, free & whole & in_view),
+        "coverage_in_view_alone": share(cov_alone, free & whole & in_view),
+        # the free kinds of objects found whole that alone are covered, in clutter not
+        "lost_in_clutter": {
+            "kinds": dict(lost["kinds"]),
+            "causes": dict(lost["causes"]),
+            "place_on_neighbour": lost["place_on_neighbour"],
+        },
         "coverage_every_kind": share(cov),
         "coverage_every_kind_alone": share(cov_alone),
         "graspable_methods": graspable,
@@ -171,6 +226,9 @@ def clutter_text(res: dict) -> str:
         f"{k} objects {v:.0f} %" for k, v in res["segmented_by_objects_in_scene"].items()
     )
     lo, hi = CLUTTER_OBJECTS
+    lost = res["lost_in_clutter"]
+    causes = ", ".join(f"{v} {k}" for k, v in sorted(lost["causes"].items()))
+    kinds = ", ".join(f"{v} {k}" for k, v in sorted(lost["kinds"].items(), key=lambda kv: -kv[1]))
     return "\n".join(
         [
             f"clutter: {res['scenes']} scenes of {lo}-{hi} objects, "
@@ -183,7 +241,13 @@ def clutter_text(res: dict) -> str:
             f"neighbours leave free; {res['kinds_blocked_by_neighbours']} blocked, every "
             f"kind {res['coverage_every_kind']:.1f} / {res['coverage_every_kind_alone']:.1f} %); "
             f"of the objects segmented whole {res['coverage_segmented']:.1f} / "
-            f"{res['coverage_segmented_alone']:.1f} %",
+            f"{res['coverage_segmented_alone']:.1f} % ({res['kinds_partly_hidden']} kinds of "
+            f"objects partly hidden by a neighbour {res['coverage_partly_hidden']:.1f} / "
+            f"{res['coverage_partly_hidden_alone']:.1f} %, the others "
+            f"{res['coverage_in_view']:.1f} / {res['coverage_in_view_alone']:.1f} %)",
+            f"kinds of objects segmented whole covered alone, not in clutter: "
+            f"{sum(lost['kinds'].values())} ({kinds or 'none'}; the nearest channel: "
+            f"{causes or 'none'}; {lost['place_on_neighbour']} whose place shows a neighbour)",
             f"graspable methods on a neighbour: {res['graspable_on_neighbour']:.1f} % of "
             f"{res['graspable_methods']} (goal < 2 %)",
         ]

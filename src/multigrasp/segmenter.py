@@ -77,6 +77,11 @@ class SegmenterNet(nn.Module):
         self.cfg = cfg or SegmenterConfig()
         self.net = ResUNet(INPUTS, 3, tuple(self.cfg.widths))
 
+    @property
+    def multiple(self) -> int:
+        """Grid sizes that are a multiple of this keep the stages' cells aligned."""
+        return 2 ** (len(self.cfg.widths) - 1)
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.net(x)
 
@@ -93,15 +98,28 @@ class Grid:
     height_m: np.ndarray | None = None
 
     def to_frame(self, cells: np.ndarray) -> np.ndarray:
-        """A (h, w) map of cells -> the window's pixels (nearest cell)."""
+        """A (h, w) map of cells -> the window's pixels: each pixel takes the cell whose
+        sample (``from_frame``'s pixel) lies nearest it. (OpenCV's nearest-neighbour
+        resize back would take the cell at or before each pixel: a shift of up to a cell,
+        which cost 5 points of objects found whole with perfect cell labels.)"""
         rows, cols = self.window
-        size = (cols.stop - cols.start, rows.stop - rows.start)
-        return cv2.resize(cells, size, interpolation=cv2.INTER_NEAREST)
+        h, w = cells.shape
+        iv = _nearest_sample(rows.stop - rows.start, h)
+        iu = _nearest_sample(cols.stop - cols.start, w)
+        return cells[iv[:, None], iu[None, :]]
 
     def from_frame(self, image: np.ndarray) -> np.ndarray:
         """The window of a frame-sized map -> cells (nearest pixel)."""
         h, w = self.x.shape[1:]
         return cv2.resize(image[self.window], (w, h), interpolation=cv2.INTER_NEAREST)
+
+
+def _nearest_sample(n: int, m: int) -> np.ndarray:
+    """For each of ``n`` pixels, the index of the nearest of the ``m`` pixels that OpenCV's
+    nearest-neighbour resize from ``n`` to ``m`` samples."""
+    at = cv2.resize(np.arange(n, dtype=np.float32)[None], (m, 1), interpolation=cv2.INTER_NEAREST)
+    at = at[0]
+    return np.searchsorted((at[1:] + at[:-1]) / 2, np.arange(n), side="right")
 
 
 def frame_grid(depth_mm: np.ndarray, K, plane, along=None, core=None) -> Grid | None:
@@ -217,11 +235,20 @@ class Segmenter:
         self.session = session  # ONNX Runtime's session of the same network, or None
 
     def outputs(self, x: np.ndarray) -> np.ndarray:
-        """The network on one grid's features (INPUTS, h, w) -> (3, h, w)."""
+        """The network on one grid's features (INPUTS, h, w) -> (3, h, w). The grid is
+        padded with empty cells to a multiple of the network's stride, as its training
+        crops are: on other sizes its down- and up-sampling fall out of step and the
+        offsets (the votes) lean 1.5-2 cells up and left (measured on rendered tables)."""
+        c, h, w = x.shape
+        m = self.net.multiple
+        padded = np.zeros((1, c, -(-h // m) * m, -(-w // m) * m), np.float32)
+        padded[0, :, :h, :w] = x
         if self.session is not None:
-            return self.session.run(None, {"grid": x[None]})[0][0]
-        with torch.inference_mode():
-            return self.net(torch.from_numpy(x[None]))[0].numpy()
+            out = self.session.run(None, {"grid": padded})[0][0]
+        else:
+            with torch.inference_mode():
+                out = self.net(torch.from_numpy(padded))[0].numpy()
+        return np.ascontiguousarray(out[:, :h, :w])
 
     def labels(self, grid: Grid) -> np.ndarray:
         return cluster(self.outputs(grid.x), grid.x[3] > 0)

@@ -37,7 +37,7 @@ from multigrasp.segmenter import (
 from multigrasp.training import checkpoint
 
 CHUNK = 50  # tables per file
-CROP = 112  # cells (45 cm at GRID_MM)
+CROP = 112  # cells (45 cm at GRID_MM), rounded up to a multiple of the network's stride
 CROP_JITTER = 24  # cells the crop's centre moves off a random object cell
 OFFSET_BETA = 0.1  # smooth L1's switch point, in OFFSET_UNIT cells
 WARMUP = 100
@@ -102,9 +102,9 @@ def load_tables(files, progress: bool = True):
     return items
 
 
-def _crop(item, rng: np.random.Generator):
+def _crop(item, rng: np.random.Generator, size: int = CROP):
     x, labels, offsets = item
-    ph, pw = max(0, CROP - x.shape[1]), max(0, CROP - x.shape[2])
+    ph, pw = max(0, size - x.shape[1]), max(0, size - x.shape[2])
     if ph or pw:
         x = np.pad(x, ((0, 0), (0, ph), (0, pw)))
         labels = np.pad(labels, ((0, ph), (0, pw)))
@@ -113,12 +113,12 @@ def _crop(item, rng: np.random.Generator):
     j = rng.integers(len(vs)) if len(vs) else None
     cv, cu = (vs[j], us[j]) if j is not None else (x.shape[1] // 2, x.shape[2] // 2)
     v0 = int(
-        np.clip(cv - CROP // 2 + rng.integers(-CROP_JITTER, CROP_JITTER + 1), 0, x.shape[1] - CROP)
+        np.clip(cv - size // 2 + rng.integers(-CROP_JITTER, CROP_JITTER + 1), 0, x.shape[1] - size)
     )
     u0 = int(
-        np.clip(cu - CROP // 2 + rng.integers(-CROP_JITTER, CROP_JITTER + 1), 0, x.shape[2] - CROP)
+        np.clip(cu - size // 2 + rng.integers(-CROP_JITTER, CROP_JITTER + 1), 0, x.shape[2] - size)
     )
-    rows, cols = slice(v0, v0 + CROP), slice(u0, u0 + CROP)
+    rows, cols = slice(v0, v0 + size), slice(u0, u0 + size)
     x, labels = x[:, rows, cols], labels[rows, cols]
     offsets = offsets[:, rows, cols].astype(np.float32)
     if rng.random() < 0.5:  # a mirrored table is a table: u and its offset flip
@@ -157,6 +157,7 @@ def train_segmenter(
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(seed)
     net = SegmenterNet(cfg) if init is None else read_segmenter(init)
+    crop = -(-CROP // net.multiple) * net.multiple  # recall pads its grids so too
     opt = torch.optim.AdamW(net.parameters(), lr, weight_decay=1e-4)
     ckpt = out / "checkpoint"
     start = (
@@ -173,7 +174,7 @@ def train_segmenter(
         rate = min(1.0, (step + 1) / WARMUP) * 0.5 * (1 + math.cos(math.pi * step / steps))
         for g in opt.param_groups:
             g["lr"] = lr * rate
-        picked = [_crop(items[k], rng) for k in rng.integers(len(items), size=batch)]
+        picked = [_crop(items[k], rng, crop) for k in rng.integers(len(items), size=batch)]
         x, labels, offsets = (torch.from_numpy(np.stack(a)) for a in zip(*picked))
         l_obj, l_off = losses(net(x), x, labels, offsets)
         loss = l_obj + l_off

@@ -243,3 +243,41 @@ def test_the_segmenters_onnx_file_gives_its_labels_and_a_stale_one_is_ignored(tm
         shutil.copy(SHIPPED_MODEL / f, tmp_path / f)
     seg.save_segmenter(tmp_path / seg.FILE, seg.SegmenterNet(seg.SegmenterConfig((4, 8))))
     assert seg.load_segmenter(tmp_path / seg.FILE, onnx=True).session is None
+
+
+def test_cells_map_back_to_the_pixels_nearest_their_samples():
+    """``to_frame`` inverts ``from_frame``: every pixel takes the cell whose sampled pixel
+    is nearest it, in each axis, so a sampled pixel gets its own cell back."""
+    for h, w, scale in [(37, 53, 0.68), (120, 90, 0.41), (64, 64, 0.95)]:
+        v, u = np.mgrid[0:h, 0:w]
+        image = (v * w + u).astype(np.int32)  # each pixel's own index
+        x = np.zeros((seg.INPUTS, max(1, round(h * scale)), max(1, round(w * scale))), np.float32)
+        grid = seg.Grid(x, (slice(0, h), slice(0, w)), scale)
+        cells = grid.from_frame(image)  # the pixel each cell sampled
+        rows, cols = np.divmod(grid.to_frame(cells), w)  # the pixel each pixel's cell sampled
+        sampled_rows, sampled_cols = np.unique(cells // w), np.unique(cells % w)
+        assert (np.abs(rows - v) == np.abs(sampled_rows - v[..., None]).min(-1)).all()
+        assert (np.abs(cols - u) == np.abs(sampled_cols - u[..., None]).min(-1)).all()
+        assert (grid.to_frame(cells).ravel()[cells.ravel()] == cells.ravel()).all()
+
+
+def test_the_shipped_segmenters_votes_do_not_lean_on_grids_of_any_size():
+    """Its offsets point at the objects' centres on average (within half a cell) on
+    grids whose sizes are not multiples of its stride: the grid is padded as its
+    training crops are (unpadded, they leaned 1.5-2 cells up and left)."""
+    from multigrasp.recall import SHIPPED_MODEL
+
+    s = seg.load_segmenter(SHIPPED_MODEL / seg.FILE)
+    rng = np.random.default_rng(8)
+    bias, sizes = [], set()
+    for _ in range(4):
+        depth, K, inst, _ = _pair(rng)
+        grid = seg.frame_grid(depth, K, fit_table(depth, K))
+        sizes.add(tuple(np.array(grid.x.shape[1:]) % s.net.multiple))
+        labels, offsets = seg.targets(grid, inst)
+        out = s.outputs(grid.x)
+        assert out.shape[1:] == grid.x.shape[1:]
+        on = labels > 0
+        bias.append((out[1:, on] - offsets[:, on]).mean(axis=1) * seg.OFFSET_UNIT)
+    assert any(a and b for a, b in sizes)  # the sizes tried are not multiples
+    assert np.abs(np.mean(bias, axis=0)).max() < 0.5, bias

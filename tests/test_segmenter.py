@@ -281,3 +281,17 @@ def test_the_shipped_segmenters_votes_do_not_lean_on_grids_of_any_size():
         bias.append((out[1:, on] - offsets[:, on]).mean(axis=1) * seg.OFFSET_UNIT)
     assert any(a and b for a, b in sizes)  # the sizes tried are not multiples
     assert np.abs(np.mean(bias, axis=0)).max() < 0.5, bias
+
+
+def test_tables_rendered_by_two_workers_are_those_of_one(tmp_path, monkeypatch):
+    from multigrasp.training import segmenter as training
+
+    monkeypatch.setattr(training, "CHUNK", 1)
+    one = training.render_tables(tmp_path / "one", 2, progress=False)
+    two = training.render_tables(tmp_path / "two", 2, progress=False, workers=2)
+    assert [p.name for p in one] == [p.name for p in two] and len(one) == 2
+    for a, b in zip(one, two):
+        za, zb = np.load(a), np.load(b)
+        for k in ("depth", "inst", "plane"):
+            assert np.array_equal(za[k], zb[k], equal_nan=True)
+    assert training.render_tables(tmp_path / "two", 2, progress=False, workers=2) == two

@@ -46,7 +46,9 @@ def train_segmenter_cmd(args) -> int:
     from multigrasp.training.segmenter import load_tables, render_tables, train_segmenter
 
     torch.set_num_threads(1)
-    files = render_tables(args.out / "tables", args.tables, progress=not args.quiet)
+    files = render_tables(
+        args.out / "tables", args.tables, progress=not args.quiet, workers=args.workers
+    )
     items = load_tables(files, progress=not args.quiet)
     path = train_segmenter(
         items,

@@ -180,6 +180,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="run directory: OUT/tables (rendered, kept), OUT/segmenter.safetensors",
     )
     s.add_argument("--tables", type=int, default=3200, help="rendered tables of 2-6 objects")
+    s.add_argument(
+        "--workers", type=int, default=1, help="processes rendering the tables side by side"
+    )
     s.add_argument("--steps", type=int, default=6000, help="training steps")
     s.add_argument("--batch", type=int, default=8, help="crops per step")
     s.add_argument("--lr", type=float, default=2e-3, help="peak learning rate (cosine)")

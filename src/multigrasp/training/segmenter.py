@@ -17,6 +17,7 @@ from __future__ import annotations
 import io
 import json
 import math
+import multiprocessing as mp
 import time
 from pathlib import Path
 
@@ -43,35 +44,57 @@ OFFSET_BETA = 0.1  # smooth L1's switch point, in OFFSET_UNIT cells
 WARMUP = 100
 
 
-def render_tables(out: Path, tables: int, seed: int = 1, progress: bool = True) -> list[Path]:
-    """``tables`` rendered tables in chunk files under ``out`` (the existing ones kept)."""
+def _render_chunk(job) -> None:
+    """One chunk file of tables: ``job`` = (path, seed, start, count)."""
     from multigrasp.files import atomic_write_bytes
     from multigrasp.frames import fit_table
     from multigrasp.synth.catalogue import DEFAULT_VAL_TYPES, TYPES
     from multigrasp.synth.scene import clutter_table, render_placed
 
-    out.mkdir(parents=True, exist_ok=True)
+    path, seed, start, count = job
     types = [t for t in TYPES if t not in DEFAULT_VAL_TYPES]
-    files = []
+    rng = np.random.default_rng([seed, 4242, start])
+    depth, inst, planes = [], [], []
+    for _ in range(count):
+        objects, poses, view = clutter_table(rng, types)
+        r = np.random.default_rng(int(rng.integers(1 << 30)))
+        d, K, _, _, i = render_placed(objects, poses, r, "kinect_v2", True, *view)
+        plane = fit_table(d.astype(np.float32), K)
+        depth.append(d)
+        inst.append(i)
+        planes.append(np.full(4, np.nan) if plane is None else np.r_[plane[0], plane[1]])
+    buf = io.BytesIO()
+    np.savez_compressed(buf, depth=np.stack(depth), inst=np.stack(inst), plane=np.stack(planes))
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def render_tables(
+    out: Path, tables: int, seed: int = 1, progress: bool = True, workers: int = 1
+) -> list[Path]:
+    """``tables`` rendered tables in chunk files under ``out`` (the existing ones kept),
+    ``workers`` processes rendering chunks side by side (each chunk draws from its own
+    seed, so the tables are the same for any number of workers)."""
+    from multigrasp.synth.generate import _die_with_parent
+
+    out.mkdir(parents=True, exist_ok=True)
     starts = range(0, tables, CHUNK)
-    for start in tqdm(starts, desc="tables", unit="chunk", disable=not progress):
-        path = out / f"tables_{seed}_{start:06d}.npz"
-        files.append(path)
-        if path.exists():
-            continue
-        rng = np.random.default_rng([seed, 4242, start])
-        depth, inst, planes = [], [], []
-        for _ in range(min(CHUNK, tables - start)):
-            objects, poses, view = clutter_table(rng, types)
-            r = np.random.default_rng(int(rng.integers(1 << 30)))
-            d, K, _, _, i = render_placed(objects, poses, r, "kinect_v2", True, *view)
-            plane = fit_table(d.astype(np.float32), K)
-            depth.append(d)
-            inst.append(i)
-            planes.append(np.full(4, np.nan) if plane is None else np.r_[plane[0], plane[1]])
-        buf = io.BytesIO()
-        np.savez_compressed(buf, depth=np.stack(depth), inst=np.stack(inst), plane=np.stack(planes))
-        atomic_write_bytes(path, buf.getvalue())
+    files = [out / f"tables_{seed}_{start:06d}.npz" for start in starts]
+    jobs = [
+        (path, seed, start, min(CHUNK, tables - start))
+        for path, start in zip(files, starts)
+        if not path.exists()
+    ]
+    done = len(files) - len(jobs)
+    bar = tqdm(total=len(files), initial=done, desc="tables", unit="chunk", disable=not progress)
+    if workers == 1 or len(jobs) < 2:
+        for job in jobs:
+            _render_chunk(job)
+            bar.update(1)
+    else:
+        with mp.get_context("spawn").Pool(workers, initializer=_die_with_parent) as pool:
+            for _ in pool.imap_unordered(_render_chunk, jobs):
+                bar.update(1)
+    bar.close()
     return files
 
 

@@ -117,8 +117,8 @@ class Grid:
 def _nearest_sample(n: int, m: int) -> np.ndarray:
     """For each of ``n`` pixels, the index of the nearest of the ``m`` pixels that OpenCV's
     nearest-neighbour resize from ``n`` to ``m`` samples."""
-    at = cv2.resize(np.arange(n, dtype=np.float32)[None], (m, 1), interpolation=cv2.INTER_NEAREST)
-    at = at[0]
+    row = np.arange(n, dtype=np.float32)[None]
+    at = cv2.resize(row, (m, 1), interpolation=cv2.INTER_NEAREST)[0]
     return np.searchsorted((at[1:] + at[:-1]) / 2, np.arange(n), side="right")
 
 

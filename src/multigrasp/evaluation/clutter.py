@@ -97,8 +97,7 @@ def _count_lost(lost: dict, obj, here, alone, free, uv, inst, own: int, threshol
     """Tally the free kinds of ``obj`` (found whole) that it covers alone but not in the
     clutter (``here``, ``alone``: ``_measured``): by kind, by cause (the nearest channel
     is more than ``tol_px`` off the place, or on it with its certainty under
-    ``threshold``), and
-    those whose place's pixel shows another object."""
+    ``threshold``), and those whose place's pixel shows another object."""
     for kind, (c, d, q), (c_alone, _, _), f, p in zip(obj.regions, here, alone, free, uv):
         if not f or c or not c_alone:
             continue

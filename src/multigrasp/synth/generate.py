@@ -126,6 +126,14 @@ def dataset_info(cfg: SynthConfig) -> dict:
     }
 
 
+def worker_pool(workers: int):
+    """A pool of ``workers`` spawned processes, one core each (the workers give the
+    parallelism), each ended with its parent."""
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+    return mp.get_context("spawn").Pool(workers, initializer=_die_with_parent)
+
+
 def _die_with_parent() -> None:
     """In a worker process: be sent SIGTERM when the parent dies (Linux), so a killed
     ``synth`` leaves no workers behind (elsewhere the pool's own cleanup applies)."""
@@ -198,9 +206,7 @@ def generate(
     if workers == 1:
         results = map(_worker, jobs)
     else:
-        for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-            os.environ.setdefault(var, "1")  # one core per worker; workers give the parallelism
-        pool = mp.get_context("spawn").Pool(workers, initializer=_die_with_parent)
+        pool = worker_pool(workers)
         results = pool.imap_unordered(_worker, jobs)
     try:
         for meta in results:

@@ -17,7 +17,6 @@ from __future__ import annotations
 import io
 import json
 import math
-import multiprocessing as mp
 import time
 from pathlib import Path
 
@@ -74,7 +73,7 @@ def render_tables(
     """``tables`` rendered tables in chunk files under ``out`` (the existing ones kept),
     ``workers`` processes rendering chunks side by side (each chunk draws from its own
     seed, so the tables are the same for any number of workers)."""
-    from multigrasp.synth.generate import _die_with_parent
+    from multigrasp.synth.generate import worker_pool
 
     out.mkdir(parents=True, exist_ok=True)
     starts = range(0, tables, CHUNK)
@@ -91,7 +90,7 @@ def render_tables(
             _render_chunk(job)
             bar.update(1)
     else:
-        with mp.get_context("spawn").Pool(workers, initializer=_die_with_parent) as pool:
+        with worker_pool(workers) as pool:
             for _ in pool.imap_unordered(_render_chunk, jobs):
                 bar.update(1)
     bar.close()

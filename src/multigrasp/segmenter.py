@@ -82,6 +82,10 @@ class SegmenterNet(nn.Module):
         """Grid sizes that are a multiple of this keep the stages' cells aligned."""
         return 2 ** (len(self.cfg.widths) - 1)
 
+    def round_up(self, n: int) -> int:
+        """The smallest multiple of ``multiple`` that is at least ``n``."""
+        return -(-n // self.multiple) * self.multiple
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.net(x)
 
@@ -240,8 +244,7 @@ class Segmenter:
         crops are: on other sizes its down- and up-sampling fall out of step and the
         offsets (the votes) lean 1.5-2 cells up and left (measured on rendered tables)."""
         c, h, w = x.shape
-        m = self.net.multiple
-        padded = np.zeros((1, c, -(-h // m) * m, -(-w // m) * m), np.float32)
+        padded = np.zeros((1, c, self.net.round_up(h), self.net.round_up(w)), np.float32)
         padded[0, :, :h, :w] = x
         if self.session is not None:
             out = self.session.run(None, {"grid": padded})[0][0]

@@ -179,7 +179,7 @@ def train_segmenter(
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(seed)
     net = SegmenterNet(cfg) if init is None else read_segmenter(init)
-    crop = -(-CROP // net.multiple) * net.multiple  # recall pads its grids so too
+    crop = net.round_up(CROP)  # recall pads its grids so too
     opt = torch.optim.AdamW(net.parameters(), lr, weight_decay=1e-4)
     ckpt = out / "checkpoint"
     start = (

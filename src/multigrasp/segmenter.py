@@ -43,7 +43,9 @@ ONNX_FILE = "segmenter.onnx"  # the same network for ONNX Runtime (multigrasp ex
 FORMAT = "multigrasp-segmenter"
 VERSION = 1
 GRID_MM = 4.0  # one grid cell at the objects' median depth
-MARGIN_MM = 60.0  # the grid reaches this far past the objects seen
+MARGIN_MM = 12.0  # the grid reaches this far past the objects seen: enough for their
+# low pixels (LOW_M); 60 mm (before) found as many objects whole on clutter tables and
+# gave the network 2-3 x the cells (docs/evaluation.md, the segmenter's grid)
 OFFSET_UNIT = 16.0  # the network's offsets are in units of this many cells
 HEIGHT_UNIT_M = 0.1  # input scale of heights above the table and relative depths
 PEAK_SIGMA = 1.5  # cells: the votes are smoothed with this Gaussian before peaks are found
@@ -141,9 +143,11 @@ def frame_grid(depth_mm: np.ndarray, K, plane, along=None, core=None) -> Grid | 
         along = frames._height(depth_mm, K, plane)
     if core is None:
         core = frames.opened(frames._standing(depth_mm > 0, along, c))
-    vs, us = np.nonzero(core)
-    if len(vs) == 0:
+    x, y, bw, bh = cv2.boundingRect(core.view(np.uint8))
+    if bw * bh == 0:
         return None
+    vs, us = np.nonzero(core[y : y + bh, x : x + bw])  # in its box: 10 x faster than the frame
+    vs, us = vs + y, us + x
     med = float(np.median(depth_mm[vs, us]))
     scale = med / K.fx / GRID_MM
     m = int(MARGIN_MM / GRID_MM / scale)

@@ -550,6 +550,29 @@ def test_shipped_model_recalls_on_shipped_samples():
             assert 0.3 < m.point_m[2] < 2.0
 
 
+@pytest.mark.parametrize("backend", ["torch", "onnx"])
+def test_the_pose_network_beside_psi_gives_the_same_configurations(backend):
+    from multigrasp.assets import SAMPLES
+
+    rec = Recaller.load(backend=backend)  # the shipped model: its channels are graspable
+    K = Intrinsics.load(SAMPLES / "intrinsics.json")
+    crops = [rec.crop_frame(load_depth(f), K).depth_mm for f in sorted(SAMPLES.glob("*.png"))]
+    rec.overlap = True
+    side, t_side = rec.recall_crops(crops)
+    rec.overlap = False
+    alone, t_alone = rec.recall_crops(crops)
+    got = [m.pose_output for ms in side for m in ms]
+    want = [m.pose_output for ms in alone for m in ms]
+    assert sum(p is not None for p in want) >= 3  # one or more a frame
+    for g, w in zip(got, want, strict=True):
+        assert (g is None) == (w is None)
+        if w is not None:
+            assert all(np.array_equal(a, b) for a, b in zip(g, w))
+    # in sequence, the pose network adds all of its own time; beside psi, only a wait
+    assert t_alone["pose"] >= t_alone["pose.network"] > 0
+    assert t_side["pose.network"] > 0
+
+
 def test_each_graspable_method_is_distinct_and_has_a_hand(untrained_model):
     from multigrasp.camera import Crop
     from multigrasp.results import GraspMethod, RecallResult, distinct_methods

@@ -7,6 +7,7 @@ everything mapped back to the frame, and to 3-D when the intrinsics are known.
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
@@ -91,6 +92,10 @@ class Recaller:
         self.identity = identity or {}  # which model made the results (recall.json)
         self.max_pixels = max_pixels
         self._table = None  # (intrinsics, (plane, inlier share)) of the last frame
+        # psi and the pose network side by side on two cores: 18 % off a frame with ONNX
+        # Runtime, nothing in a stream, whose second core crops the next frame (evaluation.md)
+        self.overlap = (os.cpu_count() or 1) > 1
+        self._side_pool = None
         # numpy's BLAS threads spin after each small product of the object finding and
         # the grasp pose and starve the networks' threads on a small CPU: recall keeps
         # them to one (2 x faster networks on 2 cores, `multigrasp bench`)
@@ -389,7 +394,9 @@ class Recaller:
 
     @torch.no_grad()
     def recall_crops(self, crops_mm: list[np.ndarray], all_channels: bool = False):
-        """The networks on a batch of object images (S, S) mm -> methods per image, timings."""
+        """The networks on a batch of object images (S, S) mm -> methods per image, timings.
+        With ``overlap`` (the default on a machine of two cores or more) the pose network
+        runs on a second thread beside psi: the same outputs (tested), its time hidden."""
         t0 = time.perf_counter()
         x, refs = self.inputs(crops_mm)
         t1 = time.perf_counter()
@@ -404,6 +411,8 @@ class Recaller:
                 "it or use another model"
             )
         t3 = time.perf_counter()
+        # the pose network beside psi, on the second core: both need only phi and Phi
+        pose_job = self._side().submit(self._poses, x, phi, cert) if self.overlap else None
         want = torch.ones_like(cert, dtype=torch.bool) if all_channels else cert > self.threshold
         hands = {}
         if want.any():
@@ -415,25 +424,7 @@ class Recaller:
             for j, flat in enumerate(torch.nonzero(sel)[:, 0].tolist()):
                 hands[flat] = (region[j].cpu().numpy(), depth[j].cpu().numpy())
         t4 = time.perf_counter()
-        poses = {}
-        graspable = (cert > self.threshold).flatten()
-        if "pose" in self.nets and graspable.any():
-            pose = self.nets["pose"]
-            heats = method_heatmaps(
-                pose.cfg,
-                phi.reshape(B * C, 1, S, S)[graspable],
-                peaks(phi).reshape(B * C, 2)[graspable],
-            )
-            out = pose(x.repeat_interleave(C, 0)[graspable], heats)
-            d6, off, jnt, sc = (out[k].cpu().numpy() for k in NETWORKS["pose"].output_keys)
-            if not all(np.isfinite(a).all() for a in (d6, off, jnt, sc)):
-                raise MultigraspError(
-                    f"the model {self.identity.get('path', '')} gave non-finite hand "
-                    "configurations on this frame; its pose network is broken: retrain it "
-                    "(multigrasp train --only pose --init MODEL) or use another model"
-                )
-            for j, flat in enumerate(torch.nonzero(graspable)[:, 0].tolist()):
-                poses[flat] = (d6[j], OFFSET_UNIT_M * off[j], jnt[j], float(sc[j]))
+        poses, pose_s = pose_job.result() if pose_job is not None else self._poses(x, phi, cert)
         t5 = time.perf_counter()
         phi_np, cert_np = phi.contiguous().cpu().numpy(), cert.cpu().numpy()
         uv = peaks(phi).cpu().numpy().astype(np.float64)  # (B, C, 2)
@@ -462,9 +453,45 @@ class Recaller:
             "position": t2 - t1,
             "certainty": t3 - t2,
             "hand": t4 - t3,
-            "pose": t5 - t4,
+            "pose": t5 - t4,  # what the pose network adds after psi (all of it in sequence)
+            "pose.network": pose_s,  # its own time, beside psi's when overlapped
         }
         return results, timings
+
+    @torch.no_grad()
+    def _poses(self, x: torch.Tensor, phi: torch.Tensor, cert: torch.Tensor):
+        """The pose network on the graspable channels -> ({flat channel index: (6-D
+        rotation, offset m, joints, scale)}, seconds it took)."""
+        t0 = time.perf_counter()
+        B, C, S, _ = phi.shape
+        poses = {}
+        graspable = (cert > self.threshold).flatten()
+        if "pose" in self.nets and graspable.any():
+            pose = self.nets["pose"]
+            heats = method_heatmaps(
+                pose.cfg,
+                phi.reshape(B * C, 1, S, S)[graspable],
+                peaks(phi).reshape(B * C, 2)[graspable],
+            )
+            out = pose(x.repeat_interleave(C, 0)[graspable], heats)
+            d6, off, jnt, sc = (out[k].cpu().numpy() for k in NETWORKS["pose"].output_keys)
+            if not all(np.isfinite(a).all() for a in (d6, off, jnt, sc)):
+                raise MultigraspError(
+                    f"the model {self.identity.get('path', '')} gave non-finite hand "
+                    "configurations on this frame; its pose network is broken: retrain it "
+                    "(multigrasp train --only pose --init MODEL) or use another model"
+                )
+            for j, flat in enumerate(torch.nonzero(graspable)[:, 0].tolist()):
+                poses[flat] = (d6[j], OFFSET_UNIT_M * off[j], jnt[j], float(sc[j]))
+        return poses, time.perf_counter() - t0
+
+    def _side(self):
+        """A second thread for the pose network (made on first use)."""
+        if self._side_pool is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._side_pool = ThreadPoolExecutor(1, thread_name_prefix="multigrasp-pose")
+        return self._side_pool
 
     def _to_frame(self, r: RecallResult) -> None:
         """Frame pixels, 3-D grasp points and hand point clouds of every method."""

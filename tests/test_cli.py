@@ -189,3 +189,10 @@ def test_hand_files_from_the_command_line(tmp_path, capsys):
     assert (tmp_path / "m" / "multigrasp_hand.xml").exists()
     assert main(["hand"]) == 2 and "--urdf DIR" in capsys.readouterr().err
     assert main(["hand", "--urdf", str(tmp_path), "--scale", "9"]) == 2
+
+
+def test_train_takes_several_datasets():
+    one = train_config(build_parser().parse_args("train --data a --out r".split()))
+    assert one.data == "a"  # a single dataset is recorded as before
+    two = train_config(build_parser().parse_args("train --data a b --out r".split()))
+    assert two.data == ["a", "b"]

@@ -233,3 +233,32 @@ def test_shards_from_before_the_tab_kind_join_the_newer_ones(tmp_path):
     after, _ = load_arrays(tmp_path)
     for name, a in before.items():
         np.testing.assert_array_equal(after[name], a, err_msg=name)
+
+
+def test_several_datasets_load_as_one_and_mismatched_ones_are_refused(tiny_dataset, tmp_path):
+    import shutil
+
+    from multigrasp.errors import MultigraspError
+
+    one, info = load_arrays(tiny_dataset)
+    two, info2 = load_arrays([tiny_dataset, tiny_dataset])
+    assert info2 == info
+    n, views = len(one["grasp_kind"]), len(one["split"])
+    for name, a in one.items():
+        if name != "view":
+            np.testing.assert_array_equal(two[name], np.concatenate([a, a]), err_msg=name)
+    # the second copy's samples point at the second copy's views, not the first's
+    np.testing.assert_array_equal(two["view"], np.concatenate([one["view"], one["view"] + views]))
+    assert len(two["grasp_kind"]) == 2 * n
+    record = fmt.dataset_provenance([tiny_dataset, tiny_dataset])
+    assert [r["path"] for r in record["data"]] == [str(tiny_dataset)] * 2
+    assert record["data"][1]["config"] == record["dataset_config"]
+    assert fmt.dataset_provenance([tiny_dataset]) == fmt.dataset_provenance(tiny_dataset)
+
+    other = tmp_path / "other"
+    shutil.copytree(tiny_dataset, other)
+    meta = json.loads((other / "dataset.json").read_text())
+    meta["config"]["crop_size_m"] = 0.4  # its labels in another crop: not the same samples
+    (other / "dataset.json").write_text(json.dumps(meta))
+    with pytest.raises(MultigraspError, match="crop_size_m differ"):
+        load_arrays([tiny_dataset, other])

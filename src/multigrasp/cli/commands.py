@@ -97,7 +97,7 @@ def train_config(args):
     if args.paper:
         recipe = dict(PAPER_RECIPE)
     return TrainConfig(
-        data=str(args.data),
+        data=str(args.data[0]) if len(args.data) == 1 else [str(p) for p in args.data],
         out=str(args.out),
         seed=args.seed,
         device=args.device,

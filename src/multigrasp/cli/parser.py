@@ -204,7 +204,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     names = list(NETWORKS)
     s = sub.add_parser("train", help=f"train the {', '.join(names)} networks", formatter_class=fmt)
-    s.add_argument("--data", required=True, type=Path, help="dataset directory")
+    s.add_argument(
+        "--data",
+        required=True,
+        type=Path,
+        nargs="+",
+        help="dataset directory; several are trained on as one (same types and crop)",
+    )
     s.add_argument("--out", required=True, type=Path, help="run directory")
     s.add_argument(
         "--steps",

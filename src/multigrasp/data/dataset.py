@@ -22,14 +22,23 @@ from multigrasp.synth.hand import OLD_THUMB_ORDER
 SPLITS = {"training": 0, "validation": 1}
 
 
-def load_arrays(root: str | Path) -> tuple[dict[str, np.ndarray], dict]:
-    """All complete shards of a dataset concatenated (views renumbered), and dataset.json."""
-    root = Path(root)
-    info = fmt.read_dataset_json(root)
-    shards = fmt.complete_shards(root, info["num_shards"])
-    if not shards:
-        raise fmt.FormatError(f"{root} has no shards; run multigrasp synth --out {root}")
-    parts = [fmt.read_shard(fmt.shard_path(root, i))[0] for i in shards]
+def load_arrays(roots: str | Path | list) -> tuple[dict[str, np.ndarray], dict]:
+    """All complete shards of a dataset (or of several, which must agree on what a sample
+    means: `check_mixable`) concatenated, views renumbered; and the first's dataset.json."""
+    roots = [Path(r) for r in (roots if isinstance(roots, (list, tuple)) else [roots])]
+    infos, parts = [], []
+    for root in roots:
+        info = fmt.read_dataset_json(root)
+        shards = fmt.complete_shards(root, info["num_shards"])
+        if not shards:
+            raise fmt.FormatError(f"{root} has no shards; run multigrasp synth --out {root}")
+        for i in shards:
+            a = fmt.read_shard(fmt.shard_path(root, i))[0]
+            if info.get("joints_order") != "joint_names":  # made before the thumb's order was fixed
+                a["joints"] = a["joints"][:, list(OLD_THUMB_ORDER)]
+            parts.append(a)
+        infos.append(info)
+    check_mixable(infos, roots)
     out: dict[str, np.ndarray] = {}
     offset, views = 0, []
     for a in parts:
@@ -42,9 +51,28 @@ def load_arrays(root: str | Path) -> tuple[dict[str, np.ndarray], dict]:
         if all(name in a for a in parts):
             out[name] = np.concatenate([a[name] for a in parts])
     out["view"] = np.concatenate(views)
-    if info.get("joints_order") != "joint_names":  # made before the thumb's order was fixed
-        out["joints"] = out["joints"][:, list(OLD_THUMB_ORDER)]
-    return out, info
+    return out, infos[0]
+
+
+# what must be the same in datasets trained on together: the indices a sample stores
+# (types with their split, kinds) and the crop its images and labels are measured in
+MIXABLE_INFO = ("object_types", "grasp_kinds", "lookalike_kinds")
+MIXABLE_CONFIG = ("crop_px", "crop_size_m", "heatmap_sigma_px")
+
+
+def check_mixable(infos: list[dict], roots: list[Path]) -> None:
+    """Refuse datasets that cannot be concatenated: each of them must agree with the
+    first on `MIXABLE_INFO` and `MIXABLE_CONFIG` (the same held-out types included)."""
+    first = infos[0]
+    for info, root in zip(infos[1:], roots[1:]):
+        keys = [k for k in MIXABLE_INFO if info.get(k) != first.get(k)]
+        keys += [k for k in MIXABLE_CONFIG if info["config"].get(k) != first["config"].get(k)]
+        if keys:
+            raise MultigraspError(
+                f"{root} cannot be trained on with {roots[0]}: their {', '.join(keys)} differ;"
+                " make the datasets with the same synth settings (types, held-out types,"
+                " crop) or train on one"
+            )
 
 
 def _pad_places(parts: list[dict]) -> None:

@@ -218,16 +218,25 @@ def dataset_hash(root: Path) -> str:
     return h.hexdigest()
 
 
-def dataset_provenance(root: str | Path) -> dict:
+def dataset_provenance(roots: str | Path | list) -> dict:
     """What a model records of the data it was trained on: the synthesis settings, the
-    path, the hash of every byte and the summary (None before synthesis ended)."""
-    root = Path(root)
-    summary = root / "summary.json"
+    path, the hash of every byte and the summary (None before synthesis ended). Of
+    several datasets: the first's settings, and a list of each one's record with its
+    settings."""
+    several = isinstance(roots, (list, tuple)) and len(roots) > 1
+    roots = [Path(r) for r in (roots if isinstance(roots, (list, tuple)) else [roots])]
+    records = []
+    for root in roots:
+        summary = root / "summary.json"
+        records.append(
+            {
+                "path": str(root),
+                "sha256": dataset_hash(root),
+                "summary": read_json(summary, FormatError) if summary.exists() else None,
+                **({"config": read_dataset_json(root)["config"]} if several else {}),
+            }
+        )
     return {
-        "dataset_config": read_dataset_json(root)["config"],
-        "data": {
-            "path": str(root),
-            "sha256": dataset_hash(root),
-            "summary": read_json(summary, FormatError) if summary.exists() else None,
-        },
+        "dataset_config": read_dataset_json(roots[0])["config"],
+        "data": records if several else records[0],
     }

@@ -31,7 +31,7 @@ class TrainConfig:
     """Everything that determines a training run. Each network of the registry has a
     ``NAME_steps`` field and a ``NAME`` config dict."""
 
-    data: str
+    data: str | list[str]  # a dataset directory, or several trained on as one
     out: str
     # steps of each network; the measured best recipe (docs/training.md)
     position_steps: int = 6000

@@ -7,6 +7,7 @@ from multigrasp.camera import Crop, project
 from multigrasp.conventions import heatmap_from_disk
 from multigrasp.data import format as fmt
 from multigrasp.heatmaps import gaussian as heatmap
+from multigrasp.heatmaps import peaks
 from multigrasp.synth.objects import GRASP_KINDS, LOOKALIKE_KINDS
 
 
@@ -16,6 +17,21 @@ def test_heatmap_peak_and_width():
     assert np.unravel_index(h.argmax(), h.shape) == (20, 10)  # (v, u)
     # one sigma away the Gaussian is exp(-1/2)
     assert h[20, 12] == pytest.approx(np.exp(-0.5), rel=1e-5)
+
+
+def test_peaks_find_a_gaussians_centre_between_pixels():
+    import torch
+
+    places = np.array([[20.3, 41.7], [7.0, 9.0], [0.0, 30.4], [45.5, 63.0]])
+    maps = torch.from_numpy(np.stack([heatmap(p, 64) for p in places]))[None]
+    # the log of a Gaussian is a parabola: its vertex is the centre, to rounding; a
+    # centre on the border keeps that coordinate's pixel (0 and 63 here)
+    np.testing.assert_allclose(peaks(maps)[0].numpy(), places, atol=1e-4)
+    # a saturated plateau: the first maximum in row-major order, moved at most half a pixel
+    flat = torch.zeros(1, 1, 8, 8)
+    flat[0, 0, 3, 2:5] = 1.0
+    flat[0, 0, 3, 1] = flat[0, 0, 2:5:2, 2] = 0.5
+    assert peaks(flat)[0, 0].tolist() == [2.5, 3.0]
 
 
 def _load(root):

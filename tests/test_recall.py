@@ -312,9 +312,10 @@ def test_every_object_of_a_frame_at_once(untrained_model):
     assert [r.object_id for r in objs] == [0, 1]
     assert [r.object_box() for r in objs] == [[250, 200, 280, 240], [0, 0, 40, 30]]
     one = rec.recall(depth, K, all_channels=True)  # the nearest the centre, as alone
-    assert [m.uv_frame.tolist() for m in objs[0].methods] == [
-        m.uv_frame.tolist() for m in one.methods
-    ]
+    # the same places, to the rounding of a batch of crops against one (sub-pixel peaks)
+    np.testing.assert_allclose(
+        [m.uv_frame for m in objs[0].methods], [m.uv_frame for m in one.methods], atol=1e-3
+    )
     assert objs[1].to_dict()["object_box"] == [0, 0, 40, 30]
 
 
@@ -468,7 +469,8 @@ def test_the_shipped_onnx_files_compute_the_shipped_weights_function():
         K = Intrinsics.load(SAMPLES / "intrinsics.json", d.shape[1], d.shape[0])
         a, b = torch_rec.recall(d, K), onnx_rec.recall(d, K)
         for ma, mb in zip(a.methods, b.methods):
-            assert ma.channel == mb.channel and ma.uv_crop.tolist() == mb.uv_crop.tolist()
+            assert ma.channel == mb.channel  # the sub-pixel peaks to the backends' rounding
+            np.testing.assert_allclose(ma.uv_crop, mb.uv_crop, atol=1e-3)
             assert abs(ma.certainty - mb.certainty) < 1e-4
             assert np.abs(ma.heatmap - mb.heatmap).max() < 1e-4
 

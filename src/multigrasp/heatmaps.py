@@ -39,11 +39,32 @@ def places(uv: np.ndarray, size: int) -> np.ndarray:
 
 
 def peaks(phi: torch.Tensor) -> torch.Tensor:
-    """(B, C, S, S) -> (B, C, 2) pixel (u, v) of each channel's maximum (the first one
-    in row-major order on ties), in ``phi``'s dtype."""
+    """(B, C, S, S) -> (B, C, 2) sub-pixel (u, v) of each channel's maximum, in ``phi``'s
+    dtype.
+
+    The maximum's pixel (the first one in row-major order on ties), moved along u and
+    along v to the vertex of the parabola through the map's log at it and its two
+    neighbours: a Gaussian's exact centre, at most half a pixel from the pixel. At the
+    crop's border the pixel itself. On the held-out types this takes 0.1 px off the
+    position error (docs/evaluation.md)."""
     S = phi.shape[-1]
     flat = phi.flatten(2).argmax(-1)
-    return torch.stack([flat % S, flat // S], -1).to(phi.dtype)
+    u, v = flat % S, flat // S
+    logp = phi.flatten(2).clamp_min(torch.finfo(phi.dtype).tiny).log()
+    return torch.stack([u + _vertex(logp, flat, u, 1, S), v + _vertex(logp, flat, v, S, S)], -1)
+
+
+def _vertex(logp: torch.Tensor, flat: torch.Tensor, at: torch.Tensor, step: int, S: int):
+    """The offset (B, C) of the parabola's vertex through ``logp`` (B, C, S * S) at the
+    flat indices ``flat`` -/+ ``step``, where ``at`` (the coordinate) is inside."""
+    inside = (at > 0) & (at < S - 1)
+    lo, mid, hi = (
+        logp.gather(2, torch.where(inside, flat + d, flat)[..., None])[..., 0]
+        for d in (-step, 0, step)
+    )
+    curve = lo - 2 * mid + hi  # < 0 at a maximum that is not at the border
+    off = 0.5 * (lo - hi) / torch.where(curve < 0, curve, torch.ones_like(curve))
+    return torch.where(inside & (curve < 0), off.clamp(-0.5, 0.5), torch.zeros_like(off))
 
 
 def near_labels(peak_uv, afforded_uv, afforded_ok, tol_px: float) -> torch.Tensor:

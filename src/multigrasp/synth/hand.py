@@ -116,7 +116,8 @@ class HandPose:
         """A digit's tip (the end of its last capsule's axis), object frame."""
         base, u, w, lengths, _ = _digit_geometry(self, digit)
         ang = self.thumb_angles if digit == "thumb" else self.finger_angles[FINGERS.index(digit)]
-        return _chain(base, u, w, lengths, np.cumsum(ang))[-1] @ self.R.T + self.t
+        cum = np.cumsum(ang)  # the last point of _chain, without the others (recall's width)
+        return self.R @ (base + (lengths @ np.cos(cum)) * u + (lengths @ np.sin(cum)) * w) + self.t
 
     def joints(self) -> dict[str, float]:
         """All 20 joint angles by name (radians), in ``JOINT_NAMES`` order."""

@@ -25,7 +25,7 @@ SPLITS = {"training": 0, "validation": 1}
 def load_arrays(roots: str | Path | list) -> tuple[dict[str, np.ndarray], dict]:
     """All complete shards of a dataset (or of several, which must agree on what a sample
     means: `check_mixable`) concatenated, views renumbered; and the first's dataset.json."""
-    roots = [Path(r) for r in (roots if isinstance(roots, (list, tuple)) else [roots])]
+    roots = fmt.as_roots(roots)
     infos, parts = [], []
     for root in roots:
         info = fmt.read_dataset_json(root)

@@ -218,13 +218,18 @@ def dataset_hash(root: Path) -> str:
     return h.hexdigest()
 
 
+def as_roots(roots: str | Path | list | tuple) -> list[Path]:
+    """One dataset directory or several, as a list of paths."""
+    return [Path(r) for r in (roots if isinstance(roots, (list, tuple)) else [roots])]
+
+
 def dataset_provenance(roots: str | Path | list) -> dict:
     """What a model records of the data it was trained on: the synthesis settings, the
     path, the hash of every byte and the summary (None before synthesis ended). Of
     several datasets: the first's settings, and a list of each one's record with its
     settings."""
-    several = isinstance(roots, (list, tuple)) and len(roots) > 1
-    roots = [Path(r) for r in (roots if isinstance(roots, (list, tuple)) else [roots])]
+    roots = as_roots(roots)
+    several = len(roots) > 1
     records = []
     for root in roots:
         summary = root / "summary.json"

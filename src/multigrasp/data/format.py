@@ -229,19 +229,17 @@ def dataset_provenance(roots: str | Path | list) -> dict:
     several datasets: the first's settings, and a list of each one's record with its
     settings."""
     roots = as_roots(roots)
+    configs = [read_dataset_json(root)["config"] for root in roots]
     several = len(roots) > 1
     records = []
-    for root in roots:
+    for root, config in zip(roots, configs):
         summary = root / "summary.json"
         records.append(
             {
                 "path": str(root),
                 "sha256": dataset_hash(root),
                 "summary": read_json(summary, FormatError) if summary.exists() else None,
-                **({"config": read_dataset_json(root)["config"]} if several else {}),
+                **({"config": config} if several else {}),
             }
         )
-    return {
-        "dataset_config": read_dataset_json(roots[0])["config"],
-        "data": records if several else records[0],
-    }
+    return {"dataset_config": configs[0], "data": records if several else records[0]}

@@ -111,6 +111,7 @@ def train_config(args):
         certainty_labels=args.certainty_labels,
         init=str(args.init) if args.init else None,
         certainty_extra=not args.no_certainty_extra,
+        certainty_tol_px=args.certainty_tol_px,
         certainty_shift_px=args.certainty_shift,
         pose_points=args.pose_points,
         **steps,

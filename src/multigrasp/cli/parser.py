@@ -308,6 +308,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="train Phi on phi's channels only, not also on true afforded / look-alike heatmaps",
     )
     s.add_argument(
+        "--certainty-tol-px",
+        type=float,
+        default=trn["certainty_tol_px"],
+        metavar="PX",
+        help="Phi's label: a channel is graspable where its peak lies this close to an "
+        "afforded place (crop pixels)",
+    )
+    s.add_argument(
         "--certainty-shift",
         type=int,
         default=trn["certainty_shift_px"],

@@ -128,6 +128,21 @@ def test_measures_worked_by_hand():
     )
 
 
+def test_the_certainty_label_tolerance_can_be_set_for_the_eval():
+    # at 0.5 px no channel is graspable (ch0 and ch1 lie 1 px from their places): only
+    # the two uncertain ch2 are right -> 2 / 6; the model's own setting (none: 2 px)
+    # gives the 4 / 6 worked out above
+    recaller, arrays, info = _case()
+    for tol, accuracy, positive in ((0.5, 2 / 6, 0.0), (None, 4 / 6, 2 / 6)):
+        cfg = EvalConfig(grasp_pose=False, certainty_tol_px=tol)
+        res, _ = evaluate(recaller, "case", cfg, ("training",), False, (arrays, info))
+        m = res["splits"]["training"]
+        assert m["certainty_accuracy"] == pytest.approx(100 * accuracy)
+        assert m["certainty_positive_rate"] == pytest.approx(100 * positive)
+        assert m["certainty_tol_px"] == (tol or 2.0)
+        assert f"peak within {tol or 2.0} px" in markdown_table(res)
+
+
 def test_per_type_labels_scored_when_the_model_has_them():
     # the paper's rule: mug's chosen channels 0 and 2, cup's channel 1. Predictions are
     # ch0, ch1 certain in both views: mug (view 0) right on ch0, wrong on ch1 and ch2;

@@ -315,6 +315,7 @@ def eval_cmd(args) -> int:
         max_views=args.max_views,
         closure_every=args.closure_every,
         physics=args.physics,
+        certainty_tol_px=args.certainty_tol_px,
     )
     results, figs = evaluate(recaller, args.data, cfg, progress=not args.quiet)
     results["model"] = model

@@ -376,6 +376,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--tol-px", type=float, default=HIT_TOL_PX, help="hit tolerance for coverage (crop px)"
     )
+    s.add_argument(
+        "--certainty-tol-px",
+        type=float,
+        metavar="PX",
+        help="score the certainty against labels of this tolerance (crop px; default: the "
+        "one the model was trained with)",
+    )
     s.add_argument("--max-views", type=int, help="object images per split (default all)")
     s.add_argument(
         "--closure-every",

@@ -60,6 +60,8 @@ class EvalConfig:
     closure_every: int = 4  # closure from recall on every n-th observation (~50 ms each;
     # 0: off); needs the dataset's objects, regenerated from its dataset.json
     physics: bool = False  # also the MuJoCo protocol on those (~0.1 s each)
+    certainty_tol_px: float | None = None  # the certainty label's tolerance (None: the
+    # model's training setting), so models trained with different ones score alike
 
 
 def training_setting(meta: dict, key: str, default):
@@ -246,7 +248,9 @@ def _by_view(arrays, views: np.ndarray) -> dict[int, list[int]]:
 def evaluate_split(r: Recaller, arrays, info, split: str, cfg: EvalConfig, progress=True):
     """Every measure of one split -> (metrics dict, per-view records for figures)."""
     types = [t["name"] for t in info["object_types"]]
-    cert_tol = training_setting(r.meta, "certainty_tol_px", CERTAINTY_TOL_PX)
+    cert_tol = cfg.certainty_tol_px
+    if cert_tol is None:
+        cert_tol = training_setting(r.meta, "certainty_tol_px", CERTAINTY_TOL_PX)
     binary = training_setting(r.meta, "binary_threshold", BINARY_THRESHOLD)
     # a model trained on the paper's per-family channel labels is also scored on them
     chosen = r.meta.get("certainty_channels")
@@ -287,7 +291,8 @@ def evaluate_split(r: Recaller, arrays, info, split: str, cfg: EvalConfig, progr
                 records.append(_record(arrays, v, vtype, phi[j], cert[j], obs, n))
         bar.update(len(vb))
     bar.close()
-    return tally.metrics(len(views), r.threshold, cfg.tol_px, mm_per_px), records
+    metrics = tally.metrics(len(views), r.threshold, cfg.tol_px, mm_per_px)
+    return {**metrics, "certainty_tol_px": cert_tol}, records
 
 
 def _configurations(r, arrays, info, vb, js, jj, ss, x, heats, pk, cfg, tally) -> None:

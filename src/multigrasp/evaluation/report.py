@@ -84,7 +84,7 @@ def markdown_table(results: dict, title: str = "multigrasp eval") -> str:
             ),
             ("hand region IoU", "-", _ms(m["hand_iou"])),
             (
-                "certainty abs. error",
+                f"certainty abs. error (labels: peak within {m.get('certainty_tol_px', '?')} px)",
                 f"{p['certainty_abs_error'][0]} ± {p['certainty_abs_error'][1]}",
                 _ms(m["certainty_abs_error"]),
             ),

@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from multigrasp.cli import main
+from multigrasp.errors import MultigraspError
 from multigrasp.evaluation.evaluate import EvalConfig, evaluate
 from multigrasp.evaluation.metrics import best_threshold
 from multigrasp.evaluation.report import markdown_table
@@ -141,6 +142,8 @@ def test_the_certainty_label_tolerance_can_be_set_for_the_eval():
         assert m["certainty_positive_rate"] == pytest.approx(100 * positive)
         assert m["certainty_tol_px"] == (tol or 2.0)
         assert f"peak within {tol or 2.0} px" in markdown_table(res)
+    with pytest.raises(MultigraspError, match="certainty_tol_px"):
+        EvalConfig(certainty_tol_px=-1.0)
 
 
 def test_per_type_labels_scored_when_the_model_has_them():

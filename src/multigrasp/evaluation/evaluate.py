@@ -63,6 +63,11 @@ class EvalConfig:
     certainty_tol_px: float | None = None  # the certainty label's tolerance (None: the
     # model's training setting), so models trained with different ones score alike
 
+    def __post_init__(self):
+        t = self.certainty_tol_px
+        if t is not None and not (np.isfinite(t) and t >= 0):
+            raise MultigraspError(f"certainty_tol_px must be a finite number >= 0, not {t}")
+
 
 def training_setting(meta: dict, key: str, default):
     """A setting the model was trained with (model.json ``training``), else ``default``."""

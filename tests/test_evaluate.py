@@ -119,6 +119,12 @@ def test_measures_worked_by_hand():
     assert m["certainty_positive_rate"] == pytest.approx(100 * 2 / 6)
     # coverage: view 0 both kinds, view 1 none -> 50 %
     assert m["coverage"] == pytest.approx(50.0)
+    every = {"coverage": 100.0, "any_channel": 100.0, "n": 1}
+    none = {"coverage": 0.0, "any_channel": 0.0, "n": 1}
+    assert m["coverage_per_type_kind"] == {
+        "cup": {"side": none},
+        "mug": {"handle": every, "rim": every},
+    }
     # false recalls: no look-alike in this case; 2 of 4 graspable channels on no afforded place
     assert m["false_recalls"] == 0.0
     assert m["off_target_recalls"] == pytest.approx(50.0)
@@ -127,6 +133,7 @@ def test_measures_worked_by_hand():
     assert len(figs["training"]) == 2 and "| position error (px) | training |" in (
         markdown_table(res)
     )
+    assert "- training mug: handle 100 (100; n 1), rim 100 (100; n 1)" in markdown_table(res)
 
 
 def test_the_certainty_label_tolerance_can_be_set_for_the_eval():

@@ -101,6 +101,7 @@ class _Tally:
     coverage: list = field(default_factory=list)
     coverage_any: list = field(default_factory=list)
     per_type: dict = field(default_factory=dict)
+    per_kind: dict = field(default_factory=dict)  # (type, kind) -> [(covered, any channel)]
     graspable: int = 0
     on_lookalike: int = 0
     off_target: int = 0
@@ -137,6 +138,18 @@ class _Tally:
             out[key] = closure_rates(rows)
         return out
 
+    def per_kind_metrics(self) -> dict:
+        """type -> kind -> coverage and coverage by any channel (%), and how many images."""
+        out = {}
+        for (t, k), rows in sorted(self.per_kind.items()):
+            hit = np.asarray(rows, bool)
+            out.setdefault(t, {})[k] = {
+                "coverage": 100 * float(hit[:, 0].mean()),
+                "any_channel": 100 * float(hit[:, 1].mean()),
+                "n": len(rows),
+            }
+        return out
+
     def add_view(self, vm: dict, cert: np.ndarray, type_name: str, per_type_label=None):
         self.cert.append(cert)
         self.label.append(vm["label"])
@@ -146,6 +159,8 @@ class _Tally:
             self.coverage.append(np.mean(vm["covered"]))
             self.coverage_any.append(np.mean(vm["covered_any"]))
             self.per_type.setdefault(type_name, []).append(np.mean(vm["covered"]))
+        for (k, _, _), hit, hit_any in zip(vm["nearest"], vm["covered"], vm["covered_any"]):
+            self.per_kind.setdefault((type_name, self.kinds[k]), []).append((hit, hit_any))
         for c in range(self.C):
             self.purity[c, vm["channel_kind"][c]] += 1
         self.graspable += int(vm["graspable"].sum())
@@ -187,6 +202,7 @@ class _Tally:
             "coverage_per_type": {
                 k: 100 * float(np.mean(v)) for k, v in sorted(self.per_type.items())
             },
+            "coverage_per_type_kind": self.per_kind_metrics(),
             "graspable_channels": n,
             "false_recalls": 100 * self.on_lookalike / n if n else 0.0,
             "off_target_recalls": 100 * self.off_target / n if n else 0.0,

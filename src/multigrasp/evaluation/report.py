@@ -125,6 +125,14 @@ def markdown_table(results: dict, title: str = "multigrasp eval") -> str:
             ("graspable but on no afforded place (%)", "-", f"{m['off_target_recalls']:.1f}"),
         ]
         lines += [f"| {a} | {split} | {b} | {c} |" for a, b, c in rows]
+    lines += ["", "## Coverage by type and kind (%; any channel, ignoring certainty)", ""]
+    for split, m in results["splits"].items():
+        for t, kinds in m.get("coverage_per_type_kind", {}).items():
+            share = ", ".join(
+                f"{k} {e['coverage']:.0f} ({e['any_channel']:.0f}; n {e['n']})"
+                for k, e in kinds.items()
+            )
+            lines.append(f"- {split} {t}: {share}")
     lines += ["", "## Channel purity (object images whose channel peak is on each kind)", ""]
     for split, m in results["splits"].items():
         for ch, counts in m["channel_purity"].items():

@@ -125,7 +125,11 @@ def markdown_table(results: dict, title: str = "multigrasp eval") -> str:
             ("graspable but on no afforded place (%)", "-", f"{m['off_target_recalls']:.1f}"),
         ]
         lines += [f"| {a} | {split} | {b} | {c} |" for a, b, c in rows]
-    lines += ["", "## Coverage by type and kind (%; any channel, ignoring certainty)", ""]
+    lines += [
+        "",
+        "## Coverage by type and kind (% by graspable channels; in brackets by any channel)",
+        "",
+    ]
     for split, m in results["splits"].items():
         for t, kinds in m.get("coverage_per_type_kind", {}).items():
             share = ", ".join(

@@ -175,6 +175,10 @@ def guess_intrinsics(shape: tuple[int, int]) -> Intrinsics | None:
 
 
 TABLE_POINTS = 6000  # the frame's points the table is fitted to (a strided subsample)
+SUPPORT_PLANES = 4  # planes sought, one after another, for the one objects stand on
+SUPPORT_MIN_SHARE = 0.05  # of the frame's points: a smaller plane is not a support
+SUPPORT_CONTACT = 0.25  # share of an object's outline on its support (seen in the image)
+SUPPORT_STEP = 2  # the support is chosen on every second row and column
 RANSAC_FINALISTS = 10  # hypotheses scored on the whole 2,000-point subsample
 KEEP_PLANE_SHARE = 0.9  # a previous plane is kept while it holds this share of its inliers
 
@@ -199,12 +203,12 @@ def _refit(p: np.ndarray, inliers: np.ndarray):
 
 
 def fit_table(depth_mm: np.ndarray, K: Intrinsics, rng=None, iterations: int = 300, previous=None):
-    """RANSAC plane through the frame's points (camera frame, m): (normal n, offset c) with
+    """The plane the objects stand on (camera frame, m): (normal n, offset c) with
     n . p = c for points p on the plane and n pointing toward the camera. None if no plane.
 
-    All hypotheses are scored at once on 200 points of a 2,000-point subsample (one
-    matrix product), the ``RANSAC_FINALISTS`` best on all 2,000; the winner's inliers
-    among ``TABLE_POINTS`` points are then refitted by least squares.
+    Planes are found by RANSAC (``_ransac``) among ``TABLE_POINTS`` points of the frame,
+    each refitted on its inliers by least squares; ``fit_table_share`` says which of
+    them is the support.
     With ``previous`` (a plane and its inlier share from an earlier frame), that plane is
     checked first and, while it still holds ``KEEP_PLANE_SHARE`` of its inliers (the
     camera has not moved), refitted on them instead of searched for again.
@@ -217,7 +221,12 @@ def fit_table_share(
     depth_mm: np.ndarray, K: Intrinsics, rng=None, iterations: int = 300, previous=None
 ):
     """``fit_table``'s plane and the share of the frame's points on it (its inliers), or
-    None: what ``previous`` takes on the next frame."""
+    None: what ``previous`` takes on the next frame.
+
+    Up to ``SUPPORT_PLANES`` planes are found one after another (each by RANSAC on the
+    points the ones before leave); where there are several (the floor beyond a table, a
+    board or tray on it, a wall), the support is the one with the most pixels of objects
+    standing on it (``supported_px``), the largest plane where none has any."""
     p = _points(depth_mm, K, TABLE_POINTS)
     if len(p) < 50:
         return None
@@ -228,6 +237,34 @@ def fit_table_share(
         if inl.mean() >= KEEP_PLANE_SHARE * share0:
             return _with_share(_refit(p, inl), p, tol)
     rng = rng or np.random.default_rng(0)
+    planes, free = [], np.ones(len(p), bool)
+    for k in range(SUPPORT_PLANES):
+        inl = _ransac(p[free], rng, iterations, tol)
+        if inl is None or inl.sum() < (0.1 if k == 0 else SUPPORT_MIN_SHARE) * len(p):
+            break
+        plane = _refit(p[free], inl)
+        planes.append(_with_share(plane, p, tol))
+        free &= np.abs(p @ plane[0] - plane[1]) >= tol
+        if free.sum() < SUPPORT_MIN_SHARE * len(p):
+            break
+    if len(planes) < 2:
+        return planes[0] if planes else None
+    scores = [
+        supported_px(depth_mm, K, plane, [q for q, _ in planes if q is not plane])
+        for plane, _ in planes
+    ]
+    best = max(range(len(planes)), key=lambda i: (scores[i], planes[i][1]))
+    return planes[best]
+
+
+def _ransac(p: np.ndarray, rng, iterations: int, tol: float) -> np.ndarray | None:
+    """The inliers (bool over ``p``) of the plane through 3 of the points ``p`` that most
+    of them lie on, or None.
+
+    All hypotheses are scored at once on 200 points of a 2,000-point subsample (one
+    matrix product), the ``RANSAC_FINALISTS`` best on all 2,000."""
+    if len(p) < 3:
+        return None
     tri = p[rng.integers(0, len(p), (iterations, 3))]  # (I, 3 points, 3)
     n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     norm = np.linalg.norm(n, axis=1)
@@ -242,10 +279,41 @@ def fit_table_share(
     few = _inliers(sub[: len(sub) // 10], n, off, tol)
     top = np.argsort(-few, kind="stable")[:RANSAC_FINALISTS]
     i = int(top[np.argmax(_inliers(sub, n[top], off[top], tol))])
-    best = np.abs((p - a[i]) @ n[i]) < tol
-    if best.sum() < 0.1 * len(p):
-        return None
-    return _with_share(_refit(p, best), p, tol)
+    return np.abs((p - a[i]) @ n[i]) < tol
+
+
+def supported_px(
+    depth_mm: np.ndarray, K: Intrinsics, plane, others=(), step: int = SUPPORT_STEP
+) -> int:
+    """How many pixels (of every ``step``-th row and column) belong to objects standing
+    on ``plane``: regions above it which touch it along ``SUPPORT_CONTACT`` of their
+    outline, and which do not lie mostly on one of the ``others`` planes (a table that
+    stands on the floor is a support itself, not an object; seen from a wall, the table
+    and all it carries are one region in front of it). A plane through the objects
+    (the tops of books) touches them only along their own sides."""
+    d = depth_mm[::step, ::step]
+    valid = d > 0
+    along = _height(depth_mm, K, plane, step)
+    c = plane[1]
+    tol = TABLE_TOL_MM / MM_PER_M
+    near = valid & (np.abs(along - c) < tol)
+    n, labels, stats, _ = _regions(opened(_standing(valid, along, c), 1))
+    if n == 0:
+        return 0
+    # the pixels around each region (within 2 px), labelled by the region they border
+    ring = cv2.dilate(labels.astype(np.float32), _SQUARE5).astype(np.int64)
+    ring[(labels > 0) | ~valid] = 0
+    around = np.bincount(ring.ravel(), minlength=n + 1)
+    touching = np.bincount(ring[near], minlength=n + 1)
+    area = stats[:, cv2.CC_STAT_AREA]
+    elsewhere = np.zeros(labels.shape, bool)
+    for other in others:
+        elsewhere |= np.abs(_height(depth_mm, K, other, step) - other[1]) < tol
+    on_other = np.bincount(labels[elsewhere], minlength=n + 1)
+    ok = (touching >= SUPPORT_CONTACT * around) & (around > 0)
+    ok &= (on_other <= 0.5 * area) & (area * step * step >= MIN_OBJECT_PX)
+    ok[0] = False
+    return int(area[ok].sum())
 
 
 def _inliers(points: np.ndarray, n: np.ndarray, off: np.ndarray, tol: float) -> np.ndarray:
@@ -268,6 +336,7 @@ def table_share(depth_mm: np.ndarray, K: Intrinsics, plane) -> float:
 
 
 _CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))  # 4-connectivity, as scipy's
+_SQUARE5 = np.ones((5, 5), np.uint8)
 
 
 def opened(mask: np.ndarray, iterations: int = 2) -> np.ndarray:
@@ -358,14 +427,15 @@ WINDOW_MARGIN_PX = 16  # how far past its cleaned core an object's thin parts fi
 WINDOW_EDGE_PX = 6  # the morphology reaches 4 px: a region this far inside a window is exact
 
 
-def _height(depth_mm: np.ndarray, K: Intrinsics, plane) -> np.ndarray:
-    """n . p of every pixel's point, in metres (c on the table, c + h at height h)."""
+def _height(depth_mm: np.ndarray, K: Intrinsics, plane, step: int = 1) -> np.ndarray:
+    """n . p of every pixel's point, in metres (c on the table, c + h at height h); of
+    every ``step``-th row and column."""
     # n . unproject(u, v, z) - c, separably: z (n0 (u - cx) / fx + n1 (v - cy) / fy + n2)
     h, w = depth_mm.shape
     n, _ = plane
-    cols = (n[0] * (np.arange(w) - K.cx) / K.fx / MM_PER_M).astype(np.float32)
-    rows = ((n[1] * (np.arange(h) - K.cy) / K.fy + n[2]) / MM_PER_M).astype(np.float32)
-    return depth_mm * (rows[:, None] + cols[None, :])
+    cols = (n[0] * (np.arange(0, w, step) - K.cx) / K.fx / MM_PER_M).astype(np.float32)
+    rows = ((n[1] * (np.arange(0, h, step) - K.cy) / K.fy + n[2]) / MM_PER_M).astype(np.float32)
+    return depth_mm[::step, ::step] * (rows[:, None] + cols[None, :])
 
 
 def _standing(valid: np.ndarray, along: np.ndarray | None, c: float) -> np.ndarray:

@@ -193,9 +193,9 @@ class Recaller:
             crop = object_crop(mask, depth, K, self.crop_size_m, self.crop_px)
             img, _ = resample(depth, crop)
             warn = self._size_warnings(mask, depth, K)
-            normal = None if plane is None else plane[0]
+            normal, offset = (None, None) if plane is None else (plane[0], float(plane[1]))
             others = None if every is None else every & ~mask
-            out.append(FrameCrop(crop, img, mask, K, warn, normal, others, dict(parts)))
+            out.append(FrameCrop(crop, img, mask, K, warn, normal, offset, others, dict(parts)))
         return out
 
     @torch.no_grad()

@@ -92,6 +92,7 @@ class FrameCrop:
     intrinsics: Intrinsics | None
     warnings: list[str] = field(default_factory=list)  # what the user should know
     table_normal: np.ndarray | None = None  # unit, camera frame, toward the camera
+    table_offset_m: float | None = None  # the support plane: n . p = offset (m)
     others: np.ndarray | None = None  # frame mask of the other objects found beside it
     # seconds of the parts of cropping (per frame): "crop.table" fitting or checking the
     # table, "crop.objects" finding and splitting the objects (the segmenter's share)
@@ -112,6 +113,7 @@ class RecallResult:
     object_id: int | None = None  # recall_objects: rank from the image centre, per frame
     table_normal: np.ndarray | None = None  # unit, camera frame, toward the camera
     others: np.ndarray | None = field(default=None, repr=False)  # the other objects' mask
+    table_offset_m: float | None = None  # the support plane: table_normal . p = offset (m)
 
     @classmethod
     def of(cls, f: FrameCrop, methods: list[GraspMethod], timings: dict) -> RecallResult:
@@ -126,7 +128,15 @@ class RecallResult:
             f.warnings,
             table_normal=f.table_normal,
             others=f.others,
+            table_offset_m=f.table_offset_m,
         )
+
+    @property
+    def table_plane(self) -> tuple[np.ndarray, float] | None:
+        """The support plane (unit normal toward the camera, offset m), or None."""
+        if self.table_normal is None or self.table_offset_m is None:
+            return None
+        return self.table_normal, self.table_offset_m
 
     def object_box(self) -> list[int] | None:
         """The object's mask box in frame pixels (u0, v0, u1, v1), u1 and v1 exclusive."""
@@ -169,6 +179,7 @@ class RecallResult:
             "methods": [m.to_dict() for m in self.methods],
             "moveit_grasps": self.moveit_grasps(),
             "table_normal": None if self.table_normal is None else self.table_normal.tolist(),
+            "table_offset_m": self.table_offset_m,
             "graspable": [m.channel for m in self.methods if m.graspable],
             "crop": dict(zip(("u0", "v0", "su", "sv"), self.crop.as_array().tolist())),
             "crop_size_px": self.crop.size,

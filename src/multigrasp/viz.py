@@ -209,3 +209,48 @@ def eval_figure(records: list[dict], out: Path, title: str = "") -> Path:
     if title:
         fig.suptitle(title, fontsize=9)
     return _save(fig, out)
+
+
+METHOD_COLOURS = ("#ff2d2d", "#2dff6a", "#3da5ff", "#ffd22d", "#ff6ef2", "#2dfff0")
+
+
+def real_frame_figure(rec: dict, out: Path) -> Path:
+    """One labelled real frame: the depth, every object found (its outline, its id), each
+    graspable method (a cross, its channel, its hand's outline in the frame), and the
+    labels' body boxes (white) and handle boxes (yellow), dashed."""
+    import cv2
+
+    plt = _plt()
+    depth = rec["depth_mm"]
+    fig, ax = plt.subplots(figsize=(6.4, 6.4 * depth.shape[0] / depth.shape[1]))
+    ax.imshow(depth_rgb(depth) * 0.6)
+    for r in rec["results"]:
+        cs, _ = cv2.findContours(
+            r.object_mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE
+        )
+        for c in cs:
+            ax.plot(*np.r_[c[:, 0], c[:1, 0]].T, "w-", lw=0.8)
+        vs, us = np.nonzero(r.object_mask)
+        ax.text(us.mean(), vs.mean(), str(r.object_id), color="w", fontsize=7, ha="center")
+        for m in r.methods:
+            if not m.graspable:
+                continue
+            col = METHOD_COLOURS[m.channel % len(METHOD_COLOURS)]
+            hand = m.hand_depth_frame(r.crop, depth.shape) > 0
+            hs, _ = cv2.findContours(
+                hand.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE
+            )
+            for c in hs:
+                ax.plot(*np.r_[c[:, 0], c[:1, 0]].T, "-", color=col, lw=0.8)
+            ax.plot(*m.uv_frame, "+", color=col, ms=9, mew=2)
+            ax.text(m.uv_frame[0] + 4, m.uv_frame[1] - 4, f"{m.channel}", color=col, fontsize=7)
+    for o in rec["labels"].objects:
+        for box, col in ((o.body, "white"), (o.handle, "yellow")):
+            if box is not None:
+                u0, v0, u1, v1 = box
+                ax.add_patch(
+                    plt.Rectangle((u0, v0), u1 - u0, v1 - v0, fill=False, ec=col, ls="--", lw=0.8)
+                )
+    ax.set_title(rec["file"], fontsize=8)
+    ax.axis("off")
+    return _save(fig, out)

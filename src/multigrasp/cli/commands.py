@@ -273,9 +273,9 @@ def eval_cmd(args) -> int:
     from multigrasp.models.io import set_threshold
     from multigrasp.recall import Recaller, set_threads
 
-    if args.data is None and args.scanned is None and not args.clutter:
+    if args.data is None and args.scanned is None and not args.clutter and args.real is None:
         raise MultigraspError(
-            "give --data DATASET, --scanned FOLDER_OF_MESHES and/or --clutter SCENES"
+            "give --data DATASET, --scanned FOLDER_OF_MESHES, --clutter SCENES and/or --real LABELS"
         )
     if args.write_threshold and args.model is None:
         raise MultigraspError(
@@ -298,6 +298,14 @@ def eval_cmd(args) -> int:
         write_scanned(res, recs, out)
         print(scanned_table(res))
         print(f"wrote {out / 'eval_scanned.json'}, {out / 'eval_scanned.md'} and a figure")
+    if args.real is not None:
+        from multigrasp.evaluation.real import evaluate_real, real_table, write_real
+
+        res, recs = evaluate_real(recaller, args.real, progress=not args.quiet)
+        res["model"] = model
+        write_real(res, recs, out)
+        print(real_table(res))
+        print(f"wrote {out / 'eval_real.json'}, {out / 'eval_real.md'} and {len(recs)} figures")
     if args.clutter:
         from multigrasp.evaluation.clutter import clutter_text, evaluate_clutter
         from multigrasp.files import atomic_write_json

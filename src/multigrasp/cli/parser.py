@@ -371,6 +371,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="also recall on this many synthetic tables of 2-6 objects (clutter.json)",
     )
     s.add_argument("--seed", type=int, default=0, help="the clutter scenes' seed")
+    s.add_argument(
+        "--real",
+        type=Path,
+        metavar="LABELS",
+        help="real depth frames labelled by eye: a labels.json, or the folder holding it "
+        "(eval_real.json, eval_real.md, one figure per frame)",
+    )
     _model_options(s)
     s.add_argument("--out", type=Path, default=Path("out/eval"), help="results folder")
     s.add_argument(

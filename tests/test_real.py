@@ -1,0 +1,117 @@
+"""The real-frame benchmark: its scorer worked out by hand, its 3-D checks on a flat
+frame, and the shipped model on the real frames of ../shared/realdata."""
+
+import json
+
+import numpy as np
+import pytest
+
+from conftest import REALDATA
+from multigrasp.camera import Crop, Intrinsics
+from multigrasp.evaluation.real import (
+    LabelledObject,
+    LabelsError,
+    behind_surface_mm,
+    below_plane_mm,
+    read_labels,
+    score_frame,
+    surface_gap_mm,
+)
+from multigrasp.grasp_config import HandConfiguration
+from multigrasp.results import GraspMethod, RecallResult
+
+
+def _method(channel, uv, graspable=True):
+    uv = np.array(uv, float)
+    return GraspMethod(channel, uv, uv, None, np.zeros((4, 4)), 0.9, graspable)
+
+
+def _result(box, methods):
+    mask = np.zeros((100, 100), bool)
+    u0, v0, u1, v1 = box
+    mask[v0:v1, u0:u1] = True
+    return RecallResult(methods, Crop(0, 0, 1, 1, 4), np.zeros((4, 4)), mask, None)
+
+
+def test_objects_are_matched_and_scored_as_worked_out_by_hand():
+    a = LabelledObject("mug", ["rim", "handle"], (10, 10, 40, 40), (40, 20, 50, 30))
+    b = LabelledObject("bowl", ["rim"], (60, 60, 90, 90), None)
+    on_a = [_method(0, (25, 25)), _method(1, (45, 25)), _method(2, (70, 20))]
+    on_b = [_method(0, (75, 75)), _method(1, (99, 50)), _method(2, (20, 20), False)]
+    got = score_frame([_result((10, 10, 50, 40), on_a), _result((55, 55, 95, 95), on_b)], [a, b])
+    # the mug: its mask box is its labelled extent (body and handle); the handle method
+    # lies in the handle box, channel 2 at (70, 20) in neither box (8 px slack)
+    assert got[0]["object_id"] == 0 and got[0]["box_iou"] == pytest.approx(1.0)
+    assert got[0]["whole"] and got[0]["handle_recalled"] and got[0]["off_object"] == [2]
+    assert not got[0]["invented_handle"]
+    # the bowl: box 40 x 40 around a 30 x 30 label, IoU 900 / 1600; channel 1 at u = 99
+    # is past the body box's 90 + 8: off the object, a handle where it has none
+    assert got[1]["box_iou"] == pytest.approx(900 / 1600) and got[1]["box_cover"] == 1.0
+    assert got[1]["whole"] and got[1]["off_object"] == [1] and got[1]["invented_handle"]
+    # both labelled objects in one found object: merged
+    merged = score_frame([_result((5, 5, 95, 95), on_a)], [a, b])
+    assert merged[0]["merged_with"] == ["bowl"] and merged[1]["merged_with"] == ["mug"]
+    assert not merged[1]["whole"]  # box cover 1 but IoU 900 / 8100
+
+
+def test_the_3d_checks_on_a_flat_frame_at_one_metre():
+    K = Intrinsics(500.0, 500.0, 50.0, 50.0, 100, 100)
+    depth = np.full((100, 100), 1000.0, np.float32)
+    centre = (50.0, 50.0)
+    assert surface_gap_mm([0, 0, 1.0], centre, depth, K) == pytest.approx(0.0, abs=1e-3)
+    assert surface_gap_mm([0, 0, 1.05], centre, depth, K) == pytest.approx(50.0, abs=1e-3)
+    assert surface_gap_mm([0, 0, 1.0], (300, 300), depth, K) is None  # off the frame
+    assert behind_surface_mm([0, 0, 1.01], depth, K) == pytest.approx(10.0, abs=1e-3)
+    assert behind_surface_mm([0, 0, 0.9], depth, K) == pytest.approx(-100.0, abs=1e-3)
+    assert behind_surface_mm([5.0, 0, 1.0], depth, K) is None  # its ray leaves the frame
+    # a hand whose palm faces the table (the camera's +z): its capsules reach down a
+    # few cm below the palm; 10 cm above the table it stays clear, on it it does not
+    up = np.array([0.0, 0.0, -1.0])
+    for palm_z, below in ((0.9, False), (0.995, True)):
+        cfg = HandConfiguration(np.eye(3), np.array([0, 0, palm_z]), np.zeros(20), 1.0)
+        assert (below_plane_mm(cfg, (up, -1.0)) > 0) == below
+
+
+def test_labels_files_are_checked(tmp_path):
+    bad = tmp_path / "labels.json"
+    for text, says in [
+        ("{", "not valid JSON"),
+        ('{"frames": []}', "at least one frame"),
+        ('{"frames": [{"file": "a.png"}]}', "missing or malformed"),
+        (
+            '{"frames": [{"file": "a", "intrinsics": "k", "objects": '
+            '[{"name": "x", "kinds": ["lid"], "body": [0, 0, 5, 5]}]}]}',
+            "unknown grasp kinds",
+        ),
+        (
+            '{"frames": [{"file": "a", "intrinsics": "k", "objects": '
+            '[{"name": "x", "kinds": [], "body": [5, 0, 1, 5]}]}]}',
+            "u0 < u1",
+        ),
+    ]:
+        bad.write_text(text)
+        with pytest.raises(LabelsError, match=says):
+            read_labels(bad)
+    with pytest.raises(LabelsError, match="no such labels file"):
+        read_labels(tmp_path / "none.json")
+
+
+@pytest.mark.realdata
+@pytest.mark.skipif(not (REALDATA / "depth").exists(), reason="../shared/realdata absent")
+def test_shipped_model_on_the_labelled_real_frames():
+    """What holds for any good model: every frame is recalled; an object that stands alone
+    on its support (one-object and raised-board frames) is found whole and has a
+    graspable method on its body, and none off it."""
+    from multigrasp.evaluation.real import evaluate_real
+    from multigrasp.recall import Recaller
+
+    res, _ = evaluate_real(Recaller.load(), REALDATA / "depth", progress=False)
+    labels = json.loads((REALDATA / "depth" / "labels.json").read_text())
+    assert res["totals"]["frames"] == len(labels["frames"]) and res["totals"]["frames_failed"] == 0
+    alone = [f for f in res["frames"] if len(f["objects"]) == 1 and f["scene"] != "clutter"]
+    assert len(alone) >= 10
+    for f in alone:
+        (o,) = f["objects"]
+        if o["whole_expected"]:
+            assert o["whole"], (f["file"], o["box_cover"], o["box_iou"])
+            assert o["body_recalled"] and not o["off_object"], f["file"]

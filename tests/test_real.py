@@ -11,11 +11,11 @@ from multigrasp.camera import Crop, Intrinsics
 from multigrasp.evaluation.real import (
     LabelledObject,
     LabelsError,
+    behind_front_mm,
     behind_surface_mm,
     below_plane_mm,
     read_labels,
     score_frame,
-    surface_gap_mm,
 )
 from multigrasp.grasp_config import HandConfiguration
 from multigrasp.results import GraspMethod, RecallResult
@@ -58,9 +58,11 @@ def test_the_3d_checks_on_a_flat_frame_at_one_metre():
     K = Intrinsics(500.0, 500.0, 50.0, 50.0, 100, 100)
     depth = np.full((100, 100), 1000.0, np.float32)
     centre = (50.0, 50.0)
-    assert surface_gap_mm([0, 0, 1.0], centre, depth, K) == pytest.approx(0.0, abs=1e-3)
-    assert surface_gap_mm([0, 0, 1.05], centre, depth, K) == pytest.approx(50.0, abs=1e-3)
-    assert surface_gap_mm([0, 0, 1.0], (300, 300), depth, K) is None  # off the frame
+    depth[48:53, 52:60] = 900.0  # a handle 10 cm in front, 2 px right of the centre
+    assert behind_front_mm([0, 0, 1.0], centre, depth, K) == pytest.approx(100.0)
+    assert behind_front_mm([0, 0, 1.0], (30.0, 30.0), depth, K) == pytest.approx(0.0)
+    assert behind_front_mm([0, 0, 1.0], (300, 300), depth, K) is None  # off the frame
+    depth[48:53, 52:60] = 1000.0
     assert behind_surface_mm([0, 0, 1.01], depth, K) == pytest.approx(10.0, abs=1e-3)
     assert behind_surface_mm([0, 0, 0.9], depth, K) == pytest.approx(-100.0, abs=1e-3)
     assert behind_surface_mm([5.0, 0, 1.0], depth, K) is None  # its ray leaves the frame

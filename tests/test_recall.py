@@ -261,9 +261,13 @@ def test_recall_maps_methods_back_to_the_frame(mug_frame, untrained_model):
     assert [m.certainty for m in r.methods] == sorted(
         (m.certainty for m in r.methods), reverse=True
     )
+    from multigrasp.grasp_config import HOLE_RADIUS_PX
+
     for m in r.methods:
         assert m.uv_frame == pytest.approx(r.crop.to_frame(m.uv_crop))
-        assert project(m.point_m[None], K)[0] == pytest.approx(m.uv_frame, abs=1e-6)
+        # on the peak's ray, or moved off the table seen there onto the object beside it
+        moved = np.linalg.norm(project(m.point_m[None], K)[0] - m.uv_frame)
+        assert moved < 1e-6 or moved <= 1.5 * HOLE_RADIUS_PX * max(r.crop.su, r.crop.sv)
         assert m.hand_mask.shape == (64, 64)
     # the crop has the model's metric size: 0.32 m at the object's depth
     z = np.median(r.object_depth_mm[r.object_depth_mm > 0]) / 1000
@@ -575,25 +579,65 @@ def test_the_pose_network_beside_psi_gives_the_same_configurations(backend):
     assert t_side["pose.network"] > 0
 
 
-def test_each_graspable_method_is_distinct_and_has_a_hand(untrained_model):
+def test_a_point_seen_through_a_handle_lies_on_the_handle():
     from multigrasp.camera import Crop
+    from multigrasp.grasp_config import grasp_point, surface_point
+
+    # a ring handle 20 cm in front of a table 1 m from the camera, seen through its
+    # opening; the object's mask holds the opening (it encloses it)
+    K = Intrinsics(100.0, 100.0, 32.0, 32.0, 64, 64)
+    crop = Crop(0.0, 0.0, 1.0, 1.0, 64)
+    vs, us = np.mgrid[:64, :64]
+    r = np.hypot(us - 32, vs - 32)
+    depth = np.where((r >= 4) & (r <= 7), 800.0, 1000.0).astype(np.float32)
+    on = r <= 7
+    table = (np.array([0.0, 0.0, -1.0]), -1.0)
+    assert grasp_point(depth, (32, 32), crop, K)[2] == pytest.approx(1.0)  # the table
+    p = surface_point(depth, (32, 32), crop, K, on, table)
+    assert p[2] == pytest.approx(0.8)  # on the ring, at its nearest pixel, 4 px away
+    assert np.hypot(*project(p[None], K)[0] - 32) == pytest.approx(4.0)
+    # on the ring itself, or without a table, the point stays where the peak is
+    on_ring = surface_point(depth, (37, 32), crop, K, on, table)
+    assert on_ring == pytest.approx(grasp_point(depth, (37, 32), crop, K))
+    no_table = surface_point(depth, (32, 32), crop, K, on, None)
+    assert no_table == pytest.approx(grasp_point(depth, (32, 32), crop, K))
+    # a peak on the opening's edge, one pixel inside: the ring in front of it, with or
+    # without a table (a depth edge takes its front side)
+    for plane in (table, None):
+        edge = surface_point(depth, (32, 35), crop, K, on, plane)
+        assert edge[2] == pytest.approx(0.8)
+    # an opening wider than HOLE_RADIUS_PX: no surface near enough, the point as it was
+    wide = np.where((r >= 8) & (r <= 10), 800.0, 1000.0).astype(np.float32)
+    assert surface_point(wide, (32, 32), crop, K, r <= 10, table)[2] == pytest.approx(1.0)
+
+
+def test_each_graspable_method_is_distinct_and_has_a_hand(untrained_model):
+    from scipy.spatial.transform import Rotation
+
+    from multigrasp.camera import Crop
+    from multigrasp.grasp_config import HandConfiguration
     from multigrasp.results import GraspMethod, RecallResult, distinct_methods
 
-    def method(c, cert, uv, point_mm, hand, hand_mm=700.0):
+    def method(c, cert, uv, point_mm, hand, hand_mm=700.0, turn_deg=None):
         mask = np.zeros((64, 64), bool)
         if hand is not None:
             mask[hand] = True
-        return GraspMethod(
+        point = np.array(point_mm) / 1000.0
+        m = GraspMethod(
             channel=c,
             uv_crop=np.array(uv, float),
             uv_frame=np.array(uv, float),
-            point_m=np.array(point_mm) / 1000.0,
+            point_m=point,
             heatmap=np.zeros((64, 64)),
             certainty=cert,
             graspable=True,
             hand_mask=mask,
             hand_depth_mm=np.where(mask, hand_mm, np.nan),
         )
+        if turn_deg is not None:  # a configuration whose approach is +z turned about y
+            R = Rotation.from_euler("y", turn_deg, degrees=True).as_matrix()
+            m.configuration = HandConfiguration(R, point, np.zeros(20), 1.0)
+        return m
 
     hand = np.s_[10:20, 10:20]  # 100 pixels
     ms = [
@@ -602,19 +646,25 @@ def test_each_graspable_method_is_distinct_and_has_a_hand(untrained_model):
         # the same hand 40 mm nearer the camera, 60 mm away: another grasp
         method(2, 0.7, (40, 30), (60, 0, 800), hand, hand_mm=660.0),
         method(3, 0.6, (50, 30), (120, 0, 800), np.s_[0:2, 0:3]),  # 6 pixels of hand
-        # 60 % of method 0's hand at its depth + 10 mm, its point 100 mm behind (a peak
-        # across a depth edge): the same grasp
+        # 60 % of method 0's hand, its point 100 mm behind: hands alike are not enough
         method(4, 0.5, (30, 31), (0, 0, 900), np.s_[14:24, 10:20], hand_mm=710.0),
-        # the same hand as 4 but 20 mm from both kept hands' depths: another grasp
         method(5, 0.4, (30, 31), (0, 0, 900), np.s_[14:24, 10:20], hand_mm=680.0),
+        # one place, three hands: from above, from the side (90 degrees: another kind
+        # of grasp, though its hand covers the same pixels), and 30 degrees off the first
+        method(6, 0.35, (5, 50), (200, 0, 800), np.s_[40:60, 0:10], turn_deg=0.0),
+        method(7, 0.3, (5, 50), (200, 0, 800), np.s_[40:60, 0:10], turn_deg=90.0),
+        method(8, 0.25, (5, 51), (205, 0, 800), np.s_[45:60, 0:10], turn_deg=30.0),
     ]
     r = RecallResult(ms, Crop(0, 0, 1, 1, 64), np.zeros((64, 64)), None, None)
     distinct_methods(r.methods, mm_per_px=5.0)
-    assert [m.graspable for m in ms] == [True, False, True, False, False, True]
-    assert ms[0].channels == [0, 1, 4] and ms[1].reason == "the same grasp as channel 0"
+    assert [m.graspable for m in ms] == [True, False, True, False, True, False, True, True, False]
+    assert ms[0].channels == [0, 1] and ms[4].channels == [4, 5] and ms[6].channels == [6, 8]
+    assert ms[1].reason == "the same grasp as channel 0 (points 10 mm apart, hands sharing 40 %)"
     assert ms[3].reason == "the hand network drew no hand for it"
-    assert ms[4].reason == "the same grasp as channel 0"
-    assert r.to_dict()["graspable"] == [0, 2, 5]
+    assert ms[8].reason == (
+        "the same grasp as channel 6 (points 5 mm apart, approaches 30 degrees apart)"
+    )
+    assert r.to_dict()["graspable"] == [0, 2, 4, 6, 7]
 
 
 def test_a_hand_unsure_of_its_outline_is_drawn_at_a_share_of_its_peak():

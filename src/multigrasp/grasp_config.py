@@ -72,6 +72,45 @@ def grasp_point(depth_mm: np.ndarray, uv, crop: Crop, K: Intrinsics) -> np.ndarr
     return unproject(crop.to_frame(np.asarray(uv, float)), depth_at(depth_mm, uv) / MM_PER_M, K)
 
 
+HOLE_MM = 20.0  # the object's surface this much in front of the depth at a peak ...
+HOLE_RADIUS_PX = 6  # ... within this many crop pixels (3 cm at 0.32 m) where the peak
+# shows the support (through a handle's opening, past the object's edge), ...
+EDGE_RADIUS_PX = 2  # ... within this many elsewhere (a peak on a depth edge) takes its place
+SUPPORT_TOL_M = 0.012  # a point this close to the support plane is the support seen
+
+
+def surface_point(depth_mm: np.ndarray, uv, crop: Crop, K: Intrinsics, on_object=None, plane=None):
+    """A recalled method's 3-D point on the object as seen (camera frame, m):
+    ``grasp_point``, unless the object's surface lies ``HOLE_MM`` or more in front of it
+    near the peak: within ``HOLE_RADIUS_PX`` where that point is on the support
+    (``plane``: the table or board seen through a handle's opening or past the object's
+    edge), within ``EDGE_RADIUS_PX`` elsewhere (a peak on a depth edge, the far side
+    seen past the near rim). The point is then the nearest pixel of that surface, at
+    its own place and depth. ``on_object``: (S, S) bool, the crop pixels of the object
+    found (None: every pixel)."""
+    p = grasp_point(depth_mm, uv, crop, K)
+    if not np.all(np.isfinite(p)):
+        return p
+    at_support = plane is not None and abs(float(np.asarray(plane[0]) @ p) - plane[1]) <= (
+        SUPPORT_TOL_M
+    )
+    v, u = int(uv[1]), int(uv[0])
+    h, w = depth_mm.shape
+    r = HOLE_RADIUS_PX if at_support else EDGE_RADIUS_PX
+    v0, v1, u0, u1 = max(v - r, 0), min(v + r + 1, h), max(u - r, 0), min(u + r + 1, w)
+    vs, us = np.mgrid[v0:v1, u0:u1]
+    win = depth_mm[v0:v1, u0:u1]
+    d2 = np.square(vs - v) + np.square(us - u)
+    front = (win > 0) & (win <= MM_PER_M * p[2] - HOLE_MM) & (d2 <= r * r)
+    if on_object is not None:
+        front &= on_object[v0:v1, u0:u1]
+    if not front.any():
+        return p
+    k = int(np.argmin(np.where(front, d2, np.iinfo(d2.dtype).max)))
+    pv, pu = vs.flat[k], us.flat[k]
+    return unproject(crop.to_frame(np.array([pu, pv], float)), depth_mm[pv, pu] / MM_PER_M, K)
+
+
 def crop_rotation(crop: Crop, K: Intrinsics) -> np.ndarray:
     """Camera-from-crop rotation (3, 3): z = the ray through the crop centre."""
     c = 0.5 * (crop.size - 1)

@@ -37,7 +37,7 @@ from multigrasp.frames import (
     guess_intrinsics,
     to_millimetres,
 )
-from multigrasp.grasp_config import decode, grasp_point, label_frame
+from multigrasp.grasp_config import decode, label_frame, surface_point
 from multigrasp.grasp_pose import MIN_HAND_POINTS, estimate_grasp_pose
 from multigrasp.heatmaps import peaks
 from multigrasp.models._blocks import for_inference
@@ -495,28 +495,34 @@ class Recaller:
 
     def _to_frame(self, r: RecallResult) -> None:
         """Frame pixels, 3-D grasp points and hand point clouds of every method."""
+        on = r.on_object() if r.intrinsics is not None else None
         for m in r.methods:
             m.uv_frame = r.crop.to_frame(m.uv_crop)
             if r.intrinsics is None:
                 continue
-            # at a hole in the depth: the nearest valid depth
-            m.point_m = grasp_point(r.object_depth_mm, m.uv_crop, r.crop, r.intrinsics)
+            # on the object as seen: not the table through a handle's opening
+            m.point_m = surface_point(
+                r.object_depth_mm, m.uv_crop, r.crop, r.intrinsics, on, r.table_plane
+            )
             if m.hand_mask is not None and m.hand_mask.any():
                 m.hand_points_m = crop_points(m.hand_depth_mm, r.crop, r.intrinsics, m.hand_mask)
+        if r.intrinsics is not None:
+            # configurations first: whether two channels are one grasp asks their approach
+            frame = self.nets["pose"].cfg.frame if "pose" in self.nets else "crop"
+            Rc = label_frame(frame, r.crop, r.intrinsics, r.table_normal)
+            for m in r.methods:
+                if m.graspable and m.pose_output is not None:
+                    m.configuration = decode(*m.pose_output, m.point_m, Rc)
         if r.others is not None:
             not_on_others(r.methods, r.object_mask, r.others)
         distinct_methods(r.methods, MM_PER_M * self.crop_size_m / self.crop_px)
         if r.intrinsics is None:
             return
-        # grasp poses for the methods kept (a duplicate's would be thrown away)
-        # the frame the pose network's rotation and offset are in (grasp_config)
-        frame = self.nets["pose"].cfg.frame if "pose" in self.nets else "crop"
-        obj, Rc = None, label_frame(frame, r.crop, r.intrinsics, r.table_normal)
+        obj = None
         for m in r.methods:
             if not m.graspable:
                 continue
-            if m.pose_output is not None:
-                m.configuration = decode(*m.pose_output, m.point_m, Rc)
+            if m.configuration is not None:
                 m.grasp_pose = m.configuration.grasp_pose()
             elif m.hand_points_m is not None:  # a model without a pose network
                 obj = r.object_points(only_object=True) if obj is None else obj

@@ -13,12 +13,10 @@ from multigrasp.grasp_config import HandConfiguration
 from multigrasp.grasp_pose import MIN_HAND_POINTS, GraspPose
 
 DUPLICATE_MM = 15.0  # graspable methods whose 3-D points are this close ...
-DUPLICATE_OVERLAP = 0.25  # ... and whose hands share this part of the smaller hand are
-# one grasp (the demo mug's channels 0 and 2: one pixel, hands sharing 36 %)
-DUPLICATE_SAME_HAND = 0.5  # so are two whose hands share this part, DUPLICATE_MM apart in
-# depth over it (median), whatever their points: a peak on a depth edge takes its point
-# from the surface on either side (a real bowl's three channels on its near rim: one
-# hand, shared 93-99 %, 6-11 mm apart; points 63-125 mm apart)
+SAME_KIND_DEG = 45.0  # ... and whose hands approach within this angle are one grasp (a
+# handle grasp from the side is never one with a rim grasp from above at the same place)
+DUPLICATE_OVERLAP = 0.25  # without approaches (no pose network), hands sharing this part
+# of the smaller hand stand for the same kind
 
 
 @dataclass
@@ -150,16 +148,23 @@ class RecallResult:
             return np.zeros((0, 3))
         keep = self.object_depth_mm > 0
         if only_object and self.object_mask is not None:
-            S = self.crop.size
-            vs, us = np.mgrid[0:S, 0:S]
-            uv = np.rint(self.crop.to_frame(np.stack([us.ravel(), vs.ravel()], 1).astype(float)))
-            h, w = self.object_mask.shape
-            fu, fv = (
-                np.clip(uv[:, 0].astype(int), 0, w - 1),
-                np.clip(uv[:, 1].astype(int), 0, h - 1),
-            )
-            keep &= self.object_mask[fv, fu].reshape(S, S)
+            keep &= self.on_object()
         return crop_points(np.where(keep, self.object_depth_mm, 0.0), self.crop, self.intrinsics)
+
+    def on_object(self) -> np.ndarray | None:
+        """(S, S) bool: the crop pixels whose nearest frame pixel is on the object found
+        (None when the frame was a crop)."""
+        if self.object_mask is None:
+            return None
+        S = self.crop.size
+        vs, us = np.mgrid[0:S, 0:S]
+        uv = np.rint(self.crop.to_frame(np.stack([us.ravel(), vs.ravel()], 1).astype(float)))
+        h, w = self.object_mask.shape
+        fu, fv = (
+            np.clip(uv[:, 0].astype(int), 0, w - 1),
+            np.clip(uv[:, 1].astype(int), 0, h - 1),
+        )
+        return self.object_mask[fv, fu].reshape(S, S)
 
     def moveit_grasps(self) -> list[dict]:
         """Each graspable method's configuration shaped like ``moveit_msgs/Grasp``."""
@@ -206,11 +211,11 @@ def not_on_others(methods: list[GraspMethod], own: np.ndarray, others: np.ndarra
 def distinct_methods(methods: list[GraspMethod], mm_per_px: float) -> None:
     """Each graspable method once, with a hand: a method whose hand network drew
     (almost) no hand is not graspable, and one that is the grasp of a more certain one
-    is folded into it, its channel listed there: at its place (3-D points within
-    ``DUPLICATE_MM``, hands overlapping by ``DUPLICATE_OVERLAP``) or with its hand (hands
-    overlapping by ``DUPLICATE_SAME_HAND``, their depths there within ``DUPLICATE_MM``).
-    ``reason`` says which. ``mm_per_px``: the crop's scale, for methods without 3-D
-    points."""
+    is folded into it, its channel listed there: their 3-D points within
+    ``DUPLICATE_MM`` and their kinds alike, i.e. their hands' approaches within
+    ``SAME_KIND_DEG`` (where a method has no configuration: their hands overlapping by
+    ``DUPLICATE_OVERLAP``). ``reason`` says which and why. ``mm_per_px``: the crop's
+    scale, for methods without 3-D points."""
     kept: list[GraspMethod] = []
     for m in methods:  # most certain first
         m.channels = [m.channel]
@@ -221,27 +226,32 @@ def distinct_methods(methods: list[GraspMethod], mm_per_px: float) -> None:
             m.reason = "the hand network drew no hand for it"
             continue
         for k in kept:
-            if m.point_m is not None and k.point_m is not None:
-                d_mm = MM_PER_M * float(np.linalg.norm(m.point_m - k.point_m))
-            else:
-                d_mm = mm_per_px * float(np.linalg.norm(m.uv_crop - k.uv_crop))
-            inter = np.logical_and(m.hand_mask, k.hand_mask)
-            share = inter.sum() / max(min(m.hand_mask.sum(), k.hand_mask.sum()), 1)
-            same_place = d_mm <= DUPLICATE_MM and share >= DUPLICATE_OVERLAP
-            if same_place or (
-                share >= DUPLICATE_SAME_HAND and _depth_gap_mm(m, k, inter) <= DUPLICATE_MM
-            ):
+            why = _same_grasp(m, k, mm_per_px)
+            if why is not None:
                 m.graspable, m.grasp_pose, m.configuration = False, None, None
-                m.reason = f"the same grasp as channel {k.channel}"
+                m.reason = f"the same grasp as channel {k.channel} ({why})"
                 k.channels.append(m.channel)
                 break
         else:
             kept.append(m)
 
 
-def _depth_gap_mm(a: GraspMethod, b: GraspMethod, shared: np.ndarray) -> float:
-    """The median depth difference of two hands over their ``shared`` pixels (inf
-    without hand depths)."""
-    if a.hand_depth_mm is None or b.hand_depth_mm is None or not shared.any():
-        return float("inf")
-    return float(np.nanmedian(np.abs(a.hand_depth_mm[shared] - b.hand_depth_mm[shared])))
+def _same_grasp(m: GraspMethod, k: GraspMethod, mm_per_px: float) -> str | None:
+    """Why ``m`` is the grasp ``k`` already is (its points and kind), or None."""
+    if m.point_m is not None and k.point_m is not None:
+        d_mm = MM_PER_M * float(np.linalg.norm(m.point_m - k.point_m))
+    else:
+        d_mm = mm_per_px * float(np.linalg.norm(m.uv_crop - k.uv_crop))
+    if d_mm > DUPLICATE_MM:
+        return None
+    if m.configuration is not None and k.configuration is not None:
+        cos = float(np.clip(m.configuration.approach @ k.configuration.approach, -1.0, 1.0))
+        angle = float(np.degrees(np.arccos(cos)))
+        if angle > SAME_KIND_DEG:
+            return None
+        return f"points {d_mm:.0f} mm apart, approaches {angle:.0f} degrees apart"
+    inter = np.logical_and(m.hand_mask, k.hand_mask).sum()
+    share = inter / max(min(m.hand_mask.sum(), k.hand_mask.sum()), 1)
+    if share < DUPLICATE_OVERLAP:
+        return None
+    return f"points {d_mm:.0f} mm apart, hands sharing {100 * share:.0f} %"

@@ -15,10 +15,11 @@ and then scored:
   recalled: one inside the body box; off the object: a graspable method of the match
   outside both boxes; an invented handle: that, on an object whose handle is hidden or
   absent (boxes widened by ``BOX_SLACK_PX``, the labels' precision);
-- in 3-D, for every graspable method of the frame: its point within ``SURFACE_MM`` of
-  the surface seen within ``SURFACE_PX`` of its pixel; its wrist and pre-grasp not
-  inside or behind the seen surface along their camera rays (``BEHIND_MM``); its
-  executable hand not through the support plane (``THROUGH_TABLE_MM``).
+- in 3-D, for every graspable method of the frame: its point no more than
+  ``SURFACE_MM`` behind the front-most surface seen within ``SURFACE_PX`` of its
+  pixel; its wrist and pre-grasp not inside or behind the seen surface along their
+  camera rays (``BEHIND_MM``); its executable hand not through the support plane
+  (``THROUGH_TABLE_MM``).
 
 Objects labelled ``whole: false`` (a pile boxed as one, a transparent or mesh object
 the sensor barely sees) are not expected to come out as one object: they count only for
@@ -33,15 +34,15 @@ from pathlib import Path
 
 import numpy as np
 
-from multigrasp.camera import Intrinsics, project, unproject
+from multigrasp.camera import Intrinsics, project
 from multigrasp.conventions import MM_PER_M
 from multigrasp.errors import MultigraspError
 
 WHOLE_COVER = 0.8  # share of the labelled box the found object's box must cover ...
 WHOLE_IOU = 0.5  # ... with at least this box IoU, to count as found whole
 BOX_SLACK_PX = 8  # the labels' boxes are good to about this many pixels
-SURFACE_MM = 20.0  # a grasp point farther than this from every seen point near it is off
-SURFACE_PX = 4  # ... the points seen within this many pixels of its frame pixel
+SURFACE_MM = 20.0  # a grasp point farther than this behind the front-most surface ...
+SURFACE_PX = 4  # ... seen within this many pixels of its frame pixel is seen through it
 BEHIND_MM = 5.0  # a wrist deeper than the seen surface on its ray by more is inside it
 THROUGH_TABLE_MM = 10.0  # a hand capsule below the support plane by more goes through it
 KINDS = ("rim", "side", "handle", "knob", "top_handle", "tab")
@@ -153,9 +154,10 @@ def _pixel_count(mask: np.ndarray, box) -> int:
     return int(mask[max(v0, 0) : max(v1, 0), max(u0, 0) : max(u1, 0)].sum())
 
 
-def surface_gap_mm(point_m, uv, depth_mm: np.ndarray, K: Intrinsics) -> float | None:
-    """The distance (mm) from a 3-D point to the nearest point seen within ``SURFACE_PX``
-    of frame pixel ``uv`` (None when none is valid there)."""
+def behind_front_mm(point_m, uv, depth_mm: np.ndarray, K: Intrinsics) -> float | None:
+    """How far (mm) a 3-D point lies behind the front-most surface seen within
+    ``SURFACE_PX`` of frame pixel ``uv`` (negative in front of it; None when nothing
+    valid is seen there): a point taken through a handle's opening lies far behind."""
     h, w = depth_mm.shape
     u, v = (round(float(x)) for x in uv)
     r = SURFACE_PX
@@ -163,12 +165,11 @@ def surface_gap_mm(point_m, uv, depth_mm: np.ndarray, K: Intrinsics) -> float | 
     if v0 >= v1 or u0 >= u1:  # a pixel off the frame: nothing seen near it
         return None
     vs, us = np.mgrid[v0:v1, u0:u1]
-    near = (np.square(vs - v) + np.square(us - u) <= r * r) & (depth_mm[vs, us] > 0)
+    win = depth_mm[v0:v1, u0:u1]
+    near = (np.square(vs - v) + np.square(us - u) <= r * r) & (win > 0)
     if not near.any():
         return None
-    vs, us = vs[near], us[near]
-    seen = unproject(np.stack([us, vs], 1), depth_mm[vs, us] / MM_PER_M, K)
-    return float(MM_PER_M * np.linalg.norm(seen - np.asarray(point_m), axis=1).min())
+    return float(MM_PER_M * np.asarray(point_m, float)[2] - win[near].min())
 
 
 def behind_surface_mm(point_m, depth_mm: np.ndarray, K: Intrinsics) -> float | None:
@@ -203,21 +204,21 @@ def method_checks(m, depth_mm: np.ndarray, K: Intrinsics, plane) -> dict:
     out = {
         "channel": m.channel,
         "uv_frame": [float(x) for x in m.uv_frame],
-        "point_gap_mm": None,
+        "point_behind_mm": None,
         "wrist_behind_mm": None,
         "pregrasp_behind_mm": None,
         "below_table_mm": None,
     }
     if m.point_m is not None:
-        out["point_gap_mm"] = surface_gap_mm(m.point_m, m.uv_frame, depth_mm, K)
+        out["point_behind_mm"] = behind_front_mm(m.point_m, m.uv_frame, depth_mm, K)
     if m.configuration is not None:
         cfg = m.configuration
         out["wrist_behind_mm"] = behind_surface_mm(cfg.position_m, depth_mm, K)
         out["pregrasp_behind_mm"] = behind_surface_mm(cfg.pregrasp_position(), depth_mm, K)
         if plane is not None:
             out["below_table_mm"] = below_plane_mm(cfg, plane)
-    gap = out["point_gap_mm"]  # None with a point: nothing seen near its pixel
-    out["point_off"] = m.point_m is not None and (gap is None or gap > SURFACE_MM)
+    behind = out["point_behind_mm"]  # None with a point: nothing seen near its pixel
+    out["point_off"] = m.point_m is not None and (behind is None or behind > SURFACE_MM)
     out["wrist_inside"] = any(
         out[k] is not None and out[k] > BEHIND_MM for k in ("wrist_behind_mm", "pregrasp_behind_mm")
     )
@@ -297,8 +298,13 @@ def evaluate_real(recaller, labels: str | Path, progress: bool = True):
             results, error = [], str(e)
         plane = results[0].table_plane if results else None
         objects = score_frame(results, f.objects)
+        labelled = {o["object_id"] for o in objects if o["object_id"] is not None}
         checks = [
-            {"object_id": r.object_id, **method_checks(m, depth, K, plane)}
+            {
+                "object_id": r.object_id,
+                "labelled": r.object_id in labelled,
+                **method_checks(m, depth, K, plane),
+            }
             for r in results
             for m in r.methods
             if m.graspable
@@ -323,6 +329,7 @@ def summarise(per_frame: list[dict]) -> dict:
     whole = [o for o in objs if o["whole_expected"]]
     handles = [o for o in objs if o["handle_visible"]]
     methods = [m for f in per_frame for m in f["methods"]]
+    on_labelled = [m for m in methods if m["labelled"]]
     n_whole = sum(o["whole"] for o in whole)
     totals = {
         "frames": len(per_frame),
@@ -333,13 +340,17 @@ def summarise(per_frame: list[dict]) -> dict:
         "handles_visible": len(handles),
         "handles_recalled": sum(o["handle_recalled"] for o in handles),
         "bodies_recalled": sum(o["body_recalled"] for o in whole),
-        "graspable_methods": len(methods),
         "off_object": sum(len(o["off_object"]) for o in objs),
         "invented_handles": sum(o["invented_handle"] for o in objs),
-        "point_off_surface": sum(m["point_off"] for m in methods),
-        "wrist_inside_surface": sum(m["wrist_inside"] for m in methods),
-        "through_table": sum(m["through_table"] for m in methods),
     }
+    totals["failing_3d"] = sum(
+        m["point_off"] or m["wrist_inside"] or m["through_table"] for m in methods
+    )
+    for name, ms in (("", methods), ("labelled_", on_labelled)):
+        totals[f"{name}graspable_methods"] = len(ms)
+        totals[f"{name}point_behind_surface"] = sum(m["point_off"] for m in ms)
+        totals[f"{name}wrist_inside_surface"] = sum(m["wrist_inside"] for m in ms)
+        totals[f"{name}through_table"] = sum(m["through_table"] for m in ms)
     return {
         "format": "multigrasp-eval-real",
         "tolerances": {
@@ -369,12 +380,19 @@ def real_table(res: dict) -> str:
         f"| merged with another labelled object | {t['merged']} |",
         f"| visible handles recalled | {t['handles_recalled']} of {t['handles_visible']} |",
         f"| bodies with a graspable method | {t['bodies_recalled']} of {t['objects_scored']} |",
-        f"| graspable methods | {t['graspable_methods']} |",
+        f"| graspable methods of the labelled objects | {t['labelled_graspable_methods']} |",
         f"| ... off their object | {t['off_object']} |",
         f"| ... inventing a handle | {t['invented_handles']} |",
-        f"| ... point > {SURFACE_MM:.0f} mm off the seen surface | {t['point_off_surface']} |",
-        f"| ... wrist or pre-grasp inside the seen surface | {t['wrist_inside_surface']} |",
-        f"| ... hand through the support plane | {t['through_table']} |",
+    ]
+    for say, key in (
+        (f"point > {SURFACE_MM:.0f} mm behind the seen surface", "point_behind_surface"),
+        ("wrist or pre-grasp inside or behind the seen surface", "wrist_inside_surface"),
+        ("hand through the support plane", "through_table"),
+    ):
+        lines.append(f"| ... {say} | {t['labelled_' + key]} |")
+    lines += [
+        f"| graspable methods of every object found | {t['graspable_methods']} |",
+        f"| ... with a point, wrist or hand failing a 3-D check | {t['failing_3d']} |",
         "",
         "| frame | object | found | box cover / IoU | merged with | handle | off |",
         "|---|---|---|---|---|---|---|",
@@ -394,16 +412,16 @@ def real_table(res: dict) -> str:
         (f["file"], m)
         for f in res["frames"]
         for m in f["methods"]
-        if m["point_off"] or m["wrist_inside"] or m["through_table"]
+        if m["labelled"] and (m["point_off"] or m["wrist_inside"] or m["through_table"])
     ]
     if bad:
-        lines += ["", "Graspable methods that fail a 3-D check:", ""]
+        lines += ["", "Graspable methods of labelled objects that fail a 3-D check:", ""]
         for name, m in bad:
             what = []
             if m["point_off"]:
-                gap = m["point_gap_mm"]
-                far = "nothing seen near its pixel" if gap is None else f"{gap:.0f} mm"
-                what.append(f"point off the seen surface ({far})")
+                behind = m["point_behind_mm"]
+                far = "nothing seen near its pixel" if behind is None else f"{behind:.0f} mm"
+                what.append(f"point behind the seen surface ({far})")
             if m["wrist_inside"]:
                 what.append("wrist or pre-grasp inside or behind the seen surface")
             if m["through_table"]:

@@ -144,7 +144,7 @@ def test_recall_over_many_frames_keeps_every_result_and_skips_bad_ones(tmp_path,
     made = sorted(p.name for p in out.iterdir())
     assert made == ["a__mug_png", "b__mug_png"]  # neither overwrote the other
     for d in made:
-        rec = json.loads((out / d / "recall.json").read_text())
+        rec = json.loads((out / d / "object_0" / "recall.json").read_text())
         assert len(rec["model"]["weights_sha256"]) == 64 and rec["frame"].endswith("mug.png")
 
 
@@ -165,7 +165,7 @@ def test_bad_flags_are_messages(tmp_path, capsys):
     assert "expected a JSON object" in capsys.readouterr().err
 
 
-def test_recall_every_object_writes_a_folder_per_object(tmp_path):
+def test_recall_writes_a_folder_per_object_unless_one_is_picked(tmp_path):
     import json
 
     import numpy as np
@@ -177,11 +177,17 @@ def test_recall_every_object_writes_a_folder_per_object(tmp_path):
     (tmp_path / "K.json").write_text('{"fx": 365, "fy": 365, "cx": 256, "cy": 212}')
     out = tmp_path / "out"
     args = ["recall", str(tmp_path / "two.npy"), "--intrinsics", str(tmp_path / "K.json")]
-    assert main([*args, "--out", str(out), "--all-objects", "--json-only"]) == 0
+    assert main([*args, "--out", str(out), "--json-only"]) == 0
     got = sorted(p.name for p in (out / "two").iterdir())
     assert got == ["object_0", "object_1"]
     boxes = [json.loads((out / "two" / d / "recall.json").read_text())["object_box"] for d in got]
     assert boxes == [[250, 200, 280, 240], [0, 0, 40, 30]]
+    # --pixel and --box pick one object, written to the frame's folder itself
+    assert main([*args, "--out", str(tmp_path / "one"), "--json-only", "--pixel", "10,10"]) == 0
+    one = json.loads((tmp_path / "one" / "two" / "recall.json").read_text())
+    assert one["object_box"] == [0, 0, 40, 30]
+    assert main([*args, "--out", str(tmp_path / "x"), "--pixel=-1,5"]) == 1  # refused
+    assert main([*args, "--out", str(tmp_path / "x"), "--pixel", "1", "--box", "0,0,9,9"]) == 2
 
 
 def test_hand_files_from_the_command_line(tmp_path, capsys):

@@ -56,6 +56,17 @@ def check_box(box, width: int, height: int) -> tuple[float, float, float, float]
     return u0, v0, u1, v1
 
 
+def check_pixel(pixel, width: int, height: int) -> tuple[float, float]:
+    """An object pixel (u, v), checked: two finite numbers inside the frame."""
+    try:
+        u, v = (float(x) for x in pixel)
+    except (TypeError, ValueError):
+        raise FrameError(f"pixel {pixel!r} must be two numbers u, v") from None
+    if not (np.isfinite([u, v]).all() and 0 <= u < width and 0 <= v < height):
+        raise FrameError(f"pixel {pixel} is not inside the {width}x{height} frame")
+    return u, v
+
+
 def load_depth(
     path: str | Path,
     scale: float | None = None,

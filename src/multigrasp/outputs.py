@@ -102,22 +102,25 @@ def recall_files(
     all_channels: bool = False,
     figures: bool = True,
     all_objects: bool = False,
+    object_pixel=None,
 ):
     """Recall on depth files, streamed without figures (``Recaller.stream``: the next
     file is read and cropped while the networks run), each frame's results written to
     its own folder of ``out`` (``output_names``). Yields (path, folder, result) per
     frame in order, or (path, None, the MultigraspError) for a frame that could not be
     used: the others go on. ``all_objects``: every object of each frame
-    (``Recaller.recall_objects``), one (path, folder/object_ID, result) per object."""
+    (``Recaller.recall_objects``), one (path, folder/object_ID, result) per object;
+    else the object in ``object_box``, at ``object_pixel``, or nearest the centre."""
 
     def load(path):
         return _read_frame(path, intrinsics, depth_scale, max_pixels)
 
-    if all_objects or figures:
+    if all_objects or figures or object_pixel is not None:
         # a frame's figures take about a second and hold the GIL: streamed, they would
         # slow the next frame's object finding several times over and its timings with it
+        one = (object_box, object_pixel)
         yield from _one_at_a_time(
-            recaller, frames, out, load, object_box, all_channels, figures, all_objects
+            recaller, frames, out, load, one, all_channels, figures, all_objects
         )
         return
     depths: list = []  # the frames read and not yet written, in order
@@ -154,9 +157,11 @@ def _read_frame(path: Path, intrinsics: Path | None, depth_scale, max_pixels: in
     return depth, K
 
 
-def _one_at_a_time(recaller, frames, out, load, object_box, all_channels, figures, all_objects):
+def _one_at_a_time(recaller, frames, out, load, one, all_channels, figures, all_objects):
     """``recall_files`` frame after frame, unstreamed (``load``: path -> depth mm,
-    intrinsics; with ``all_objects``, one result per object, in ``folder/object_ID``)."""
+    intrinsics; ``one``: the object's box and pixel; with ``all_objects``, one result
+    per object, in ``folder/object_ID``)."""
+    object_box, object_pixel = one
     for path, name in zip(frames, output_names(frames)):
         try:
             depth, K = load(path)
@@ -166,7 +171,7 @@ def _one_at_a_time(recaller, frames, out, load, object_box, all_channels, figure
                     for r in recaller.recall_objects(depth, K, all_channels)
                 ]
             else:
-                r = recaller.recall(depth, K, object_box=object_box, all_channels=all_channels)
+                r = recaller.recall(depth, K, object_box, object_pixel, all_channels)
                 found = [(out / name, r)]
             for folder, r in found:
                 yield path, write_recall(recaller, r, path, depth, folder, figures), r

@@ -31,6 +31,7 @@ from multigrasp.frames import (
     MAX_FRAME_PIXELS,
     FrameError,
     check_box,
+    check_pixel,
     check_size,
     find_objects,
     fit_table_share,
@@ -163,6 +164,8 @@ class Recaller:
         h, w = depth.shape
         if object_box is not None:
             object_box = check_box(object_box, w, h)
+        if object_pixel is not None:
+            object_pixel = check_pixel(object_pixel, w, h)
         if (h, w) == (self.crop_px, self.crop_px) and object_box is None:
             # already an object image: one crop pixel per pixel
             return [FrameCrop(Crop(0.0, 0.0, 1.0, 1.0, self.crop_px), depth, None, intrinsics)]

@@ -195,6 +195,7 @@ def train_cmd(args) -> int:
 
 
 def recall_cmd(args) -> int:
+    import math
     import time
 
     from tqdm import tqdm
@@ -215,11 +216,20 @@ def recall_cmd(args) -> int:
     if not args.inputs:
         raise MultigraspError("give depth frames or folders, or --samples for the shipped ones")
     frames = depth_files(args.inputs)
-    box = None
+    box = pixel = None
     if args.box:
         box = tuple(args.box.split(","))
         if len(box) != 4:
             raise MultigraspError(f"--box {args.box!r}: give four numbers u0,v0,u1,v1")
+    if args.pixel:
+        try:
+            pixel = tuple(float(x) for x in args.pixel.split(","))
+        except ValueError:
+            pixel = ()
+        if len(pixel) != 2 or not all(math.isfinite(x) for x in pixel):
+            raise MultigraspError(f"--pixel {args.pixel!r}: give two numbers u,v")
+    if box is not None and pixel is not None:
+        raise MultigraspError("give --box or --pixel, not both: each picks one object")
     failed = []
     t0 = time.perf_counter()
     bar = tqdm(total=len(frames), desc="recall", unit="frame", disable=len(frames) < 2)
@@ -233,7 +243,8 @@ def recall_cmd(args) -> int:
         box,
         args.all_channels,
         figures=not args.json_only,
-        all_objects=args.all_objects,
+        all_objects=box is None and pixel is None,
+        object_pixel=pixel,
     ):
         bar.update(1)
         if isinstance(r, Exception):

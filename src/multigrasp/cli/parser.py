@@ -340,9 +340,21 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--samples", action="store_true", help="the sample frames shipped inside")
     s.add_argument("--intrinsics", type=Path, help="JSON with fx, fy, cx, cy [width, height]")
     _model_options(s)
-    s.add_argument("--out", type=Path, default=Path("out/recall"), help="one folder per frame")
+    s.add_argument(
+        "--out",
+        type=Path,
+        default=Path("out/recall"),
+        help="one folder per frame, and in it one per object (object_0 nearest the centre)",
+    )
     s.add_argument("--all-channels", action="store_true", help="hand shape for every channel")
-    s.add_argument("--box", help="object box u0,v0,u1,v1 in frame pixels")
+    s.add_argument(
+        "--box",
+        help="recall on the one object in this box, u0,v0,u1,v1 in frame pixels (default: "
+        "every object standing on the support, each in FRAME/object_ID)",
+    )
+    s.add_argument(
+        "--pixel", help="recall on the one object at this frame pixel u,v (default: every object)"
+    )
     s.add_argument("--depth-scale", type=float, help="PNG units per metre (default 1000)")
     s.add_argument(
         "--max-pixels", type=int, default=MAX_FRAME_PIXELS, help="refuse frames larger than this"
@@ -350,11 +362,6 @@ def build_parser() -> argparse.ArgumentParser:
     _threads_option(s, RECALL_THREADS, "the networks")
     s.add_argument(
         "--json-only", action="store_true", help="write recall.json alone (no figures, no PLY)"
-    )
-    s.add_argument(
-        "--all-objects",
-        action="store_true",
-        help="every object on the table, each in FRAME/object_ID (0 = nearest the centre)",
     )
     s.set_defaults(func=recall_cmd)
 

@@ -189,7 +189,7 @@ TABLE_POINTS = 6000  # the frame's points the table is fitted to (a strided subs
 SUPPORT_PLANES = 4  # planes sought, one after another, for the one objects stand on
 SUPPORT_MIN_SHARE = 0.05  # of the frame's points: a smaller plane is not a support
 SUPPORT_CONTACT = 0.25  # share of an object's outline on its support (seen in the image)
-SUPPORT_STEP = 2  # the support is chosen on every second row and column
+SUPPORT_STEP = 4  # the support is chosen on every second row and column
 RANSAC_FINALISTS = 10  # hypotheses scored on the whole 2,000-point subsample
 KEEP_PLANE_SHARE = 0.9  # a previous plane is kept while it holds this share of its inliers
 

@@ -117,3 +117,42 @@ def test_shipped_model_on_the_labelled_real_frames():
         if o["whole_expected"]:
             assert o["whole"], (f["file"], o["box_cover"], o["box_iou"])
             assert o["body_recalled"] and not o["off_object"], f["file"]
+
+
+def test_recall_backs_a_hand_out_of_the_seen_surface_along_its_approach():
+    from dataclasses import replace
+
+    from multigrasp.grasp_config import (
+        BACK_OFF_STEP_M,
+        BEHIND_MM,
+        THROUGH_TABLE_MM,
+        back_off,
+        behind_mm,
+        below_support_mm,
+    )
+
+    # the crop shows a table 1 m away, straight ahead; the hand's palm faces it (+z)
+    K = Intrinsics(100.0, 100.0, 32.0, 32.0, 64, 64)
+    crop, depth = Crop(0.0, 0.0, 1.0, 1.0, 64), np.full((64, 64), 1000.0, np.float32)
+    table = (np.array([0.0, 0.0, -1.0]), -1.0)
+    into = HandConfiguration(np.eye(3), np.array([0.0, 0.0, 1.02]), np.zeros(20), 1.0)
+    assert behind_mm(into.position_m, depth, crop, K) == pytest.approx(20.0)
+
+    def clear(c):
+        return behind_mm(c.position_m, depth, crop, K) <= BEHIND_MM and (
+            below_support_mm(c, table) <= THROUGH_TABLE_MM
+        )
+
+    out = back_off(into, depth, crop, K, table)
+    assert clear(out) and out.backed_off_m > 0
+    assert out.position_m == pytest.approx(into.position_m - [0, 0, out.backed_off_m])
+    one_less = out.backed_off_m - BACK_OFF_STEP_M
+    assert not clear(replace(into, position_m=into.position_m - [0, 0, one_less]))
+    # a grasp of the far side: its approach points at the camera, backing off goes deeper
+    far = HandConfiguration(
+        np.diag([1.0, -1.0, -1.0]), np.array([0.0, 0.0, 1.02]), np.zeros(20), 1.0
+    )
+    assert back_off(far, depth, crop, K, table) is far
+    # a hand already clear is not moved
+    free = HandConfiguration(np.eye(3), np.array([0.0, 0.0, 0.9]), np.zeros(20), 1.0)
+    assert back_off(free, depth, crop, K, table).backed_off_m == 0.0

@@ -32,15 +32,15 @@ the network to straddle.
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from multigrasp.camera import Crop, Intrinsics, unproject
+from multigrasp.camera import Crop, Intrinsics, project, unproject
 from multigrasp.conventions import MM_PER_M
 from multigrasp.grasp_pose import GraspPose
-from multigrasp.synth.hand import JOINT_NAMES, HandPose
+from multigrasp.synth.hand import JOINT_NAMES, HandPose, capsules
 
 # grasp kinds whose azimuth about the vertical the generator draws at random: any angle
 # (None) or one of n turns (a handle across the top is taken from either side)
@@ -250,6 +250,7 @@ class HandConfiguration:
     position_m: np.ndarray  # (3,) palm centre
     joints: np.ndarray  # (20,) rad, JOINT_NAMES order, within the joint limits
     scale: float  # hand size relative to the 0.18 m hand
+    backed_off_m: float = 0.0  # how far recall moved it back along its approach (back_off)
 
     @property
     def approach(self) -> np.ndarray:
@@ -281,6 +282,7 @@ class HandConfiguration:
             "pregrasp_position_m": self.pregrasp_position().tolist(),
             "joints": {n: float(v) for n, v in zip(JOINT_NAMES, self.joints)},
             "hand_scale": float(self.scale),
+            "backed_off_m": float(self.backed_off_m),
         }
 
     def moveit_grasp(self, grasp_id: str, quality: float, table_normal=None) -> dict:
@@ -323,6 +325,57 @@ class HandConfiguration:
             },
             "hand_scale": float(self.scale),
         }
+
+
+BEHIND_MM = 5.0  # a wrist deeper than the surface seen on its camera ray by more is inside it
+THROUGH_TABLE_MM = 10.0  # a hand capsule below the support plane by more goes through it
+BACK_OFF_MAX_M = 0.05  # recall moves a hand back along its approach by at most this ...
+BACK_OFF_STEP_M = 0.005  # ... in steps of this
+
+
+def behind_mm(point_m, depth_mm: np.ndarray, crop: Crop, K: Intrinsics) -> float | None:
+    """How far (mm) a 3-D point lies deeper than the surface the crop image ``depth_mm``
+    shows on its camera ray (negative in front; None off the crop or at a hole)."""
+    p = np.asarray(point_m, float)
+    if p[2] <= 0:
+        return None
+    u, v = (int(np.floor(x + 0.5)) for x in crop.from_frame(project(p[None], K)[0]))
+    h, w = depth_mm.shape
+    if not (0 <= u < w and 0 <= v < h) or depth_mm[v, u] <= 0:
+        return None
+    return float(MM_PER_M * p[2] - depth_mm[v, u])
+
+
+def below_support_mm(cfg: HandConfiguration, plane) -> float:
+    """How far (mm) the hand's lowest capsule reaches below the support plane (n . p = c,
+    n toward the camera); 0 when it stays above."""
+    ends, radii, _ = capsules(cfg.hand_pose())
+    low = (ends @ np.asarray(plane[0], float) - float(plane[1])).min(axis=1) - radii
+    return float(max(0.0, -MM_PER_M * low.min()))
+
+
+def back_off(
+    cfg: HandConfiguration, depth_mm: np.ndarray, crop: Crop, K: Intrinsics, plane=None
+) -> HandConfiguration:
+    """The configuration moved back along its approach, ``BACK_OFF_STEP_M`` at a time and
+    ``BACK_OFF_MAX_M`` at most, until its wrist and pre-grasp lie in front of the surface
+    the crop image shows on their rays and the hand stays above the support ``plane``:
+    the pose network places the hand from the image alone, and a wrist inside what the
+    camera sees is one a robot cannot bring there. Where no step clears it (a grasp of
+    the far side, whose approach points at the camera), it is returned as it was."""
+    a = cfg.approach
+    for k in range(round(BACK_OFF_MAX_M / BACK_OFF_STEP_M) + 1):
+        t = k * BACK_OFF_STEP_M
+        moved = replace(cfg, position_m=cfg.position_m - t * a, backed_off_m=t)
+        inside = (
+            behind_mm(p, depth_mm, crop, K) for p in (moved.position_m, moved.pregrasp_position())
+        )
+        if any(d is not None and d > BEHIND_MM for d in inside):
+            continue
+        if plane is not None and below_support_mm(moved, plane) > THROUGH_TABLE_MM:
+            continue
+        return moved
+    return cfg
 
 
 def decode(

@@ -38,7 +38,7 @@ from multigrasp.frames import (
     guess_intrinsics,
     to_millimetres,
 )
-from multigrasp.grasp_config import decode, label_frame, surface_point
+from multigrasp.grasp_config import back_off, decode, label_frame, surface_point
 from multigrasp.grasp_pose import MIN_HAND_POINTS, estimate_grasp_pose
 from multigrasp.heatmaps import peaks
 from multigrasp.models._blocks import for_inference
@@ -526,6 +526,9 @@ class Recaller:
             if not m.graspable:
                 continue
             if m.configuration is not None:
+                m.configuration = back_off(
+                    m.configuration, r.object_depth_mm, r.crop, r.intrinsics, r.table_plane
+                )
                 m.grasp_pose = m.configuration.grasp_pose()
             elif m.hand_points_m is not None:  # a model without a pose network
                 obj = r.object_points(only_object=True) if obj is None else obj

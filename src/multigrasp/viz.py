@@ -214,6 +214,25 @@ def eval_figure(records: list[dict], out: Path, title: str = "") -> Path:
 METHOD_COLOURS = ("#ff2d2d", "#2dff6a", "#3da5ff", "#ffd22d", "#ff6ef2", "#2dfff0")
 
 
+def _crop_mask_in_frame(mask: np.ndarray, crop, shape: tuple[int, int]) -> np.ndarray:
+    """A crop mask (S, S) drawn into a frame of ``shape``: each frame pixel of the crop's
+    window takes the crop pixel it falls in (a filled region, not one dot per pixel)."""
+    out = np.zeros(shape, bool)
+    if mask is None:
+        return out
+    u0, v0, u1, v1 = crop.frame_bounds()
+    u0, v0, u1, v1 = max(u0, 0), max(v0, 0), min(u1, shape[1]), min(v1, shape[0])
+    if u0 >= u1 or v0 >= v1:
+        return out
+    vs, us = np.mgrid[v0:v1, u0:u1]
+    cu, cv = np.rint(crop.from_frame(np.stack([us, vs], -1).astype(float))).astype(int).T
+    cu, cv = cu.T, cv.T
+    S = mask.shape[0]
+    ok = (cu >= 0) & (cu < S) & (cv >= 0) & (cv < S)
+    out[vs[ok], us[ok]] = mask[cv[ok], cu[ok]]
+    return out
+
+
 def real_frame_figure(rec: dict, out: Path) -> Path:
     """One labelled real frame: the depth, every object found (its outline, its id), each
     graspable method (a cross, its channel, its hand's outline in the frame), and the
@@ -236,7 +255,7 @@ def real_frame_figure(rec: dict, out: Path) -> Path:
             if not m.graspable:
                 continue
             col = METHOD_COLOURS[m.channel % len(METHOD_COLOURS)]
-            hand = m.hand_depth_frame(r.crop, depth.shape) > 0
+            hand = _crop_mask_in_frame(m.hand_mask, r.crop, depth.shape)
             hs, _ = cv2.findContours(
                 hand.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE
             )

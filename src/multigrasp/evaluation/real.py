@@ -37,14 +37,13 @@ import numpy as np
 from multigrasp.camera import Intrinsics, project
 from multigrasp.conventions import MM_PER_M
 from multigrasp.errors import MultigraspError
+from multigrasp.grasp_config import BEHIND_MM, THROUGH_TABLE_MM, below_support_mm
 
 WHOLE_COVER = 0.8  # share of the labelled box the found object's box must cover ...
 WHOLE_IOU = 0.5  # ... with at least this box IoU, to count as found whole
 BOX_SLACK_PX = 8  # the labels' boxes are good to about this many pixels
 SURFACE_MM = 20.0  # a grasp point farther than this behind the front-most surface ...
 SURFACE_PX = 4  # ... seen within this many pixels of its frame pixel is seen through it
-BEHIND_MM = 5.0  # a wrist deeper than the seen surface on its ray by more is inside it
-THROUGH_TABLE_MM = 10.0  # a hand capsule below the support plane by more goes through it
 KINDS = ("rim", "side", "handle", "knob", "top_handle", "tab")
 MAX_LABELS_BYTES = 16 * 2**20  # a labels file is small: a larger one is refused unread
 
@@ -190,13 +189,8 @@ def behind_surface_mm(point_m, depth_mm: np.ndarray, K: Intrinsics) -> float | N
 
 def below_plane_mm(configuration, plane) -> float:
     """How far (mm) the executable hand's lowest capsule reaches below the support plane
-    (n . p = c, n up toward the camera); 0 when it stays above."""
-    from multigrasp.synth.hand import capsules
-
-    ends, radii, _ = capsules(configuration.hand_pose())
-    n, c = np.asarray(plane[0], float), float(plane[1])
-    low = (ends @ n - c).min(axis=1) - radii  # (N,) the lowest point of each capsule
-    return float(max(0.0, -MM_PER_M * low.min()))
+    (``grasp_config.below_support_mm``); 0 when it stays above."""
+    return below_support_mm(configuration, plane)
 
 
 def method_checks(m, depth_mm: np.ndarray, K: Intrinsics, plane) -> dict:

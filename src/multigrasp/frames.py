@@ -189,6 +189,7 @@ TABLE_POINTS = 6000  # the frame's points the table is fitted to (a strided subs
 SUPPORT_PLANES = 4  # planes sought, one after another, for the one objects stand on
 SUPPORT_MIN_SHARE = 0.05  # of the frame's points: a smaller plane is not a support
 SUPPORT_CONTACT = 0.25  # share of an object's outline on its support (seen in the image)
+SAME_SURFACE_DEG = 5.0  # planes this parallel and within 16 mm are one noisy surface
 SUPPORT_STEP = 4  # the support is chosen on every second row and column
 RANSAC_FINALISTS = 10  # hypotheses scored on the whole 2,000-point subsample
 KEEP_PLANE_SHARE = 0.9  # a previous plane is kept while it holds this share of its inliers
@@ -254,8 +255,9 @@ def fit_table_share(
         if inl is None or inl.sum() < (0.1 if k == 0 else SUPPORT_MIN_SHARE) * len(p):
             break
         plane = _refit(p[free], inl)
-        planes.append(_with_share(plane, p, tol))
         free &= np.abs(p @ plane[0] - plane[1]) >= tol
+        if not any(_same_surface(plane, q) for q, _ in planes):
+            planes.append(_with_share(plane, p, tol))
         if free.sum() < SUPPORT_MIN_SHARE * len(p):
             break
     if len(planes) < 2:
@@ -266,6 +268,13 @@ def fit_table_share(
     ]
     best = max(range(len(planes)), key=lambda i: (scores[i], planes[i][1]))
     return planes[best]
+
+
+def _same_surface(a, b) -> bool:
+    """Two planes within ``SAME_SURFACE_DEG`` and two table tolerances of each other: one
+    surface, its points split by the sensor's noise (a far table is a few mm thick)."""
+    parallel = float(np.asarray(a[0]) @ np.asarray(b[0])) > np.cos(np.radians(SAME_SURFACE_DEG))
+    return parallel and abs(a[1] - b[1]) < 2 * TABLE_TOL_MM / MM_PER_M
 
 
 def _ransac(p: np.ndarray, rng, iterations: int, tol: float) -> np.ndarray | None:

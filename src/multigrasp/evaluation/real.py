@@ -207,6 +207,8 @@ def method_checks(m, depth_mm: np.ndarray, K: Intrinsics, plane) -> dict:
         out["point_behind_mm"] = behind_front_mm(m.point_m, m.uv_frame, depth_mm, K)
     if m.configuration is not None:
         cfg = m.configuration
+        out["backed_off_mm"] = MM_PER_M * cfg.backed_off_m
+        out["approach"] = [float(x) for x in cfg.approach]
         out["wrist_behind_mm"] = behind_surface_mm(cfg.position_m, depth_mm, K)
         out["pregrasp_behind_mm"] = behind_surface_mm(cfg.pregrasp_position(), depth_mm, K)
         if plane is not None:

@@ -1,7 +1,5 @@
 """The command line: arguments reach the library; errors are messages, not tracebacks."""
 
-import pytest
-
 from multigrasp.cli import build_parser, main, train_config
 from multigrasp.models.registry import build
 
@@ -58,7 +56,7 @@ def test_bad_widths_are_messages(capsys):
         assert main(["train", "--data", "d", "--out", "r", "--widths", bad]) == 2
         assert says in capsys.readouterr().err
     assert main(["train", "--data", "d", "--out", "r", "--pose-convs", "0"]) == 2
-    assert "--pose-convs 0" in capsys.readouterr().err
+    assert "--pose-convs: 0 is out of range: give a whole number >= 1" in capsys.readouterr().err
     assert main(["train", "--data", "d", "--out", "r", "--stride", "hand=3"]) == 2
     assert "--stride 'hand=3': give 1, 2 or 4" in capsys.readouterr().err
     assert main(["train", "--data", "d", "--out", "r", "--stride", "position=2"]) == 2
@@ -66,10 +64,9 @@ def test_bad_widths_are_messages(capsys):
     assert main(["train", "--data", "d", "--out", "r", "--stride", "seed=2"]) == 2
     assert "'seed' takes no stride" in capsys.readouterr().err
     assert main(["train", "--data", "d", "--out", "r", "--pose-points", "-1"]) == 2
-    assert "pose_points" in capsys.readouterr().err
+    assert "--pose-points: -1 is out of range" in capsys.readouterr().err
     for bad in ("8,x", "8,0", ""):
-        with pytest.raises(SystemExit):
-            main(["train-segmenter", "--out", "r", "--widths", bad])
+        assert main(["train-segmenter", "--out", "r", "--widths", bad]) == 2
         assert "give positive whole numbers" in capsys.readouterr().err
 
 
@@ -111,7 +108,7 @@ def test_synth_and_show_from_the_command_line(tmp_path, capsys):
 
 def test_errors_are_messages(tmp_path, capsys):
     assert main(["synth", "--out", str(tmp_path), "--objects", "0"]) == 2
-    assert "objects must be at least 1" in capsys.readouterr().err
+    assert "--objects: 0 is out of range: give a whole number >= 1" in capsys.readouterr().err
     assert main(["show", str(tmp_path / "nothing")]) == 2
     assert "no dataset.json" in capsys.readouterr().err
     assert main(["recall", str(tmp_path / "x.png"), "--model", str(tmp_path)]) == 2
@@ -156,7 +153,7 @@ def test_bad_flags_are_messages(tmp_path, capsys):
     assert main(["recall", frame, "--intrinsics", k, "--box", "1,2,3"]) == 2
     assert "four numbers" in capsys.readouterr().err
     assert main(["recall", frame, "--intrinsics", k, "--threads", "0"]) == 2
-    assert "threads must be at least 1" in capsys.readouterr().err
+    assert "--threads: 0 is out of range: give a whole number >= 1" in capsys.readouterr().err
     (tmp_path / "K.json").write_text("null")
     assert (
         main(["recall", frame, "--intrinsics", str(tmp_path / "K.json"), "--out", str(tmp_path)])

@@ -144,3 +144,105 @@ def test_any_shard_bytes_load_or_get_the_project_error(tmp_path, tiny_dataset, j
         except MultigraspError:
             continue
         assert set(fmt.VIEW_FIELDS) <= set(arrays)
+
+
+@pytest.fixture(scope="module")
+def shipped_copy(tmp_path_factory):
+    from multigrasp.assets import SHIPPED_MODEL
+
+    path = tmp_path_factory.mktemp("shipped") / "m"
+    shutil.copytree(SHIPPED_MODEL, path)
+    return path
+
+
+@FUZZ
+@given(
+    st.sampled_from(["position", "hand", "certainty", "pose"]),
+    st.sampled_from(["channels", "widths", "stride", "convs", "frame", "zz"]),
+    json_values,
+    st.sampled_from(["auto", "torch"]),
+)
+def test_any_network_config_edit_loads_on_both_backends_or_gets_the_project_error(
+    tmp_path, shipped_copy, net, key, value, backend
+):
+    """A model.json that says other widths or channels than its weights: both backends
+    refuse it with a message (the ONNX one used to recall with the old networks)."""
+    from multigrasp.recall import Recaller
+
+    d = tmp_path / "m"
+    shutil.rmtree(d, ignore_errors=True)
+    shutil.copytree(shipped_copy, d)
+    meta = json.loads((d / "model.json").read_text())
+    before = dict(meta["networks"][net])
+    meta["networks"][net][key] = value
+    (d / "model.json").write_text(json.dumps(meta))
+    try:
+        rec = Recaller.load(d, backend=backend)
+    except MultigraspError:
+        return
+    # loaded: then the edit changed nothing the weights fix (or set what was already so)
+    cfg = rec.nets[net].cfg.to_dict()
+    assert all(cfg.get(k) == v for k, v in before.items() if k in ("channels", "widths"))
+
+
+triangles = st.lists(
+    st.lists(st.floats(-2.0, 2.0, allow_nan=False), min_size=9, max_size=9),
+    min_size=1,
+    max_size=300,
+)
+
+
+@FUZZ
+@given(triangles, st.floats(1e-4, 1e3))
+def test_any_triangle_soup_is_a_scan_or_gets_the_project_error(tmp_path, tris, scale):
+    import trimesh
+
+    from multigrasp.evaluation.scanned import scanned_object
+
+    v = np.asarray(tris, float).reshape(-1, 3) * scale
+    mesh = trimesh.Trimesh(v, np.arange(len(v)).reshape(-1, 3), process=False)
+    path = tmp_path / "soup" / "m.ply"
+    path.parent.mkdir(exist_ok=True)
+    mesh.export(path)
+    try:
+        obj = scanned_object(path)
+    except MultigraspError:
+        return
+    assert np.isfinite(obj.height) and obj.height > 0 and np.isfinite(obj.radius)
+
+
+api_values = st.one_of(
+    st.none(),
+    st.integers(-5, 5),
+    st.text(max_size=4),
+    st.tuples(st.floats(allow_nan=True), st.floats(allow_nan=True)),
+    st.lists(st.floats(-1e4, 1e4), max_size=5),
+    st.dictionaries(st.sampled_from(["fx", "fy", "cx", "cy", "w"]), st.floats(), max_size=5),
+)
+
+
+@FUZZ
+@given(api_values, api_values, api_values)
+def test_the_python_api_takes_any_argument_or_gets_the_project_error(shipped_copy, K, pixel, box):
+    """What a ROS node may hand to Recaller.recall: a result or a MultigraspError."""
+    from multigrasp.recall import Recaller
+
+    rec = _api_recaller(shipped_copy)
+    depth = np.full((120, 160), 900.0, np.float32)
+    depth[40:80, 60:100] = 850.0
+    try:
+        r = rec.recall(depth, K, object_box=box, object_pixel=pixel)
+    except MultigraspError:
+        return
+    assert len(r.methods) == 3 and isinstance(rec, Recaller)
+
+
+_RECALLERS: dict = {}
+
+
+def _api_recaller(path):
+    from multigrasp.recall import Recaller
+
+    if path not in _RECALLERS:
+        _RECALLERS[path] = Recaller.load(path)
+    return _RECALLERS[path]

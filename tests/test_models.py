@@ -1,6 +1,8 @@
 """Every network of the registry: shapes, gradients, size budget, its training stage;
 FLOP counting and input normalisation."""
 
+import re
+
 import numpy as np
 import pytest
 import torch
@@ -148,3 +150,88 @@ def test_normalise_fills_holes_and_centres_on_the_object():
     assert x[32, 32] == 0.0
     with pytest.raises(ValueError, match="no valid pixel"):
         fill_invalid(np.zeros((8, 8)))
+
+
+@pytest.fixture(scope="module")
+def shipped_dir(tmp_path_factory):
+    import shutil
+
+    from multigrasp.assets import SHIPPED_MODEL
+
+    path = tmp_path_factory.mktemp("shipped") / "m"
+    shutil.copytree(SHIPPED_MODEL, path)
+    return path
+
+
+def _broken_copies(shipped_dir, tmp_path):
+    """(name, model directory broken that way, what the refusal must say)."""
+    import hashlib
+    import json
+    import shutil
+
+    import safetensors.torch as st
+
+    def copy(name):
+        d = tmp_path / name
+        shutil.copytree(shipped_dir, d)
+        return d
+
+    def edit_json(d, net, key, value):
+        meta = json.loads((d / "model.json").read_text())
+        meta["networks"][net][key] = value
+        (d / "model.json").write_text(json.dumps(meta))
+
+    out = []
+    d = copy("channels")
+    edit_json(d, "position", "channels", 5)
+    out.append((d, "the position weights do not fit the position config"))
+    d = copy("widths")
+    edit_json(d, "hand", "widths", [8, 8, 8, 8])
+    out.append((d, "87 of another shape"))
+    d = copy("truncated")
+    (d / "model.safetensors").write_bytes((d / "model.safetensors").read_bytes()[:5000])
+    out.append((d, "model.safetensors is not a readable safetensors file"))
+    d = copy("torch_save")
+    torch.save({"a": torch.zeros(3)}, d / "model.safetensors")
+    out.append((d, "model.safetensors is not a readable safetensors file"))
+    for name, change, says in [
+        (
+            "missing",
+            lambda t: t.pop("hand.net.head.weight"),
+            "1 missing (e.g. hand.net.head.weight)",
+        ),
+        (
+            "extra",
+            lambda t: t.__setitem__("pose.extra", torch.zeros(2)),
+            "that no pose network has",
+        ),
+        ("nan", lambda t: t["certainty.head.0.weight"].fill_(float("nan")), "NaN or infinity"),
+    ]:
+        d = copy(name)
+        t = st.load_file(str(d / "model.safetensors"))
+        change(t)
+        st.save_file(t, str(d / "model.safetensors"))
+        out.append((d, says))
+    d = copy("forged")  # another network's ONNX file under this name, manifest forged to fit
+    shutil.copy(d / "hand.onnx", d / "position.onnx")
+    m = json.loads((d / "onnx.json").read_text())
+    m["networks"]["position"] = hashlib.sha256((d / "position.onnx").read_bytes()).hexdigest()
+    (d / "onnx.json").write_text(json.dumps(m))
+    out.append((d, "position.onnx takes ['depth', 'heatmap']"))
+    d = copy("crop")
+    meta = json.loads((d / "model.json").read_text())
+    meta.setdefault("dataset_config", {})["crop_px"] = 0
+    (d / "model.json").write_text(json.dumps(meta))
+    out.append((d, "dataset_config.crop_px 0 must be a whole number >= 8"))
+    return out
+
+
+def test_a_broken_model_directory_is_named_as_broken_on_either_backend(shipped_dir, tmp_path):
+    from multigrasp.models.io import ModelError
+    from multigrasp.recall import Recaller
+
+    for d, says in _broken_copies(shipped_dir, tmp_path):
+        backends = ["auto"] if d.name == "forged" else ["auto", "torch"]  # torch runs no ONNX
+        for backend in backends:
+            with pytest.raises(ModelError, match=re.escape(says)):
+                Recaller.load(d, backend=backend)

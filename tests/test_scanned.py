@@ -62,3 +62,34 @@ def test_rule_on_real_scans():
     assert bowl.regions["rim"].size > WIDE_RIM_M > mug.regions["rim"].size
     # the mug is 0.126 m across its handle and about 8 cm across its body
     assert 0.055 < np.linalg.norm(mug.regions["handle"].point[:2]) < 0.08
+
+
+def test_bad_meshes_in_a_scan_folder_are_reported_and_skipped(tmp_path):
+    import shutil
+
+    from multigrasp.errors import MultigraspError
+    from multigrasp.evaluation.report import scanned_table
+    from multigrasp.evaluation.scanned import evaluate_scanned
+    from multigrasp.recall import Recaller
+
+    def put(name, mesh):
+        (tmp_path / name).mkdir()
+        mesh.export(tmp_path / name / "m.ply")
+
+    rng = np.random.default_rng(0)
+    put("junk", trimesh.Trimesh(rng.random((12, 3)) * 0.1, np.arange(12).reshape(4, 3)))
+    huge = trimesh.creation.cylinder(0.04, 0.1)
+    huge.apply_scale([1000.0, 1000.0, 1.0])  # 80 m wide
+    put("huge", huge)
+    flat = trimesh.creation.box([0.1, 0.1, 0.1])
+    flat.vertices[:, 2] = 0.0  # no height
+    put("flat", flat)
+    put("cup", trimesh.creation.annulus(0.03, 0.04, 0.1, sections=64))
+    res, _ = evaluate_scanned(Recaller.load(), tmp_path, views=2, progress=False)
+    assert list(res["objects"]) == ["cup"]
+    assert "4 triangles, not a scan" in res["skipped"]["junk"]
+    assert "80 x 80 x 0.1 m" in res["skipped"]["huge"] and "x 0 m" in res["skipped"]["flat"]
+    assert "Skipped huge" in scanned_table(res)
+    shutil.rmtree(tmp_path / "cup")
+    with pytest.raises(MultigraspError, match="no usable scanned mesh"):
+        evaluate_scanned(Recaller.load(), tmp_path, views=2, progress=False)

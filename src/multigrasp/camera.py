@@ -110,11 +110,33 @@ class Intrinsics:
 
     @classmethod
     def load(cls, path: str | Path, width: int | None = None, height: int | None = None):
+        from multigrasp.files import read_small
+
         try:
-            d = json.loads(Path(path).read_text())
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+            d = json.loads(read_small(path, IntrinsicsError))
+        except (OSError, json.JSONDecodeError) as e:
             raise IntrinsicsError(f"cannot read intrinsics JSON {path}: {e}") from e
         return cls.from_dict(d, width, height, name=str(path))
+
+
+def as_intrinsics(K, width: int, height: int) -> Intrinsics | None:
+    """What an API caller gives as a frame's intrinsics, as ``Intrinsics``: one already,
+    a dict of fx, fy, cx, cy (``from_dict``), a 3 x 3 camera matrix, or None; anything
+    else is an IntrinsicsError that says what to give."""
+    if K is None or isinstance(K, Intrinsics):
+        return K
+    if isinstance(K, dict):
+        return Intrinsics.from_dict(K, width, height)
+    a = None if isinstance(K, (str, bytes)) else np.asarray(K)
+    if a is not None and a.shape == (3, 3) and a.dtype.kind in "iuf":
+        return Intrinsics(
+            float(a[0, 0]), float(a[1, 1]), float(a[0, 2]), float(a[1, 2]), width, height
+        )
+    raise IntrinsicsError(
+        f"intrinsics of type {type(K).__name__}: give multigrasp.camera.Intrinsics (e.g. "
+        "Intrinsics.load('K.json', width, height)), a dict of fx, fy, cx, cy or a 3 x 3 "
+        "camera matrix"
+    )
 
 
 # Published / SDK default depth intrinsics.

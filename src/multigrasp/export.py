@@ -245,9 +245,37 @@ def load_onnx_nets(onnx_dir: str | Path, threads: int | None = None):
         raise ModelError(
             f"{d} is not an ONNX export (missing {missing}); run multigrasp export --onnx DIR first"
         )
+    # the weights beside the ONNX files, read and matched to model.json's networks: a
+    # broken or foreign model.safetensors is named as such, not as a stale export
+    weights = d / "model.safetensors"
+    built = load_model_dir(d)[0] if weights.exists() else {}
     check_manifest(d)
-    nets = {
-        n: OnnxNet(d / f"{n}.onnx", NETWORKS[n], build_checked(n, cfg, d).cfg, threads)
-        for n, cfg in meta["networks"].items()
-    }
+    nets = {}
+    for n, cfg in meta["networks"].items():
+        net = built.get(n) or build_checked(n, cfg, d / "model.json").eval()
+        nets[n] = OnnxNet(d / f"{n}.onnx", NETWORKS[n], net.cfg, threads)
+        _check_session(nets[n], net, n, d)
     return nets, meta
+
+
+def _check_session(onnx: OnnxNet, net, name: str, d: Path) -> None:
+    """An ONNX session takes the inputs and gives the outputs (names, and sizes apart
+    from the batch) of the network model.json describes; else a ModelError naming both."""
+    spec = NETWORKS[name]
+    with torch.no_grad():
+        want = {
+            k: tuple(v.shape[1:]) for k, v in spec.flatten(net(*spec.example_inputs(1))).items()
+        }
+    ins = [i.name for i in onnx.session.get_inputs()]
+    outs = {o.name: tuple(o.shape[1:]) for o in onnx.session.get_outputs()}
+    fits = set(outs) == set(want) and all(
+        len(outs[k]) == len(want[k])
+        and all(not isinstance(a, int) or a == b for a, b in zip(outs[k], want[k]))
+        for k in want
+    )
+    if ins != list(spec.inputs) or not fits:
+        raise ModelError(
+            f"{d / (name + '.onnx')} takes {ins} and gives {outs}, but the {name} network "
+            f"that {d / 'model.json'} describes takes {list(spec.inputs)} and gives {want}; "
+            f"run multigrasp export --onnx {d} again, or use --backend torch"
+        )

@@ -66,10 +66,32 @@ def atomic_write_json(path: Path, obj) -> None:
     atomic_write_bytes(path, text.encode())
 
 
-def read_json(path: Path, error: type[Exception]) -> dict:
-    """A JSON file's contents, or ``error`` naming the file when it is not valid JSON."""
+MAX_SMALL_FILE_BYTES = 16 * 2**20  # intrinsics, labels, model.json, manifests: never larger
+
+
+def read_small(path: Path, error: type[Exception], max_bytes: int = MAX_SMALL_FILE_BYTES) -> str:
+    """The text of a small file a user names (JSON of intrinsics, labels, a model's
+    description), read only when it is a regular file of at most ``max_bytes``: a device
+    or a huge file is refused unread, with ``error`` naming it."""
+    path = Path(path)
+    if not path.exists():
+        raise error(f"{path}: no such file")
+    if not path.is_file():
+        raise error(f"{path}: not a regular file (a folder, device or pipe)")
+    size = path.stat().st_size
+    if size > max_bytes:
+        raise error(f"{path}: {size:,} bytes, more than the {max_bytes:,} such a file can hold")
     try:
-        return json.loads(Path(path).read_text())
+        return path.read_text()
+    except UnicodeDecodeError as e:
+        raise error(f"{path} is not a text file ({e})") from e
+
+
+def read_json(path: Path, error: type[Exception]) -> dict:
+    """A small JSON file's contents (``read_small``), or ``error`` naming the file when
+    it is not valid JSON."""
+    try:
+        return json.loads(read_small(path, error))
     except json.JSONDecodeError as e:
         raise error(f"{path} is not valid JSON ({e})") from e
 

@@ -80,15 +80,23 @@ def load_depth(
     Frames over ``max_pixels`` are refused before they are decoded.
     """
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise FrameError(f"{path}: no such file")
+    if not path.is_file():
+        raise FrameError(f"{path}: not a regular file (a folder, device or pipe)")
     suffix = path.suffix.lower()
     if suffix == ".npy":
         try:
-            head = np.load(path, mmap_mode="r", allow_pickle=False)
-            check_size(head.shape, str(path), max_pixels)
-            d = np.array(head)
-        except (ValueError, EOFError, OSError) as e:
+            with path.open("rb") as f:  # the header's shape first: a huge one is refused
+                version = np.lib.format.read_magic(f)
+                if version == (1, 0):
+                    check_size(np.lib.format.read_array_header_1_0(f)[0], str(path), max_pixels)
+                elif version == (2, 0):
+                    check_size(np.lib.format.read_array_header_2_0(f)[0], str(path), max_pixels)
+            d = np.array(np.load(path, mmap_mode="r", allow_pickle=False))
+        except FrameError:
+            raise
+        except (ValueError, EOFError, OSError, OverflowError, MemoryError) as e:
             raise FrameError(f"{path}: not a plain numeric .npy array ({e})") from e
         return to_millimetres(d, unit=unit, scale=scale, name=str(path))
     try:
@@ -115,7 +123,7 @@ def to_millimetres(
     d: np.ndarray, unit: str | None = None, scale: float | None = None, name: str = "frame"
 ) -> np.ndarray:
     """An in-memory depth array -> float32 mm with 0 = invalid (NaN, inf, <= 0 are invalid)."""
-    d = np.asarray(d)
+    d = as_array(d, name)
     if scale is not None and not (np.isfinite(scale) and scale > 0):
         raise FrameError(
             f"{name}: depth scale {scale} must be a positive number of units per metre "
@@ -157,6 +165,14 @@ def to_millimetres(
         raise FrameError(f"{name}: every pixel is invalid (0 or NaN)")
     check_plausible(mm, name)
     return mm
+
+
+def as_array(d, name: str = "frame") -> np.ndarray:
+    """``np.asarray(d)``, or a FrameError where ``d`` is no array (ragged lists)."""
+    try:
+        return np.asarray(d)
+    except (ValueError, TypeError) as e:
+        raise FrameError(f"{name}: not an array of depths ({e})") from None
 
 
 def check_plausible(mm: np.ndarray, name: str = "frame") -> None:

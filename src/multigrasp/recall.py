@@ -19,6 +19,7 @@ from multigrasp.assets import SHIPPED_MODEL
 from multigrasp.camera import (
     Crop,
     Intrinsics,
+    as_intrinsics,
     crop_points,
     mask_box,
     mask_depths,
@@ -30,6 +31,7 @@ from multigrasp.errors import MultigraspError
 from multigrasp.frames import (
     MAX_FRAME_PIXELS,
     FrameError,
+    as_array,
     check_box,
     check_pixel,
     check_size,
@@ -158,7 +160,7 @@ class Recaller:
     ) -> list[FrameCrop]:
         """Every object standing on the table (nearest the image centre first; with a box
         or pixel, the one there; ``first``: the first only), each cut like ``crop_frame``."""
-        depth = np.asarray(depth)
+        depth = as_array(depth)
         check_size(depth.shape, "frame", self.max_pixels)
         depth = to_millimetres(depth, unit="mm", name="frame")
         h, w = depth.shape
@@ -168,8 +170,9 @@ class Recaller:
             object_pixel = check_pixel(object_pixel, w, h)
         if (h, w) == (self.crop_px, self.crop_px) and object_box is None:
             # already an object image: one crop pixel per pixel
-            return [FrameCrop(Crop(0.0, 0.0, 1.0, 1.0, self.crop_px), depth, None, intrinsics)]
-        K = intrinsics or guess_intrinsics((h, w))
+            K = as_intrinsics(intrinsics, w, h)
+            return [FrameCrop(Crop(0.0, 0.0, 1.0, 1.0, self.crop_px), depth, None, K)]
+        K = as_intrinsics(intrinsics, w, h) or guess_intrinsics((h, w))
         if K is None:
             raise FrameError(
                 f"a {w}x{h} frame needs intrinsics (fx, fy, cx, cy) to be cropped "
@@ -340,7 +343,10 @@ class Recaller:
     ) -> list[RecallResult]:
         """Batch recall: every frame's object found and cropped, then the networks once on
         all crops. ``intrinsics``: one for all frames, or a list with one per frame."""
-        Ks = intrinsics if isinstance(intrinsics, (list, tuple)) else [intrinsics] * len(depths)
+        depths = list(depths)
+        if not depths:
+            return []
+        Ks = intrinsics if isinstance(intrinsics, list) else [intrinsics] * len(depths)
         if len(Ks) != len(depths):
             raise MultigraspError(f"{len(depths)} frames but {len(Ks)} intrinsics")
         with self._blas.limit(limits=1, user_api="blas"):

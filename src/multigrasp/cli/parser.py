@@ -18,15 +18,19 @@ from multigrasp.cli.commands import (
     train_cmd,
     train_segmenter_cmd,
 )
+from multigrasp.cli.options import COUNT, NON_NEGATIVE, POSITIVE, SHARE, WHOLE, Ranged
 
 
 class _Help(argparse.ArgumentDefaultsHelpFormatter):
     """--help shows each option's default, where it has one worth showing."""
 
     def _get_help_string(self, action):
+        text = action.help or ""
+        if isinstance(action.type, Ranged):
+            text += f" [{action.type.text}]"
         if action.default is None or action.default is False or action.default is argparse.SUPPRESS:
-            return action.help
-        return super()._get_help_string(action)
+            return text
+        return text + " (default: %(default)s)"
 
 
 def _widths(text: str) -> tuple[int, ...]:
@@ -45,7 +49,7 @@ def _widths(text: str) -> tuple[int, ...]:
 def _threads_option(s, default, what: str) -> None:
     s.add_argument(
         "--threads",
-        type=int,
+        type=COUNT,
         default=default,
         help=f"threads of {what} (1 holds up best when other programs keep a core busy: "
         "docs/recall.md)",
@@ -101,14 +105,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True, type=Path, help="dataset directory")
     s.add_argument(
         "--objects",
-        type=int,
+        type=COUNT,
         default=syn.objects,
         help=f"object instances ({syn.views} views each)",
     )
-    s.add_argument("--seed", type=int, default=syn.seed, help="same seed, same bytes")
-    s.add_argument("--workers", type=int, default=1, help="worker processes")
-    s.add_argument("--shard", type=int, default=0, help="this job's index in an array job")
-    s.add_argument("--num-shards", type=int, default=1, help="jobs in the array job")
+    s.add_argument("--seed", type=WHOLE, default=syn.seed, help="same seed, same bytes")
+    s.add_argument("--workers", type=COUNT, default=1, help="worker processes")
+    s.add_argument("--shard", type=WHOLE, default=0, help="this job's index in an array job")
+    s.add_argument("--num-shards", type=COUNT, default=1, help="jobs in the array job")
     s.add_argument("--no-noise", action="store_true", help="noise-free depth (no sensor model)")
     s.add_argument(
         "--sensor-off",
@@ -116,7 +120,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument("--camera", default=syn.camera, help="kinect_v2, kinect_v1 or realsense")
     s.add_argument(
-        "--grasps-per-view", type=int, default=syn.grasps_per_view, help="observations per image"
+        "--grasps-per-view", type=COUNT, default=syn.grasps_per_view, help="observations per image"
     )
     s.add_argument(
         "--split",
@@ -160,7 +164,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument(
         "--neighbours",
-        type=float,
+        type=SHARE,
         default=syn.neighbours,
         help="probability that an object gets 1-2 other objects beside it, touching or a "
         "few cm away (their grasp places labelled look-alikes); 0 for none",
@@ -179,14 +183,14 @@ def build_parser() -> argparse.ArgumentParser:
         type=Path,
         help="run directory: OUT/tables (rendered, kept), OUT/segmenter.safetensors",
     )
-    s.add_argument("--tables", type=int, default=3200, help="rendered tables of 2-6 objects")
+    s.add_argument("--tables", type=COUNT, default=3200, help="rendered tables of 2-6 objects")
     s.add_argument(
-        "--workers", type=int, default=1, help="processes rendering the tables side by side"
+        "--workers", type=COUNT, default=1, help="processes rendering the tables side by side"
     )
-    s.add_argument("--steps", type=int, default=6000, help="training steps")
-    s.add_argument("--batch", type=int, default=8, help="crops per step")
-    s.add_argument("--lr", type=float, default=2e-3, help="peak learning rate (cosine)")
-    s.add_argument("--seed", type=int, default=0, help="training seed (tables: seed 1)")
+    s.add_argument("--steps", type=COUNT, default=6000, help="training steps")
+    s.add_argument("--batch", type=COUNT, default=8, help="crops per step")
+    s.add_argument("--lr", type=POSITIVE, default=2e-3, help="peak learning rate (cosine)")
+    s.add_argument("--seed", type=WHOLE, default=0, help="training seed (tables: seed 1)")
     s.add_argument(
         "--widths",
         type=_widths,
@@ -214,29 +218,32 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True, type=Path, help="run directory")
     s.add_argument(
         "--steps",
-        type=int,
+        type=COUNT,
         help="steps for each network (default "
         + "/".join(str(trn[f"{n}_steps"]) for n in names)
         + ")",
     )
     for n in names:
-        s.add_argument(f"--{n}-steps", type=int, help=f"steps for the {n} network")
+        s.add_argument(f"--{n}-steps", type=COUNT, help=f"steps for the {n} network")
     s.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
     s.add_argument(
         "--init", type=Path, help="fine-tune: start every network from this model directory"
     )
     s.add_argument("--only", choices=names, help="train this network alone")
-    s.add_argument("--seed", type=int, default=trn["seed"], help="same seed, same weights")
+    s.add_argument("--seed", type=WHOLE, default=trn["seed"], help="same seed, same weights")
     s.add_argument("--device", default=trn["device"], choices=["auto", "cpu", "cuda"])
-    s.add_argument("--batch-size", type=int, default=trn["batch_size"], help="global batch")
-    s.add_argument("--lr", type=float, default=trn["lr"], help="AdamW peak learning rate")
-    s.add_argument("--workers", type=int, default=trn["workers"], help="data-loading processes")
+    s.add_argument("--batch-size", type=COUNT, default=trn["batch_size"], help="global batch")
+    s.add_argument("--lr", type=POSITIVE, default=trn["lr"], help="AdamW peak learning rate")
+    s.add_argument("--workers", type=WHOLE, default=trn["workers"], help="data-loading processes")
     s.add_argument(
-        "--checkpoint-every", type=int, default=trn["checkpoint_every"], help="steps between saves"
+        "--checkpoint-every",
+        type=COUNT,
+        default=trn["checkpoint_every"],
+        help="steps between saves",
     )
     s.add_argument(
         "--channels",
-        type=int,
+        type=COUNT,
         help=f"heatmap channels C (default {trn['position']['channels']})",
     )
     s.add_argument(
@@ -260,7 +267,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument(
         "--pose-convs",
-        type=int,
+        type=COUNT,
         metavar="N",
         help=f"3x3 convolutions per stage of the pose network (default {trn['pose']['convs']})",
     )
@@ -281,11 +288,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument(
         "--relaxed-wta",
-        type=float,
+        type=NON_NEGATIVE,
         default=trn["relaxed_wta"],
         help="relaxed winner-take-all epsilon (0: Eq. 2's hard choice)",
     )
-    s.add_argument("--w", type=float, default=trn["w"], help="weight of Eq. 1's second term")
+    s.add_argument("--w", type=NON_NEGATIVE, default=trn["w"], help="weight of Eq. 1's second term")
     s.add_argument(
         "--paper",
         action="store_true",
@@ -293,7 +300,7 @@ def build_parser() -> argparse.ArgumentParser:
         "(overrides --w and --relaxed-wta; docs/training.md shows what it costs)",
     )
     s.add_argument(
-        "--wta-warmup", type=int, default=trn["wta_warmup_steps"], help="steps with w = 0 first"
+        "--wta-warmup", type=WHOLE, default=trn["wta_warmup_steps"], help="steps with w = 0 first"
     )
     s.add_argument(
         "--certainty-labels",
@@ -309,7 +316,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument(
         "--certainty-tol-px",
-        type=float,
+        type=NON_NEGATIVE,
         default=trn["certainty_tol_px"],
         metavar="PX",
         help="Phi's label: a channel is graspable where its peak lies this close to an "
@@ -317,18 +324,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument(
         "--certainty-shift",
-        type=int,
+        type=WHOLE,
         default=trn["certainty_shift_px"],
         help="also train Phi on phi's channels moved by up to N pixels (0: off)",
     )
     s.add_argument(
         "--pose-points",
-        type=float,
+        type=NON_NEGATIVE,
         default=trn["pose_points"],
         metavar="W",
         help="weight of the pose loss on the hand's joint points (0: off)",
     )
-    s.add_argument("--stop-after", type=int, help="end this call after N steps (resumable)")
+    s.add_argument("--stop-after", type=COUNT, help="end this call after N steps (resumable)")
     _threads_option(s, TRAIN_THREADS, "the training process (data workers are extra processes)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=train_cmd)
@@ -355,9 +362,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--pixel", help="recall on the one object at this frame pixel u,v (default: every object)"
     )
-    s.add_argument("--depth-scale", type=float, help="PNG units per metre (default 1000)")
+    s.add_argument("--depth-scale", type=POSITIVE, help="PNG units per metre (default 1000)")
     s.add_argument(
-        "--max-pixels", type=int, default=MAX_FRAME_PIXELS, help="refuse frames larger than this"
+        "--max-pixels", type=COUNT, default=MAX_FRAME_PIXELS, help="refuse frames larger than this"
     )
     _threads_option(s, RECALL_THREADS, "the networks")
     s.add_argument(
@@ -370,14 +377,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument("--data", type=Path, help="dataset directory (multigrasp synth)")
     s.add_argument("--scanned", type=Path, help="folder of scanned-mesh folders to render")
-    s.add_argument("--views", type=int, default=8, help="views per scanned mesh")
+    s.add_argument("--views", type=COUNT, default=8, help="views per scanned mesh")
     s.add_argument(
         "--clutter",
-        type=int,
+        type=COUNT,
         metavar="SCENES",
         help="also recall on this many synthetic tables of 2-6 objects (clutter.json)",
     )
-    s.add_argument("--seed", type=int, default=0, help="the clutter scenes' seed")
+    s.add_argument("--seed", type=WHOLE, default=0, help="the clutter scenes' seed")
     s.add_argument(
         "--real",
         type=Path,
@@ -388,19 +395,19 @@ def build_parser() -> argparse.ArgumentParser:
     _model_options(s)
     s.add_argument("--out", type=Path, default=Path("out/eval"), help="results folder")
     s.add_argument(
-        "--tol-px", type=float, default=HIT_TOL_PX, help="hit tolerance for coverage (crop px)"
+        "--tol-px", type=POSITIVE, default=HIT_TOL_PX, help="hit tolerance for coverage (crop px)"
     )
     s.add_argument(
         "--certainty-tol-px",
-        type=float,
+        type=NON_NEGATIVE,
         metavar="PX",
         help="score the certainty against labels of this tolerance (crop px; default: the "
         "one the model was trained with)",
     )
-    s.add_argument("--max-views", type=int, help="object images per split (default all)")
+    s.add_argument("--max-views", type=COUNT, help="object images per split (default all)")
     s.add_argument(
         "--closure-every",
-        type=int,
+        type=WHOLE,
         default=EvalConfig.closure_every,
         help="closure from recall on every n-th observation (0: off)",
     )
@@ -427,7 +434,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=(1, 2),
         help="thread counts to time, comma-separated (default: 1,2)",
     )
-    s.add_argument("--frames", type=int, default=100, help="timed recalls after warm-up")
+    s.add_argument("--frames", type=COUNT, default=100, help="timed recalls after warm-up")
     s.add_argument("--no-onnx", action="store_true", help="skip the ONNX Runtime backend")
     s.add_argument("--recall-only", action="store_true", help="skip training and synthesis")
     s.add_argument(
@@ -451,13 +458,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--urdf", type=Path, help="folder for multigrasp_hand.urdf")
     s.add_argument("--mjcf", type=Path, help="folder for multigrasp_hand.xml")
     s.add_argument(
-        "--scale", type=float, default=1.0, help="hand size (recall.json's hand_scale; 1 = 0.18 m)"
+        "--scale",
+        type=POSITIVE,
+        default=1.0,
+        help="hand size (recall.json's hand_scale; 1 = 0.18 m)",
     )
     s.set_defaults(func=hand_cmd)
 
     s = sub.add_parser("show", help="preview figure and summary of a dataset", formatter_class=fmt)
     s.add_argument("data", type=Path, help="dataset directory")
     s.add_argument("--out", type=Path, help="PNG path (default DATA/preview.png)")
-    s.add_argument("--rows", type=int, default=6, help="object images in the figure")
+    s.add_argument("--rows", type=COUNT, default=6, help="object images in the figure")
     s.set_defaults(func=show_cmd)
     return p

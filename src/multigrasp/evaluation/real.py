@@ -28,7 +28,6 @@ the graspable methods that land in their boxes.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -37,6 +36,7 @@ import numpy as np
 from multigrasp.camera import Intrinsics, project
 from multigrasp.conventions import MM_PER_M
 from multigrasp.errors import MultigraspError
+from multigrasp.files import read_json
 from multigrasp.grasp_config import BEHIND_MM, THROUGH_TABLE_MM, below_support_mm
 
 WHOLE_COVER = 0.8  # share of the labelled box the found object's box must cover ...
@@ -45,7 +45,6 @@ BOX_SLACK_PX = 8  # the labels' boxes are good to about this many pixels
 SURFACE_MM = 20.0  # a grasp point farther than this behind the front-most surface ...
 SURFACE_PX = 4  # ... seen within this many pixels of its frame pixel is seen through it
 KINDS = ("rim", "side", "handle", "knob", "top_handle", "tab")
-MAX_LABELS_BYTES = 16 * 2**20  # a labels file is small: a larger one is refused unread
 
 
 class LabelsError(MultigraspError):
@@ -91,14 +90,9 @@ def _box(v, where: str) -> tuple[float, float, float, float]:
 def read_labels(path: str | Path) -> list[LabelledFrame]:
     """The frames of a labels file (paths made absolute, beside the file), checked."""
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise LabelsError(f"{path}: no such labels file")
-    if path.stat().st_size > MAX_LABELS_BYTES:
-        raise LabelsError(f"{path}: over {MAX_LABELS_BYTES // 2**20} MiB, not a labels file")
-    try:
-        data = json.loads(path.read_text())
-    except (UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise LabelsError(f"{path} is not valid JSON ({e})") from e
+    data = read_json(path, LabelsError)
     frames = data.get("frames") if isinstance(data, dict) else None
     if not isinstance(frames, list) or not frames:
         raise LabelsError(f"{path}: expected {{'frames': [...]}} with at least one frame")

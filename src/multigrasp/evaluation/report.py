@@ -250,6 +250,8 @@ def scanned_table(res: dict) -> str:
         f"{o['nearest_channel_mm']['mean']:.1f} mm | | {o['off_target_recalls']:.1f} / "
         f"{o['false_recalls']:.1f} |"
     )
+    for name, why in res.get("skipped", {}).items():
+        lines.append(f"\nSkipped {name}: {why}")
     return "\n".join(lines) + "\n"
 
 

@@ -96,6 +96,33 @@ def _handle_points(pts: np.ndarray, centre: np.ndarray, bins: np.ndarray) -> np.
     return out & (np.cos(az - mean_dir) > np.cos(np.pi / 4))
 
 
+MIN_SCAN_FACES = 200  # a scan of a household object has thousands; fewer is no scan
+SCAN_EXTENT_M = (0.02, 1.0)  # each side of a scanned object's box, in metres (+z up)
+
+
+def check_scan(mesh: trimesh.Trimesh, path) -> None:
+    """A mesh that can stand for a scanned object: finite vertices, ``MIN_SCAN_FACES``
+    triangles, every side of its box within ``SCAN_EXTENT_M`` (metres, the scans' unit),
+    and a surface; else a MultigraspError that says which and what to do."""
+    lo, hi = SCAN_EXTENT_M
+    if not np.isfinite(mesh.vertices).all():
+        raise MultigraspError(f"{path}: vertices that are not finite numbers")
+    size = mesh.bounds[1] - mesh.bounds[0]
+    if not all(lo <= x <= hi for x in size):
+        raise MultigraspError(
+            f"{path}: its box is {size[0]:.3g} x {size[1]:.3g} x {size[2]:.3g} m; a scanned "
+            f"object measures {lo}-{hi} m a side, +z up (a scan in millimetres needs scaling "
+            "to metres)"
+        )
+    if len(mesh.faces) < MIN_SCAN_FACES:
+        raise MultigraspError(
+            f"{path}: {len(mesh.faces)} triangles, not a scan (a scanned object has at "
+            f"least {MIN_SCAN_FACES})"
+        )
+    if not mesh.area > 0:
+        raise MultigraspError(f"{path}: its triangles have no area")
+
+
 def scanned_object(path: str | Path, name: str | None = None) -> SynthObject:
     """A scan as a ``SynthObject`` (mesh, grasp regions, look-alikes) by the rule above."""
     try:
@@ -104,6 +131,7 @@ def scanned_object(path: str | Path, name: str | None = None) -> SynthObject:
         raise MultigraspError(f"{path}: not a readable mesh ({e})") from e
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise MultigraspError(f"{path}: no triangles")
+    check_scan(mesh, path)
     mesh.apply_translation([0.0, 0.0, -mesh.bounds[0, 2]])  # base at z = 0
     H = float(mesh.bounds[1, 2])
     pts, _ = trimesh.sample.sample_surface_even(mesh, SURFACE_POINTS, seed=0)
@@ -179,11 +207,15 @@ def evaluate_scanned(
     afforded place (px, mm), its certainty, and what the graspable channels hit."""
     cert_tol = training_setting(recaller.meta, "certainty_tol_px", CERTAINTY_TOL_PX)
     mm_per_px = MM_PER_M * recaller.crop_size_m / recaller.crop_px
-    per_object, records = {}, []
+    per_object, records, skipped = {}, [], {}
     all_cov, all_any, all_grasp, all_off, all_look = [], [], 0, 0, 0
     all_near: dict[str, list] = {}
     for name, path in tqdm(find_meshes(folder).items(), desc="scanned", disable=not progress):
-        obj = scanned_object(path, name)
+        try:
+            obj = scanned_object(path, name)
+        except MultigraspError as e:  # one bad mesh is reported, the others measured
+            skipped[name] = str(e)
+            continue
         a = render_views(obj, views)
         x, ref = recaller.inputs(a["object_depth_mm"])
         with torch.no_grad():
@@ -241,6 +273,11 @@ def evaluate_scanned(
         all_cov += cov
         all_any += cov_any
         all_grasp, all_off, all_look = all_grasp + grasp_n, all_off + off, all_look + look
+    if not per_object:
+        raise MultigraspError(
+            f"no usable scanned mesh in {folder}: "
+            + "; ".join(f"{n}: {why}" for n, why in skipped.items())
+        )
     d_all = np.array([r[0] for rows in all_near.values() for r in rows])
     overall = {
         "coverage": 100 * float(np.mean(all_cov)),
@@ -256,4 +293,5 @@ def evaluate_scanned(
         "tol_px": tol_px,
         "overall": overall,
         "objects": per_object,
+        "skipped": skipped,
     }, records

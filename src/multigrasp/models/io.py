@@ -80,7 +80,20 @@ def read_model_json(path: str | Path) -> dict:
             "(multigrasp eval --write-threshold --model DIR chooses one)"
         )
     meta["norm"] = _norm(meta.get("norm", {}), mj)
+    _check_crop(meta.get("dataset_config", {}), mj)
     return meta
+
+
+def _check_crop(cfg, where) -> None:
+    """The crop a model was trained on (``dataset_config``), where model.json gives it: a
+    whole number of pixels of at least 8 and a positive size in metres."""
+    if not isinstance(cfg, dict):
+        raise ModelError(f"{where}: 'dataset_config' must be a JSON object")
+    px, m = cfg.get("crop_px", 64), cfg.get("crop_size_m", 0.32)
+    if isinstance(px, bool) or not isinstance(px, int) or px < 8:
+        raise ModelError(f"{where}: dataset_config.crop_px {px!r} must be a whole number >= 8")
+    if isinstance(m, bool) or not isinstance(m, (int, float)) or not (math.isfinite(m) and m > 0):
+        raise ModelError(f"{where}: dataset_config.crop_size_m {m!r} must be a positive number")
 
 
 def _norm(d, where) -> InputNorm:
@@ -102,7 +115,17 @@ def build_checked(name: str, cfg: dict, where) -> torch.nn.Module:
     """A network from its model.json config; a config it does not take is a ModelError."""
     try:
         return build(name, cfg)
-    except (TypeError, ValueError) as e:
+    # a config the network's layers cannot take fails inside torch or the config's
+    # checks, each in its own way: every one of them is a config this version cannot build
+    except (
+        TypeError,
+        ValueError,
+        IndexError,
+        KeyError,
+        AttributeError,
+        RuntimeError,
+        OverflowError,
+    ) as e:
         raise ModelError(
             f"{where}: the {name} config {cfg} is not one this version builds ({e})"
         ) from e
@@ -121,7 +144,10 @@ def load_model_dir(path: str | Path, device: str = "cpu"):
     try:
         tensors = load_file(str(mw), device=device)
     except Exception as e:  # safetensors raises its own error types
-        raise ModelError(f"{mw} is not a readable safetensors file ({e})") from e
+        raise ModelError(
+            f"{mw} is not a readable safetensors file ({e}); copy it again from the run "
+            "that made it (RUN/model), or retrain"
+        ) from e
     bad = [k for k, v in tensors.items() if v.is_floating_point() and not torch.isfinite(v).all()]
     if bad:
         raise ModelError(f"{mw}: weights {bad[:3]} hold NaN or infinity; retrain the model")
@@ -129,12 +155,42 @@ def load_model_dir(path: str | Path, device: str = "cpu"):
     for name, cfg in meta["networks"].items():
         net = build_checked(name, cfg, path / "model.json")
         sub = {k[len(name) + 1 :]: v for k, v in tensors.items() if k.startswith(name + ".")}
+        _check_shapes(net, sub, name, mw)
         try:
             net.load_state_dict(sub)
         except RuntimeError as e:
             raise ModelError(f"{mw}: weights of {name} do not match its config ({e})") from e
         nets[name] = net.to(device).eval()
     return nets, meta
+
+
+def _check_shapes(net: torch.nn.Module, tensors: dict, name: str, mw: Path) -> None:
+    """The tensors of one network have the names and shapes its model.json config builds;
+    else a ModelError that says how many differ, with the first of them."""
+    want = {k: tuple(v.shape) for k, v in net.state_dict().items()}
+    got = {k: tuple(v.shape) for k, v in tensors.items()}
+    # batch norm fills in a missing step counter itself (models saved before it had one)
+    missing = [k for k in want if k not in got and not k.endswith("num_batches_tracked")]
+    extra = [k for k in got if k not in want]
+    differ = [k for k in want if k in got and got[k] != want[k]]
+    if not (missing or extra or differ):
+        return
+    what = []
+    if missing:
+        what.append(f"{len(missing)} missing (e.g. {name}.{missing[0]})")
+    if extra:
+        what.append(f"{len(extra)} that no {name} network has (e.g. {name}.{extra[0]})")
+    if differ:
+        k = differ[0]
+        what.append(
+            f"{len(differ)} of another shape (e.g. {name}.{k}: {got[k]} in the file, "
+            f"{want[k]} for the config)"
+        )
+    raise ModelError(
+        f"{mw}: the {name} weights do not fit the {name} config in model.json: "
+        + "; ".join(what)
+        + ". The two files come from different models: copy both from the same run"
+    )
 
 
 def set_threshold(path: str | Path, threshold: float) -> Path:

@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
-from PIL import Image
 
 from multigrasp.camera import (
     PRESETS,
@@ -23,6 +22,7 @@ from multigrasp.camera import (
 )
 from multigrasp.conventions import MM_PER_M, depth_to_disk
 from multigrasp.errors import MultigraspError
+from multigrasp.frames import load_depth
 from multigrasp.synth.catalogue import TYPES, make_object
 from multigrasp.synth.config import SynthConfig
 from multigrasp.synth.labels import Neighbour, camera_azimuth, view_positions
@@ -130,13 +130,13 @@ class Backgrounds:
         self.files = sorted(Path(folder).glob("*.png")) if folder else []
         if folder and not self.files:
             raise MultigraspError(f"no .png depth frames in backgrounds folder {folder}")
+        for f in self.files:  # each checked before the first is used: 16-bit, plausible depth
+            load_depth(f)
 
     def overlay(self, render, K: Intrinsics, rng) -> None:
         if not self.files:
             return
-        bg = np.asarray(Image.open(self.files[rng.integers(len(self.files))]), dtype=np.float32)
-        if bg.ndim != 2:
-            raise MultigraspError("background frames must be single-channel 16-bit depth PNGs")
+        bg = load_depth(self.files[rng.integers(len(self.files))])
         v0 = rng.integers(0, max(1, bg.shape[0] - K.height + 1))
         u0 = rng.integers(0, max(1, bg.shape[1] - K.width + 1))
         bg = np.pad(

@@ -1,0 +1,43 @@
+"""Every number a command takes, checked in one place: an argparse type that refuses a
+value out of its range, naming the range, and that --help states beside the option."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+
+class Ranged:
+    """A whole number or a finite number within ``lo`` and ``hi`` (either may be open)."""
+
+    def __init__(self, kind: type, lo=None, hi=None, lo_open: bool = False):
+        self.kind, self.lo, self.hi, self.lo_open = kind, lo, hi, lo_open
+        self.__name__ = "whole number" if kind is int else "number"  # argparse's messages
+
+    @property
+    def text(self) -> str:
+        """The range in words, e.g. ">= 1", "> 0", "0 to 1"."""
+        if self.lo is not None and self.hi is not None:
+            return f"{self.lo} to {self.hi}"
+        return f"{'>' if self.lo_open else '>='} {self.lo}"
+
+    def __call__(self, text: str):
+        try:
+            x = self.kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a {self.__name__}") from None
+        if not math.isfinite(x):
+            raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
+        low = self.lo is not None and (x <= self.lo if self.lo_open else x < self.lo)
+        if low or (self.hi is not None and x > self.hi):
+            raise argparse.ArgumentTypeError(
+                f"{text} is out of range: give a {self.__name__} {self.text}"
+            )
+        return x
+
+
+COUNT = Ranged(int, 1)  # how many: steps, objects, tables, workers that must exist
+WHOLE = Ranged(int, 0)  # a seed, an index, a count that may be none (0: off)
+POSITIVE = Ranged(float, 0, lo_open=True)  # a scale, a rate, a tolerance that must be > 0
+NON_NEGATIVE = Ranged(float, 0)  # a weight or a tolerance that may be 0 (off)
+SHARE = Ranged(float, 0, 1)  # a probability

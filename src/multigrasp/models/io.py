@@ -113,8 +113,12 @@ def _norm(d, where) -> InputNorm:
 
 def build_checked(name: str, cfg: dict, where) -> torch.nn.Module:
     """A network from its model.json config; a config it does not take is a ModelError."""
+    spec = NETWORKS[name]
     try:
-        return build(name, cfg)
+        net = build(name, cfg)
+        with torch.no_grad():  # the config runs: a stride or width it cannot take shows here
+            spec.flatten(net.eval()(*spec.example_inputs(1)))
+        return net
     # a config the network's layers cannot take fails inside torch or the config's
     # checks, each in its own way: every one of them is a config this version cannot build
     except (

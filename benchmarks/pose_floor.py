@@ -23,10 +23,10 @@ from collections import defaultdict
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from multigrasp.hand.kinematics import HandPose
 from multigrasp.physics import check_grasp
 from multigrasp.synth.catalogue import TYPES, make_object
 from multigrasp.synth.grasp import synthesise
-from multigrasp.synth.hand import HandPose
 
 BIN_M = 0.015  # grasps whose centres lie this close in height are "at one place"
 FREE_AZIMUTH = ("rim", "side", "knob")

@@ -17,10 +17,10 @@ import copy
 
 import numpy as np
 
+from multigrasp.hand.kinematics import HandPose
 from multigrasp.physics import check_grasp
 from multigrasp.synth.catalogue import TYPES, make_object
 from multigrasp.synth.grasp import synthesise
-from multigrasp.synth.hand import HandPose
 
 
 def _moved(pose: HandPose, rng, wrist_m: float, joints_rad: float) -> HandPose:

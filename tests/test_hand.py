@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from multigrasp.conventions import PENETRATION_TOL_M
-from multigrasp.synth import hand
+from multigrasp.hand import closure as closing
+from multigrasp.hand import kinematics
 from multigrasp.synth.catalogue import TYPES, make_object
 from multigrasp.synth.grasp import (
     SEARCH_STARTS,
@@ -19,15 +20,15 @@ from multigrasp.synth.grasp import (
 
 
 def _flat_pose(scale=1.0):
-    return hand.HandPose(
+    return kinematics.HandPose(
         np.eye(3), np.zeros(3), scale, np.zeros((4, 3)), np.zeros(4), np.zeros(3), 0.0
     )
 
 
 def test_hand_has_five_three_segment_digits_and_enough_joints():
-    ends, radii, names = hand.capsules(_flat_pose())
-    assert len(hand.JOINT_NAMES) >= 15
-    for d in hand.DIGITS:
+    ends, radii, names = kinematics.capsules(_flat_pose())
+    assert len(kinematics.JOINT_NAMES) >= 15
+    for d in kinematics.DIGITS:
         assert sum(n.startswith(d + "_") for n in names) == 3
     assert len(ends) == len(radii) == 4 + 15
 
@@ -35,10 +36,11 @@ def test_hand_has_five_three_segment_digits_and_enough_joints():
 def test_flat_middle_finger_reaches_hand_length():
     # wrist (palm base) to middle fingertip of a flat hand ~ hand length x scale
     for scale in (0.9, 1.1):
-        ends, _, names = hand.capsules(_flat_pose(scale))
+        ends, _, names = kinematics.capsules(_flat_pose(scale))
         tip = ends[names.index("middle_2"), 1, 1]
         base = ends[names.index("palm_middle"), 0, 1]
-        expect = scale * (0.048 + 0.037 + hand.HAND_LENGTH_M * sum(hand.FINGER_RATIOS["middle"]))
+        middle = kinematics.HAND_LENGTH_M * sum(kinematics.FINGER_RATIOS["middle"])
+        expect = scale * (0.048 + 0.037 + middle)
         assert tip - base == pytest.approx(expect, rel=1e-6)
 
 
@@ -49,10 +51,10 @@ def test_closing_onto_a_wall_stops_at_contact():
 
     pose = _flat_pose()
     pose.t = np.array([0.0, 0.0, 0.2])
-    hand.close_digits(wall, pose)
-    ends, radii, names = hand.capsules(pose)
-    gap = hand.clearance(wall, ends, radii, table=False)
-    tips = [names.index(f"{d}_2") for d in hand.FINGERS]
+    closing.close_digits(wall, pose)
+    ends, radii, names = kinematics.capsules(pose)
+    gap = closing.clearance(wall, ends, radii, table=False)
+    tips = [names.index(f"{d}_2") for d in kinematics.FINGERS]
     assert np.all(gap[tips] < 0.003) and np.all(gap > -PENETRATION_TOL_M)
 
 
@@ -62,18 +64,18 @@ def test_a_fist_closes_every_joint_in_proportion_until_the_fingertips_touch():
 
     pose = _flat_pose()
     pose.t = np.array([0.0, 0.0, 0.2])
-    hand.close_digits(wall, pose, curl=True)
-    ends, radii, names = hand.capsules(pose)
-    gap = hand.clearance(wall, ends, radii, table=False)
-    tips = [names.index(f"{d}_2") for d in hand.FINGERS]
+    closing.close_digits(wall, pose, curl=True)
+    ends, radii, names = kinematics.capsules(pose)
+    gap = closing.clearance(wall, ends, radii, table=False)
+    tips = [names.index(f"{d}_2") for d in kinematics.FINGERS]
     assert np.all(gap[tips] < 0.003) and np.all(gap > -PENETRATION_TOL_M)
     # the wall is 6 cm away: joint by joint, the MCP alone reaches it and PIP, DIP stay
     # straight; as a fist, each joint is at the same share of its range
-    share = pose.finger_angles / hand.FINGER_LIMITS
+    share = pose.finger_angles / kinematics.FINGER_LIMITS
     assert np.all(share > 0.1) and np.ptp(share, axis=1).max() < 0.05
     straight = _flat_pose()
     straight.t = pose.t.copy()
-    hand.close_digits(wall, straight)
+    closing.close_digits(wall, straight)
     assert np.all(straight.finger_angles[:, 1:] < 0.05)
 
 
@@ -95,8 +97,8 @@ def test_closure_ends_in_contact_without_penetration_on_every_type(name):
             assert g.closure.max_penetration <= PENETRATION_TOL_M
             assert g.closure.table_clearance >= 0.0
             assert len(g.closure.contact_links) >= 3
-            ends, radii, _ = hand.capsules(g.closure.pose)
-            assert hand.clearance(obj.sdf, ends, radii).min() >= -PENETRATION_TOL_M
+            ends, radii, _ = kinematics.capsules(g.closure.pose)
+            assert closing.clearance(obj.sdf, ends, radii).min() >= -PENETRATION_TOL_M
         assert ok >= 2, f"{name}/{kind}: only {ok} of 4 grasps closed"
 
 

@@ -122,7 +122,7 @@ def test_pose_loss_matches_its_terms_worked_by_hand():
 
 def test_the_hand_points_are_the_capsules_ends():
     # the differentiable kinematics against the numpy hand that synthesis closes
-    from multigrasp.synth.hand import HandPose, capsules, joint_points_torch
+    from multigrasp.hand.kinematics import HandPose, capsules, joint_points_torch
 
     rng = np.random.default_rng(0)
     for _ in range(4):

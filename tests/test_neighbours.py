@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from multigrasp.synth import hand as handmod
+from multigrasp.hand import closure, kinematics
 from multigrasp.synth.catalogue import make_object
 from multigrasp.synth.config import SynthConfig
 from multigrasp.synth.grasp import WIDE_RIM_JITTER, synthesise
@@ -133,9 +133,9 @@ def test_observations_never_put_the_hand_into_a_neighbour(monkeypatch):
             if s is None:
                 continue
             kept += 1
-            ends, radii, _ = handmod.capsules(tried[-1].closure.pose)
+            ends, radii, _ = kinematics.capsules(tried[-1].closure.pose)
             for n in nbs:
-                assert handmod.clearance(n.sdf, ends, radii, table=False).min() >= 0
+                assert closure.clearance(n.sdf, ends, radii, table=False).min() >= 0
             assert tried[-1].kind not in view.blocked
     assert kept >= 8
     assert (
@@ -167,8 +167,8 @@ def test_wide_rims_are_gripped_at_the_edge_that_faces_the_camera():
             # points from the edge to the axis
             fingers = g.closure.pose.R[:, 1]
             assert fingers[:2] @ -g.centre[:2] > 0.8 * np.linalg.norm(fingers[:2]) * rim.size
-            ends, radii, _ = handmod.capsules(g.closure.pose)
-            assert handmod.clearance(obj.sdf, ends, radii).min() > -0.0021
+            ends, radii, _ = kinematics.capsules(g.closure.pose)
+            assert closure.clearance(obj.sdf, ends, radii).min() > -0.0021
     assert ok >= 6
     # a narrow rim's place is the centre of its opening, whatever the camera
     mug = make_object("cylinder_mug", np.random.default_rng(1))

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull
 
+from multigrasp.hand import closure, kinematics
 from multigrasp.physics import check, check_grasp
 from multigrasp.physics.model import (
     DENSITY,
@@ -16,7 +17,6 @@ from multigrasp.physics.model import (
     mass_properties,
     msh,
 )
-from multigrasp.synth import hand
 from multigrasp.synth.catalogue import make_object
 from multigrasp.synth.grasp import synthesise
 from multigrasp.synth.shapes import Revolved
@@ -51,11 +51,11 @@ def test_without_friction_it_falls(power_grasp):
 def test_the_hand_opened_2_cm_does_not_hold(power_grasp):
     obj, pose = power_grasp
     opened = copy.deepcopy(pose)
-    tips = [f"{d}_2" for d in hand.DIGITS]
+    tips = [f"{d}_2" for d in kinematics.DIGITS]
     for _ in range(40):  # open every flexion until each fingertip is 2 cm off the object
-        ends, radii, names = hand.capsules(opened)
+        ends, radii, names = kinematics.capsules(opened)
         idx = [names.index(t) for t in tips]
-        if hand.clearance(obj.sdf, ends[idx], radii[idx], table=False).min() >= 0.02:
+        if closure.clearance(obj.sdf, ends[idx], radii[idx], table=False).min() >= 0.02:
             break
         opened.finger_angles = np.maximum(opened.finger_angles - 0.05, 0.0)
         opened.thumb_angles = np.maximum(opened.thumb_angles - 0.05, 0.0)

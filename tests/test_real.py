@@ -17,7 +17,7 @@ from multigrasp.evaluation.real import (
     read_labels,
     score_frame,
 )
-from multigrasp.grasp_config import HandConfiguration
+from multigrasp.hand.configuration import HandConfiguration
 from multigrasp.results import GraspMethod, RecallResult
 
 
@@ -122,7 +122,7 @@ def test_shipped_model_on_the_labelled_real_frames():
 def test_recall_backs_a_hand_out_of_the_seen_surface_along_its_approach():
     from dataclasses import replace
 
-    from multigrasp.grasp_config import (
+    from multigrasp.hand.configuration import (
         BACK_OFF_STEP_M,
         BEHIND_MM,
         THROUGH_TABLE_MM,

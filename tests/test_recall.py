@@ -261,7 +261,7 @@ def test_recall_maps_methods_back_to_the_frame(mug_frame, untrained_model):
     assert [m.certainty for m in r.methods] == sorted(
         (m.certainty for m in r.methods), reverse=True
     )
-    from multigrasp.grasp_config import HOLE_RADIUS_PX
+    from multigrasp.hand.configuration import HOLE_RADIUS_PX
 
     for m in r.methods:
         assert m.uv_frame == pytest.approx(r.crop.to_frame(m.uv_crop))
@@ -581,7 +581,7 @@ def test_the_pose_network_beside_psi_gives_the_same_configurations(backend):
 
 def test_a_point_seen_through_a_handle_lies_on_the_handle():
     from multigrasp.camera import Crop
-    from multigrasp.grasp_config import grasp_point, surface_point
+    from multigrasp.hand.configuration import grasp_point, surface_point
 
     # a ring handle 20 cm in front of a table 1 m from the camera, seen through its
     # opening; the object's mask holds the opening (it encloses it)
@@ -615,7 +615,7 @@ def test_each_graspable_method_is_distinct_and_has_a_hand(untrained_model):
     from scipy.spatial.transform import Rotation
 
     from multigrasp.camera import Crop
-    from multigrasp.grasp_config import HandConfiguration
+    from multigrasp.hand.configuration import HandConfiguration
     from multigrasp.results import GraspMethod, RecallResult, distinct_methods
 
     def method(c, cert, uv, point_mm, hand, hand_mm=700.0, turn_deg=None):

@@ -131,8 +131,8 @@ SCALE_UNIT = 0.05
 
 def hand_points(R, offset_m, joints, scale):
     """The hand's 28 joint points (B, 28, 3) in m, relative to the grasp point: where a
-    configuration puts the palm and every digit (``synth.hand.joint_points_torch``)."""
-    from multigrasp.synth.hand import joint_points_torch
+    configuration puts the palm and every digit (``hand.kinematics.joint_points_torch``)."""
+    from multigrasp.hand.kinematics import joint_points_torch
 
     return joint_points_torch(joints, scale) @ R.transpose(1, 2) + offset_m[:, None]
 

@@ -40,8 +40,8 @@ from multigrasp.frames import (
     guess_intrinsics,
     to_millimetres,
 )
-from multigrasp.grasp_config import back_off, decode, label_frame, surface_point
-from multigrasp.grasp_pose import MIN_HAND_POINTS, estimate_grasp_pose
+from multigrasp.hand.configuration import back_off, decode, label_frame, surface_point
+from multigrasp.hand.grasp_pose import MIN_HAND_POINTS, estimate_grasp_pose
 from multigrasp.heatmaps import peaks
 from multigrasp.models._blocks import for_inference
 from multigrasp.models.io import load_model_dir, model_identity

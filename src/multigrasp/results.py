@@ -9,8 +9,8 @@ import numpy as np
 
 from multigrasp.camera import Crop, Intrinsics, crop_points, mask_box
 from multigrasp.conventions import MM_PER_M
-from multigrasp.grasp_config import HandConfiguration
-from multigrasp.grasp_pose import MIN_HAND_POINTS, GraspPose
+from multigrasp.hand.configuration import HandConfiguration
+from multigrasp.hand.grasp_pose import MIN_HAND_POINTS, GraspPose
 
 DUPLICATE_MM = 15.0  # graspable methods whose 3-D points are this close ...
 SAME_KIND_DEG = 45.0  # ... and whose hands approach within this angle are one grasp (a

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+from multigrasp.hand.kinematics import capsules
 from multigrasp.results import GraspMethod, RecallResult
-from multigrasp.synth.hand import capsules
 
 OBJECT_RGBA = (40, 110, 220, 255)
 TABLE_RGBA = (150, 150, 150, 255)

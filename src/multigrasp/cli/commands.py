@@ -379,7 +379,7 @@ def export_cmd(args) -> int:
 
 
 def hand_cmd(args) -> int:
-    from multigrasp.hand_export import write_hand_files
+    from multigrasp.hand.description import write_hand_files
 
     if args.urdf is None and args.mjcf is None:
         raise MultigraspError("say where: --urdf DIR and/or --mjcf DIR")

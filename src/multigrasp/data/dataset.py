@@ -17,7 +17,7 @@ from multigrasp.conventions import heatmap_from_disk
 from multigrasp.data import format as fmt
 from multigrasp.data.augment import AugmentConfig, augment_sample
 from multigrasp.errors import MultigraspError
-from multigrasp.synth.hand import OLD_THUMB_ORDER
+from multigrasp.hand.kinematics import OLD_THUMB_ORDER
 
 SPLITS = {"training": 0, "validation": 1}
 

@@ -9,7 +9,7 @@ import numpy as np
 
 from multigrasp.camera import Crop, Intrinsics
 from multigrasp.conventions import MM_PER_M
-from multigrasp.grasp_config import (
+from multigrasp.hand.configuration import (
     SYMMETRIC_KINDS,
     HandConfiguration,
     camera_up,
@@ -18,9 +18,9 @@ from multigrasp.grasp_config import (
     grasp_point,
     label_frame,
 )
-from multigrasp.grasp_pose import rotation_angle_deg
+from multigrasp.hand.grasp_pose import rotation_angle_deg
+from multigrasp.hand.kinematics import HandPose
 from multigrasp.models.pose import OFFSET_UNIT_M, method_heatmaps
-from multigrasp.synth.hand import HandPose
 
 
 def recalled(pose_net, x, heats, arrays, views, peaks_uv) -> list[HandConfiguration]:

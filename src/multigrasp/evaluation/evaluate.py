@@ -320,7 +320,7 @@ def _configurations(r, arrays, info, vb, js, jj, ss, x, heats, pk, cfg, tally) -
     """The pose network's configuration of each observation against its true grasp,
     and closure from recall (and, as the reference, from the true configuration)."""
     from multigrasp.evaluation import configuration as conf
-    from multigrasp.grasp_config import HandConfiguration
+    from multigrasp.hand.configuration import HandConfiguration
 
     with torch.no_grad():
         configs = conf.recalled(r.nets["pose"], x[js], heats, arrays, vb[jj], pk)

@@ -37,7 +37,7 @@ from multigrasp.camera import Intrinsics, project
 from multigrasp.conventions import MM_PER_M
 from multigrasp.errors import MultigraspError
 from multigrasp.files import read_json
-from multigrasp.grasp_config import BEHIND_MM, THROUGH_TABLE_MM, below_support_mm
+from multigrasp.hand.configuration import BEHIND_MM, THROUGH_TABLE_MM, below_support_mm
 
 WHOLE_COVER = 0.8  # share of the labelled box the found object's box must cover ...
 WHOLE_IOU = 0.5  # ... with at least this box IoU, to count as found whole
@@ -183,7 +183,7 @@ def behind_surface_mm(point_m, depth_mm: np.ndarray, K: Intrinsics) -> float | N
 
 def below_plane_mm(configuration, plane) -> float:
     """How far (mm) the executable hand's lowest capsule reaches below the support plane
-    (``grasp_config.below_support_mm``); 0 when it stays above."""
+    (``hand.configuration.below_support_mm``); 0 when it stays above."""
     return below_support_mm(configuration, plane)
 
 

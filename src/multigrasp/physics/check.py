@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from multigrasp.synth.hand import JOINT_NAMES, HandPose
+from multigrasp.hand.kinematics import JOINT_NAMES, HandPose
 
 log = logging.getLogger(__name__)
 

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from multigrasp.hand_export import _fmt, joints, mjcf_body
+from multigrasp.hand.description import _fmt, joints, mjcf_body
 from multigrasp.synth.shapes import OpenBox, Revolved, Slab, Tube
 
 SECTORS = 16  # azimuth sectors of a solid of revolution

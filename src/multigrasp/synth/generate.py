@@ -21,7 +21,7 @@ from multigrasp.conventions import HAND_BACKGROUND_MM
 from multigrasp.data import format as fmt
 from multigrasp.errors import MultigraspError
 from multigrasp.files import atomic_write_json
-from multigrasp.synth import hand as handmod
+from multigrasp.hand import kinematics
 from multigrasp.synth.catalogue import TYPES
 from multigrasp.synth.config import LEGACY, SynthConfig
 from multigrasp.synth.grasp import type_placements_sha256
@@ -37,7 +37,7 @@ def _stack(items: list[dict], fields: dict, cfg: SynthConfig) -> dict[str, np.nd
         "S": cfg.crop_px,
         "A": MAX_AFFORDED,
         "L": MAX_LOOKALIKES,
-        "J": len(handmod.JOINT_NAMES),
+        "J": len(kinematics.JOINT_NAMES),
     }
     out = {}
     for name, (dtype, shape) in fields.items():
@@ -112,9 +112,9 @@ def dataset_info(cfg: SynthConfig) -> dict:
         "object_types": types,
         "grasp_kinds": list(GRASP_KINDS),
         "lookalike_kinds": list(LOOKALIKE_KINDS),
-        "joint_names": list(handmod.JOINT_NAMES),
+        "joint_names": list(kinematics.JOINT_NAMES),
         "joints_order": "joint_names",
-        "physics_outcomes": list(PHYSICS_OUTCOMES),  # older datasets: synth.hand.OLD_THUMB_ORDER
+        "physics_outcomes": list(PHYSICS_OUTCOMES),  # older datasets: hand.kinematics.OLD_THUMB_ORDER
         "intrinsics": cfg.intrinsics.to_dict(),
         "sensor": cfg.sensor.to_dict(),
         "hand_background_mm": HAND_BACKGROUND_MM,

@@ -3,7 +3,7 @@
 Each kind chooses the palm orientation (its normal = approach direction), a
 pre-shape and where the grasp centre should sit in front of the palm; the
 palm then moves along the approach until a link touches and every digit
-closes onto the object (``hand.close_hand``).
+closes onto the object (``closing.close_hand``).
 
 Three sets of placements (``SynthConfig.placements``): ``"contact"``, the first
 generator's, accepted on contact geometry alone; ``"holding"``, which changes the
@@ -28,9 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
+from multigrasp.hand import closure as closing
+from multigrasp.hand import kinematics
+from multigrasp.hand.kinematics import PALM_RADIUS, HandPose, Preshape
 from multigrasp.physics.wrench import epsilon
-from multigrasp.synth import hand
-from multigrasp.synth.hand import PALM_RADIUS, HandPose, Preshape
 from multigrasp.synth.objects import WIDE_RIM_M, GraspRegion, SynthObject
 
 FINGER_SPREAD = np.array([1.5, 0.5, -0.5, -1.5])  # abduction of each finger, in units of spread
@@ -69,7 +70,7 @@ PRESHAPES = {
 # (narrower than WIDE_RIM_M): the rim's centre HOLD_RIM_BACK_M beyond its radius along
 # the fingers (the palm over the near rim, fingers over the far wall, thumb on the near
 # wall's outside), thumb abducted 1.0 rad and bent 0.2: 0 -> 75 % held. Both close as a
-# fist (hand.close_digits' curl: +10 points each). Handles: HANDLE_SEARCH below; top
+# fist (closing.close_digits' curl: +10 points each). Handles: HANDLE_SEARCH below; top
 # handles keep their "contact" placement (with "searched": TOP_HANDLE_SEARCH); knobs
 # keep it but with "searched_knobs" (KNOB_SEARCH).
 HOLDING_PRESHAPES = {
@@ -253,7 +254,7 @@ class Grasp:
     kind: str
     centre: np.ndarray  # grasp centre: the label point
     approach: np.ndarray  # unit direction in which the hand moved onto the object
-    closure: hand.Closure
+    closure: closing.Closure
     epsilon: float | None = None  # force-closure quality of the contacts (physics.wrench),
     # computed under the force-closure rule
 
@@ -401,7 +402,7 @@ def synthesise(
 
 def _lift_above_table(pose: HandPose) -> float:
     """Raise ``pose`` until every capsule clears the table by TABLE_MARGIN; -> the lift."""
-    ends, radii, _ = hand.capsules(pose)
+    ends, radii, _ = kinematics.capsules(pose)
     lift = max(0.0, TABLE_MARGIN - float((ends[..., 2].min(axis=1) - radii).min()))
     pose.t = pose.t + lift * Z
     return lift
@@ -420,10 +421,10 @@ def _approach_and_close(
 ) -> Grasp:
     """Move the hand along ``a`` until a link touches, close it and check the closure;
     with ``part``, fewer than two contacts on that part fail ``off_KIND``."""
-    if not hand.approach(obj.sdf, pose, a, travel):
-        closure = hand.Closure(pose, [], np.zeros((0, 3)), 0.0, 0.0, "start_collision")
+    if not closing.approach(obj.sdf, pose, a, travel):
+        closure = closing.Closure(pose, [], np.zeros((0, 3)), 0.0, 0.0, "start_collision")
         return Grasp(kind, centre, a, closure)
-    closure = hand.close_hand(obj.sdf, pose, curl=curl)
+    closure = closing.close_hand(obj.sdf, pose, curl=curl)
     if closure.failure is None and part is not None:
         if (part.sdf(closure.contact_points) < ON_PART_M).sum() < 2:
             closure.failure = f"off_{kind}"
@@ -509,7 +510,7 @@ def part_grasp(
     return _approach_and_close(obj, kind, centre, pose, a, travel, curl, force_closure, tube)
 
 
-def closure_quality(obj: SynthObject, closure: hand.Closure) -> float:
+def closure_quality(obj: SynthObject, closure: closing.Closure) -> float:
     """The contacts' epsilon quality about the object's centre of mass (torques over half
     its diagonal); a closure otherwise accepted fails ``no_force_closure`` below
     ``EPS_MIN``."""
@@ -534,13 +535,13 @@ def execute(
     """The generator's own approach and closure from a given wrist pose and pre-shape
     (a recalled configuration): the hand starts ``standoff`` back along its palm
     normal, moves on until a link touches (at most ``travel``) and closes every digit.
-    -> ``hand.Closure``, accepted when its ``failure`` is None (the synthesis rules;
+    -> ``closing.Closure``, accepted when its ``failure`` is None (the synthesis rules;
     ``force_closure`` as in ``synthesise``)."""
     a = pose.R[:, 2] / np.linalg.norm(pose.R[:, 2])
     pose.t = pose.t - standoff * a
-    if not hand.approach(obj.sdf, pose, a, travel):
-        return hand.Closure(pose, [], np.zeros((0, 3)), 0.0, 0.0, "start_collision")
-    closure = hand.close_hand(obj.sdf, pose)
+    if not closing.approach(obj.sdf, pose, a, travel):
+        return closing.Closure(pose, [], np.zeros((0, 3)), 0.0, 0.0, "start_collision")
+    closure = closing.close_hand(obj.sdf, pose)
     if force_closure:
         closure_quality(obj, closure)
     return closure

@@ -9,8 +9,8 @@ import numpy as np
 
 from multigrasp.camera import Intrinsics, resample
 from multigrasp.conventions import HAND_BACKGROUND_MM, MM_PER_M, depth_to_disk, heatmap_to_disk
+from multigrasp.hand import closure, kinematics
 from multigrasp.heatmaps import gaussian
-from multigrasp.synth import hand as handmod
 from multigrasp.synth.catalogue import TYPES, make_object
 from multigrasp.synth.config import SynthConfig, object_split, object_type
 from multigrasp.synth.grasp import synthesise
@@ -105,7 +105,7 @@ def observe(cfg: SynthConfig, obj: SynthObject, view: View, rng, stats: dict) ->
         if _touches(g.closure.pose, view.neighbours):
             stats["rejections"][f"{kind}:neighbour"] += 1
             continue
-        ends, radii, _ = handmod.capsules(g.closure.pose)
+        ends, radii, _ = kinematics.capsules(g.closure.pose)
         ends_cam = ends @ T_cw[:3, :3].T + T_cw[:3, 3]
         hand_mm, _ = render_hand(ends_cam, radii, K, render.clean_mm, view.window)
         hand_c, frac = resample(hand_mm, crop, invalid=HAND_BACKGROUND_MM)
@@ -151,8 +151,8 @@ def _touches(pose, neighbours) -> bool:
     """Whether the closed hand reaches into any neighbour (it would push it away)."""
     if not neighbours:
         return False
-    ends, radii, _ = handmod.capsules(pose)
-    return any(handmod.clearance(n.sdf, ends, radii, table=False).min() < 0 for n in neighbours)
+    ends, radii, _ = kinematics.capsules(pose)
+    return any(closure.clearance(n.sdf, ends, radii, table=False).min() < 0 for n in neighbours)
 
 
 def _physics(cfg: SynthConfig, obj: SynthObject, g, stats: dict, first: bool) -> str | None:

@@ -1,6 +1,6 @@
 """The kinematic hand of synthesis as files other tools read: URDF and MuJoCo MJCF.
 
-Both describe the same tree as ``synth.hand``: a palm link (the hand frame: origin at
+Both describe the same tree as ``hand.kinematics``: a palm link (the hand frame: origin at
 the palm centre, +x thumb side, +y fingers, +z out of the palm) with four palm capsules,
 and per digit an abduction joint, then three flexion joints about each link's +x, each
 link a capsule along its +y. Joint names and limits are ``JOINT_NAMES`` and the
@@ -18,7 +18,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from multigrasp.files import atomic_write_bytes
-from multigrasp.synth import hand
+from multigrasp.hand import kinematics
 
 TISSUE_DENSITY = 1060.0  # kg/m^3, soft tissue (ICRP Publication 23)
 URDF_NAME, MJCF_NAME = "multigrasp_hand.urdf", "multigrasp_hand.xml"
@@ -44,21 +44,25 @@ def joints(scale: float = 1.0) -> list[Joint]:
     """The hand's joints, parent first (abduction, then the three flexions, per digit)."""
     eye, zero = np.eye(3), np.zeros(3)
     out: list[Joint] = []
-    for digit in (*hand.FINGERS, "thumb"):
+    for digit in (*kinematics.FINGERS, "thumb"):
         thumb = digit == "thumb"
         if thumb:
-            base, abd_axis = scale * hand.THUMB_CMC, hand.THUMB_ABD_AXIS
-            frame0, abd_lim = hand.THUMB_FRAME0, hand.THUMB_ABD_LIMITS
+            base, abd_axis = scale * kinematics.THUMB_CMC, kinematics.THUMB_ABD_AXIS
+            frame0, abd_lim = kinematics.THUMB_FRAME0, kinematics.THUMB_ABD_LIMITS
             names = ("thumb_cmc_abd", "thumb_cmc_flex", "thumb_mcp", "thumb_ip")
-            lengths, radii, flex_lim = hand.THUMB_RATIOS, hand.THUMB_RADII, hand.THUMB_LIMITS
+            lengths, radii, flex_lim = (
+                kinematics.THUMB_RATIOS,
+                kinematics.THUMB_RADII,
+                kinematics.THUMB_LIMITS,
+            )
         else:
-            x, y = hand.MCP_XY[digit]
-            base, abd_axis = scale * np.array([x, y, 0.0]), hand.FINGER_ABD_AXIS
-            frame0, abd_lim = eye, hand.FINGER_ABD_LIMITS
+            x, y = kinematics.MCP_XY[digit]
+            base, abd_axis = scale * np.array([x, y, 0.0]), kinematics.FINGER_ABD_AXIS
+            frame0, abd_lim = eye, kinematics.FINGER_ABD_LIMITS
             names = tuple(f"{digit}_{j}" for j in ("mcp_abd", "mcp_flex", "pip", "dip"))
-            lengths, radii = hand.FINGER_RATIOS[digit], hand.FINGER_RADII[digit]
-            flex_lim = hand.FINGER_LIMITS
-        lengths = scale * hand.HAND_LENGTH_M * np.asarray(lengths)
+            lengths, radii = kinematics.FINGER_RATIOS[digit], kinematics.FINGER_RADII[digit]
+            flex_lim = kinematics.FINGER_LIMITS
+        lengths = scale * kinematics.HAND_LENGTH_M * np.asarray(lengths)
         abd = f"{digit}_abd"
         out.append(Joint(names[0], "palm", abd, base, eye, abd_axis, tuple(abd_lim)))
         parent, origin, rot = abd, zero, frame0
@@ -123,7 +127,7 @@ def urdf(scale: float = 1.0) -> str:
     """The hand as a URDF robot named ``multigrasp_hand``, root link ``palm``."""
     robot = ET.Element("robot", name="multigrasp_hand")
     palm = ET.SubElement(robot, "link", name="palm")
-    ends, radii = hand.palm_capsules(scale)
+    ends, radii = kinematics.palm_capsules(scale)
     mass = sum(_capsule_mass(np.linalg.norm(e[1] - e[0]), r) for e, r in zip(ends, radii))
     _urdf_inertial(palm, mass, np.zeros(3), scale * 0.04)
     for (a, b), r in zip(ends, radii):
@@ -152,12 +156,12 @@ def mjcf_body(parent: ET.Element, scale: float = 1.0, name: str = "palm") -> ET.
     """Add the hand under ``parent`` (a MJCF ``worldbody`` or body): returns the palm body.
     Geoms are capsules with the hand's radii; masses come from TISSUE_DENSITY."""
     palm = ET.SubElement(parent, "body", name=name)
-    ends, radii = hand.palm_capsules(scale)
+    ends, radii = kinematics.palm_capsules(scale)
     for i, ((a, b), r) in enumerate(zip(ends, radii)):
         ET.SubElement(
             palm,
             "geom",
-            name=f"palm_{hand.FINGERS[i]}",
+            name=f"palm_{kinematics.FINGERS[i]}",
             type="capsule",
             fromto=_fmt(np.concatenate([a, b])),
             size=_fmt(r),

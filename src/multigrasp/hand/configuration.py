@@ -39,8 +39,8 @@ from scipy.spatial.transform import Rotation
 
 from multigrasp.camera import Crop, Intrinsics, project, unproject
 from multigrasp.conventions import MM_PER_M
-from multigrasp.grasp_pose import GraspPose
-from multigrasp.synth.hand import JOINT_NAMES, HandPose, capsules
+from multigrasp.hand.grasp_pose import GraspPose
+from multigrasp.hand.kinematics import JOINT_NAMES, HandPose, capsules
 
 # grasp kinds whose azimuth about the vertical the generator draws at random: any angle
 # (None) or one of n turns (a handle across the top is taken from either side)
@@ -230,7 +230,7 @@ def rotation_from_6d(d6: np.ndarray) -> np.ndarray:
 def joint_limits() -> tuple[np.ndarray, np.ndarray]:
     """Lower and upper limits (20,) in ``JOINT_NAMES`` order (the URDF/MJCF's), read-only
     (built once: recall decodes every method with them)."""
-    from multigrasp.hand_export import joints
+    from multigrasp.hand.description import joints
 
     lim = {j.name: j.limits for j in joints()}
     lo, hi = (np.array([lim[n][k] for n in JOINT_NAMES]) for k in (0, 1))

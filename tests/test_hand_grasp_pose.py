@@ -6,8 +6,8 @@ from scipy.spatial.transform import Rotation
 
 from multigrasp.data.dataset import load_arrays
 from multigrasp.evaluation.metrics import grasp_pose_errors
-from multigrasp.grasp_pose import estimate_grasp_pose, rotation_angle_deg
-from multigrasp.synth.hand import HandPose, capsules
+from multigrasp.hand.grasp_pose import estimate_grasp_pose, rotation_angle_deg
+from multigrasp.hand.kinematics import HandPose, capsules
 
 
 def test_rotation_angle_matches_scipy():
@@ -20,7 +20,7 @@ def test_rotation_angle_matches_scipy():
 
 
 def test_joint_vector_round_trip_and_aperture():
-    from multigrasp.synth.hand import JOINT_NAMES
+    from multigrasp.hand.kinematics import JOINT_NAMES
 
     vec = np.linspace(0.01, 0.2, 20)  # a different angle per joint: order matters
     R, t = Rotation.from_rotvec([0.3, -1.1, 0.7]).as_matrix(), np.array([0.1, -0.2, 0.9])
@@ -36,7 +36,7 @@ def test_joint_vector_round_trip_and_aperture():
 
 
 def test_old_datasets_thumb_order_is_put_right():
-    from multigrasp.synth.hand import JOINT_NAMES, OLD_THUMB_ORDER
+    from multigrasp.hand.kinematics import JOINT_NAMES, OLD_THUMB_ORDER
 
     old_names = [*JOINT_NAMES[:16], "thumb_cmc_flex", "thumb_mcp", "thumb_ip", "thumb_cmc_abd"]
     assert [old_names[i] for i in OLD_THUMB_ORDER] == list(JOINT_NAMES)

@@ -1,45 +1,44 @@
 """The exported URDF and MJCF are the synthesis hand: forward kinematics read back by
-MuJoCo and by a URDF parser match ``synth.hand.capsules`` at random joint angles."""
+MuJoCo and by a URDF parser match ``synth.kinematics.capsules`` at random joint angles."""
 
 import mujoco
 import numpy as np
 import pytest
 import yourdfpy
 
-from multigrasp import hand_export
-from multigrasp.synth import hand
+from multigrasp.hand import description, kinematics
 
 
 def _random_joints(rng) -> np.ndarray:
-    limits = {j.name: j.limits for j in hand_export.joints()}
-    return np.array([rng.uniform(*limits[n]) for n in hand.JOINT_NAMES])
+    limits = {j.name: j.limits for j in description.joints()}
+    return np.array([rng.uniform(*limits[n]) for n in kinematics.JOINT_NAMES])
 
 
 def _segments(joints, scale):
     """The project's own capsule endpoints per link name, hand frame."""
-    ends, radii, names = hand.capsules(hand.HandPose.from_joint_vector(joints, scale))
+    ends, radii, names = kinematics.capsules(kinematics.HandPose.from_joint_vector(joints, scale))
     return {n: (e, r) for n, e, r in zip(names, ends, radii)}
 
 
 def test_joint_names_and_limits_are_the_datasets():
-    js = hand_export.joints()
+    js = description.joints()
     # the same names (the file's order follows the tree: abduction before MCP flexion)
-    assert sorted(j.name for j in js) == sorted(hand.JOINT_NAMES)
+    assert sorted(j.name for j in js) == sorted(kinematics.JOINT_NAMES)
     for j in js:
         assert j.limits[0] < j.limits[1]
     # every pre-shape of synthesis lies inside the limits
-    assert hand.THUMB_ABD_LIMITS[0] <= 0.5 and hand.THUMB_ABD_LIMITS[1] >= 1.0
+    assert kinematics.THUMB_ABD_LIMITS[0] <= 0.5 and kinematics.THUMB_ABD_LIMITS[1] >= 1.0
 
 
 @pytest.mark.parametrize("scale", [0.9, 1.1])
 def test_mjcf_forward_kinematics_matches_the_synthesis_hand(scale, tmp_path):
-    (path,) = hand_export.write_hand_files(None, tmp_path, scale)
+    (path,) = description.write_hand_files(None, tmp_path, scale)
     model = mujoco.MjModel.from_xml_path(str(path))
     data = mujoco.MjData(model)
     rng = np.random.default_rng(3)
     for _ in range(5):
         q = _random_joints(rng)
-        for name, value in zip(hand.JOINT_NAMES, q):
+        for name, value in zip(kinematics.JOINT_NAMES, q):
             data.qpos[model.joint(name).qposadr[0]] = value
         mujoco.mj_kinematics(model, data)
         want = _segments(q, scale)
@@ -55,14 +54,14 @@ def test_mjcf_forward_kinematics_matches_the_synthesis_hand(scale, tmp_path):
 
 
 def test_urdf_forward_kinematics_matches_the_synthesis_hand(tmp_path):
-    (path,) = hand_export.write_hand_files(tmp_path, None, 1.0)
+    (path,) = description.write_hand_files(tmp_path, None, 1.0)
     robot = yourdfpy.URDF.load(str(path))
-    assert set(robot.actuated_joint_names) == set(hand.JOINT_NAMES)
+    assert set(robot.actuated_joint_names) == set(kinematics.JOINT_NAMES)
     rng = np.random.default_rng(4)
-    lengths = {j.child: j.length for j in hand_export.joints()}
+    lengths = {j.child: j.length for j in description.joints()}
     for _ in range(5):
         q = _random_joints(rng)
-        robot.update_cfg(dict(zip(hand.JOINT_NAMES, q)))
+        robot.update_cfg(dict(zip(kinematics.JOINT_NAMES, q)))
         for link, (ends, _) in _segments(q, 1.0).items():
             if link.startswith("palm"):
                 continue
@@ -74,4 +73,4 @@ def test_urdf_forward_kinematics_matches_the_synthesis_hand(tmp_path):
 
 def test_bad_scale_is_refused(tmp_path):
     with pytest.raises(ValueError, match="scale"):
-        hand_export.write_hand_files(tmp_path, None, 5.0)
+        description.write_hand_files(tmp_path, None, 5.0)

@@ -7,7 +7,7 @@ from scipy.spatial.transform import Rotation
 
 from multigrasp.camera import Crop, Intrinsics, unproject
 from multigrasp.data.dataset import GraspDataset
-from multigrasp.grasp_config import (
+from multigrasp.hand.configuration import (
     SYMMETRIC_KINDS,
     HandConfiguration,
     canonical_azimuth,
@@ -20,10 +20,10 @@ from multigrasp.grasp_config import (
     label_frame,
     rotation_from_6d,
 )
-from multigrasp.grasp_pose import rotation_angle_deg
+from multigrasp.hand.grasp_pose import rotation_angle_deg
+from multigrasp.hand.kinematics import JOINT_NAMES
 from multigrasp.models.normalise import InputNorm
 from multigrasp.models.pose import rotation_6d_to_matrix
-from multigrasp.synth.hand import JOINT_NAMES
 from multigrasp.training.data import TrainItems
 
 K = Intrinsics(365.0, 365.0, 256.0, 212.0, 512, 424)

@@ -22,8 +22,8 @@ import numpy as np
 
 from multigrasp.assets import SHIPPED_MODEL
 from multigrasp.files import atomic_write_json
-from multigrasp.frames import find_objects
-from multigrasp.segmenter import choose_segmenter
+from multigrasp.frames.objects import find_objects
+from multigrasp.frames.segmenter import choose_segmenter
 from multigrasp.synth.catalogue import TYPES, make_object
 from multigrasp.synth.scene import render_group
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from multigrasp.camera import Intrinsics, IntrinsicsError
-from multigrasp.frames import FrameError, load_depth
+from multigrasp.frames.depth import FrameError, load_depth
 
 
 def test_a_device_or_folder_is_not_read_as_a_frame(tmp_path):

@@ -16,7 +16,7 @@ from PIL import Image
 from multigrasp.camera import Intrinsics
 from multigrasp.data import format as fmt
 from multigrasp.errors import MultigraspError
-from multigrasp.frames import load_depth, to_millimetres
+from multigrasp.frames.depth import load_depth, to_millimetres
 from multigrasp.models.io import load_model_dir, save_model_dir
 from multigrasp.models.normalise import InputNorm
 from multigrasp.models.registry import NETWORKS

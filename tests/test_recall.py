@@ -7,7 +7,8 @@ from PIL import Image
 
 from conftest import REALDATA
 from multigrasp.camera import Intrinsics, project, transform
-from multigrasp.frames import FrameError, find_objects, load_depth
+from multigrasp.frames.depth import FrameError, load_depth
+from multigrasp.frames.objects import find_objects
 from multigrasp.models.io import build, save_model_dir
 from multigrasp.models.normalise import InputNorm
 from multigrasp.models.registry import NETWORKS
@@ -141,16 +142,12 @@ def _whole_frame_objects(depth, K, plane):
     """find_objects' steps on the whole frame, by scipy: the reference for its window."""
     from scipy import ndimage
 
-    from multigrasp.frames import (
-        MAX_HEIGHT_M,
-        MAX_HOLE_HEIGHT_M,
-        MIN_OBJECT_PX,
-        TABLE_TOL_MM,
-        _height,
-    )
+    from multigrasp.frames.masks import MIN_OBJECT_PX
+    from multigrasp.frames.objects import MAX_HOLE_HEIGHT_M
+    from multigrasp.frames.support import MAX_HEIGHT_M, TABLE_TOL_MM, height_map
 
     valid = depth > 0
-    along, c = _height(depth, K, plane), plane[1]
+    along, c = height_map(depth, K, plane), plane[1]
     above = valid & (along >= c + 1.5 * TABLE_TOL_MM / 1000) & (along <= c + MAX_HEIGHT_M)
     dil = ndimage.binary_dilation(above, iterations=2)
     above |= valid & ndimage.binary_fill_holes(dil) & ~dil & (along < c + MAX_HOLE_HEIGHT_M)
@@ -183,7 +180,7 @@ def _scenes():
 def test_objects_found_in_their_window_equal_those_of_the_whole_frame():
     # the finder works in a window around the cleaned mask; the same steps on the whole
     # frame (by scipy) must give the same masks, objects at the frame's edge included
-    from multigrasp.frames import fit_table
+    from multigrasp.frames.support import fit_table
 
     counts = []
     for depth, K in _scenes():
@@ -223,7 +220,7 @@ def test_touching_objects_are_told_apart_and_a_mug_stays_whole():
 def test_opencv_morphology_and_labelling_equal_scipys(seed):
     from scipy import ndimage
 
-    from multigrasp.frames import dilated, label4, opened
+    from multigrasp.frames.masks import dilated, label4, opened
 
     rng = np.random.default_rng(seed)
     m = rng.random((61, 83)) < (0.3 + 0.1 * seed)  # noisy blobs touching every border
@@ -239,7 +236,7 @@ def test_opencv_morphology_and_labelling_equal_scipys(seed):
 
 
 def test_the_table_is_kept_while_the_camera_has_not_moved():
-    from multigrasp.frames import fit_table, table_share
+    from multigrasp.frames.support import fit_table, table_share
 
     K = Intrinsics(365.0, 365.0, 256.0, 212.0, 512, 424)
     depth = np.full((424, 512), 1000.0, np.float32)  # a table 1 m below a camera facing it
@@ -482,8 +479,8 @@ def test_the_shipped_onnx_files_compute_the_shipped_weights_function():
 def test_onnx_files_of_other_weights_are_refused(untrained_model, tmp_path):
     import shutil
 
-    from multigrasp import segmenter as seg
     from multigrasp.export import export_onnx
+    from multigrasp.frames import segmenter as seg
     from multigrasp.models.io import ModelError
 
     d = tmp_path / "m"
@@ -756,7 +753,8 @@ def test_objects_apart_but_one_region_in_the_image_are_told_apart():
     # line between them: the front one hides part of the other, so the image shows one
     # region; split_apart alone (no circles) cuts it at the depth jump of the front
     # one's outline, and the 3 cm gap seen from above keeps the two pieces apart
-    from multigrasp.frames import fit_table, split_apart
+    from multigrasp.frames.split import split_apart
+    from multigrasp.frames.support import fit_table
     from multigrasp.synth.catalogue import make_object
     from multigrasp.synth.scene import render_group
 
@@ -835,7 +833,7 @@ def test_an_object_beside_a_body_that_makes_no_circle_of_its_own_is_found(monkey
     # pitcher among them; the box makes no circle, so the pitcher's mask took it too;
     # the pixels well outside every body's disc that stand on the table and are wider
     # than a handle are another object, and the pitcher is found whole
-    from multigrasp import frames
+    from multigrasp.frames import split
     from multigrasp.synth.catalogue import TYPES
     from multigrasp.synth.scene import clutter_table, render_placed
 
@@ -855,5 +853,5 @@ def test_an_object_beside_a_body_that_makes_no_circle_of_its_own_is_found(monkey
         return max((m & truth).sum() / (m | truth).sum() for m in find_objects(depth, K))
 
     assert best() > 0.9
-    monkeypatch.setattr(frames, "REST_M", 99.0)  # without the rule it stays merged
+    monkeypatch.setattr(split, "REST_M", 99.0)  # without the rule it stays merged
     assert best() < 0.7

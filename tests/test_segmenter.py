@@ -7,8 +7,10 @@ import pytest
 import torch
 from scipy import ndimage
 
-from multigrasp import segmenter as seg
-from multigrasp.frames import MIN_OBJECT_PX, find_objects, fit_table
+from multigrasp.frames import segmenter as seg
+from multigrasp.frames.masks import MIN_OBJECT_PX
+from multigrasp.frames.objects import find_objects
+from multigrasp.frames.support import fit_table
 
 
 def _grid(labels: np.ndarray) -> seg.Grid:
@@ -190,11 +192,12 @@ def test_recall_uses_the_model_directorys_segmenter_else_the_shipped_one(tmp_pat
 
 def _whole_frame_grid(depth, K, plane) -> seg.Grid:
     """The grid as first written: every mask of the whole frame, then its window."""
-    from multigrasp import frames
+    from multigrasp.frames.objects import objects_mask
+    from multigrasp.frames.support import height_map
 
     valid, c = depth > 0, float(plane[1])
-    along = frames._height(depth, K, plane)
-    above = frames._above(valid, along, c)
+    along = height_map(depth, K, plane)
+    above = objects_mask(valid, along, c)
     grid = seg.frame_grid(depth, K, plane)
     x = above[grid.window]
     cells = cv2.resize(x.astype(np.float32), grid.x.shape[:0:-1], interpolation=cv2.INTER_NEAREST)
@@ -204,7 +207,8 @@ def _whole_frame_grid(depth, K, plane) -> seg.Grid:
 def test_the_grid_of_the_objects_window_is_the_whole_frames():
     """The object mask is computed on the grid's window only (the frame's floors that
     objects enclose lie inside it): the features are those of the whole frame's masks."""
-    from multigrasp import frames
+    from multigrasp.frames.masks import opened
+    from multigrasp.frames.support import height_map, standing_mask
     from multigrasp.synth.catalogue import DEFAULT_VAL_TYPES, TYPES
     from multigrasp.synth.scene import clutter_table, render_placed
 
@@ -218,8 +222,8 @@ def test_the_grid_of_the_objects_window_is_the_whole_frames():
         grid, above, height = _whole_frame_grid(d, K, plane)
         assert np.array_equal(grid.x[1], above) and np.array_equal(grid.height_m, height)
         # the finder's own heights and cleaned mask, passed in, give the same grid
-        along = frames._height(d, K, plane)
-        core = frames.opened(frames._standing(d > 0, along, float(plane[1])))
+        along = height_map(d, K, plane)
+        core = opened(standing_mask(d > 0, along, float(plane[1])))
         again = seg.frame_grid(d, K, plane, along, core)
         assert again.window == grid.window and np.array_equal(again.x, grid.x)
 

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from multigrasp.camera import Intrinsics
-from multigrasp.frames import find_objects, fit_table
+from multigrasp.frames.objects import find_objects
+from multigrasp.frames.support import fit_table
 
 K = Intrinsics(500.0, 500.0, 319.5, 239.5, 640, 480)
 

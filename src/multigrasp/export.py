@@ -22,10 +22,10 @@ import torch
 
 from multigrasp.assets import SHIPPED_MODEL
 from multigrasp.files import atomic_write_json, check_header, read_json
+from multigrasp.frames.segmenter import FILE as SEGMENTER_FILE
+from multigrasp.frames.segmenter import ONNX_FILE as SEGMENTER_ONNX
 from multigrasp.models.io import ModelError, build_checked, load_model_dir, read_model_json
 from multigrasp.models.registry import NETWORKS, NetworkSpec
-from multigrasp.segmenter import FILE as SEGMENTER_FILE
-from multigrasp.segmenter import ONNX_FILE as SEGMENTER_ONNX
 
 MANIFEST = "onnx.json"  # which ONNX files, exported from which weights
 MANIFEST_FORMAT = "multigrasp-onnx"
@@ -72,7 +72,7 @@ def export_onnx(model_dir: str | Path | None, out: str | Path) -> Path:
         "networks": {n: sha256(out / f"{n}.onnx") for n in nets},
     }
     if (out / SEGMENTER_FILE).exists():
-        from multigrasp.segmenter import load_segmenter
+        from multigrasp.frames.segmenter import load_segmenter
 
         with _quiet_exporter():
             _export_segmenter(load_segmenter(out / SEGMENTER_FILE).net, out / SEGMENTER_ONNX)
@@ -149,7 +149,7 @@ def _export_one(net, spec: NetworkSpec, path: Path, batch) -> None:
 
 def _export_segmenter(net, path: Path) -> None:
     """The segmenter as ONNX, its grid's height and width dynamic (every frame's differ)."""
-    from multigrasp.segmenter import INPUTS
+    from multigrasp.frames.segmenter import INPUTS
 
     dims = {
         2: torch.export.Dim("rows", min=8, max=4096),

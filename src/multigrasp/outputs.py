@@ -11,7 +11,7 @@ import numpy as np
 from multigrasp.camera import Intrinsics
 from multigrasp.errors import MultigraspError
 from multigrasp.files import atomic_write_json
-from multigrasp.frames import MAX_FRAME_PIXELS, load_depth
+from multigrasp.frames.depth import MAX_FRAME_PIXELS, load_depth
 from multigrasp.recall import Recaller, RecallResult
 
 OBJECT_RGBA = (40, 90, 255, 255)

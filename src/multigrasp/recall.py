@@ -28,18 +28,19 @@ from multigrasp.camera import (
 )
 from multigrasp.conventions import CROP_PX, CROP_SIZE_M, HAND_BACKGROUND_MM, MM_PER_M
 from multigrasp.errors import MultigraspError
-from multigrasp.frames import (
+from multigrasp.frames.depth import (
     MAX_FRAME_PIXELS,
     FrameError,
     as_array,
     check_box,
     check_pixel,
     check_size,
-    find_objects,
-    fit_table_share,
     guess_intrinsics,
     to_millimetres,
 )
+from multigrasp.frames.objects import find_objects
+from multigrasp.frames.segmenter import choose_segmenter
+from multigrasp.frames.support import fit_table_share
 from multigrasp.hand.configuration import back_off, decode, label_frame, surface_point
 from multigrasp.hand.grasp_pose import MIN_HAND_POINTS, estimate_grasp_pose
 from multigrasp.heatmaps import peaks
@@ -55,7 +56,6 @@ from multigrasp.results import (
     distinct_methods,
     not_on_others,
 )
-from multigrasp.segmenter import choose_segmenter
 
 RECALL_THREADS = 1  # measured: benchmarks/threads.py, docs/recall.md
 HAND_PEAK_SHARE = 0.6  # a hand none of whose pixels passes the region threshold is the

@@ -42,7 +42,7 @@ def synth_cmd(args) -> int:
 def train_segmenter_cmd(args) -> int:
     import torch
 
-    from multigrasp.segmenter import SegmenterConfig
+    from multigrasp.frames.segmenter import SegmenterConfig
     from multigrasp.training.segmenter import load_tables, render_tables, train_segmenter
 
     torch.set_num_threads(1)

@@ -79,10 +79,10 @@ def _model_options(s, backend: bool = True, segmenter: bool = True) -> None:
 def build_parser() -> argparse.ArgumentParser:
     from multigrasp.conventions import HIT_TOL_PX
     from multigrasp.evaluation.evaluate import EvalConfig
-    from multigrasp.frames import MAX_FRAME_PIXELS
+    from multigrasp.frames.depth import MAX_FRAME_PIXELS
+    from multigrasp.frames.segmenter import SegmenterConfig
     from multigrasp.models.registry import NETWORKS
     from multigrasp.recall import RECALL_THREADS
-    from multigrasp.segmenter import SegmenterConfig
     from multigrasp.synth.config import SENSOR_EFFECTS, SynthConfig
     from multigrasp.synth.grasp import PLACEMENTS
     from multigrasp.training import TrainConfig

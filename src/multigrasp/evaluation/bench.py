@@ -131,7 +131,7 @@ def network_flops(recaller) -> dict:
 def sample_frames():
     from multigrasp.assets import SAMPLES
     from multigrasp.camera import Intrinsics
-    from multigrasp.frames import load_depth
+    from multigrasp.frames.depth import load_depth
 
     frames = []
     for p in sorted(SAMPLES.glob("*.png")):

@@ -31,7 +31,7 @@ from tqdm import tqdm
 from multigrasp.camera import project, transform
 from multigrasp.conventions import HIT_TOL_PX
 from multigrasp.evaluation.metrics import view_measures
-from multigrasp.frames import FrameError
+from multigrasp.frames.depth import FrameError
 from multigrasp.synth.labels import Neighbour, blocked_kinds, camera_azimuth
 from multigrasp.synth.objects import GRASP_KINDS
 from multigrasp.synth.scene import CLUTTER_OBJECTS, clutter_table, render_placed

@@ -270,7 +270,7 @@ def evaluate_real(recaller, labels: str | Path, progress: bool = True):
     ``labels``: a labels file, or a folder holding ``labels.json``."""
     from tqdm import tqdm
 
-    from multigrasp.frames import FrameError, load_depth
+    from multigrasp.frames.depth import FrameError, load_depth
 
     labels = Path(labels)
     if labels.is_dir():

@@ -114,7 +114,9 @@ def dataset_info(cfg: SynthConfig) -> dict:
         "lookalike_kinds": list(LOOKALIKE_KINDS),
         "joint_names": list(kinematics.JOINT_NAMES),
         "joints_order": "joint_names",
-        "physics_outcomes": list(PHYSICS_OUTCOMES),  # older datasets: hand.kinematics.OLD_THUMB_ORDER
+        "physics_outcomes": list(
+            PHYSICS_OUTCOMES
+        ),  # older datasets: hand.kinematics.OLD_THUMB_ORDER
         "intrinsics": cfg.intrinsics.to_dict(),
         "sensor": cfg.sensor.to_dict(),
         "hand_background_mm": HAND_BACKGROUND_MM,

@@ -22,7 +22,7 @@ from multigrasp.camera import (
 )
 from multigrasp.conventions import MM_PER_M, depth_to_disk
 from multigrasp.errors import MultigraspError
-from multigrasp.frames import load_depth
+from multigrasp.frames.depth import load_depth
 from multigrasp.synth.catalogue import TYPES, make_object
 from multigrasp.synth.config import SynthConfig
 from multigrasp.synth.labels import Neighbour, camera_azimuth, view_positions

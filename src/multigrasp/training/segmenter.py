@@ -1,4 +1,4 @@
-"""Training the object splitter (``multigrasp.segmenter``) on rendered cluttered tables.
+"""Training the object splitter (``frames.segmenter``) on rendered cluttered tables.
 
 ``render_tables`` draws tables of 2-6 objects of the training types as the clutter
 benchmark does (``synth.scene.clutter_table``: touching or a few cm apart, the Kinect v2
@@ -26,7 +26,7 @@ from torch.nn import functional as F
 from tqdm import tqdm
 
 from multigrasp.errors import MultigraspError
-from multigrasp.segmenter import (
+from multigrasp.frames.segmenter import (
     SegmenterConfig,
     SegmenterNet,
     frame_grid,
@@ -46,7 +46,7 @@ WARMUP = 100
 def _render_chunk(job) -> None:
     """One chunk file of tables: ``job`` = (path, seed, start, count)."""
     from multigrasp.files import atomic_write_bytes
-    from multigrasp.frames import fit_table
+    from multigrasp.frames.support import fit_table
     from multigrasp.synth.catalogue import DEFAULT_VAL_TYPES, TYPES
     from multigrasp.synth.scene import clutter_table, render_placed
 

@@ -1,6 +1,6 @@
 """A learned object splitter: which object each pixel of a cluttered table belongs to.
 
-The object finder (``frames.find_objects``) finds the regions standing on the table;
+The object finder (``frames.objects.find_objects``) finds the regions standing on the table;
 touching objects share one region. The segmenter cuts a region between its objects. A
 small residual U-Net sees the frame's objects on a metric grid (``GRID_MM`` a cell at
 their median depth, so that every camera and distance looks alike) and gives, per cell,
@@ -9,7 +9,7 @@ to (the centre of that object's seen cells). It sees every valid cell of the gri
 table's too, so it also finds an object's lowest centimetre, which the finder's height
 threshold gives to the table. Cells vote for centres; each peak of the votes is an
 object, each cell goes to the peak nearest its vote, each pixel of a region takes the
-label of its cell (pieces under ``frames.MIN_OBJECT_PX`` join their nearest neighbour),
+label of its cell (pieces under ``frames.masks.MIN_OBJECT_PX`` join their nearest neighbour),
 and an object's pixels below the finder's threshold (``LOW_M`` above the table) join
 its mask. The idea is that of centre-voting instance segmentation (e.g. the
 seeding network of Xie et al., "Unseen Object Instance Segmentation for Robotic
@@ -36,6 +36,9 @@ from torch import nn
 
 from multigrasp.errors import MultigraspError
 from multigrasp.files import atomic_write_bytes
+from multigrasp.frames.masks import opened
+from multigrasp.frames.objects import objects_mask
+from multigrasp.frames.support import height_map, standing_mask
 from multigrasp.models._blocks import ResUNet, for_inference
 
 FILE = "segmenter.safetensors"
@@ -52,7 +55,7 @@ PEAK_SIGMA = 1.5  # cells: the votes are smoothed with this Gaussian before peak
 PEAK_MIN_VOTES = 15.0  # a peak needs about this many votes to be an object
 PEAK_WINDOW = 5  # cells: a peak is the largest vote in this window
 LOW_M = (0.004, 0.03)  # an object's pixels this high join its mask (below the finder's
-# threshold, frames.TABLE_TOL_MM * 1.5, they are the table's; under 4 mm they are the
+# threshold, support.TABLE_TOL_MM * 1.5, they are the table's; under 4 mm they are the
 # table's as far as the sensor can tell)
 ABOVE_PAD_PX = 4  # the object mask is computed this far past the window
 INPUTS = 4  # height, the finder's object mask, relative depth, valid
@@ -134,15 +137,13 @@ def frame_grid(depth_mm: np.ndarray, K, plane, along=None, core=None) -> Grid | 
     window) and ``MARGIN_MM`` around it. Features: height above the table, the finder's
     object mask, depth relative to the objects' median (heights and depths in
     ``HEIGHT_UNIT_M``) and the valid pixels. ``along`` and ``core``, the finder's
-    heights (``frames._height``) and cleaned mask of this frame, are reused when given."""
-    from multigrasp import frames
-
+    heights (``support.height_map``) and cleaned mask of this frame, are reused when given."""
     depth_mm = np.asarray(depth_mm, dtype=np.float32)
     c = float(plane[1])
     if along is None:
-        along = frames._height(depth_mm, K, plane)
+        along = height_map(depth_mm, K, plane)
     if core is None:
-        core = frames.opened(frames._standing(depth_mm > 0, along, c))
+        core = opened(standing_mask(depth_mm > 0, along, c))
     x, y, bw, bh = cv2.boundingRect(core.view(np.uint8))
     if bw * bh == 0:
         return None
@@ -162,7 +163,7 @@ def frame_grid(depth_mm: np.ndarray, K, plane, along=None, core=None) -> Grid | 
     rows, cols = window
     p = ABOVE_PAD_PX
     big = np.s_[max(0, rows.start - p) : rows.stop + p, max(0, cols.start - p) : cols.stop + p]
-    a = frames._above(depth_mm[big] > 0, along[big], c)
+    a = objects_mask(depth_mm[big] > 0, along[big], c)
     r0, c0 = rows.start - big[0].start, cols.start - big[1].start
     a = a[r0 : r0 + d.shape[0], c0 : c0 + d.shape[1]]
     return _grid(d, med, window, scale, hw - c, a)

@@ -22,8 +22,8 @@ import numpy as np
 import torch
 
 from multigrasp.evaluation.bench import sample_frames, time_training
-from multigrasp.export import export_onnx
 from multigrasp.files import atomic_write_json
+from multigrasp.models.onnx import export_onnx
 from multigrasp.recall import Recaller, set_threads
 
 

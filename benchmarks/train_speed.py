@@ -15,7 +15,7 @@ import time
 import torch
 
 from multigrasp.evaluation.bench import time_training
-from multigrasp.models._blocks import count_flops, count_parameters
+from multigrasp.models.blocks import count_flops, count_parameters
 from multigrasp.models.registry import NETWORKS
 
 

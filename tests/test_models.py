@@ -8,7 +8,7 @@ import pytest
 import torch
 from torch import nn
 
-from multigrasp.models._blocks import count_flops, count_parameters, for_inference
+from multigrasp.models.blocks import count_flops, count_parameters, for_inference
 from multigrasp.models.normalise import InputNorm, fill_invalid, normalise
 from multigrasp.models.registry import NETWORKS, build
 from multigrasp.training.stages import STAGES

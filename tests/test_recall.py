@@ -396,11 +396,11 @@ def test_real_frames_object_is_found_and_framed(untrained_model):
 
 
 def test_onnx_backend_matches_pytorch(mug_frame, untrained_model, tmp_path):
-    from multigrasp.export import export_onnx
+    from multigrasp.models.onnx import export_onnx
 
     export_onnx(untrained_model, tmp_path / "onnx")
-    from multigrasp.export import load_onnx_nets
     from multigrasp.models.io import load_model_dir
+    from multigrasp.models.onnx import load_onnx_nets
 
     torch_nets, _ = load_model_dir(untrained_model)
     onnx_nets, _ = load_onnx_nets(tmp_path / "onnx")
@@ -479,13 +479,13 @@ def test_the_shipped_onnx_files_compute_the_shipped_weights_function():
 def test_onnx_files_of_other_weights_are_refused(untrained_model, tmp_path):
     import shutil
 
-    from multigrasp.export import export_onnx
-    from multigrasp.frames import segmenter as seg
+    from multigrasp.models import segmenter as segnet
     from multigrasp.models.io import ModelError
+    from multigrasp.models.onnx import export_onnx
 
     d = tmp_path / "m"
     shutil.copytree(untrained_model, d)
-    seg.save_segmenter(d / seg.FILE, seg.SegmenterNet(seg.SegmenterConfig((4, 8))))
+    segnet.save_segmenter(d / segnet.FILE, segnet.SegmenterNet(segnet.SegmenterConfig((4, 8))))
     export_onnx(d, d)  # ONNX beside the weights, as the shipped model has them
     assert Recaller.load(d).identity["backend"] == "onnx"
     # the segmenter is exported too and runs in ONNX Runtime with the networks

@@ -11,11 +11,12 @@ from multigrasp.frames import segmenter as seg
 from multigrasp.frames.masks import MIN_OBJECT_PX
 from multigrasp.frames.objects import find_objects
 from multigrasp.frames.support import fit_table
+from multigrasp.models import segmenter as segnet
 
 
 def _grid(labels: np.ndarray) -> seg.Grid:
     """A grid whose object mask is ``labels > 0``, every cell valid, one cell per pixel."""
-    x = np.zeros((seg.INPUTS, *labels.shape), np.float32)
+    x = np.zeros((segnet.INPUTS, *labels.shape), np.float32)
     x[1] = labels > 0
     x[3] = 1.0
     return seg.Grid(x, (slice(0, labels.shape[0]), slice(0, labels.shape[1])), 1.0)
@@ -34,13 +35,13 @@ def test_targets_point_every_object_cell_at_its_objects_centre():
     labels, offsets = seg.targets(_grid(lab), lab)
     assert (labels == lab).all()
     # the cell (u, v) = (5, 5) of the first box: its centre is 7 right and 4.5 down
-    assert offsets[:, 5, 5] * seg.OFFSET_UNIT == pytest.approx([7.0, 4.5])
+    assert offsets[:, 5, 5] * segnet.OFFSET_UNIT == pytest.approx([7.0, 4.5])
     assert (offsets[:, lab == 0] == 0).all()
     vv, uu = np.mgrid[0:40, 0:60]
     for i in (1, 2, 3):
         m = lab == i
-        cu = uu[m] + offsets[0][m] * seg.OFFSET_UNIT
-        cv = vv[m] + offsets[1][m] * seg.OFFSET_UNIT
+        cu = uu[m] + offsets[0][m] * segnet.OFFSET_UNIT
+        cv = vv[m] + offsets[1][m] * segnet.OFFSET_UNIT
         assert np.allclose(cu, uu[m].mean(), atol=1e-4) and np.allclose(cv, vv[m].mean(), atol=1e-4)
 
 
@@ -85,23 +86,23 @@ def test_nearest_fill_gives_every_pixel_a_nearest_label():
 
 
 def test_a_saved_segmenter_loads_and_bad_files_are_refused(tmp_path):
-    net = seg.SegmenterNet(seg.SegmenterConfig(widths=(4, 8)))
-    path = seg.save_segmenter(tmp_path / "s.safetensors", net, {"steps": 1})
-    x = torch.randn(1, seg.INPUTS, 20, 24)
+    net = segnet.SegmenterNet(segnet.SegmenterConfig(widths=(4, 8)))
+    path = segnet.save_segmenter(tmp_path / "s.safetensors", net, {"steps": 1})
+    x = torch.randn(1, segnet.INPUTS, 20, 24)
     loaded = seg.load_segmenter(path)
     with torch.inference_mode():  # loaded in inference form: batch norm folded
         assert torch.allclose(loaded.net(x), net.eval()(x), atol=1e-4)
-    with pytest.raises(seg.SegmenterError, match="no segmenter"):
+    with pytest.raises(segnet.SegmenterError, match="no segmenter"):
         seg.load_segmenter(tmp_path / "none.safetensors")
     bad = tmp_path / "bad.safetensors"
     bad.write_bytes(b"not a safetensors file")
-    with pytest.raises(seg.SegmenterError, match="not a readable segmenter"):
+    with pytest.raises(segnet.SegmenterError, match="not a readable segmenter"):
         seg.load_segmenter(bad)
     from safetensors.torch import save_file
 
     other = tmp_path / "other.safetensors"
     save_file({"w": torch.zeros(2)}, str(other), metadata={"format": "something-else"})
-    with pytest.raises(seg.SegmenterError, match="not a version-1"):
+    with pytest.raises(segnet.SegmenterError, match="not a version-1"):
         seg.load_segmenter(other)
 
 
@@ -115,20 +116,20 @@ def test_fine_tuning_starts_from_the_init_segmenters_weights(tmp_path):
     offsets = np.zeros((2, *labels.shape), np.float16)
     items = [(grid.x.astype(np.float16), labels.astype(np.int16), offsets)]
     torch.manual_seed(7)
-    start = seg.SegmenterNet(seg.SegmenterConfig(widths=(4, 8)))
-    init = seg.save_segmenter(tmp_path / "init.safetensors", start)
-    cfg = seg.SegmenterConfig(widths=(4, 8))
+    start = segnet.SegmenterNet(segnet.SegmenterConfig(widths=(4, 8)))
+    init = segnet.save_segmenter(tmp_path / "init.safetensors", start)
+    cfg = segnet.SegmenterConfig(widths=(4, 8))
     for name, kwargs in (("tuned", {"init": init}), ("fresh", {})):
         train_segmenter(items, tmp_path / name, 2, 1, 0.0, 0, progress=False, cfg=cfg, **kwargs)
     tuned, fresh = (
-        seg.read_segmenter(tmp_path / n / "segmenter.safetensors") for n in ("tuned", "fresh")
+        segnet.read_segmenter(tmp_path / n / "segmenter.safetensors") for n in ("tuned", "fresh")
     )
     convs = [k for k, v in start.state_dict().items() if k.endswith("weight") and v.dim() == 4]
     assert convs
     for k in convs:
         assert torch.equal(tuned.state_dict()[k], start.state_dict()[k])
     assert not all(torch.equal(fresh.state_dict()[k], start.state_dict()[k]) for k in convs)
-    with pytest.raises(seg.SegmenterError, match="no segmenter"):
+    with pytest.raises(segnet.SegmenterError, match="no segmenter"):
         train_segmenter(items, tmp_path / "x", 1, 1, 0.0, 0, progress=False, init=tmp_path / "no")
 
 
@@ -160,7 +161,7 @@ def test_the_shipped_segmenter_finds_touching_objects_and_keeps_single_ones_whol
     trained on among them), most objects are found whole, and no object alone is cut."""
     from multigrasp.recall import SHIPPED_MODEL
 
-    s = seg.load_segmenter(SHIPPED_MODEL / seg.FILE)
+    s = seg.load_segmenter(SHIPPED_MODEL / segnet.FILE)
     rng = np.random.default_rng(5)
     found, objects = 0, 0
     for _ in range(12):
@@ -181,12 +182,14 @@ def test_recall_uses_the_model_directorys_segmenter_else_the_shipped_one(tmp_pat
 
     assert seg.choose_segmenter(tmp_path, "off") is None
     shipped = seg.choose_segmenter(tmp_path, "auto")  # no segmenter here: the shipped one
-    assert shipped is not None and shipped.name.startswith(seg.FILE)
-    own = seg.save_segmenter(tmp_path / seg.FILE, seg.SegmenterNet(seg.SegmenterConfig((4, 8))))
+    assert shipped is not None and shipped.name.startswith(segnet.FILE)
+    own = segnet.save_segmenter(
+        tmp_path / segnet.FILE, segnet.SegmenterNet(segnet.SegmenterConfig((4, 8)))
+    )
     mine = seg.choose_segmenter(tmp_path, "auto")
     assert mine.net.cfg.widths == (4, 8) and mine.name != shipped.name
     assert seg.choose_segmenter(SHIPPED_MODEL, own).net.cfg.widths == (4, 8)
-    with pytest.raises(seg.SegmenterError):
+    with pytest.raises(segnet.SegmenterError):
         seg.choose_segmenter(SHIPPED_MODEL, tmp_path / "missing.safetensors")
 
 
@@ -233,7 +236,7 @@ def test_the_segmenters_onnx_file_gives_its_labels_and_a_stale_one_is_ignored(tm
 
     from multigrasp.recall import SHIPPED_MODEL
 
-    shipped = SHIPPED_MODEL / seg.FILE
+    shipped = SHIPPED_MODEL / segnet.FILE
     a, b = seg.load_segmenter(shipped), seg.load_segmenter(shipped, onnx=True)
     assert b.session is not None and b.name == a.name + " (onnx)"
     rng = np.random.default_rng(3)
@@ -243,10 +246,12 @@ def test_the_segmenters_onnx_file_gives_its_labels_and_a_stale_one_is_ignored(tm
         assert np.abs(a.outputs(grid.x) - b.outputs(grid.x)).max() < 1e-3
         assert np.array_equal(a.labels(grid), b.labels(grid))
     # an ONNX file beside other weights (a retrained segmenter) is not run
-    for f in (seg.FILE, seg.ONNX_FILE, "onnx.json"):
+    for f in (segnet.FILE, segnet.ONNX_FILE, "onnx.json"):
         shutil.copy(SHIPPED_MODEL / f, tmp_path / f)
-    seg.save_segmenter(tmp_path / seg.FILE, seg.SegmenterNet(seg.SegmenterConfig((4, 8))))
-    assert seg.load_segmenter(tmp_path / seg.FILE, onnx=True).session is None
+    segnet.save_segmenter(
+        tmp_path / segnet.FILE, segnet.SegmenterNet(segnet.SegmenterConfig((4, 8)))
+    )
+    assert seg.load_segmenter(tmp_path / segnet.FILE, onnx=True).session is None
 
 
 def test_cells_map_back_to_the_pixels_nearest_their_samples():
@@ -255,7 +260,9 @@ def test_cells_map_back_to_the_pixels_nearest_their_samples():
     for h, w, scale in [(37, 53, 0.68), (120, 90, 0.41), (64, 64, 0.95)]:
         v, u = np.mgrid[0:h, 0:w]
         image = (v * w + u).astype(np.int32)  # each pixel's own index
-        x = np.zeros((seg.INPUTS, max(1, round(h * scale)), max(1, round(w * scale))), np.float32)
+        x = np.zeros(
+            (segnet.INPUTS, max(1, round(h * scale)), max(1, round(w * scale))), np.float32
+        )
         grid = seg.Grid(x, (slice(0, h), slice(0, w)), scale)
         cells = grid.from_frame(image)  # the pixel each cell sampled
         rows, cols = np.divmod(grid.to_frame(cells), w)  # the pixel each pixel's cell sampled
@@ -271,7 +278,7 @@ def test_the_shipped_segmenters_votes_do_not_lean_on_grids_of_any_size():
     training crops are (unpadded, they leaned 1.5-2 cells up and left)."""
     from multigrasp.recall import SHIPPED_MODEL
 
-    s = seg.load_segmenter(SHIPPED_MODEL / seg.FILE)
+    s = seg.load_segmenter(SHIPPED_MODEL / segnet.FILE)
     rng = np.random.default_rng(8)
     bias, sizes = [], set()
     for _ in range(4):
@@ -282,7 +289,7 @@ def test_the_shipped_segmenters_votes_do_not_lean_on_grids_of_any_size():
         out = s.outputs(grid.x)
         assert out.shape[1:] == grid.x.shape[1:]
         on = labels > 0
-        bias.append((out[1:, on] - offsets[:, on]).mean(axis=1) * seg.OFFSET_UNIT)
+        bias.append((out[1:, on] - offsets[:, on]).mean(axis=1) * segnet.OFFSET_UNIT)
     assert any(a and b for a, b in sizes)  # the sizes tried are not multiples
     assert np.abs(np.mean(bias, axis=0)).max() < 0.5, bias
 

@@ -44,7 +44,7 @@ from multigrasp.frames.support import fit_table_share
 from multigrasp.hand.configuration import back_off, decode, label_frame, surface_point
 from multigrasp.hand.grasp_pose import MIN_HAND_POINTS, estimate_grasp_pose
 from multigrasp.heatmaps import peaks
-from multigrasp.models._blocks import for_inference
+from multigrasp.models.blocks import for_inference
 from multigrasp.models.io import load_model_dir, model_identity
 from multigrasp.models.normalise import normalise
 from multigrasp.models.pose import OFFSET_UNIT_M, method_heatmaps
@@ -132,11 +132,11 @@ class Recaller:
             raise MultigraspError(f"backend must be one of {BACKENDS}, not {backend!r}")
         path = Path(model_dir) if model_dir is not None else SHIPPED_MODEL
         if backend == "auto":
-            from multigrasp.export import onnx_ready
+            from multigrasp.models.onnx import onnx_ready
 
             backend = "onnx" if device == "cpu" and onnx_ready(path) else "torch"
         if backend == "onnx":
-            from multigrasp.export import load_onnx_nets
+            from multigrasp.models.onnx import load_onnx_nets
 
             nets, meta = load_onnx_nets(path, threads)
             identity = model_identity(path, "onnx", meta)

@@ -42,7 +42,7 @@ def synth_cmd(args) -> int:
 def train_segmenter_cmd(args) -> int:
     import torch
 
-    from multigrasp.frames.segmenter import SegmenterConfig
+    from multigrasp.models.segmenter import SegmenterConfig
     from multigrasp.training.segmenter import load_tables, render_tables, train_segmenter
 
     torch.set_num_threads(1)
@@ -369,7 +369,7 @@ def bench_cmd(args) -> int:
 
 
 def export_cmd(args) -> int:
-    from multigrasp.export import export_onnx
+    from multigrasp.models.onnx import export_onnx
 
     model = args.model
     if model is None and (Path(args.onnx) / "model.safetensors").exists():

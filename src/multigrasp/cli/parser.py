@@ -80,8 +80,8 @@ def build_parser() -> argparse.ArgumentParser:
     from multigrasp.conventions import HIT_TOL_PX
     from multigrasp.evaluation.evaluate import EvalConfig
     from multigrasp.frames.depth import MAX_FRAME_PIXELS
-    from multigrasp.frames.segmenter import SegmenterConfig
     from multigrasp.models.registry import NETWORKS
+    from multigrasp.models.segmenter import SegmenterConfig
     from multigrasp.recall import RECALL_THREADS
     from multigrasp.synth.config import SENSOR_EFFECTS, SynthConfig
     from multigrasp.synth.grasp import PLACEMENTS

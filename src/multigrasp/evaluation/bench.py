@@ -119,7 +119,7 @@ def _timed(fn) -> float:
 
 def network_flops(recaller) -> dict:
     """FLOPs of one forward pass of each network on one crop (torch models only)."""
-    from multigrasp.models._blocks import count_flops
+    from multigrasp.models.blocks import count_flops
 
     return {
         name: count_flops(recaller.nets[name], *spec.example_inputs(1, recaller.crop_px))
@@ -313,7 +313,7 @@ def run(
     src = None
     if onnx:
         from multigrasp.assets import SHIPPED_MODEL
-        from multigrasp.export import export_onnx, onnx_ready
+        from multigrasp.models.onnx import export_onnx, onnx_ready
 
         src = Path(model) if model else SHIPPED_MODEL
         if not onnx_ready(src):  # a model directory without its ONNX files: export them

@@ -23,33 +23,29 @@ model's networks as ``segmenter.safetensors`` (weights, its config as metadata).
 from __future__ import annotations
 
 import hashlib
-import json
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 import torch
-from safetensors import SafetensorError, safe_open
-from safetensors.torch import load_file, save
-from torch import nn
 
-from multigrasp.errors import MultigraspError
-from multigrasp.files import atomic_write_bytes
 from multigrasp.frames.masks import opened
 from multigrasp.frames.objects import objects_mask
 from multigrasp.frames.support import height_map, standing_mask
-from multigrasp.models._blocks import ResUNet, for_inference
+from multigrasp.models.blocks import for_inference
+from multigrasp.models.onnx import onnx_segmenter
+from multigrasp.models.segmenter import (
+    FILE,
+    OFFSET_UNIT,
+    SegmenterNet,
+    read_segmenter,
+)
 
-FILE = "segmenter.safetensors"
-ONNX_FILE = "segmenter.onnx"  # the same network for ONNX Runtime (multigrasp export --onnx)
-FORMAT = "multigrasp-segmenter"
-VERSION = 1
 GRID_MM = 4.0  # one grid cell at the objects' median depth
 MARGIN_MM = 12.0  # the grid reaches this far past the objects seen: enough for their
 # low pixels (LOW_M); 60 mm (before) found as many objects whole on clutter tables and
 # gave the network 2-3 x the cells (docs/evaluation.md, the segmenter's grid)
-OFFSET_UNIT = 16.0  # the network's offsets are in units of this many cells
 HEIGHT_UNIT_M = 0.1  # input scale of heights above the table and relative depths
 PEAK_SIGMA = 1.5  # cells: the votes are smoothed with this Gaussian before peaks are found
 PEAK_MIN_VOTES = 15.0  # a peak needs about this many votes to be an object
@@ -58,41 +54,6 @@ LOW_M = (0.004, 0.03)  # an object's pixels this high join its mask (below the f
 # threshold, support.TABLE_TOL_MM * 1.5, they are the table's; under 4 mm they are the
 # table's as far as the sensor can tell)
 ABOVE_PAD_PX = 4  # the object mask is computed this far past the window
-INPUTS = 4  # height, the finder's object mask, relative depth, valid
-
-
-class SegmenterError(MultigraspError):
-    """A segmenter file that cannot be used; the message says why and what to do."""
-
-
-@dataclass
-class SegmenterConfig:
-    widths: tuple[int, ...] = (8, 16, 32, 64, 64)  # encoder widths, each stage half the size
-
-    def to_dict(self) -> dict:
-        return {**asdict(self), "widths": list(self.widths)}
-
-
-class SegmenterNet(nn.Module):
-    """(B, INPUTS, H, W) grid features -> (B, 3, H, W): object logit, offset to the object's
-    centre (u, v) in ``OFFSET_UNIT`` cells."""
-
-    def __init__(self, cfg: SegmenterConfig | None = None):
-        super().__init__()
-        self.cfg = cfg or SegmenterConfig()
-        self.net = ResUNet(INPUTS, 3, tuple(self.cfg.widths))
-
-    @property
-    def multiple(self) -> int:
-        """Grid sizes that are a multiple of this keep the stages' cells aligned."""
-        return 2 ** (len(self.cfg.widths) - 1)
-
-    def round_up(self, n: int) -> int:
-        """The smallest multiple of ``multiple`` that is at least ``n``."""
-        return -(-n // self.multiple) * self.multiple
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.net(x)
 
 
 @dataclass
@@ -315,48 +276,6 @@ def _cut(frame: np.ndarray, region: np.ndarray, min_px: int) -> list:
     return pieces
 
 
-def save_segmenter(path: str | Path, net: SegmenterNet, info: dict | None = None) -> Path:
-    """Write ``net`` as ``path`` (a ``.safetensors`` file) atomically, its config and
-    ``info`` as metadata."""
-    meta = {
-        "format": FORMAT,
-        "version": str(VERSION),
-        "config": json.dumps(net.cfg.to_dict()),
-        "info": json.dumps(info or {}),
-    }
-    tensors = {k: v.detach().cpu().contiguous() for k, v in net.state_dict().items()}
-    atomic_write_bytes(Path(path), save(tensors, metadata=meta))
-    return Path(path)
-
-
-def read_segmenter(path: str | Path) -> SegmenterNet:
-    """The network of a file ``save_segmenter`` wrote, as trained (batch norm unfolded:
-    to fine-tune it). Raises SegmenterError with advice for a missing, corrupt or
-    foreign file."""
-    path = Path(path)
-    advice = "train one with multigrasp train-segmenter, or recall without it (--segmenter off)"
-    if not path.exists():
-        raise SegmenterError(f"no segmenter at {path}; {advice}")
-    try:
-        with safe_open(str(path), "pt") as f:
-            meta = f.metadata() or {}
-        tensors = load_file(str(path))
-    except (SafetensorError, OSError, ValueError) as e:
-        raise SegmenterError(f"{path} is not a readable segmenter ({e}); {advice}") from None
-    if meta.get("format") != FORMAT or meta.get("version") != str(VERSION):
-        raise SegmenterError(
-            f"{path} is not a version-{VERSION} {FORMAT} file (format {meta.get('format')!r},"
-            f" version {meta.get('version')!r}); {advice}"
-        )
-    cfg = json.loads(meta["config"])
-    net = SegmenterNet(SegmenterConfig(widths=tuple(cfg["widths"])))
-    try:
-        net.load_state_dict(tensors)
-    except RuntimeError as e:
-        raise SegmenterError(f"{path}: its weights do not fit its config ({e}); {advice}") from None
-    return net
-
-
 def load_segmenter(path: str | Path, onnx: bool = False, threads: int | None = None) -> Segmenter:
     """A segmenter from a file ``save_segmenter`` wrote, for inference. Raises
     SegmenterError with advice for a missing, corrupt or foreign file. ``onnx``: run it
@@ -367,8 +286,6 @@ def load_segmenter(path: str | Path, onnx: bool = False, threads: int | None = N
     digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
     session = None
     if onnx:
-        from multigrasp.export import onnx_segmenter
-
         session = onnx_segmenter(path, threads)
     name = f"{path.name} sha256:{digest}" + (" (onnx)" if session is not None else "")
     # batch norm folded, channels-last: the same labels, 20 % faster on the sample frames

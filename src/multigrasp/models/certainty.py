@@ -8,7 +8,7 @@ from dataclasses import asdict, dataclass
 import torch
 from torch import nn
 
-from multigrasp.models._blocks import Encoder
+from multigrasp.models.blocks import Encoder
 
 
 @dataclass

@@ -9,7 +9,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from multigrasp.models._blocks import ResUNet
+from multigrasp.models.blocks import ResUNet
 
 
 @dataclass

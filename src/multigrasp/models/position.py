@@ -7,7 +7,7 @@ from dataclasses import asdict, dataclass
 import torch
 from torch import nn
 
-from multigrasp.models._blocks import ResUNet
+from multigrasp.models.blocks import ResUNet
 
 
 @dataclass

@@ -26,13 +26,12 @@ from torch.nn import functional as F
 from tqdm import tqdm
 
 from multigrasp.errors import MultigraspError
-from multigrasp.frames.segmenter import (
+from multigrasp.frames.segmenter import frame_grid, targets
+from multigrasp.models.segmenter import (
     SegmenterConfig,
     SegmenterNet,
-    frame_grid,
     read_segmenter,
     save_segmenter,
-    targets,
 )
 from multigrasp.training import checkpoint
 

@@ -22,10 +22,13 @@ import torch
 
 from multigrasp.assets import SHIPPED_MODEL
 from multigrasp.files import atomic_write_json, check_header, read_json
-from multigrasp.frames.segmenter import FILE as SEGMENTER_FILE
-from multigrasp.frames.segmenter import ONNX_FILE as SEGMENTER_ONNX
+from multigrasp.models.blocks import for_inference
 from multigrasp.models.io import ModelError, build_checked, load_model_dir, read_model_json
 from multigrasp.models.registry import NETWORKS, NetworkSpec
+from multigrasp.models.segmenter import FILE as SEGMENTER_FILE
+from multigrasp.models.segmenter import INPUTS as SEGMENTER_INPUTS
+from multigrasp.models.segmenter import ONNX_FILE as SEGMENTER_ONNX
+from multigrasp.models.segmenter import read_segmenter
 
 MANIFEST = "onnx.json"  # which ONNX files, exported from which weights
 MANIFEST_FORMAT = "multigrasp-onnx"
@@ -72,10 +75,9 @@ def export_onnx(model_dir: str | Path | None, out: str | Path) -> Path:
         "networks": {n: sha256(out / f"{n}.onnx") for n in nets},
     }
     if (out / SEGMENTER_FILE).exists():
-        from multigrasp.frames.segmenter import load_segmenter
-
         with _quiet_exporter():
-            _export_segmenter(load_segmenter(out / SEGMENTER_FILE).net, out / SEGMENTER_ONNX)
+            net = for_inference(read_segmenter(out / SEGMENTER_FILE))
+            _export_segmenter(net, out / SEGMENTER_ONNX)
         manifest["segmenter"] = {
             "onnx_sha256": sha256(out / SEGMENTER_ONNX),
             "weights_sha256": sha256(out / SEGMENTER_FILE),
@@ -149,15 +151,13 @@ def _export_one(net, spec: NetworkSpec, path: Path, batch) -> None:
 
 def _export_segmenter(net, path: Path) -> None:
     """The segmenter as ONNX, its grid's height and width dynamic (every frame's differ)."""
-    from multigrasp.frames.segmenter import INPUTS
-
     dims = {
         2: torch.export.Dim("rows", min=8, max=4096),
         3: torch.export.Dim("cols", min=8, max=4096),
     }
     torch.onnx.export(
         net.eval(),
-        (torch.zeros(1, INPUTS, 96, 120),),
+        (torch.zeros(1, SEGMENTER_INPUTS, 96, 120),),
         str(path),
         input_names=["grid"],
         output_names=["out"],

@@ -30,7 +30,7 @@ def test_tables_have_two_to_six_objects_that_do_not_overlap_and_some_touch():
 
 
 def test_objects_set_apart_are_segmented_and_touching_ones_are_counted_as_merged(monkeypatch):
-    from multigrasp.recall import Recaller
+    from multigrasp.recall.recaller import Recaller
 
     # the shipped networks (the measures need methods to count), the geometric split
     geometric = Recaller.load(segmenter="off")

@@ -14,7 +14,7 @@ from multigrasp.evaluation.metrics import best_threshold
 from multigrasp.evaluation.report import markdown_table
 from multigrasp.heatmaps import gaussian_torch
 from multigrasp.models.normalise import InputNorm
-from multigrasp.recall import Recaller
+from multigrasp.recall.recaller import Recaller
 
 S = 64
 PEAKS = torch.tensor([[10.0, 10.0], [40.0, 40.0], [5.0, 60.0]])  # (u, v) of channels 0, 1, 2

@@ -167,7 +167,7 @@ def test_any_network_config_edit_loads_on_both_backends_or_gets_the_project_erro
 ):
     """A model.json that says other widths or channels than its weights: both backends
     refuse it with a message (the ONNX one used to recall with the old networks)."""
-    from multigrasp.recall import Recaller
+    from multigrasp.recall.recaller import Recaller
 
     d = tmp_path / "m"
     shutil.rmtree(d, ignore_errors=True)
@@ -225,7 +225,7 @@ api_values = st.one_of(
 @given(api_values, api_values, api_values)
 def test_the_python_api_takes_any_argument_or_gets_the_project_error(shipped_copy, K, pixel, box):
     """What a ROS node may hand to Recaller.recall: a result or a MultigraspError."""
-    from multigrasp.recall import Recaller
+    from multigrasp.recall.recaller import Recaller
 
     rec = _api_recaller(shipped_copy)
     depth = np.full((120, 160), 900.0, np.float32)
@@ -241,7 +241,7 @@ _RECALLERS: dict = {}
 
 
 def _api_recaller(path):
-    from multigrasp.recall import Recaller
+    from multigrasp.recall.recaller import Recaller
 
     if path not in _RECALLERS:
         _RECALLERS[path] = Recaller.load(path)

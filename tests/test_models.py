@@ -228,7 +228,7 @@ def _broken_copies(shipped_dir, tmp_path):
 
 def test_a_broken_model_directory_is_named_as_broken_on_either_backend(shipped_dir, tmp_path):
     from multigrasp.models.io import ModelError
-    from multigrasp.recall import Recaller
+    from multigrasp.recall.recaller import Recaller
 
     for d, says in _broken_copies(shipped_dir, tmp_path):
         backends = ["auto"] if d.name == "forged" else ["auto", "torch"]  # torch runs no ONNX

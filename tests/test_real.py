@@ -18,7 +18,7 @@ from multigrasp.evaluation.real import (
     score_frame,
 )
 from multigrasp.hand.configuration import HandConfiguration
-from multigrasp.results import GraspMethod, RecallResult
+from multigrasp.recall.results import GraspMethod, RecallResult
 
 
 def _method(channel, uv, graspable=True):
@@ -105,7 +105,7 @@ def test_shipped_model_on_the_labelled_real_frames():
     on its support (one-object and raised-board frames) is found whole and has a
     graspable method on its body, and none off it."""
     from multigrasp.evaluation.real import evaluate_real
-    from multigrasp.recall import Recaller
+    from multigrasp.recall.recaller import Recaller
 
     res, _ = evaluate_real(Recaller.load(), REALDATA / "depth", progress=False)
     labels = json.loads((REALDATA / "depth" / "labels.json").read_text())

@@ -12,7 +12,7 @@ from multigrasp.frames.objects import find_objects
 from multigrasp.models.io import build, save_model_dir
 from multigrasp.models.normalise import InputNorm
 from multigrasp.models.registry import NETWORKS
-from multigrasp.recall import Recaller
+from multigrasp.recall.recaller import Recaller
 from multigrasp.synth.scene import render_frame
 
 
@@ -613,7 +613,7 @@ def test_each_graspable_method_is_distinct_and_has_a_hand(untrained_model):
 
     from multigrasp.camera import Crop
     from multigrasp.hand.configuration import HandConfiguration
-    from multigrasp.results import GraspMethod, RecallResult, distinct_methods
+    from multigrasp.recall.results import GraspMethod, RecallResult, distinct_methods
 
     def method(c, cert, uv, point_mm, hand, hand_mm=700.0, turn_deg=None):
         mask = np.zeros((64, 64), bool)
@@ -665,7 +665,7 @@ def test_each_graspable_method_is_distinct_and_has_a_hand(untrained_model):
 
 
 def test_a_hand_unsure_of_its_outline_is_drawn_at_a_share_of_its_peak():
-    from multigrasp.recall import HAND_MIN_PEAK, HAND_PEAK_SHARE, hand_region
+    from multigrasp.recall.networks import HAND_MIN_PEAK, HAND_PEAK_SHARE, hand_region
 
     yy, xx = np.mgrid[:64, :64]
     blob = np.exp(-((yy - 30) ** 2 + (xx - 20) ** 2) / (2 * 6.0**2))  # peak 1 at (30, 20)
@@ -810,7 +810,7 @@ def test_an_open_vessel_seen_into_stays_one_object(name, seed, elevation, distan
 
 
 def test_a_method_on_another_object_found_is_not_this_objects():
-    from multigrasp.results import GraspMethod, not_on_others
+    from multigrasp.recall.results import GraspMethod, not_on_others
 
     own = np.zeros((40, 60), bool)
     own[10:30, 5:25] = True

@@ -70,7 +70,7 @@ def test_bad_meshes_in_a_scan_folder_are_reported_and_skipped(tmp_path):
     from multigrasp.errors import MultigraspError
     from multigrasp.evaluation.report import scanned_table
     from multigrasp.evaluation.scanned import evaluate_scanned
-    from multigrasp.recall import Recaller
+    from multigrasp.recall.recaller import Recaller
 
     def put(name, mesh):
         (tmp_path / name).mkdir()

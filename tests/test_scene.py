@@ -8,8 +8,8 @@ from multigrasp.hand.kinematics import capsules
 from multigrasp.models.io import build, save_model_dir
 from multigrasp.models.normalise import InputNorm
 from multigrasp.models.registry import NETWORKS
-from multigrasp.recall import Recaller
-from multigrasp.scene import hand_mesh, write_scene
+from multigrasp.recall.recaller import Recaller
+from multigrasp.recall.scene import hand_mesh, write_scene
 from multigrasp.synth.scene import render_frame
 
 

@@ -159,7 +159,7 @@ def _pair(rng):
 def test_the_shipped_segmenter_finds_touching_objects_and_keeps_single_ones_whole():
     """On rendered objects alone or touching a neighbour (types the segmenter was not
     trained on among them), most objects are found whole, and no object alone is cut."""
-    from multigrasp.recall import SHIPPED_MODEL
+    from multigrasp.recall.recaller import SHIPPED_MODEL
 
     s = seg.load_segmenter(SHIPPED_MODEL / segnet.FILE)
     rng = np.random.default_rng(5)
@@ -178,7 +178,7 @@ def test_the_shipped_segmenter_finds_touching_objects_and_keeps_single_ones_whol
 
 
 def test_recall_uses_the_model_directorys_segmenter_else_the_shipped_one(tmp_path):
-    from multigrasp.recall import SHIPPED_MODEL
+    from multigrasp.recall.recaller import SHIPPED_MODEL
 
     assert seg.choose_segmenter(tmp_path, "off") is None
     shipped = seg.choose_segmenter(tmp_path, "auto")  # no segmenter here: the shipped one
@@ -234,7 +234,7 @@ def test_the_grid_of_the_objects_window_is_the_whole_frames():
 def test_the_segmenters_onnx_file_gives_its_labels_and_a_stale_one_is_ignored(tmp_path):
     import shutil
 
-    from multigrasp.recall import SHIPPED_MODEL
+    from multigrasp.recall.recaller import SHIPPED_MODEL
 
     shipped = SHIPPED_MODEL / segnet.FILE
     a, b = seg.load_segmenter(shipped), seg.load_segmenter(shipped, onnx=True)
@@ -276,7 +276,7 @@ def test_the_shipped_segmenters_votes_do_not_lean_on_grids_of_any_size():
     """Its offsets point at the objects' centres on average (within half a cell) on
     grids whose sizes are not multiples of its stride: the grid is padded as its
     training crops are (unpadded, they leaned 1.5-2 cells up and left)."""
-    from multigrasp.recall import SHIPPED_MODEL
+    from multigrasp.recall.recaller import SHIPPED_MODEL
 
     s = seg.load_segmenter(SHIPPED_MODEL / segnet.FILE)
     rng = np.random.default_rng(8)

@@ -202,8 +202,8 @@ def recall_cmd(args) -> int:
 
     from multigrasp.assets import SAMPLES
     from multigrasp.conventions import MS_PER_S
-    from multigrasp.outputs import depth_files, recall_files
-    from multigrasp.recall import Recaller, set_threads
+    from multigrasp.recall.outputs import depth_files, recall_files
+    from multigrasp.recall.recaller import Recaller, set_threads
 
     threads = set_threads(args.threads)
     recaller = Recaller.load(
@@ -282,7 +282,7 @@ def eval_cmd(args) -> int:
         write_scanned,
     )
     from multigrasp.models.io import set_threshold
-    from multigrasp.recall import Recaller, set_threads
+    from multigrasp.recall.recaller import Recaller, set_threads
 
     if args.data is None and args.scanned is None and not args.clutter and args.real is None:
         raise MultigraspError(

@@ -82,7 +82,7 @@ def build_parser() -> argparse.ArgumentParser:
     from multigrasp.frames.depth import MAX_FRAME_PIXELS
     from multigrasp.models.registry import NETWORKS
     from multigrasp.models.segmenter import SegmenterConfig
-    from multigrasp.recall import RECALL_THREADS
+    from multigrasp.recall.recaller import RECALL_THREADS
     from multigrasp.synth.config import SENSOR_EFFECTS, SynthConfig
     from multigrasp.synth.grasp import PLACEMENTS
     from multigrasp.training import TrainConfig

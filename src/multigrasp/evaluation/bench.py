@@ -287,7 +287,7 @@ def run(
     """Every measurement, for each thread count in ``threads``; ``log(message)`` is told
     what is being timed (default: the module's logger at INFO). ``segmenter``: as
     ``Recaller.load``'s."""
-    from multigrasp.recall import Recaller, set_threads
+    from multigrasp.recall.recaller import Recaller, set_threads
 
     log = log or logger.info
     threads = (threads,) if isinstance(threads, int) else tuple(threads)

@@ -46,7 +46,7 @@ from multigrasp.evaluation.metrics import (
 from multigrasp.evaluation.report import goal_check
 from multigrasp.heatmaps import peaks as heatmap_peaks
 from multigrasp.losses import select_channel
-from multigrasp.recall import Recaller
+from multigrasp.recall.recaller import Recaller
 
 
 @dataclass

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from multigrasp.hand.kinematics import capsules
-from multigrasp.results import GraspMethod, RecallResult
+from multigrasp.recall.results import GraspMethod, RecallResult
 
 OBJECT_RGBA = (40, 110, 220, 255)
 TABLE_RGBA = (150, 150, 150, 255)

@@ -12,7 +12,8 @@ from multigrasp.camera import Intrinsics
 from multigrasp.errors import MultigraspError
 from multigrasp.files import atomic_write_json
 from multigrasp.frames.depth import MAX_FRAME_PIXELS, load_depth
-from multigrasp.recall import Recaller, RecallResult
+from multigrasp.recall.recaller import Recaller
+from multigrasp.recall.results import RecallResult
 
 OBJECT_RGBA = (40, 90, 255, 255)
 HAND_RGBA = (255, 210, 0, 255)
@@ -69,7 +70,7 @@ def write_recall(
     JSON alone)."""
     import trimesh
 
-    from multigrasp.scene import write_scene
+    from multigrasp.recall.scene import write_scene
     from multigrasp.viz import recall_figure
 
     out.mkdir(parents=True, exist_ok=True)

@@ -27,7 +27,7 @@ from multigrasp.heatmaps import peaks as heatmap_peaks
 from multigrasp.losses import select_channel
 from multigrasp.models.io import build
 from multigrasp.models.normalise import InputNorm, normalise
-from multigrasp.recall import Recaller
+from multigrasp.recall.recaller import Recaller
 from multigrasp.training import TrainConfig, train
 from multigrasp.training.checkpoint import load_checkpoint
 
@@ -116,9 +116,9 @@ def hand_measures(hand: Recaller, posnet, arrays, split: str) -> dict:
 
 def fig3(net1, arrays, out: Path) -> None:
     """The C = 1 heatmap on held-out objects with two afforded kinds (the paper's Fig. 3 b)."""
-    from multigrasp.viz import _plt, _save, depth_rgb, overlay_heatmap
+    from multigrasp.viz import depth_rgb, overlay_heatmap, pyplot, save_figure
 
-    plt = _plt()
+    plt = pyplot()
     val = np.nonzero((arrays["split"] == 1) & ((arrays["afforded_kind"] >= 0).sum(1) >= 2))[0]
     pick = val[np.linspace(0, len(val) - 1, 4).astype(int)]
     x, _ = _inputs(arrays, pick)
@@ -131,7 +131,7 @@ def fig3(net1, arrays, out: Path) -> None:
         ax.plot(uv[:, 0], uv[:, 1], "g+", ms=9)
         ax.axis("off")
     fig.suptitle("C = 1: one heatmap, afforded places +", fontsize=9)
-    _save(fig, out)
+    save_figure(fig, out)
 
 
 def main() -> None:

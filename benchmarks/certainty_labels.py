@@ -28,7 +28,7 @@ from pathlib import Path
 
 from multigrasp.evaluation.evaluate import EvalConfig, evaluate
 from multigrasp.files import atomic_write_json
-from multigrasp.recall import Recaller
+from multigrasp.recall.recaller import Recaller
 from multigrasp.training import TrainConfig, train
 
 VARIANTS = {

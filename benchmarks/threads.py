@@ -24,7 +24,7 @@ import torch
 from multigrasp.evaluation.bench import sample_frames, time_training
 from multigrasp.files import atomic_write_json
 from multigrasp.models.onnx import export_onnx
-from multigrasp.recall import Recaller, set_threads
+from multigrasp.recall.recaller import Recaller, set_threads
 
 
 def _spin(stop):

@@ -1,6 +1,9 @@
 """Hand configurations: labels in the crop frame decode back to the true wrist pose,
 turn with the image, and read out as a moveit_msgs/Grasp."""
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -161,3 +164,54 @@ def test_moveit_grasp_fields():
     opened = g["pre_grasp_posture"]["points"][0]["positions"]
     flex = [i for i, n in enumerate(JOINT_NAMES) if "abd" not in n]
     assert all(opened[i] <= cfg.joints[i] + 1e-12 for i in flex)
+
+
+ROS = Path(__file__).resolve().parents[2] / "shared" / "ros" / "moveit_msgs" / "msg"
+
+
+def _ros_message(store, msgtype: str, value):
+    """A rosbags message of ``msgtype`` from a dict that must hold exactly its fields."""
+    import dataclasses
+
+    cls = store.types[msgtype]
+    fields = [f for f in dataclasses.fields(cls) if f.name != "__msgtype__"]
+    assert set(value) == {f.name for f in fields}, (
+        msgtype,
+        sorted(set(value) ^ {f.name for f in fields}),
+    )
+    kw = {}
+    for f in fields:
+        t, v = f.type, value[f.name]
+        if t.startswith("list[") and "__msg__" in t:
+            kw[f.name] = [_ros_message(store, t[5:-1].replace("__", "/"), x) for x in v]
+        elif "__msg__" in t:
+            kw[f.name] = _ros_message(store, t.replace("__", "/"), v)
+        elif t.startswith("np.ndarray"):
+            kw[f.name] = np.asarray(v, dtype=np.float64)
+        else:
+            kw[f.name] = v
+    return cls(**kw)
+
+
+@pytest.mark.skipif(not ROS.exists(), reason="../shared/ros absent")
+def test_every_moveit_grasp_record_is_a_complete_ros_message():
+    """Built into the real moveit_msgs/Grasp type (registered from its definition) and
+    serialised: every field present, none extra, each of its type."""
+    rosbags = pytest.importorskip("rosbags.typesys")
+    store = rosbags.get_typestore(rosbags.Stores.ROS2_HUMBLE)
+    for name in ("GripperTranslation", "Grasp"):
+        text = (ROS / f"{name}.msg").read_text()
+        store.register(rosbags.get_types_from_msg(text, f"moveit_msgs/msg/{name}"))
+    R = Rotation.from_rotvec([0.2, -0.1, 0.5]).as_matrix()
+    lo, hi = joint_limits()
+    cfg = HandConfiguration(R, np.array([0.1, 0.0, 0.7]), (lo + hi) / 2, 1.02)
+    for normal in (np.array([0.0, -0.7, -0.7]), None):
+        record = json.loads(
+            json.dumps(cfg.moveit_grasp("object0_channel1", 0.9, normal, ("object0",)))
+        )
+        msg = _ros_message(store, "moveit_msgs/msg/Grasp", record)
+        raw = store.serialize_cdr(msg, "moveit_msgs/msg/Grasp")
+        back = store.deserialize_cdr(raw, "moveit_msgs/msg/Grasp")
+        assert back.id == "object0_channel1" and back.allowed_touch_objects == ["object0"]
+        np.testing.assert_allclose(back.grasp_posture.points[0].positions, cfg.joints)
+        assert back.grasp_pose.header.frame_id == "camera_optical"

@@ -11,7 +11,7 @@ from multigrasp.conventions import HAND_BACKGROUND_MM, heatmap_from_disk
 DEPTH_CMAP = "jet_r"  # red = near, blue = far (the paper's colour map)
 
 
-def _plt():
+def pyplot():
     import matplotlib
 
     matplotlib.use("Agg")
@@ -20,8 +20,8 @@ def _plt():
     return plt
 
 
-def _save(fig, out: Path, dpi: int = 100) -> Path:
-    plt = _plt()
+def save_figure(fig, out: Path, dpi: int = 100) -> Path:
+    plt = pyplot()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
@@ -64,7 +64,7 @@ def overlay_hand(obj_rgb: np.ndarray, hand_mm: np.ndarray, obj_mm: np.ndarray) -
 def dataset_preview(arrays: dict, info: dict, out: Path, rows: int = 6, per_row: int = 3) -> Path:
     """A grid like the paper's Fig. 7: each row one object image and several of its grasps
     (heatmap over the object, then the hand shape over the object)."""
-    plt = _plt()
+    plt = pyplot()
     views = np.unique(arrays["view"])
     rng = np.random.default_rng(0)
     pick = rng.choice(views, size=min(rows, len(views)), replace=False) if len(views) else []
@@ -92,14 +92,14 @@ def dataset_preview(arrays: dict, info: dict, out: Path, rows: int = 6, per_row:
     for ax in axs.ravel():
         ax.set_xticks([])
         ax.set_yticks([])
-    return _save(fig, out, dpi=110)
+    return save_figure(fig, out, dpi=110)
 
 
 def loss_figure(csv_path: Path, out: Path) -> Path:
     """Training loss of each network against step (like the paper's Fig. 8)."""
     import csv
 
-    plt = _plt()
+    plt = pyplot()
     rows = list(csv.DictReader(Path(csv_path).open()))
     stages = list(dict.fromkeys(r["stage"] for r in rows))  # in training order
     fig, axs = plt.subplots(
@@ -117,14 +117,14 @@ def loss_figure(csv_path: Path, out: Path) -> Path:
         ax.set_xlabel("step")
         ax.set_yscale("log")
         ax.legend(fontsize=7)
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
 def recall_figure(result, out: Path, frame_mm: np.ndarray | None = None) -> Path:
     """Like the paper's Fig. 10 / 14: the frame with the crop, the object, then one row per
     channel: heatmap over the object, hand shape over the object, certainty; rows judged
     ungraspable are darkened."""
-    plt = _plt()
+    plt = pyplot()
     methods = result.methods
     obj = result.object_depth_mm
     on = obj[obj > 0]
@@ -171,14 +171,14 @@ def recall_figure(result, out: Path, frame_mm: np.ndarray | None = None) -> Path
             color="black" if m.graspable else "gray",
         )
         axs[r, c0 + 2].set_title("certainty", fontsize=8)
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
 def eval_figure(records: list[dict], out: Path, title: str = "") -> Path:
     """Like the paper's Fig. 10 / 12, one row per object image: the object; the channel
     Eq. 2 selects, true position green, estimate red, overlap yellow; every channel with
     its certainty; the recalled hand and the true hand over the object."""
-    plt = _plt()
+    plt = pyplot()
     C = records[0]["heatmaps"].shape[0] if records else 1
     cols = 4 + C
     fig, axs = plt.subplots(
@@ -208,7 +208,7 @@ def eval_figure(records: list[dict], out: Path, title: str = "") -> Path:
             axs[r, 2 + C + j].set_title("hand (recalled)" if j == 0 else "hand (true)", fontsize=7)
     if title:
         fig.suptitle(title, fontsize=9)
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
 METHOD_COLOURS = ("#ff2d2d", "#2dff6a", "#3da5ff", "#ffd22d", "#ff6ef2", "#2dfff0")
@@ -239,7 +239,7 @@ def real_frame_figure(rec: dict, out: Path) -> Path:
     labels' body boxes (white) and handle boxes (yellow), dashed."""
     import cv2
 
-    plt = _plt()
+    plt = pyplot()
     depth = rec["depth_mm"]
     fig, ax = plt.subplots(figsize=(6.4, 6.4 * depth.shape[0] / depth.shape[1]))
     ax.imshow(depth_rgb(depth) * 0.6)
@@ -272,4 +272,4 @@ def real_frame_figure(rec: dict, out: Path) -> Path:
                 )
     ax.set_title(rec["file"], fontsize=8)
     ax.axis("off")
-    return _save(fig, out)
+    return save_figure(fig, out)

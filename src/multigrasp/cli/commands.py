@@ -310,7 +310,8 @@ def eval_cmd(args) -> int:
         print(scanned_table(res))
         print(f"wrote {out / 'eval_scanned.json'}, {out / 'eval_scanned.md'} and a figure")
     if args.real is not None:
-        from multigrasp.evaluation.real import evaluate_real, real_table, write_real
+        from multigrasp.evaluation.real import evaluate_real
+        from multigrasp.evaluation.report import real_table, write_real
 
         res, recs = evaluate_real(recaller, args.real, progress=not args.quiet)
         res["model"] = model

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from multigrasp.evaluation.real import SURFACE_MM
 from multigrasp.files import atomic_write_json
 
 # Fig. 9 of the paper (Sec. 4.2), mean (std); accuracy and precision in per cent.
@@ -23,8 +24,8 @@ PAPER_FIG9 = {
         "certainty_precision": 96.5,
     },
 }
-# The goals for the shipped model on held-out types: issue 14's (issue 5 had asked for
-# 2.04 px, the paper's, 25 mm of hand depth and under 5 % false recalls).
+# The project's goals for a model on held-out types (the paper reaches 2.04 px, 33.3 mm
+# of hand depth, certainty 93.8 / 96.5 %).
 GOALS = {
     "position_px": 1.0,
     "position_mm": 10.0,
@@ -161,7 +162,7 @@ def markdown_table(results: dict, title: str = "multigrasp eval") -> str:
     return "\n".join(lines) + "\n"
 
 
-CONFIG_GOALS = {  # issue 12: medians, except the joints' mean; closure on afforded places
+CONFIG_GOALS = {  # medians, except the joints' mean; closure on afforded places
     "wrist_position_mm": 15.0,
     "orientation_deg": 20.0,
     "joint_abs_deg": 10.0,
@@ -212,7 +213,7 @@ def _configuration_lines(results: dict) -> list[str]:
                 lines += ["", f"{what} failed: {fails}."]
         lines += [
             "",
-            "Goals (issue 12, medians; joints mean; closure on afforded places): "
+            "Goals (medians; joints mean; closure on afforded places): "
             + ", ".join(f"{k} {v}" for k, v in CONFIG_GOALS.items()),
         ]
     return lines
@@ -278,3 +279,82 @@ def write_scanned(res: dict, records: list, out: Path) -> list[Path]:
     (out / "eval_scanned.md").write_text(scanned_table(res))
     fig = eval_figure(records, out / "eval_scanned.png", "scanned meshes")
     return [out / "eval_scanned.json", out / "eval_scanned.md", fig]
+
+
+def real_table(res: dict) -> str:
+    """Markdown: the totals, then one line per labelled object and per failed check."""
+    t = res["totals"]
+    lines = [
+        f"# multigrasp eval --real of {res.get('model', 'a model')}",
+        "",
+        "| measure | count |",
+        "|---|---|",
+        f"| frames (failed) | {t['frames']} ({t['frames_failed']}) |",
+        f"| labelled objects found whole | {t['found_whole']} of {t['objects_scored']} |",
+        f"| merged with another labelled object | {t['merged']} |",
+        f"| visible handles recalled | {t['handles_recalled']} of {t['handles_visible']} |",
+        f"| bodies with a graspable method | {t['bodies_recalled']} of {t['objects_scored']} |",
+        f"| graspable methods of the labelled objects | {t['labelled_graspable_methods']} |",
+        f"| ... off their object | {t['off_object']} |",
+        f"| ... inventing a handle | {t['invented_handles']} |",
+    ]
+    for say, key in (
+        (f"point > {SURFACE_MM:.0f} mm behind the seen surface", "point_behind_surface"),
+        ("wrist or pre-grasp inside or behind the seen surface", "wrist_inside_surface"),
+        ("hand through the support plane", "through_table"),
+    ):
+        lines.append(f"| ... {say} | {t['labelled_' + key]} |")
+    lines += [
+        f"| graspable methods of every object found | {t['graspable_methods']} |",
+        f"| ... with a point, wrist or hand failing a 3-D check | {t['failing_3d']} |",
+        "",
+        "| frame | object | found | box cover / IoU | merged with | handle | off |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for f in res["frames"]:
+        for o in f["objects"]:
+            state = "whole" if o["whole"] else ("found" if o["found"] else "missed")
+            if not o["whole_expected"]:
+                state += " (pile or barely seen)"
+            handle = "yes" if o["handle_recalled"] else ("no" if o["handle_visible"] else "-")
+            lines.append(
+                f"| {f['file']} | {o['name']} | {state} | {o['box_cover']:.2f} / "
+                f"{o['box_iou']:.2f} | {', '.join(o['merged_with']) or '-'} | {handle} | "
+                f"{o['off_object'] or '-'} |"
+            )
+    bad = [
+        (f["file"], m)
+        for f in res["frames"]
+        for m in f["methods"]
+        if m["labelled"] and (m["point_off"] or m["wrist_inside"] or m["through_table"])
+    ]
+    if bad:
+        lines += ["", "Graspable methods of labelled objects that fail a 3-D check:", ""]
+        for name, m in bad:
+            what = []
+            if m["point_off"]:
+                behind = m["point_behind_mm"]
+                far = "nothing seen near its pixel" if behind is None else f"{behind:.0f} mm"
+                what.append(f"point behind the seen surface ({far})")
+            if m["wrist_inside"]:
+                what.append("wrist or pre-grasp inside or behind the seen surface")
+            if m["through_table"]:
+                what.append(f"hand {m['below_table_mm']:.0f} mm below the support plane")
+            where = f"{name}, object {m['object_id']}, channel {m['channel']}"
+            lines.append(f"- {where}: " + "; ".join(what))
+    return "\n".join(lines) + "\n"
+
+
+def write_real(res: dict, records: list, out: Path) -> list[Path]:
+    """``eval_real.json``, ``eval_real.md`` and one figure per frame into ``out``."""
+    from multigrasp.viz import real_frame_figure
+
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(out / "eval_real.json", res)
+    (out / "eval_real.md").write_text(real_table(res))
+    written = [out / "eval_real.json", out / "eval_real.md"]
+    figs = out / "real"
+    for rec in records:
+        stem = rec["file"].replace("/", "__").removesuffix(".png")
+        written.append(real_frame_figure(rec, figs / f"{stem}.png"))
+    return written

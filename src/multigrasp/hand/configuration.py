@@ -238,6 +238,36 @@ def joint_limits() -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
+def _header() -> dict:
+    return {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": CAMERA_FRAME_ID}
+
+
+def _trajectory(joints) -> dict:
+    """A ``trajectory_msgs/JointTrajectory`` of one point: these joint positions."""
+    return {
+        "header": _header(),
+        "joint_names": list(JOINT_NAMES),
+        "points": [
+            {
+                "positions": [float(x) for x in joints],
+                "velocities": [],
+                "accelerations": [],
+                "effort": [],
+                "time_from_start": {"sec": 0, "nanosec": 0},
+            }
+        ],
+    }
+
+
+def _translation(direction, desired: float, least: float) -> dict:
+    """A ``moveit_msgs/GripperTranslation`` along ``direction`` in the camera frame."""
+    return {
+        "direction": {"header": _header(), "vector": _xyz(direction)},
+        "desired_distance": float(desired),
+        "min_distance": float(least),
+    }
+
+
 def _xyz(v) -> dict:
     return {"x": float(v[0]), "y": float(v[1]), "z": float(v[2])}
 
@@ -285,45 +315,33 @@ class HandConfiguration:
             "backed_off_m": float(self.backed_off_m),
         }
 
-    def moveit_grasp(self, grasp_id: str, quality: float, table_normal=None) -> dict:
-        """Fields shaped like ROS ``moveit_msgs/Grasp`` (docs/recall.md maps each)."""
+    def moveit_grasp(
+        self, grasp_id: str, quality: float, table_normal=None, touch: tuple[str, ...] = ()
+    ) -> dict:
+        """A complete ``moveit_msgs/Grasp`` as a dict, every field of the message and of
+        the messages inside it (docs/recall.md maps each): a ROS converter takes it as
+        it is. ``touch``: the objects the hand may touch (the grasped one)."""
         q = Rotation.from_matrix(self.rotation).as_quat()  # x, y, z, w
-        up = None if table_normal is None else np.asarray(table_normal, float)
-        names = list(JOINT_NAMES)
+        # the retreat after the grasp lifts along the table's normal where one was found,
+        # else backs off along the approach; the retreat after placing backs off too
+        lift = -self.approach if table_normal is None else np.asarray(table_normal, float)
         return {
             "id": grasp_id,
-            "pre_grasp_posture": {
-                "joint_names": names,
-                "points": [{"positions": self.open_joints().tolist()}],
-            },
-            "grasp_posture": {
-                "joint_names": names,
-                "points": [{"positions": self.joints.tolist()}],
-            },
+            "pre_grasp_posture": _trajectory(self.open_joints()),
+            "grasp_posture": _trajectory(self.joints),
             "grasp_pose": {
-                "header": {"frame_id": CAMERA_FRAME_ID},
+                "header": _header(),
                 "pose": {
                     "position": _xyz(self.position_m),
                     "orientation": {"x": q[0], "y": q[1], "z": q[2], "w": q[3]},
                 },
             },
             "grasp_quality": float(quality),
-            "pre_grasp_approach": {
-                "direction": {
-                    "header": {"frame_id": CAMERA_FRAME_ID},
-                    "vector": _xyz(self.approach),
-                },
-                "desired_distance": PREGRASP_M,
-                "min_distance": PREGRASP_MIN_M,
-            },
-            "post_grasp_retreat": None
-            if up is None
-            else {
-                "direction": {"header": {"frame_id": CAMERA_FRAME_ID}, "vector": _xyz(up)},
-                "desired_distance": RETREAT_M,
-                "min_distance": 0.5 * RETREAT_M,
-            },
-            "hand_scale": float(self.scale),
+            "pre_grasp_approach": _translation(self.approach, PREGRASP_M, PREGRASP_MIN_M),
+            "post_grasp_retreat": _translation(lift, RETREAT_M, 0.5 * RETREAT_M),
+            "post_place_retreat": _translation(-self.approach, RETREAT_M, 0.5 * RETREAT_M),
+            "max_contact_force": 0.0,  # MoveIt: 0 or less, no limit
+            "allowed_touch_objects": list(touch),
         }
 
 

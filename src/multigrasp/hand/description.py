@@ -87,7 +87,8 @@ def joints(scale: float = 1.0) -> list[Joint]:
     return out
 
 
-def _fmt(v) -> str:
+def nums(v) -> str:
+    """Numbers as URDF and MJCF attributes take them: space-separated, 9 digits."""
     return " ".join(f"{float(x):.9g}" for x in np.atleast_1d(v))
 
 
@@ -109,18 +110,27 @@ def _urdf_capsule(link: ET.Element, a: np.ndarray, b: np.ndarray, radius: float)
     for tag in ("visual", "collision"):
         for xyz, rpy, (shape, attrs) in parts:
             el = ET.SubElement(link, tag)
-            ET.SubElement(el, "origin", xyz=_fmt(xyz), rpy=_fmt(rpy))
+            ET.SubElement(el, "origin", xyz=nums(xyz), rpy=nums(rpy))
             geo = ET.SubElement(el, "geometry")
-            ET.SubElement(geo, shape, {k: _fmt(v) for k, v in attrs.items()})
+            ET.SubElement(geo, shape, {k: nums(v) for k, v in attrs.items()})
 
 
 def _urdf_inertial(link: ET.Element, mass: float, centre: np.ndarray, size: float) -> None:
     """A solid sphere's inertia of the link's mass: enough for simulators that need one."""
     el = ET.SubElement(link, "inertial")
-    ET.SubElement(el, "origin", xyz=_fmt(centre), rpy="0 0 0")
-    ET.SubElement(el, "mass", value=_fmt(mass))
+    ET.SubElement(el, "origin", xyz=nums(centre), rpy="0 0 0")
+    ET.SubElement(el, "mass", value=nums(mass))
     i = 0.4 * mass * size**2
-    ET.SubElement(el, "inertia", ixx=_fmt(i), iyy=_fmt(i), izz=_fmt(i), ixy="0", ixz="0", iyz="0")
+    ET.SubElement(
+        el,
+        "inertia",
+        ixx=nums(i),
+        iyy=nums(i),
+        izz=nums(i),
+        ixy="0",
+        ixz="0",
+        iyz="0",
+    )
 
 
 def urdf(scale: float = 1.0) -> str:
@@ -143,10 +153,15 @@ def urdf(scale: float = 1.0) -> str:
         el = ET.SubElement(robot, "joint", name=j.name, type="revolute")
         ET.SubElement(el, "parent", link=j.parent)
         ET.SubElement(el, "child", link=j.child)
-        ET.SubElement(el, "origin", xyz=_fmt(j.origin), rpy=_fmt(_rpy(j.rotation)))
-        ET.SubElement(el, "axis", xyz=_fmt(j.axis))
+        ET.SubElement(el, "origin", xyz=nums(j.origin), rpy=nums(_rpy(j.rotation)))
+        ET.SubElement(el, "axis", xyz=nums(j.axis))
         ET.SubElement(
-            el, "limit", lower=_fmt(j.limits[0]), upper=_fmt(j.limits[1]), effort="5", velocity="3"
+            el,
+            "limit",
+            lower=nums(j.limits[0]),
+            upper=nums(j.limits[1]),
+            effort="5",
+            velocity="3",
         )
     ET.indent(robot)
     return '<?xml version="1.0"?>\n' + ET.tostring(robot, encoding="unicode") + "\n"
@@ -163,23 +178,27 @@ def mjcf_body(parent: ET.Element, scale: float = 1.0, name: str = "palm") -> ET.
             "geom",
             name=f"palm_{kinematics.FINGERS[i]}",
             type="capsule",
-            fromto=_fmt(np.concatenate([a, b])),
-            size=_fmt(r),
-            density=_fmt(TISSUE_DENSITY),
+            fromto=nums(np.concatenate([a, b])),
+            size=nums(r),
+            density=nums(TISSUE_DENSITY),
         )
     bodies = {"palm": palm}
     for j in joints(scale):
         quat = Rotation.from_matrix(j.rotation).as_quat(scalar_first=True)
         body = ET.SubElement(
-            bodies[j.parent], "body", name=j.child, pos=_fmt(j.origin), quat=_fmt(quat)
+            bodies[j.parent],
+            "body",
+            name=j.child,
+            pos=nums(j.origin),
+            quat=nums(quat),
         )
         ET.SubElement(
             body,
             "joint",
             name=j.name,
             type="hinge",
-            axis=_fmt(j.axis),
-            range=_fmt(j.limits),
+            axis=nums(j.axis),
+            range=nums(j.limits),
             limited="true",
         )
         if j.length > 0:
@@ -188,9 +207,9 @@ def mjcf_body(parent: ET.Element, scale: float = 1.0, name: str = "palm") -> ET.
                 "geom",
                 name=j.child,
                 type="capsule",
-                fromto=_fmt([0.0, 0.0, 0.0, 0.0, j.length, 0.0]),
-                size=_fmt(j.radius),
-                density=_fmt(TISSUE_DENSITY),
+                fromto=nums([0.0, 0.0, 0.0, 0.0, j.length, 0.0]),
+                size=nums(j.radius),
+                density=nums(TISSUE_DENSITY),
             )
         else:
             ET.SubElement(

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from multigrasp.hand.description import _fmt, joints, mjcf_body
+from multigrasp.hand.description import joints, mjcf_body, nums
 from multigrasp.synth.shapes import OpenBox, Revolved, Slab, Tube
 
 SECTORS = 16  # azimuth sectors of a solid of revolution
@@ -243,7 +243,11 @@ def _part_geoms(parts, sectors: int) -> tuple[list, list[dict]]:
                 part.path[:-1], part.path[1:], 0.5 * (part.radius[:-1] + part.radius[1:])
             ):
                 geoms.append(
-                    {"type": "capsule", "fromto": _fmt(np.concatenate([a, b])), "size": _fmt(r)}
+                    {
+                        "type": "capsule",
+                        "fromto": nums(np.concatenate([a, b])),
+                        "size": nums(r),
+                    }
                 )
         elif isinstance(part, OpenBox):
             hx, hy, h, w, bt = part.half_x, part.half_y, part.height, part.wall, part.bottom
@@ -255,9 +259,9 @@ def _part_geoms(parts, sectors: int) -> tuple[list, list[dict]]:
                 ((0, -hy + w / 2, h / 2), (hx, w / 2, h / 2)),
             ]
             for c, half in boxes:
-                geoms.append({"type": "box", "pos": _fmt(c), "size": _fmt(half)})
+                geoms.append({"type": "box", "pos": nums(c), "size": nums(half)})
         elif isinstance(part, Slab):
-            geoms.append({"type": "box", "pos": _fmt(part.centre), "size": _fmt(part.half)})
+            geoms.append({"type": "box", "pos": nums(part.centre), "size": nums(part.half)})
         else:
             raise TypeError(f"no MuJoCo geometry for a {type(part).__name__}")
     return meshes, geoms
@@ -353,7 +357,7 @@ def scene_xml(
     ET.SubElement(
         root,
         "option",
-        timestep=_fmt(TIMESTEP),
+        timestep=nums(TIMESTEP),
         integrator="implicitfast",
         cone="elliptic",
         impratio="10",
@@ -395,9 +399,9 @@ def scene_xml(
     ET.SubElement(
         body,
         "inertial",
-        pos=_fmt(com),
-        mass=_fmt(mass * density_factor),
-        fullinertia=_fmt(inertia * density_factor),
+        pos=nums(com),
+        mass=nums(mass * density_factor),
+        fullinertia=nums(inertia * density_factor),
     )
     for g in geoms.geoms:
         ET.SubElement(body, "geom", g)
@@ -419,7 +423,7 @@ def scene_xml(
     for b in palm.iter("body"):
         b.set("gravcomp", "1")
     eq = ET.SubElement(root, "equality")
-    ET.SubElement(eq, "weld", body1="target", body2="palm", solref=_fmt([2 * TIMESTEP, 1]))
+    ET.SubElement(eq, "weld", body1="target", body2="palm", solref=nums([2 * TIMESTEP, 1]))
     for g in palm.iter("geom"):  # the hand touches the object and table, not itself
         g.set("contype", str(HAND_BIT))
         g.set("conaffinity", str(TABLE_BIT | OBJECT_BIT))
@@ -431,13 +435,13 @@ def scene_xml(
             "position",
             name=j.name,
             joint=j.name,
-            kp=_fmt(JOINT_KP),
-            forcerange=_fmt([-lim, lim]),
-            ctrlrange=_fmt(j.limits),
+            kp=nums(JOINT_KP),
+            forcerange=nums([-lim, lim]),
+            ctrlrange=nums(j.limits),
         )
     for j in root.iter("joint"):
         if j.get("type") == "hinge":
-            j.set("damping", _fmt(JOINT_DAMPING))
-            j.set("armature", _fmt(JOINT_ARMATURE))
+            j.set("damping", nums(JOINT_DAMPING))
+            j.set("armature", nums(JOINT_ARMATURE))
     ET.indent(root)
     return ET.tostring(root, encoding="unicode"), assets

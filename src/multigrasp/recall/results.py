@@ -171,7 +171,7 @@ class RecallResult:
         obj = self.object_id or 0
         return [
             m.configuration.moveit_grasp(
-                f"object{obj}_channel{m.channel}", m.certainty, self.table_normal
+                f"object{obj}_channel{m.channel}", m.certainty, self.table_normal, (f"object{obj}",)
             )
             for m in self.methods
             if m.graspable and m.configuration is not None

@@ -79,9 +79,9 @@ def write_scene(result: RecallResult, out: Path) -> list[Path]:
 
 def scene_figure(obj, table, hands, out: Path) -> Path:
     """The scene from the camera and from the side (points; hands as their vertices)."""
-    from multigrasp.viz import _plt, _save
+    from multigrasp.viz import pyplot, save_figure
 
-    plt = _plt()
+    plt = pyplot()
     fig, axs = plt.subplots(1, 2, figsize=(9, 4.2))
     views = [("from the camera", 0, 1, -1), ("from the side", 2, 1, -1)]
     for ax, (title, i, j, flip) in zip(axs, views):
@@ -104,4 +104,4 @@ def scene_figure(obj, table, hands, out: Path) -> Path:
         ax.set_xticks([])
         ax.set_yticks([])
     axs[0].legend(fontsize=7, markerscale=8, loc="lower left")
-    return _save(fig, out)
+    return save_figure(fig, out)

@@ -199,3 +199,16 @@ def test_eval_cli_writes_threshold(tiny_dataset, tmp_path):
     before = shipped.read_bytes()
     assert main(["eval", "--data", str(tiny_dataset), "--out", str(out), "--write-threshold"]) == 2
     assert shipped.read_bytes() == before
+
+
+def test_a_measure_with_nothing_to_count_is_undefined_not_a_score():
+    from multigrasp.evaluation.metrics import binary_scores
+    from multigrasp.evaluation.report import _pct
+
+    label = np.array([True, False, False, True])
+    none = binary_scores(np.zeros(4, bool), label)  # nothing called graspable
+    assert none["accuracy"] == 50.0 and none["precision"] is None
+    assert none["recall"] == 0.0 and none["f"] is None
+    no_pos = binary_scores(np.array([True, False, False, False]), np.zeros(4, bool))
+    assert no_pos["precision"] == 0.0 and no_pos["recall"] is None
+    assert _pct(None, "no channel called graspable") == "undefined (no channel called graspable)"

@@ -74,3 +74,53 @@ def test_urdf_forward_kinematics_matches_the_synthesis_hand(tmp_path):
 def test_bad_scale_is_refused(tmp_path):
     with pytest.raises(ValueError, match="scale"):
         description.write_hand_files(tmp_path, None, 5.0)
+
+
+def test_the_exported_mjcf_closes_on_a_cylinder_as_exported():
+    """multigrasp hand --mjcf, a can added beside it: the wrist actuators place the palm
+    where wrist_controls says (any rotation), and the joint actuators close the fingers
+    onto the can, which stops them."""
+    import xml.etree.ElementTree as ET
+
+    import mujoco
+    from scipy.spatial.transform import Rotation
+
+    root = ET.fromstring(description.mjcf())
+    can = ET.SubElement(root.find("worldbody"), "body", name="can")
+    ET.SubElement(can, "geom", name="can", type="cylinder", size="0.035 0.08")
+    m = mujoco.MjModel.from_xml_string(ET.tostring(root, encoding="unicode"))
+    d = mujoco.MjData(m)
+    assert m.nu == 26  # 6 wrist and 20 joint actuators
+
+    def settle(position, R, steps=250):
+        for name, v in description.wrist_controls(position, R).items():
+            d.ctrl[m.actuator(name).id] = v
+        for _ in range(steps):
+            mujoco.mj_step(m, d)
+        palm = d.body("palm")
+        turn = Rotation.from_matrix(palm.xmat.reshape(3, 3).T @ R).magnitude()
+        return np.linalg.norm(palm.xpos - position), np.degrees(turn)
+
+    rng = np.random.default_rng(0)
+    for _ in range(3):  # far from the can, any rotation
+        R = Rotation.random(random_state=rng).as_matrix()
+        gap, turn = settle(np.array([0.4, 0.3, 0.2]), R, 500)
+        assert gap < 1e-3 and turn < 1.0
+    # palm facing the can's axis (+z of the hand to -x of the world), fingers along +y
+    R = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
+    mujoco.mj_resetData(m, d)
+    gap, turn = settle(np.array([0.055, -0.03, 0.0]), R)
+    assert gap < 1e-3 and turn < 1.0
+    flex = [j for j in description.joints() if "abd" not in j.name]
+    for j in flex:
+        d.ctrl[m.actuator(j.name).id] = j.limits[1]
+    for _ in range(1000):
+        mujoco.mj_step(m, d)
+    geom = m.geom("can").id
+    on = [c for c in d.contact[: d.ncon] if geom in (c.geom1, c.geom2)]
+    links = {m.geom(c.geom1 if c.geom2 == geom else c.geom2).name for c in on}
+    digits = {n.split("_")[0] for n in links} - {"palm"}
+    assert len(digits) >= 3, links
+    stopped = [j for j in flex if d.qpos[m.jnt_qposadr[m.joint(j.name).id]] < 0.8 * j.limits[1]]
+    assert len(stopped) >= 3  # the can holds them back
+    assert min(c.dist for c in on) > -0.01  # soft contact, no finger through the can

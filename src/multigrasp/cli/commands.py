@@ -272,7 +272,6 @@ def recall_cmd(args) -> int:
 
 
 def eval_cmd(args) -> int:
-    from multigrasp.assets import SHIPPED_MODEL
     from multigrasp.errors import MultigraspError
     from multigrasp.evaluation.evaluate import EvalConfig, chosen_threshold, evaluate
     from multigrasp.evaluation.report import (
@@ -298,7 +297,7 @@ def eval_cmd(args) -> int:
         args.model, backend=args.backend, threads=threads, segmenter=args.segmenter
     )
     out = Path(args.out)
-    model = str(args.model or SHIPPED_MODEL)
+    model = str(args.model) if args.model else "the shipped model"
     if args.scanned is not None:
         from multigrasp.evaluation.scanned import evaluate_scanned
 

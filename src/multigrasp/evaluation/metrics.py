@@ -63,14 +63,17 @@ def hand_scores(region, depth_mm, true_mask, true_depth_mm, errors: list, ious: 
 
 
 def binary_scores(pred: np.ndarray, label: np.ndarray) -> dict:
+    """Accuracy, precision, recall and F in per cent; a measure with nothing to count
+    (precision where nothing is predicted graspable, recall where nothing is) is None,
+    not a number that reads like a score."""
     tp = float(np.sum(pred & label))
     fp = float(np.sum(pred & ~label))
     fn = float(np.sum(~pred & label))
-    acc = float(np.mean(pred == label)) if pred.size else 0.0
-    p = tp / (tp + fp) if tp + fp else 0.0
-    r = tp / (tp + fn) if tp + fn else 0.0
-    f = 2 * p * r / (p + r) if p + r else 0.0
-    return {"accuracy": 100 * acc, "precision": 100 * p, "recall": 100 * r, "f": 100 * f}
+    acc = 100 * float(np.mean(pred == label)) if pred.size else None
+    p = 100 * tp / (tp + fp) if tp + fp else None
+    r = 100 * tp / (tp + fn) if tp + fn else None
+    f = None if p is None or r is None else (2 * p * r / (p + r) if p + r else 0.0)
+    return {"accuracy": acc, "precision": p, "recall": r, "f": f}
 
 
 def auc(score: np.ndarray, label: np.ndarray) -> float | None:
@@ -87,7 +90,7 @@ def best_threshold(cert: np.ndarray, label: np.ndarray) -> tuple[float, float]:
     """The threshold in (0, 1) that maximises F on these channels, and that F (%)."""
     best = (0.5, -1.0)
     for t in np.linspace(0.05, 0.95, 91):
-        f = binary_scores(cert > t, label)["f"]
+        f = binary_scores(cert > t, label)["f"] or 0.0
         if f > best[1] + 1e-9:
             best = (round(float(t), 4), f)
     return best

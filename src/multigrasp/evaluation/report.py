@@ -65,9 +65,20 @@ def _ms(d: dict, digits: int = 2) -> str:
     return f"{d['mean']:.{digits}f} ± {d['std']:.{digits}f}"
 
 
+def _pct(x, why: str) -> str:
+    """A percentage, or why it is undefined."""
+    return f"undefined ({why})" if x is None else f"{x:.1f}"
+
+
 def markdown_table(results: dict, title: str = "multigrasp eval") -> str:
     """Fig. 9 side by side with the paper, then the measures beyond it."""
     lines = [f"# {title}", "", f"data: `{results['data']}`, threshold {results['threshold']:.2f}"]
+    if "validation" not in results["splits"]:
+        lines += [
+            "",
+            "No validation split in this dataset: every number below is on training types "
+            "(synthesise more objects, or give --val-types, for held-out types).",
+        ]
     lines += ["", "| measure | split | paper | this model |", "|---|---|---|---|"]
     for split, m in results["splits"].items():
         p = PAPER_FIG9[split]
@@ -92,17 +103,18 @@ def markdown_table(results: dict, title: str = "multigrasp eval") -> str:
             (
                 "certainty accuracy (%)",
                 f"{p['certainty_accuracy']}",
-                f"{m['certainty_accuracy']:.1f}",
+                _pct(m["certainty_accuracy"], "no channel"),
             ),
             (
                 "certainty precision (%)",
                 f"{p['certainty_precision']}",
-                f"{m['certainty_precision']:.1f}",
+                _pct(m["certainty_precision"], "no channel called graspable"),
             ),
             (
                 "certainty recall / F (%)",
                 "-",
-                f"{m['certainty_recall']:.1f} / {m['certainty_f']:.1f}",
+                f"{_pct(m['certainty_recall'], 'no graspable label')} / "
+                f"{_pct(m['certainty_f'], 'precision or recall undefined')}",
             ),
             (
                 "best-F threshold",

@@ -10,6 +10,7 @@ URDF has no capsule, so each is a cylinder with a sphere at either end.
 
 from __future__ import annotations
 
+import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,6 +23,29 @@ from multigrasp.hand import kinematics
 
 TISSUE_DENSITY = 1060.0  # kg/m^3, soft tissue (ICRP Publication 23)
 URDF_NAME, MJCF_NAME = "multigrasp_hand.urdf", "multigrasp_hand.xml"
+# Position actuators: torque = kp (target - angle), clipped to the joint's force limit.
+# Finger flexors give ~20-40 N at the fingertip, i.e. ~1-2 N m about the MCP joint
+# (5-10 cm lever); the distal joints are weaker.
+JOINT_KP = 4.0  # N m / rad
+FORCE_LIMIT = {"mcp_flex": 1.5, "cmc_flex": 1.5, "pip": 0.8, "mcp": 0.8, "dip": 0.4, "ip": 0.4}
+ABD_FORCE_LIMIT = 0.6  # N m, abduction of fingers and thumb
+JOINT_DAMPING = 0.1  # N m s / rad
+# reflected inertia of the joints (kg m^2): the links alone weigh grams, and kp on them
+# would oscillate at ~2,000 rad/s, beyond what a 2 ms step can follow; with this the
+# closed loop runs at ~45 rad/s, about critically damped by JOINT_DAMPING
+JOINT_ARMATURE = 0.002
+
+
+WRIST_KP = (2000.0, 50.0)  # N / m for the wrist's slides, N m / rad for its hinges: stiff,
+# an arm holding the hand where it is told
+WRIST_DAMPING = (100.0, 2.0)  # N s / m, N m s / rad: about critically damped
+WRIST_JOINTS = ("wrist_x", "wrist_y", "wrist_z", "wrist_rx", "wrist_ry", "wrist_rz")
+ROOT_FRAME_NOTE = (
+    " The root link palm is the hand frame: origin at the palm centre, +x toward the "
+    "thumb, +y toward the fingertips, +z out of the palm (the fingers flex toward +z); "
+    "metres, radians. A recalled configuration (recall.json) places this frame at "
+    "wrist_position_m with rotation wrist_rotation. "
+)
 
 
 @dataclass(frozen=True)
@@ -87,6 +111,12 @@ def joints(scale: float = 1.0) -> list[Joint]:
     return out
 
 
+def force_limit(joint: str) -> float:
+    if joint.endswith("abd"):
+        return ABD_FORCE_LIMIT
+    return next(v for k, v in FORCE_LIMIT.items() if joint.endswith(k))
+
+
 def nums(v) -> str:
     """Numbers as URDF and MJCF attributes take them: space-separated, 9 digits."""
     return " ".join(f"{float(x):.9g}" for x in np.atleast_1d(v))
@@ -136,6 +166,7 @@ def _urdf_inertial(link: ET.Element, mass: float, centre: np.ndarray, size: floa
 def urdf(scale: float = 1.0) -> str:
     """The hand as a URDF robot named ``multigrasp_hand``, root link ``palm``."""
     robot = ET.Element("robot", name="multigrasp_hand")
+    robot.append(ET.Comment(ROOT_FRAME_NOTE))
     palm = ET.SubElement(robot, "link", name="palm")
     ends, radii = kinematics.palm_capsules(scale)
     mass = sum(_capsule_mass(np.linalg.norm(e[1] - e[0]), r) for e, r in zip(ends, radii))
@@ -220,12 +251,63 @@ def mjcf_body(parent: ET.Element, scale: float = 1.0, name: str = "palm") -> ET.
 
 
 def mjcf(scale: float = 1.0) -> str:
-    """The hand alone as a MuJoCo model, the palm fixed at the world origin."""
+    """The hand as a MuJoCo model that can be simulated as it is: a 6-DoF wrist (slides
+    along x, y, z of the world, then hinges about x, y' and z'': the palm at position p
+    with rotation R is ``wrist_controls``) with position actuators, and a position
+    actuator on each of the 20 joints (the gains and force limits of the grasp check),
+    the hand's gravity compensated (an arm holds it)."""
     root = ET.Element("mujoco", model="multigrasp_hand")
-    ET.SubElement(root, "compiler", angle="radian")
-    mjcf_body(ET.SubElement(root, "worldbody"), scale)
+    root.append(ET.Comment(ROOT_FRAME_NOTE))
+    ET.SubElement(root, "compiler", angle="radian", autolimits="true")
+    ET.SubElement(root, "option", timestep="0.002", integrator="implicitfast")
+    world = ET.SubElement(root, "worldbody")
+    parent = world
+    axes = np.eye(3)
+    for k, name in enumerate(WRIST_JOINTS):
+        parent = ET.SubElement(parent, "body", name=name)
+        ET.SubElement(
+            parent,
+            "joint",
+            name=name,
+            type="slide" if k < 3 else "hinge",
+            axis=nums(axes[k % 3]),
+            damping=nums(WRIST_DAMPING[k >= 3]),
+        )
+        ET.SubElement(parent, "inertial", pos="0 0 0", mass="0.01", diaginertia="1e-5 1e-5 1e-5")
+    palm = mjcf_body(parent, scale)
+    for b in root.iter("body"):
+        b.set("gravcomp", "1")
+    for g in palm.iter("geom"):  # the hand touches what a scene adds (MuJoCo's default
+        g.set("contype", "2")  # contype and conaffinity 1), not itself
+        g.set("conaffinity", "1")
+    for j in palm.iter("joint"):
+        j.set("damping", nums(JOINT_DAMPING))
+        j.set("armature", nums(JOINT_ARMATURE))
+    act = ET.SubElement(root, "actuator")
+    for k, name in enumerate(WRIST_JOINTS):
+        ET.SubElement(act, "position", name=name, joint=name, kp=nums(WRIST_KP[k >= 3]))
+    for j in joints(scale):
+        lim = force_limit(j.name)
+        ET.SubElement(
+            act,
+            "position",
+            name=j.name,
+            joint=j.name,
+            kp=nums(JOINT_KP),
+            forcerange=nums([-lim, lim]),
+            ctrlrange=nums(j.limits),
+        )
     ET.indent(root)
     return ET.tostring(root, encoding="unicode") + "\n"
+
+
+def wrist_controls(position_m, rotation) -> dict[str, float]:
+    """The exported MJCF's wrist targets that put the palm at ``position_m`` (3,) with
+    ``rotation`` (3, 3), both in the model's world frame."""
+    with warnings.catch_warnings():  # at gimbal lock the angles still give ``rotation``
+        warnings.simplefilter("ignore", UserWarning)
+        rx, ry, rz = Rotation.from_matrix(np.asarray(rotation, float)).as_euler("XYZ")
+    return dict(zip(WRIST_JOINTS, [*map(float, position_m), float(rx), float(ry), float(rz)]))
 
 
 def write_hand_files(

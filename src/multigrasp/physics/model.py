@@ -20,7 +20,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from multigrasp.hand.description import joints, mjcf_body, nums
+from multigrasp.hand.description import (
+    JOINT_ARMATURE,
+    JOINT_DAMPING,
+    JOINT_KP,
+    force_limit,
+    joints,
+    mjcf_body,
+    nums,
+)
 from multigrasp.synth.shapes import OpenBox, Revolved, Slab, Tube
 
 SECTORS = 16  # azimuth sectors of a solid of revolution
@@ -50,23 +58,6 @@ TYPE_DENSITY = {"tab_bowl": 2300.0}  # a lug soup bowl is stoneware, unlike the 
 SKIN_FRICTION = 0.6
 TABLE_FRICTION = 0.5
 TORSION_FRICTION = 0.005  # m: a finger pad's contact patch resists twisting a little
-# Position actuators: torque = kp (target - angle), clipped to the joint's force limit.
-# Finger flexors give ~20-40 N at the fingertip, i.e. ~1-2 N m about the MCP joint
-# (5-10 cm lever); the distal joints are weaker.
-JOINT_KP = 4.0  # N m / rad
-FORCE_LIMIT = {"mcp_flex": 1.5, "cmc_flex": 1.5, "pip": 0.8, "mcp": 0.8, "dip": 0.4, "ip": 0.4}
-ABD_FORCE_LIMIT = 0.6  # N m, abduction of fingers and thumb
-JOINT_DAMPING = 0.1  # N m s / rad
-# reflected inertia of the joints (kg m^2): the links alone weigh grams, and kp on them
-# would oscillate at ~2,000 rad/s, beyond what a 2 ms step can follow; with this the
-# closed loop runs at ~45 rad/s, about critically damped by JOINT_DAMPING
-JOINT_ARMATURE = 0.002
-
-
-def force_limit(joint: str) -> float:
-    if joint.endswith("abd"):
-        return ABD_FORCE_LIMIT
-    return next(v for k, v in FORCE_LIMIT.items() if joint.endswith(k))
 
 
 def _line_r(edge: np.ndarray, z: float) -> float:

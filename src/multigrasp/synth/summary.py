@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from multigrasp.data import format as fmt
+from multigrasp.synth.config import SynthConfig, object_type
 
 
 def summarise(root: str | Path) -> dict:
@@ -63,6 +64,7 @@ def summarise(root: str | Path) -> dict:
             "min": int(hp.min()) if len(hp) else 0,
         },
         "contacts_visible_fraction": visible / samples if samples else 0.0,
+        **_planned(info, per_type, per_split),
         **({"physics": physics_shares(physics)} if physics else {}),
         **({"physics_first": physics_shares(physics_first)} if physics_first else {}),
     }
@@ -91,6 +93,28 @@ def physics_shares(counts: Counter) -> dict:
         "checked_per_kind": dict(sorted(by_kind.items())),
         "failures": dict(sorted(fails.items())),
     }
+
+
+def _planned(info: dict, per_type: Counter, per_split: Counter) -> dict:
+    """What the config planned and the dataset lacks: types whose objects gave no
+    observation, and a missing validation split (with how many objects would make one)."""
+    try:
+        cfg = SynthConfig(**info["config"])
+    except (TypeError, ValueError, KeyError):
+        return {}  # a config of another version: nothing to compare with
+    planned = Counter(object_type(cfg, j) for j in range(cfg.objects))
+    out = {"objects_per_type": dict(sorted(planned.items()))}
+    out["types_without_observations"] = sorted(t for t in planned if per_type[t] == 0)
+    if cfg.split == "type" and not per_split.get("validation"):
+        first = next(
+            (j for j in range(10 * len(cfg.types)) if object_type(cfg, j) in cfg.val_types), None
+        )
+        out["no_validation_split"] = (
+            f"none of the {cfg.objects} objects is of a validation type "
+            f"({', '.join(cfg.val_types)})"
+            + ("" if first is None else f"; --objects {first + 1} or more makes one")
+        )
+    return out
 
 
 def summary_text(s: dict) -> str:
@@ -124,6 +148,17 @@ def summary_text(s: dict) -> str:
             )
     d = s["object_depth_mm"]
     lines.append(f"object depth range: {d['min']} - {d['max']} mm")
+    for t in s.get("types_without_observations", []):
+        n = s["objects_per_type"][t]
+        lines.append(
+            f"warning: {n} {t} object(s) gave no observation: no grasp of theirs was "
+            "accepted (the rejections above say why)"
+        )
+    if s.get("no_validation_split"):
+        lines.append(
+            f"warning: no validation split: {s['no_validation_split']}; eval will measure "
+            "training types only"
+        )
     run = s.get("this_run")
     if run and run["seconds"] > 0:
         lines.append(

@@ -35,6 +35,7 @@ def main() -> None:
         print(
             f"{name:9s} {count_parameters(net) / 1e6:.2f} M params, "
             f"{flops / 1e9:.3f} GFLOP/forward, {t['samples_per_s']:.0f} samples/s "
+            f"(bf16 autocast {t['samples_per_s_bf16']:.0f}) "
             f"(median step {t['median_step_ms']:.0f} ms, batch {args.batch}, "
             f"{args.threads} threads)"
         )

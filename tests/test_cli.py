@@ -8,10 +8,10 @@ def test_train_flags_reach_the_config():
     args = build_parser().parse_args(
         "train --data d --out r --position-steps 7 --hand-steps 5 --certainty-steps 3 "
         "--channels 4 --batch-size 16 --relaxed-wta 0.05 --teacher-forcing --w 0.5 "
-        "--wta-warmup 7 --certainty-tol-px 3".split()
+        "--wta-warmup 7 --certainty-tol-px 3 --precision bf16".split()
     )
     cfg = train_config(args)
-    assert cfg.certainty_tol_px == 3.0
+    assert cfg.certainty_tol_px == 3.0 and cfg.precision == "bf16"
     assert (cfg.position_steps, cfg.hand_steps, cfg.certainty_steps) == (7, 5, 3)
     assert cfg.position["channels"] == 4 and cfg.batch_size == 16
     assert cfg.relaxed_wta == 0.05 and cfg.teacher_forcing

@@ -7,6 +7,7 @@ import socket
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 import torch
 from safetensors.torch import load_file
@@ -104,6 +105,7 @@ def test_a_diverging_run_stops_with_a_message_not_a_traceback(tiny_dataset, tmp_
         ({"batch_size": 0}, "batch_size"),
         ({"lr": float("nan")}, "lr must be"),
         ({"binary_threshold": 1.5}, "binary_threshold"),
+        ({"precision": "fp16"}, "precision must be fp32 or bf16"),
     ],
 )
 def test_impossible_settings_are_refused(tiny_dataset, tmp_path, kw, match):
@@ -265,3 +267,26 @@ def test_two_cpu_ranks_end_with_identical_weights(tiny_dataset, tmp_path):
     pattern = r"\[rank (\d+)\](?:(?!\[rank)[^\n])*?weights ([0-9a-f]{16})"
     hashes = dict(re.findall(pattern, out.stdout))
     assert len(hashes) == 2 and len(set(hashes.values())) == 1, out.stdout
+
+
+def test_bf16_autocast_trains_to_the_same_place_as_fp32(tiny_dataset, tmp_path):
+    """The same few steps under bf16 autocast: a finite loss that falls as fp32's does,
+    and different weights (the option is not a no-op)."""
+    import csv
+
+    runs = {}
+    for p in ("fp32", "bf16"):
+        cfg = _cfg(tiny_dataset, tmp_path / p, precision=p, position_steps=30, log_every=10)
+        runs[p] = train(cfg, only="position", progress=False)
+        rows = list(csv.DictReader((tmp_path / p / "log.csv").open()))
+        runs[p] = [float(r["loss"]) for r in rows if r["stage"] == "position"]
+    assert all(np.isfinite(runs["bf16"])) and runs["bf16"][-1] < runs["bf16"][0]
+    assert runs["bf16"] != runs["fp32"]
+    assert abs(runs["bf16"][-1] - runs["fp32"][-1]) < 0.5 * runs["fp32"][0]
+    # every network's stage runs under it (the pose loss's hand geometry stays float32)
+    from multigrasp.models.io import load_model_dir
+
+    train(_cfg(tiny_dataset, tmp_path / "all", precision="bf16"), progress=False)
+    nets, _ = load_model_dir(tmp_path / "all" / "model")
+    assert set(nets) >= {"position", "hand", "certainty", "pose"}
+    assert json.loads((tmp_path / "all" / "config.json").read_text())["precision"] == "bf16"

@@ -103,6 +103,7 @@ def train_config(args):
         device=args.device,
         batch_size=args.batch_size,
         workers=args.workers,
+        precision=args.precision,
         lr=args.lr,
         checkpoint_every=args.checkpoint_every,
         teacher_forcing=args.teacher_forcing,

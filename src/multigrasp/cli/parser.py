@@ -236,6 +236,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--lr", type=POSITIVE, default=trn["lr"], help="AdamW peak learning rate")
     s.add_argument("--workers", type=WHOLE, default=trn["workers"], help="data-loading processes")
     s.add_argument(
+        "--precision",
+        choices=["fp32", "bf16"],
+        default=trn["precision"],
+        help="bf16: forward pass and losses under autocast (faster on CPUs with AVX-512 BF16 "
+        "and on GPUs; docs/training.md)",
+    )
+    s.add_argument(
         "--checkpoint-every",
         type=COUNT,
         default=trn["checkpoint_every"],

@@ -224,7 +224,8 @@ def random_batch(batch: int, S: int = 64, places: int = 8, seed: int = 0) -> dic
 
 def time_training(threads: int, batch: int = 32, steps: int = 3) -> dict:
     """Training samples per second of each network's own stage step (forward, loss,
-    backward, AdamW) on a random batch: compute alone, no data loading."""
+    backward, AdamW) on a random batch: compute alone, no data loading; in fp32 and
+    under bf16 autocast (``--precision bf16``), alternated step by step."""
     from multigrasp.models.normalise import InputNorm
     from multigrasp.training.config import TrainConfig
     from multigrasp.training.stages import STAGES
@@ -240,16 +241,23 @@ def time_training(threads: int, batch: int = 32, steps: int = 3) -> dict:
         up = {n: trained[n] for n in spec.needs}
         stage = STAGES[name](cfg, None, up, torch.device("cpu"), InputNorm())
 
-        def step(net=net, opt=opt, stage=stage):
-            loss, _ = stage.loss(net, data, 0)
+        def step(bf16, net=net, opt=opt, stage=stage):
+            with torch.autocast("cpu", torch.bfloat16, enabled=bf16):
+                loss, _ = stage.loss(net, data, 0)
             opt.zero_grad()
             loss.backward()
             opt.step()
 
-        step()
-        med = statistics.median(_timed(step) for _ in range(steps))
+        step(False)
+        step(True)
+        times = {False: [], True: []}
+        for _ in range(steps):
+            for bf16 in (False, True):
+                times[bf16].append(_timed(partial(step, bf16)))
+        med, med16 = (statistics.median(times[b]) for b in (False, True))
         out[name] = {
             "samples_per_s": batch / med,
+            "samples_per_s_bf16": batch / med16,
             "batch": batch,
             "median_step_ms": MS_PER_S * med,
         }
@@ -427,7 +435,11 @@ def report(res: dict) -> str:
         lines.append(f"warning: {res['warning']}")
     lines.append(f"peak resident memory {res['peak_rss_mb']:.0f} MB")
     for name, t in res.get("training", {}).items():
-        lines.append(f"training {name}: {t['samples_per_s']:.0f} samples/s (batch {t['batch']})")
+        bf16 = t.get("samples_per_s_bf16")
+        also = "" if bf16 is None else f", bf16 {bf16:.0f}"
+        lines.append(
+            f"training {name}: {t['samples_per_s']:.0f} samples/s{also} (batch {t['batch']})"
+        )
     if "synthesis" in res:
         s = res["synthesis"]
         lines.append(

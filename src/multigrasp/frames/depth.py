@@ -136,7 +136,7 @@ def to_millimetres(
             raise FrameError(f"{name}: 8-bit data cannot hold depth; give 16-bit millimetres")
         mm = d.astype(np.float32)
         if scale is not None and scale != MM_PER_M:
-            with np.errstate(over="ignore"):  # an absurd scale overflows: refused below
+            with np.errstate(over="ignore", invalid="ignore"):  # absurd: refused below
                 mm *= np.float32(MM_PER_M / scale)
     elif d.dtype.kind == "f":
         mm = d.astype(np.float32)  # a copy: the caller's array is left as it was

@@ -224,10 +224,16 @@ def joint_points_torch(joints, scale):
     """The hand's joint points in its own frame, differentiably: (B, 28, 3) for joints
     (B, 20) rad in ``JOINT_NAMES`` order and scale (B,). The palm's 8 capsule ends, then
     each digit's base and the ends of its 3 segments (``capsules``' endpoints, thumb
-    first): the points a pose loss weighs a configuration by."""
+    first): the points a pose loss weighs a configuration by. In float32 whatever the
+    inputs' precision (under bf16 autocast, joint angles of 2-3 significant digits
+    would move a fingertip by millimetres)."""
     import torch
 
+    joints, scale = joints.float(), scale.float()
+
     def const(a):
+        if isinstance(a, torch.Tensor):
+            return a.to(dtype=joints.dtype, device=joints.device)
         return torch.as_tensor(np.asarray(a), dtype=joints.dtype, device=joints.device)
 
     B = joints.shape[0]

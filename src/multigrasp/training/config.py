@@ -45,7 +45,8 @@ class TrainConfig:
     seed: int = 0
     init: str | None = None  # a model directory whose weights each network starts from
     device: str = "auto"  # auto | cpu | cuda
-    workers: int = 2  # data-loading processes
+    workers: int = 0  # data-loading processes: on 2 cores none is fastest (docs/training.md)
+    precision: str = "fp32"  # fp32, or bf16: the forward pass and losses under autocast
     checkpoint_every: int = 500
     log_every: int = 25
     augment: bool = True  # paper Sec. 3.2 augmentation of training samples
@@ -89,6 +90,8 @@ class TrainConfig:
         for name in ("batch_size", "checkpoint_every", "log_every"):
             if getattr(self, name) < 1:
                 raise MultigraspError(f"{name} must be at least 1, not {getattr(self, name)}")
+        if self.precision not in ("fp32", "bf16"):
+            raise MultigraspError(f"precision must be fp32 or bf16, not {self.precision!r}")
         if self.workers < 0:
             raise MultigraspError(f"workers must be >= 0, not {self.workers}")
         for name in (

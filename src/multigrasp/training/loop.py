@@ -248,7 +248,8 @@ def _train_network(run: _Run, name: str, si: int, upstream: dict) -> dict:
         batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
         for g in opt.param_groups:
             g["lr"] = _lr(cfg, step, total)
-        loss, terms = stage.loss(model, batch, step)
+        with torch.autocast(device.type, torch.bfloat16, enabled=cfg.precision == "bf16"):
+            loss, terms = stage.loss(model, batch, step)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()

@@ -117,7 +117,9 @@ def test_a_moved_run_directory_resumes(tiny_dataset, tmp_path):
     a = train(_cfg(tiny_dataset, tmp_path / "a"), only="position", progress=False)
     train(_cfg(tiny_dataset, tmp_path / "b"), only="position", progress=False, stop_after=3)
     (tmp_path / "b").rename(tmp_path / "moved")
-    b = train(_cfg(tiny_dataset, tmp_path / "moved"), only="position", progress=False, resume=True)
+    # resumed elsewhere with a data-loading process: the same batches, the same weights
+    moved = _cfg(tiny_dataset, tmp_path / "moved", workers=1)
+    b = train(moved, only="position", progress=False, resume=True)
     assert b["stages"]["position"]["resumed_from"] == 3
     assert b["stages"]["position"]["weights_sha256"] == a["stages"]["position"]["weights_sha256"]
 

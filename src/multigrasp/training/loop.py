@@ -102,8 +102,10 @@ def _check_run_dir(cfg: TrainConfig, run: Path, resume: bool) -> None:
         raise TrainingError(f"{cfg_path}: expected a JSON object of settings")
     old = {**TrainConfig.defaults(), **old}  # keys added since
     new = cfg.to_dict()
-    # the device may change between sittings, and a moved run directory is the same run
-    differ = sorted(k for k in {*old, *new} - {"device", "out"} if old.get(k) != new.get(k))
+    # the device and the data workers may change between sittings (the batches do not
+    # depend on them), and a moved run directory is the same run
+    free = {"device", "out", "workers"}
+    differ = sorted(k for k in {*old, *new} - free if old.get(k) != new.get(k))
     if differ:
         raise TrainingError(
             f"{run} was started with other settings ({', '.join(differ)}: "

@@ -224,12 +224,13 @@ def joint_points_torch(joints, scale):
     """The hand's joint points in its own frame, differentiably: (B, 28, 3) for joints
     (B, 20) rad in ``JOINT_NAMES`` order and scale (B,). The palm's 8 capsule ends, then
     each digit's base and the ends of its 3 segments (``capsules``' endpoints, thumb
-    first): the points a pose loss weighs a configuration by. In float32 whatever the
-    inputs' precision (under bf16 autocast, joint angles of 2-3 significant digits
-    would move a fingertip by millimetres)."""
+    first): the points a pose loss weighs a configuration by. In float32 at least,
+    whatever the inputs' precision (under bf16 autocast, joint angles of 2-3
+    significant digits would move a fingertip by millimetres)."""
     import torch
 
-    joints, scale = joints.float(), scale.float()
+    dtype = torch.promote_types(joints.dtype, torch.float32)
+    joints, scale = joints.to(dtype), scale.to(dtype)
 
     def const(a):
         if isinstance(a, torch.Tensor):

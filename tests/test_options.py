@@ -69,3 +69,24 @@ def test_each_range_takes_what_is_in_it_and_refuses_the_rest(kind, good, bad):
 def test_out_of_range_options_are_refused_before_anything_runs(argv, capsys):
     assert main(argv.split()) == 2
     assert "out of range" in capsys.readouterr().err
+
+
+def test_the_one_line_helps_are_the_subcommands_own():
+    """multigrasp --help shows HELP without building the subcommands: the same words."""
+    from multigrasp.cli.parser import HELP, VERBS
+
+    full = _subcommands()
+    assert set(HELP) == set(VERBS) == set(full)
+    parser = build_parser()
+    (sub,) = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    for action in sub._choices_actions:
+        assert HELP[action.dest] == action.help, action.dest
+
+
+def test_only_the_subcommand_named_is_built():
+    lean = build_parser(["--help"])
+    (sub,) = [a for a in lean._actions if isinstance(a, argparse._SubParsersAction)]
+    assert all(len(sp._actions) == 1 for sp in sub.choices.values())  # -h alone
+    one = build_parser(["recall", "x.png"])
+    (sub,) = [a for a in one._actions if isinstance(a, argparse._SubParsersAction)]
+    assert len(sub.choices["recall"]._actions) > 5 and len(sub.choices["train"]._actions) == 1

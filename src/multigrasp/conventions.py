@@ -52,3 +52,9 @@ def heatmap_to_disk(heatmap: np.ndarray) -> np.ndarray:
 def heatmap_from_disk(heatmap: np.ndarray) -> np.ndarray:
     """uint8 heatmap -> float32 in [0, 1]."""
     return np.asarray(heatmap, dtype=np.float32) / HEATMAP_SCALE
+
+
+# Defaults the command line shows (kept here, light, so that --help needs no torch)
+RECALL_THREADS = 1  # torch threads of recall: measured, benchmarks/threads.py, docs/recall.md
+TRAIN_THREADS = 1  # torch threads of `multigrasp train`: measured, docs/training.md
+MAX_FRAME_PIXELS = 4096 * 4096  # larger frames are refused (raise it with max_pixels)

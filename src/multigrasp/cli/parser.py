@@ -76,29 +76,12 @@ def _model_options(s, backend: bool = True, segmenter: bool = True) -> None:
         )
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from multigrasp.conventions import HIT_TOL_PX
-    from multigrasp.evaluation.evaluate import EvalConfig
-    from multigrasp.frames.depth import MAX_FRAME_PIXELS
-    from multigrasp.models.registry import NETWORKS
-    from multigrasp.models.segmenter import SegmenterConfig
-    from multigrasp.recall.recaller import RECALL_THREADS
+def _synth(sub, fmt) -> None:
+    """The ``synth`` subcommand's flags (its defaults from the config dataclasses)."""
     from multigrasp.synth.config import SENSOR_EFFECTS, SynthConfig
     from multigrasp.synth.grasp import PLACEMENTS
-    from multigrasp.training import TrainConfig
-    from multigrasp.training.loop import TRAIN_THREADS
 
-    syn, trn = SynthConfig(), TrainConfig.defaults()
-    fmt = _Help
-    p = argparse.ArgumentParser(
-        prog="multigrasp",
-        description="Recall several grasping methods (position, certainty, hand shape) "
-        "from one depth image; make the data, train, measure.",
-    )
-    p.add_argument("--version", action="version", version=f"multigrasp {__version__}")
-    p.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
-    sub = p.add_subparsers(dest="command", required=True)
-
+    syn = SynthConfig()
     s = sub.add_parser(
         "synth", help="generate a synthetic dataset of grasp observations", formatter_class=fmt
     )
@@ -172,6 +155,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=synth_cmd)
 
+
+def _train_segmenter(sub, fmt) -> None:
+    """The ``train-segmenter`` subcommand's flags (its defaults from the config dataclasses)."""
+    from multigrasp.models.segmenter import SegmenterConfig
+
     s = sub.add_parser(
         "train-segmenter",
         help="render cluttered tables and train the segmenter that tells touching objects apart",
@@ -206,6 +194,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true", help="no progress bars")
     s.set_defaults(func=train_segmenter_cmd)
 
+
+def _train(sub, fmt) -> None:
+    """The ``train`` subcommand's flags (its defaults from the config dataclasses)."""
+    from multigrasp.conventions import TRAIN_THREADS
+    from multigrasp.models.registry import NETWORKS
+    from multigrasp.training import TrainConfig
+
+    trn = TrainConfig.defaults()
     names = list(NETWORKS)
     s = sub.add_parser("train", help=f"train the {', '.join(names)} networks", formatter_class=fmt)
     s.add_argument(
@@ -347,6 +343,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=train_cmd)
 
+
+def _recall(sub, fmt) -> None:
+    """The ``recall`` subcommand's flags (its defaults from the config dataclasses)."""
+    from multigrasp.conventions import MAX_FRAME_PIXELS, RECALL_THREADS
+
     s = sub.add_parser(
         "recall", help="recall grasping methods on depth frames", formatter_class=fmt
     )
@@ -378,6 +379,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--json-only", action="store_true", help="write recall.json alone (no figures, no PLY)"
     )
     s.set_defaults(func=recall_cmd)
+
+
+def _eval(sub, fmt) -> None:
+    """The ``eval`` subcommand's flags (its defaults from the config dataclasses)."""
+    from multigrasp.conventions import HIT_TOL_PX, RECALL_THREADS
+    from multigrasp.evaluation.evaluate import EvalConfig
 
     s = sub.add_parser(
         "eval", help="measure a model like the paper's Fig. 9, and more", formatter_class=fmt
@@ -430,6 +437,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=eval_cmd)
 
+
+def _bench(sub, fmt) -> None:
+    """The ``bench`` subcommand's flags (its defaults from the config dataclasses)."""
     s = sub.add_parser(
         "bench", help="recall latency, training and synthesis speed", formatter_class=fmt
     )
@@ -449,6 +459,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.set_defaults(func=bench_cmd)
 
+
+def _export(sub, fmt) -> None:
+    """The ``export`` subcommand's flags (its defaults from the config dataclasses)."""
     s = sub.add_parser("export", help="write the networks as ONNX")
     s.add_argument(
         "--onnx",
@@ -459,6 +472,9 @@ def build_parser() -> argparse.ArgumentParser:
     _model_options(s, backend=False, segmenter=False)
     s.set_defaults(func=export_cmd)
 
+
+def _hand(sub, fmt) -> None:
+    """The ``hand`` subcommand's flags (its defaults from the config dataclasses)."""
     s = sub.add_parser(
         "hand", help="write the kinematic hand as URDF and/or MuJoCo MJCF", formatter_class=fmt
     )
@@ -472,9 +488,59 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.set_defaults(func=hand_cmd)
 
+
+def _show(sub, fmt) -> None:
+    """The ``show`` subcommand's flags (its defaults from the config dataclasses)."""
     s = sub.add_parser("show", help="preview figure and summary of a dataset", formatter_class=fmt)
     s.add_argument("data", type=Path, help="dataset directory")
     s.add_argument("--out", type=Path, help="PNG path (default DATA/preview.png)")
     s.add_argument("--rows", type=COUNT, default=6, help="object images in the figure")
     s.set_defaults(func=show_cmd)
+
+
+HELP = {  # shown by multigrasp --help without building every subcommand
+    "synth": "generate a synthetic dataset of grasp observations",
+    "train-segmenter": "render cluttered tables and train the segmenter that tells touching "
+    "objects apart",
+    "train": "train the position, hand, certainty, pose networks",
+    "recall": "recall grasping methods on depth frames",
+    "eval": "measure a model like the paper's Fig. 9, and more",
+    "bench": "recall latency, training and synthesis speed",
+    "export": "write the networks as ONNX",
+    "hand": "write the kinematic hand as URDF and/or MuJoCo MJCF",
+    "show": "preview figure and summary of a dataset",
+}
+
+
+VERBS = {  # each subcommand's one-line help, and the function that adds its flags
+    "synth": _synth,
+    "train-segmenter": _train_segmenter,
+    "train": _train,
+    "recall": _recall,
+    "eval": _eval,
+    "bench": _bench,
+    "export": _export,
+    "hand": _hand,
+    "show": _show,
+}
+
+
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The ``multigrasp`` parser. With ``argv``, only the subcommand it names gets its
+    flags (the others their one-line help): the flags' defaults import the networks,
+    the generator and OpenCV, which ``multigrasp --help`` does not need."""
+    p = argparse.ArgumentParser(
+        prog="multigrasp",
+        description="Recall several grasping methods (position, certainty, hand shape) "
+        "from one depth image; make the data, train, measure.",
+    )
+    p.add_argument("--version", action="version", version=f"multigrasp {__version__}")
+    p.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
+    sub = p.add_subparsers(dest="command", required=True)
+    named = None if argv is None else next((a for a in argv if a in VERBS), "")
+    for name, add in VERBS.items():
+        if named is None or named == name:
+            add(sub, _Help)
+        else:
+            sub.add_parser(name, help=HELP[name])
     return p

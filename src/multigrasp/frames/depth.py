@@ -16,10 +16,9 @@ import numpy as np
 from PIL import Image, UnidentifiedImageError
 
 from multigrasp.camera import Intrinsics
-from multigrasp.conventions import MM_PER_M
+from multigrasp.conventions import MAX_FRAME_PIXELS, MM_PER_M
 from multigrasp.errors import MultigraspError
 
-MAX_FRAME_PIXELS = 4096 * 4096  # larger frames are refused (raise it with max_pixels)
 PLAUSIBLE_DEPTH_M = (0.1, 10.0)  # the median valid depth of a frame must lie in this range
 
 

@@ -26,7 +26,7 @@ from multigrasp.camera import (
     object_crop,
     resample,
 )
-from multigrasp.conventions import CROP_PX, CROP_SIZE_M, MM_PER_M
+from multigrasp.conventions import CROP_PX, CROP_SIZE_M, MM_PER_M, RECALL_THREADS
 from multigrasp.errors import MultigraspError
 from multigrasp.frames.depth import (
     MAX_FRAME_PIXELS,
@@ -48,7 +48,6 @@ from multigrasp.models.io import load_model_dir, model_identity
 from multigrasp.recall.networks import Networks
 from multigrasp.recall.results import FrameCrop, RecallResult, distinct_methods, not_on_others
 
-RECALL_THREADS = 1  # measured: benchmarks/threads.py, docs/recall.md
 BACKENDS = ("auto", "onnx", "torch")
 
 

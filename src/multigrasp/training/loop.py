@@ -36,7 +36,6 @@ from multigrasp.training.log import RunLog
 from multigrasp.training.stages import STAGES, Stage
 
 log = logging.getLogger(__name__)
-TRAIN_THREADS = 1  # torch threads of `multigrasp train`: measured, docs/training.md
 
 
 def _lr(cfg: TrainConfig, step: int, total: int) -> float:

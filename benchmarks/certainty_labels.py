@@ -26,7 +26,8 @@ import shutil
 from dataclasses import replace
 from pathlib import Path
 
-from multigrasp.evaluation.evaluate import EvalConfig, evaluate
+from multigrasp.evaluation.config import EvalConfig
+from multigrasp.evaluation.evaluate import evaluate
 from multigrasp.files import atomic_write_json
 from multigrasp.recall.recaller import Recaller
 from multigrasp.training import TrainConfig, train

@@ -9,7 +9,8 @@ import torch
 
 from multigrasp.cli import main
 from multigrasp.errors import MultigraspError
-from multigrasp.evaluation.evaluate import EvalConfig, evaluate
+from multigrasp.evaluation.config import EvalConfig
+from multigrasp.evaluation.evaluate import evaluate
 from multigrasp.evaluation.metrics import best_threshold
 from multigrasp.evaluation.report import markdown_table
 from multigrasp.heatmaps import gaussian_torch

@@ -274,7 +274,8 @@ def recall_cmd(args) -> int:
 
 def eval_cmd(args) -> int:
     from multigrasp.errors import MultigraspError
-    from multigrasp.evaluation.evaluate import EvalConfig, chosen_threshold, evaluate
+    from multigrasp.evaluation.config import EvalConfig
+    from multigrasp.evaluation.evaluate import chosen_threshold, evaluate
     from multigrasp.evaluation.report import (
         markdown_table,
         scanned_table,

@@ -384,7 +384,7 @@ def _recall(sub, fmt) -> None:
 def _eval(sub, fmt) -> None:
     """The ``eval`` subcommand's flags (its defaults from the config dataclasses)."""
     from multigrasp.conventions import HIT_TOL_PX, RECALL_THREADS
-    from multigrasp.evaluation.evaluate import EvalConfig
+    from multigrasp.evaluation.config import EvalConfig
 
     s = sub.add_parser(
         "eval", help="measure a model like the paper's Fig. 9, and more", formatter_class=fmt

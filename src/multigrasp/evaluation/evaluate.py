@@ -27,12 +27,12 @@ from tqdm import tqdm
 from multigrasp.conventions import (
     BINARY_THRESHOLD,
     CERTAINTY_TOL_PX,
-    HIT_TOL_PX,
     MM_PER_M,
     heatmap_from_disk,
 )
 from multigrasp.data.dataset import SPLITS, load_arrays
 from multigrasp.errors import MultigraspError
+from multigrasp.evaluation.config import EvalConfig
 from multigrasp.evaluation.metrics import (
     auc,
     best_threshold,
@@ -47,26 +47,6 @@ from multigrasp.evaluation.report import goal_check
 from multigrasp.heatmaps import peaks as heatmap_peaks
 from multigrasp.losses import select_channel
 from multigrasp.recall.recaller import Recaller
-
-
-@dataclass
-class EvalConfig:
-    tol_px: float = HIT_TOL_PX  # a recalled peak "hits" a place within this many crop px
-    max_views: int | None = None  # per split; evenly spread over the split's object images
-    batch: int = 64
-    figure_views: int = 6  # object images per split in the figure
-    grasp_pose: bool = True  # wrist pose, approach and width against the true hand
-    grasp_pose_every: int = 1  # of the observations (the rule costs ~5 ms each)
-    closure_every: int = 4  # closure from recall on every n-th observation (~50 ms each;
-    # 0: off); needs the dataset's objects, regenerated from its dataset.json
-    physics: bool = False  # also the MuJoCo protocol on those (~0.1 s each)
-    certainty_tol_px: float | None = None  # the certainty label's tolerance (None: the
-    # model's training setting), so models trained with different ones score alike
-
-    def __post_init__(self):
-        t = self.certainty_tol_px
-        if t is not None and not (np.isfinite(t) and t >= 0):
-            raise MultigraspError(f"certainty_tol_px must be a finite number >= 0, not {t}")
 
 
 def training_setting(meta: dict, key: str, default):

@@ -286,6 +286,14 @@ def mjcf(scale: float = 1.0) -> str:
     act = ET.SubElement(root, "actuator")
     for k, name in enumerate(WRIST_JOINTS):
         ET.SubElement(act, "position", name=name, joint=name, kp=nums(WRIST_KP[k >= 3]))
+    joint_actuators(act, scale)
+    ET.indent(root)
+    return ET.tostring(root, encoding="unicode") + "\n"
+
+
+def joint_actuators(act: ET.Element, scale: float = 1.0) -> None:
+    """A position actuator on each of the 20 joints under the MJCF ``actuator`` element
+    ``act``: ``JOINT_KP``, the joint's force limit, its range as the control range."""
     for j in joints(scale):
         lim = force_limit(j.name)
         ET.SubElement(
@@ -297,8 +305,6 @@ def mjcf(scale: float = 1.0) -> str:
             forcerange=nums([-lim, lim]),
             ctrlrange=nums(j.limits),
         )
-    ET.indent(root)
-    return ET.tostring(root, encoding="unicode") + "\n"
 
 
 def wrist_controls(position_m, rotation) -> dict[str, float]:

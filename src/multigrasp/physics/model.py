@@ -23,9 +23,7 @@ import numpy as np
 from multigrasp.hand.description import (
     JOINT_ARMATURE,
     JOINT_DAMPING,
-    JOINT_KP,
-    force_limit,
-    joints,
+    joint_actuators,
     mjcf_body,
     nums,
 )
@@ -418,18 +416,7 @@ def scene_xml(
     for g in palm.iter("geom"):  # the hand touches the object and table, not itself
         g.set("contype", str(HAND_BIT))
         g.set("conaffinity", str(TABLE_BIT | OBJECT_BIT))
-    act = ET.SubElement(root, "actuator")
-    for j in joints(scale):
-        lim = force_limit(j.name)
-        ET.SubElement(
-            act,
-            "position",
-            name=j.name,
-            joint=j.name,
-            kp=nums(JOINT_KP),
-            forcerange=nums([-lim, lim]),
-            ctrlrange=nums(j.limits),
-        )
+    joint_actuators(ET.SubElement(root, "actuator"), scale)
     for j in root.iter("joint"):
         if j.get("type") == "hinge":
             j.set("damping", nums(JOINT_DAMPING))

@@ -1,14 +1,15 @@
-"""The ``multigrasp`` command line: ``parser`` builds the arguments, ``commands`` turns
-each subcommand into one call of the library. Bad input ends with a one-line message
-and exit code 2."""
+"""The ``multigrasp`` command line: one module per subcommand (its flags, ``add``, and
+its one call of the library, ``run``), ``options`` (every number's range, the shared
+flags), ``parser`` (them put together). Bad input ends with a one-line message and exit
+code 2."""
 
 from __future__ import annotations
 
 import logging
 import sys
 
-from multigrasp.cli.commands import train_config
 from multigrasp.cli.parser import build_parser
+from multigrasp.cli.train import train_config
 
 
 def main(argv: list[str] | None = None) -> int:

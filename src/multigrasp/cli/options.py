@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from pathlib import Path
 
 
 class Ranged:
@@ -41,3 +42,58 @@ WHOLE = Ranged(int, 0)  # a seed, an index, a count that may be none (0: off)
 POSITIVE = Ranged(float, 0, lo_open=True)  # a scale, a rate, a tolerance that must be > 0
 NON_NEGATIVE = Ranged(float, 0)  # a weight or a tolerance that may be 0 (off)
 SHARE = Ranged(float, 0, 1)  # a probability
+
+
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """--help shows each option's default, where it has one worth showing."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if isinstance(action.type, Ranged):
+            text += f" [{action.type.text}]"
+        if action.default is None or action.default is False or action.default is argparse.SUPPRESS:
+            return text
+        return text + " (default: %(default)s)"
+
+
+def widths_type(text: str) -> tuple[int, ...]:
+    """``--widths W1,W2,...`` of train-segmenter."""
+    try:
+        widths = tuple(int(w) for w in text.split(","))
+    except ValueError:
+        widths = ()
+    if not widths or min(widths) < 1:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: give positive whole numbers, comma-separated, e.g. 8,16,32,64,64"
+        )
+    return widths
+
+
+def threads_option(s, default, what: str) -> None:
+    s.add_argument(
+        "--threads",
+        type=COUNT,
+        default=default,
+        help=f"threads of {what} (1 holds up best when other programs keep a core busy: "
+        "docs/recall.md)",
+    )
+
+
+def model_options(s, backend: bool = True, segmenter: bool = True) -> None:
+    s.add_argument("--model", type=Path, help="model directory (default: the shipped one)")
+    if segmenter:
+        s.add_argument(
+            "--segmenter",
+            default="auto",
+            help="how touching objects are told apart: auto (the model directory's "
+            "segmenter.safetensors, else the shipped model's), off (the geometric split) "
+            "or a segmenter file (multigrasp train-segmenter)",
+        )
+    if backend:
+        s.add_argument(
+            "--backend",
+            default="auto",
+            choices=["auto", "onnx", "torch"],
+            help="auto: ONNX Runtime where the model directory has ONNX files (the shipped "
+            "one does; multigrasp export --onnx DIR), else PyTorch",
+        )

@@ -14,7 +14,7 @@ import time
 
 import torch
 
-from multigrasp.evaluation.bench import time_training
+from multigrasp.bench.timing import time_training
 from multigrasp.models.blocks import count_flops, count_parameters
 from multigrasp.models.registry import NETWORKS
 

@@ -17,7 +17,7 @@ LAYERS = [
     ("data", "losses", "models", "viz"),
     ("frames",),
     ("training", "recall"),
-    ("evaluation",),
+    ("evaluation", "bench"),
     ("cli", "__main__"),
 ]
 

@@ -5,8 +5,8 @@ import json
 import pytest
 import torch
 
+from multigrasp.bench import timing as bench
 from multigrasp.cli import main
-from multigrasp.evaluation import bench
 
 
 def test_bench_recall_only(tmp_path):
@@ -46,7 +46,7 @@ def test_training_step_speed_is_measured():
 
 
 def test_the_peers_are_the_published_architectures():
-    from multigrasp.evaluation.peers import peer_networks
+    from multigrasp.bench.peers import peer_networks
 
     nets = peer_networks()
     ggcnn, x = nets["GG-CNN (Morrison et al. 2018)"]

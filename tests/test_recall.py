@@ -158,7 +158,7 @@ def _whole_frame_objects(depth, K, plane):
 
 
 def _scenes():
-    from multigrasp.evaluation.bench import sample_frames
+    from multigrasp.bench.timing import sample_frames
     from multigrasp.synth.scene import render_group
 
     yield from sample_frames()

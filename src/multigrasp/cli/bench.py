@@ -33,7 +33,7 @@ def add(sub, fmt) -> None:
 
 
 def run(args) -> int:
-    from multigrasp.evaluation import bench
+    from multigrasp.bench import timing as bench
 
     res = bench.run(
         args.model,

@@ -24,9 +24,9 @@ import numpy as np
 import torch
 
 from multigrasp import __version__
+from multigrasp.bench.peers import peer_networks
 from multigrasp.conventions import MS_PER_S
 from multigrasp.errors import MultigraspError
-from multigrasp.evaluation.peers import peer_networks
 from multigrasp.files import atomic_write_json
 from multigrasp.models.registry import NETWORKS
 

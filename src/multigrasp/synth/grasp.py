@@ -90,91 +90,23 @@ CURL_KINDS = ("rim", "side")  # with every set but "contact"
 # about it; grip is the part's place in the hand frame (before scale, as in
 # _placement); the fingers pre-bend at PIP and DIP; the thumb's abduction and flexion;
 # where along the part (a share of its slide); curl > 0.5 closes as a fist. Per name:
-# mean, sd, low, high (the draws are clipped to [low, high]).
-HANDLE_SEARCH = {
-    "approach_out": (0.386, 0.133, -1.0, 1.0),
-    "approach_tangent": (0.436, 0.116, -1.0, 1.0),
-    "approach_along": (-0.612, 0.143, -1.0, 0.3),
-    "roll": (1.592, 0.314, -np.pi, np.pi),
-    "grip_x": (0.007, 0.008, -0.03, 0.04),
-    "grip_y": (0.079, 0.005, 0.0, 0.1),
-    "grip_z": (0.026, 0.005, 0.01, 0.04),
-    "pip": (0.525, 0.182, 0.0, 1.5),
-    "dip": (0.521, 0.204, 0.0, 1.2),
-    "thumb_abd": (0.940, 0.094, 0.0, 1.4),
-    "thumb_flex": (0.204, 0.096, 0.0, 0.6),
-    "slide": (0.201, 0.139, -0.5, 0.5),
-    "curl": (0.424, 0.140, 0.0, 1.0),
-}
-ALL_HANDLE_SEARCH = {
-    "approach_out": (0.396, 0.103, -1.0, 1.0),
-    "approach_tangent": (0.457, 0.1, -1.0, 1.0),
-    "approach_along": (-0.628, 0.096, -1.0, 0.3),
-    "roll": (1.631, 0.314, -np.pi, np.pi),
-    "grip_x": (0.006, 0.004, -0.03, 0.04),
-    "grip_y": (0.079, 0.005, 0.0, 0.1),
-    "grip_z": (0.027, 0.004, 0.01, 0.04),
-    "pip": (0.575, 0.151, 0.0, 1.5),
-    "dip": (0.57, 0.177, 0.0, 1.2),
-    "thumb_abd": (0.957, 0.07, 0.0, 1.4),
-    "thumb_flex": (0.198, 0.079, 0.0, 0.6),
-    "slide": (0.198, 0.113, -0.5, 0.5),
-    "curl": (0.339, 0.115, 0.0, 1.0),
-}
-TOP_HANDLE_SEARCH = {
-    "approach_out": (0.559, 0.106, -1.0, 1.0),
-    "approach_tangent": (0.195, 0.154, -1.0, 1.0),
-    "approach_along": (-0.632, 0.11, -1.0, 1.0),
-    "roll": (-0.417, 0.314, -np.pi, np.pi),
-    "grip_x": (-0.009, 0.006, -0.03, 0.04),
-    "grip_y": (0.059, 0.005, 0.0, 0.1),
-    "grip_z": (0.027, 0.004, 0.01, 0.04),
-    "pip": (0.809, 0.177, 0.0, 1.5),
-    "dip": (0.832, 0.101, 0.0, 1.2),
-    "thumb_abd": (1.09, 0.074, 0.0, 1.4),
-    "thumb_flex": (0.257, 0.09, 0.0, 0.6),
-    "slide": (-0.025, 0.142, -0.5, 0.5),
-    "curl": (0.715, 0.105, 0.0, 1.0),
-}
+# mean, sd, low, high (the draws are clipped to [low, high]), in searched_placements.json.
+SEARCHED_FILE = Path(__file__).with_name("searched_placements.json")
+_TABLES = json.loads(SEARCHED_FILE.read_text())
+HANDLE_SEARCH = {k: tuple(v) for k, v in _TABLES["handle_search"].items()}
+ALL_HANDLE_SEARCH = {k: tuple(v) for k, v in _TABLES["all_handle_search"].items()}
+TOP_HANDLE_SEARCH = {k: tuple(v) for k, v in _TABLES["top_handle_search"].items()}
+RIM_SEARCH = {k: tuple(v) for k, v in _TABLES["rim_search"].items()}  # rims: see below
+KNOB_SEARCH = {k: tuple(v) for k, v in _TABLES["knob_search"].items()}  # knobs: see below
 # rims from SEARCHED_RIM_M to WIDE_RIM_M in radius: the part's frame is the near rim's
 # at a random azimuth (out: away from the axis; along: up), the fingers pointing
 # across the opening; the search started from the placement above (HOLD_RIM_BACK_M).
 # On rims narrower than SEARCHED_RIM_M (cups, mugs, glasses) the placement above held
 # more often (73 against 64 % of 55 grasps on 10 types), on wider ones less (bowls 1
 # against 6 of 9, pitchers 0 against 3 of 9)
-RIM_SEARCH = {
-    "approach_out": (0.044, 0.132, -0.5, 0.5),
-    "approach_tangent": (-0.127, 0.098, -0.5, 0.5),
-    "approach_along": (-0.911, 0.065, -1.0, 0.3),
-    "roll": (0.257, 0.157, -1.0, 1.0),
-    "grip_x": (-0.0, 0.005, -0.03, 0.04),
-    "grip_y": (0.035, 0.005, 0.0, 0.1),
-    "grip_z": (0.016, 0.003, 0.005, 0.04),
-    "pip": (0.142, 0.075, 0.0, 1.5),
-    "dip": (0.106, 0.06, 0.0, 1.2),
-    "thumb_abd": (0.972, 0.074, 0.0, 1.4),
-    "thumb_flex": (0.139, 0.055, 0.0, 0.6),
-    "spread": (0.26, 0.042, 0.0, 0.4),
-    "curl": (0.756, 0.109, 0.0, 1.0),
-}
 SEARCHED_RIM_M = 0.045
 # knobs: the knob's frame at a random azimuth (out: away from the axis; along: up),
 # the fingers pointing over the lid away from the hand
-KNOB_SEARCH = {
-    "approach_out": (-0.144, 0.061, -0.6, 0.6),
-    "approach_tangent": (-0.117, 0.06, -0.6, 0.6),
-    "approach_along": (-0.926, 0.05, -1.0, 0.0),
-    "roll": (0.084, 0.28, -1.6, 1.6),
-    "grip_x": (0.01, 0.004, -0.03, 0.04),
-    "grip_y": (0.056, 0.005, 0.0, 0.1),
-    "grip_z": (0.03, 0.006, 0.01, 0.06),
-    "pip": (0.252, 0.131, 0.0, 1.5),
-    "dip": (0.197, 0.06, 0.0, 1.2),
-    "thumb_abd": (1.345, 0.07, 0.0, 1.4),
-    "thumb_flex": (0.101, 0.051, 0.0, 0.6),
-    "spread": (0.067, 0.034, 0.0, 0.4),
-    "curl": (0.32, 0.106, 0.0, 1.0),
-}
 # searched draws per grasp before it falls back (or, for a knob, is refused): a knob
 # draw closes on the knob in about a third of the draws (the lid or a kettle's arch is
 # in the way)

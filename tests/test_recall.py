@@ -608,6 +608,45 @@ def test_a_point_seen_through_a_handle_lies_on_the_handle():
     assert surface_point(wide, (32, 32), crop, K, r <= 10, table)[2] == pytest.approx(1.0)
 
 
+def test_a_point_in_a_rendered_ring_handle_s_opening_lies_on_the_ring():
+    """A ring (a handle's loop: 25 mm radius, a 6 mm tube) standing on a foot, ray cast
+    from 0.5 m: through its opening the camera sees the table 10 cm behind it. The
+    point at the opening's centre is the ring's, on its tube, not the table's."""
+    import trimesh
+
+    from multigrasp.camera import PRESETS, look_at, object_crop, resample
+    from multigrasp.frames.support import fit_table
+    from multigrasp.hand.configuration import grasp_point, surface_point
+    from multigrasp.recall.results import RecallResult
+    from multigrasp.synth.render import SURFACE_OBJECT, Scene, SensorConfig, render_depth
+
+    K = PRESETS["realsense"]
+    ring = trimesh.creation.torus(major_radius=0.025, minor_radius=0.006)
+    ring.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
+    ring.apply_translation([0.0, 0.0, 0.05])  # its axis along the world's y, toward the camera
+    foot = trimesh.creation.box([0.02, 0.02, 0.025])
+    foot.apply_translation([0.0, 0.0, 0.0125])
+    T = look_at(np.array([0.0, -0.45, 0.30]), np.array([0.0, 0.0, 0.05]))
+    scene = Scene([ring, foot], [SURFACE_OBJECT, SURFACE_OBJECT])
+    r = render_depth(
+        scene, K, T, (0, 0, K.width, K.height), SensorConfig(), np.random.default_rng(0)
+    )
+    depth = np.where(np.isfinite(r.clean_mm), r.clean_mm, 0.0).astype(np.float32)
+    plane = fit_table(depth, K)
+    (mask,) = find_objects(depth, K, plane=plane, split=False)
+    crop = object_crop(mask, depth, K)
+    img, _ = resample(depth, crop)
+    centre = transform(np.linalg.inv(T), np.array([[0.0, 0.0, 0.05]]))[0]
+    uv = crop.from_frame(project(centre[None], K)[0])
+    on = RecallResult([], crop, img, mask, K).on_object()
+    assert on[int(uv[1]), int(uv[0])]  # the opening is in the object's mask (enclosed)
+    seen = transform(T, grasp_point(img, uv, crop, K)[None])[0]
+    assert abs(seen[2]) < 0.01 and seen[1] > 0.08  # the table, behind the ring
+    w = transform(T, surface_point(img, uv, crop, K, on, plane)[None])[0]
+    tube = np.hypot(np.hypot(w[0], w[2] - 0.05) - 0.025, w[1])  # from the tube's axis
+    assert tube < 0.009  # on the tube (6 mm radius), as rendered
+
+
 def test_each_graspable_method_is_distinct_and_has_a_hand(untrained_model):
     from scipy.spatial.transform import Rotation
 

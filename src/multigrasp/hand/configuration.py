@@ -104,6 +104,12 @@ def surface_point(depth_mm: np.ndarray, uv, crop: Crop, K: Intrinsics, on_object
     front = (win > 0) & (win <= MM_PER_M * p[2] - HOLE_MM) & (d2 <= r * r)
     if on_object is not None:
         front &= on_object[v0:v1, u0:u1]
+    if plane is not None and front.any():  # the support seen nearer is not the object
+        fv, fu = np.nonzero(front)
+        q = unproject(
+            crop.to_frame(np.stack([fu + u0, fv + v0], 1).astype(float)), win[front] / MM_PER_M, K
+        )
+        front[fv, fu] = np.abs(q @ np.asarray(plane[0], float) - plane[1]) > SUPPORT_TOL_M
     if not front.any():
         return p
     k = int(np.argmin(np.where(front, d2, np.iinfo(d2.dtype).max)))

@@ -1,0 +1,86 @@
+"""The README's results table says what the JSON files in docs/results say."""
+
+import json
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# (words that start the table row, results file, key paths, digits): each value formatted
+# to its digits must stand in that row
+ROWS = [
+    (
+        "held-out types: grasp position error",
+        "eval_h160t.json",
+        ["splits.validation.position_px.mean"],
+        2,
+    ),
+    (
+        "held-out types: hand depth error",
+        "eval_h160t.json",
+        ["splits.validation.hand_depth_mm.mean"],
+        1,
+    ),
+    (
+        "held-out types: certainty accuracy / precision",
+        "eval_h160t.json",
+        ["splits.validation.certainty_accuracy", "splits.validation.certainty_precision"],
+        1,
+    ),
+    ("held-out types: grasp kinds recalled", "eval_h160t.json", ["splits.validation.coverage"], 1),
+    (
+        "held-out types: graspable channels on a look-alike",
+        "eval_h160t.json",
+        ["splits.validation.false_recalls"],
+        1,
+    ),
+    ("tables of 2-6 objects: objects found whole", "clutter_seed0.json", ["segmented_iou_0.8"], 1),
+    (
+        "tables of 2-6 objects: kinds recalled",
+        "clutter_seed0.json",
+        ["coverage", "coverage_alone"],
+        1,
+    ),
+    (
+        "real frames: labelled objects found whole",
+        "eval_real.json",
+        ["totals.found_whole", "totals.objects_scored"],
+        0,
+    ),
+    (
+        "real frames: visible handles recalled",
+        "eval_real.json",
+        ["totals.handles_recalled", "totals.handles_visible"],
+        0,
+    ),
+    (
+        "real frames: hands through the support",
+        "eval_real.json",
+        ["totals.labelled_through_table", "totals.labelled_graspable_methods"],
+        0,
+    ),
+    (
+        "scanned meshes: kinds recalled, position error",
+        "eval_scanned.json",
+        ["overall.coverage", "overall.nearest_channel_mm.mean"],
+        1,
+    ),
+]
+
+
+def _get(d, path):
+    for k in re.split(r"\.(?![0-9])", path):  # "segmented_iou_0.8" is one key
+        d = d[k]
+    return d
+
+
+def test_every_number_of_the_readme_table_is_its_results_file():
+    readme = (ROOT / "README.md").read_text().splitlines()
+    for words, name, paths, digits in ROWS:
+        rows = [line for line in readme if line.startswith(f"| {words}")]
+        assert len(rows) == 1, f"README has no single row '{words}'"
+        data = json.loads((ROOT / "docs" / "results" / name).read_text())
+        for path in paths:
+            value = f"{_get(data, path):.{digits}f}"
+            assert value in rows[0], (words, path, value, rows[0])
+        assert f"docs/results/{name}" in rows[0], (words, name)

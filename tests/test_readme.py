@@ -84,3 +84,15 @@ def test_every_number_of_the_readme_table_is_its_results_file():
             value = f"{_get(data, path):.{digits}f}"
             assert value in rows[0], (words, path, value, rows[0])
         assert f"docs/results/{name}" in rows[0], (words, name)
+
+
+def test_the_imports_of_the_docs_python_examples_work():
+    """Every import line of a ```python example in the README and docs/ imports."""
+    docs = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+    lines = []
+    for doc in docs:
+        for block in re.findall(r"```python\n(.*?)```", doc.read_text(), re.S):
+            lines += [ln for ln in block.splitlines() if re.match(r"(from \S+ )?import ", ln)]
+    assert lines
+    for line in lines:
+        exec(line, {})  # our own docs' import lines, nothing else

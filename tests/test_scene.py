@@ -48,3 +48,23 @@ def test_hand_mesh_wraps_the_capsules(result):
     assert np.all(ends.reshape(-1, 3) >= lo - 1e-6) and np.all(ends.reshape(-1, 3) <= hi + 1e-6)
     assert mesh.extents.max() < 0.4  # a hand, not a stray vertex far away
     assert mesh.extents.max() >= np.ptp(ends.reshape(-1, 3), axis=0).max()
+
+
+def test_each_channel_of_the_recall_figure_says_why_it_is_or_is_not_graspable():
+    from multigrasp.recall.results import GraspMethod
+    from multigrasp.viz import method_status
+
+    def m(graspable, reason=None):
+        uv = np.zeros(2)
+        out = GraspMethod(0, uv, uv, None, np.zeros((4, 4)), 0.9, graspable)
+        out.reason = reason
+        return out
+
+    assert method_status(m(True)) == "graspable"
+    assert method_status(m(False)) == "below the threshold"
+    folded = m(False, "the same grasp as channel 0 (points 4 mm apart, approaches 0 degrees apart)")
+    assert method_status(folded) == "the same grasp as channel 0"
+    assert method_status(m(False, "the hand network drew no hand for it")) == "no hand drawn"
+    assert method_status(m(False, "it lies on another object found in the frame")).startswith(
+        "it lies"
+    )

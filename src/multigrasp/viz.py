@@ -163,15 +163,32 @@ def recall_figure(result, out: Path, frame_mm: np.ndarray | None = None) -> Path
             axs[r, c0 + 1].set_title("hand", fontsize=8)
         axs[r, c0 + 2].text(
             0.5,
-            0.5,
+            0.62,
             f"{m.certainty:.3f}",
             ha="center",
             va="center",
             fontsize=14,
             color="black" if m.graspable else "gray",
         )
+        axs[r, c0 + 2].text(
+            0.5, 0.25, method_status(m), ha="center", va="center", fontsize=7, wrap=True
+        )
         axs[r, c0 + 2].set_title("certainty", fontsize=8)
+    fig.suptitle("dimmed rows: not graspable (the reason under each certainty)", fontsize=8)
     return save_figure(fig, out)
+
+
+def method_status(m) -> str:
+    """Why a channel is or is not a graspable method, in a few words for a figure."""
+    if m.graspable:
+        return "graspable"
+    if m.reason is None:
+        return "below the threshold"
+    if m.reason.startswith("the same grasp as channel"):
+        return m.reason.split(" (")[0]  # "the same grasp as channel k"
+    if "no hand" in m.reason:
+        return "no hand drawn"
+    return m.reason
 
 
 def eval_figure(records: list[dict], out: Path, title: str = "") -> Path:

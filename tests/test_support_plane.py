@@ -52,3 +52,27 @@ def test_box_tops_at_one_height_are_no_support_for_the_cups_beside_them():
     plane = fit_table(depth, K)
     assert plane[1] == pytest.approx(-1.0, abs=1e-3)
     assert len(find_objects(depth, K, plane=plane)) == 6  # three boxes, three cups
+
+
+def test_a_flat_region_the_segmenter_cut_is_split_by_geometry_and_a_tall_one_is_not():
+    from multigrasp.frames.objects import FLAT_M, flat_by_geometry
+    from multigrasp.frames.support import height_map
+
+    # a spoon lying on a table 1 m below the camera: 2 cm high, one piece; a can 8 cm high
+    depth = np.full((480, 640), 1000.0, np.float32)
+    depth[200:220, 100:400] = 980.0
+    depth[300:380, 450:530] = 920.0
+    plane = fit_table(depth, K)
+    along = height_map(depth, K, plane)
+    spoon, can = np.zeros((480, 640), bool), np.zeros((480, 640), bool)
+    spoon[200:220, 100:400] = True
+    can[300:380, 450:530] = True
+    halves = []
+    for region, mid in ((spoon, 250), (can, 490)):
+        left, right = region.copy(), region.copy()
+        left[:, mid:], right[:, :mid] = False, False
+        halves += [left, right]  # what a segmenter that learnt upright vessels might do
+    out = flat_by_geometry([spoon, can], halves, depth, K, plane, along)
+    assert 0.02 < FLAT_M
+    assert any((m == spoon).all() for m in out)  # the spoon whole again
+    assert sum((m & can).any() for m in out) == 2  # the can's cut is the segmenter's

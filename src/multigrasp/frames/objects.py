@@ -13,6 +13,8 @@ from multigrasp.frames.split import split_apart, split_touching
 from multigrasp.frames.support import fit_table, height_map, standing_mask
 
 MAX_HOLE_HEIGHT_M = 0.03  # enclosed "table" patches up to this height join the object
+FLAT_M = 0.045  # a region this low is split by geometry, not by the segmenter (measured on
+# the labelled real frames: the utensils whole; the clutter benchmark the same)
 WINDOW_MARGIN_PX = 16  # how far past its cleaned core an object's thin parts first are sought
 WINDOW_EDGE_PX = 6  # the morphology reaches 4 px: a region this far inside a window is exact
 
@@ -90,7 +92,8 @@ def find_objects(
         full[win] = m
         regions.append(full)
     if split and along is not None and segmenter is not None:
-        regions = segmenter.split(depth_mm, K, plane, regions, MIN_OBJECT_PX, along, core)
+        cut = segmenter.split(depth_mm, K, plane, regions, MIN_OBJECT_PX, along, core)
+        regions = flat_by_geometry(regions, cut, depth_mm, K, plane, along)
     elif split and along is not None:
         apart = [a for r in regions for a in split_apart(r, depth_mm, K, plane)]
         regions = [t for a in apart for t in split_touching(a, depth_mm, K, plane)]
@@ -109,6 +112,21 @@ def find_objects(
         hit = [m for m in masks if m[v, u]]
         masks = hit or masks[:1]
     return masks
+
+
+def flat_by_geometry(regions: list, cut: list, depth_mm, K: Intrinsics, plane, along) -> list:
+    """The segmenter's pieces ``cut`` of ``regions``, except that a region no higher than
+    ``FLAT_M`` (the 95th percentile of its heights above the support) which the
+    segmenter cut into several pieces is split by geometry instead: the segmenter learnt
+    upright vessels, and it cuts flat things lying on the table (utensils) apart."""
+    out, used = [], np.zeros(len(cut), bool)
+    for r in regions:
+        mine = [i for i, p in enumerate(cut) if not used[i] and (p & r).any()]
+        if len(mine) > 1 and np.percentile(along[r], 95) - plane[1] < FLAT_M:
+            used[mine] = True
+            apart = split_apart(r, depth_mm, K, plane)
+            out += [t for a in apart for t in split_touching(a, depth_mm, K, plane)]
+    return out + [p for i, p in enumerate(cut) if not used[i]]
 
 
 def _objects_in(valid: np.ndarray, along: np.ndarray | None, c: float | None, inner):

@@ -13,11 +13,10 @@ from multigrasp.evaluation.real import (
     LabelsError,
     behind_front_mm,
     behind_surface_mm,
-    below_plane_mm,
     read_labels,
     score_frame,
 )
-from multigrasp.hand.configuration import HandConfiguration
+from multigrasp.hand.configuration import HandConfiguration, below_support_mm
 from multigrasp.recall.results import GraspMethod, RecallResult
 
 
@@ -71,7 +70,7 @@ def test_the_3d_checks_on_a_flat_frame_at_one_metre():
     up = np.array([0.0, 0.0, -1.0])
     for palm_z, below in ((0.9, False), (0.995, True)):
         cfg = HandConfiguration(np.eye(3), np.array([0, 0, palm_z]), np.zeros(20), 1.0)
-        assert (below_plane_mm(cfg, (up, -1.0)) > 0) == below
+        assert (below_support_mm(cfg, (up, -1.0)) > 0) == below
 
 
 def test_labels_files_are_checked(tmp_path):

@@ -33,11 +33,16 @@ from pathlib import Path
 
 import numpy as np
 
-from multigrasp.camera import Intrinsics, project
+from multigrasp.camera import Crop, Intrinsics
 from multigrasp.conventions import MM_PER_M
 from multigrasp.errors import MultigraspError
 from multigrasp.files import read_json
-from multigrasp.hand.configuration import BEHIND_MM, THROUGH_TABLE_MM, below_support_mm
+from multigrasp.hand.configuration import (
+    BEHIND_MM,
+    THROUGH_TABLE_MM,
+    behind_mm,
+    below_support_mm,
+)
 
 WHOLE_COVER = 0.8  # share of the labelled box the found object's box must cover ...
 WHOLE_IOU = 0.5  # ... with at least this box IoU, to count as found whole
@@ -166,25 +171,10 @@ def behind_front_mm(point_m, uv, depth_mm: np.ndarray, K: Intrinsics) -> float |
 
 
 def behind_surface_mm(point_m, depth_mm: np.ndarray, K: Intrinsics) -> float | None:
-    """How far (mm) a 3-D point lies deeper than the surface seen on its camera ray:
-    negative in front of it; None when its ray leaves the frame or meets no valid depth
-    (the nearest valid pixel within 2 px is taken at a hole)."""
-    p = np.asarray(point_m, float)
-    if p[2] <= 0:
-        return None
-    u, v = (round(float(x)) for x in project(p[None], K)[0])
-    h, w = depth_mm.shape
-    if not (0 <= u < w and 0 <= v < h):
-        return None
-    win = depth_mm[max(v - 2, 0) : v + 3, max(u - 2, 0) : u + 3]
-    z = depth_mm[v, u] if depth_mm[v, u] > 0 else (win[win > 0].min() if (win > 0).any() else 0)
-    return None if z <= 0 else float(MM_PER_M * p[2] - z)
-
-
-def below_plane_mm(configuration, plane) -> float:
-    """How far (mm) the executable hand's lowest capsule reaches below the support plane
-    (``hand.configuration.below_support_mm``); 0 when it stays above."""
-    return below_support_mm(configuration, plane)
+    """How far (mm) a 3-D point lies deeper than the surface seen on its camera ray in
+    the frame (``hand.configuration.behind_mm`` with the frame as its image; at a hole
+    the nearest valid pixel within 2 px)."""
+    return behind_mm(point_m, depth_mm, Crop(0.0, 0.0, 1.0, 1.0, depth_mm.shape[0]), K, 2)
 
 
 def method_checks(m, depth_mm: np.ndarray, K: Intrinsics, plane) -> dict:
@@ -206,7 +196,7 @@ def method_checks(m, depth_mm: np.ndarray, K: Intrinsics, plane) -> dict:
         out["wrist_behind_mm"] = behind_surface_mm(cfg.position_m, depth_mm, K)
         out["pregrasp_behind_mm"] = behind_surface_mm(cfg.pregrasp_position(), depth_mm, K)
         if plane is not None:
-            out["below_table_mm"] = below_plane_mm(cfg, plane)
+            out["below_table_mm"] = below_support_mm(cfg, plane)
     behind = out["point_behind_mm"]  # None with a point: nothing seen near its pixel
     out["point_off"] = m.point_m is not None and (behind is None or behind > SURFACE_MM)
     out["wrist_inside"] = any(

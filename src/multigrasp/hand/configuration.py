@@ -357,17 +357,26 @@ BACK_OFF_MAX_M = 0.05  # recall moves a hand back along its approach by at most 
 BACK_OFF_STEP_M = 0.005  # ... in steps of this
 
 
-def behind_mm(point_m, depth_mm: np.ndarray, crop: Crop, K: Intrinsics) -> float | None:
-    """How far (mm) a 3-D point lies deeper than the surface the crop image ``depth_mm``
-    shows on its camera ray (negative in front; None off the crop or at a hole)."""
+def behind_mm(
+    point_m, depth_mm: np.ndarray, crop: Crop, K: Intrinsics, hole_px: int = 0
+) -> float | None:
+    """How far (mm) a 3-D point lies deeper than the surface the image ``depth_mm`` (a
+    crop, or a frame with the identity ``crop``) shows on its camera ray: negative in
+    front; None off the image, or at a hole (where the nearest valid depth within
+    ``hole_px`` pixels stands in, the nearest to the camera)."""
     p = np.asarray(point_m, float)
     if p[2] <= 0:
         return None
     u, v = (int(np.floor(x + 0.5)) for x in crop.from_frame(project(p[None], K)[0]))
     h, w = depth_mm.shape
-    if not (0 <= u < w and 0 <= v < h) or depth_mm[v, u] <= 0:
+    if not (0 <= u < w and 0 <= v < h):
         return None
-    return float(MM_PER_M * p[2] - depth_mm[v, u])
+    z = depth_mm[v, u]
+    if z <= 0 and hole_px > 0:
+        r = hole_px
+        win = depth_mm[max(v - r, 0) : v + r + 1, max(u - r, 0) : u + r + 1]
+        z = win[win > 0].min() if (win > 0).any() else 0.0
+    return None if z <= 0 else float(MM_PER_M * p[2] - z)
 
 
 def below_support_mm(cfg: HandConfiguration, plane) -> float:

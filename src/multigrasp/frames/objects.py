@@ -6,10 +6,10 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from multigrasp.camera import Intrinsics
+from multigrasp.camera import Intrinsics, mask_box
 from multigrasp.frames.depth import FrameError
 from multigrasp.frames.masks import MIN_OBJECT_PX, dilated, holes, opened, region_stats
-from multigrasp.frames.split import split_apart, split_touching
+from multigrasp.frames.split import split_region
 from multigrasp.frames.support import fit_table, height_map, standing_mask
 
 MAX_HOLE_HEIGHT_M = 0.03  # enclosed "table" patches up to this height join the object
@@ -95,8 +95,7 @@ def find_objects(
         cut = segmenter.split(depth_mm, K, plane, regions, MIN_OBJECT_PX, along, core)
         regions = flat_by_geometry(regions, cut, depth_mm, K, plane, along)
     elif split and along is not None:
-        apart = [a for r in regions for a in split_apart(r, depth_mm, K, plane)]
-        regions = [t for a in apart for t in split_touching(a, depth_mm, K, plane)]
+        regions = [t for r in regions for t in split_region(r, depth_mm, K, plane)]
     if not regions:
         return []
     centres = []
@@ -121,11 +120,14 @@ def flat_by_geometry(regions: list, cut: list, depth_mm, K: Intrinsics, plane, a
     upright vessels, and it cuts flat things lying on the table (utensils) apart."""
     out, used = [], np.zeros(len(cut), bool)
     for r in regions:
-        mine = [i for i, p in enumerate(cut) if not used[i] and (p & r).any()]
-        if len(mine) > 1 and np.percentile(along[r], 95) - plane[1] < FLAT_M:
+        if np.percentile(along[r], 95) - plane[1] >= FLAT_M:
+            continue  # most regions: the segmenter's cut stands, nothing to match
+        u0, v0, u1, v1 = mask_box(r)  # a piece of r lies inside r's box
+        box = np.s_[v0:v1, u0:u1]
+        mine = [i for i, p in enumerate(cut) if not used[i] and (p[box] & r[box]).any()]
+        if len(mine) > 1:
             used[mine] = True
-            apart = split_apart(r, depth_mm, K, plane)
-            out += [t for a in apart for t in split_touching(a, depth_mm, K, plane)]
+            out += split_region(r, depth_mm, K, plane)
     return out + [p for i, p in enumerate(cut) if not used[i]]
 
 

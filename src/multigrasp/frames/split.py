@@ -53,6 +53,16 @@ def _top_view(plane):
     return e1, np.cross(n, e1)
 
 
+def split_region(mask: np.ndarray, depth_mm: np.ndarray, K: Intrinsics, plane) -> list:
+    """The objects of one region by geometry: cut where they stand apart
+    (``split_apart``), then each piece where objects touch (``split_touching``)."""
+    return [
+        t
+        for a in split_apart(mask, depth_mm, K, plane)
+        for t in split_touching(a, depth_mm, K, plane)
+    ]
+
+
 def split_apart(mask: np.ndarray, depth_mm: np.ndarray, K: Intrinsics, plane) -> list:
     """The objects of one connected region that stand apart on the table: [mask] when
     it is one. The region is cut where neighbouring pixels jump in depth

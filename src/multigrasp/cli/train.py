@@ -19,6 +19,7 @@ def add(sub, fmt) -> None:
     from multigrasp.conventions import TRAIN_THREADS
     from multigrasp.models.registry import NETWORKS
     from multigrasp.training import TrainConfig
+    from multigrasp.training.config import PRECISIONS
 
     trn = TrainConfig.defaults()
     names = list(NETWORKS)
@@ -52,7 +53,7 @@ def add(sub, fmt) -> None:
     s.add_argument("--workers", type=WHOLE, default=trn["workers"], help="data-loading processes")
     s.add_argument(
         "--precision",
-        choices=["fp32", "bf16"],
+        choices=PRECISIONS,
         default=trn["precision"],
         help="bf16: forward pass and losses under autocast (faster on CPUs with AVX-512 BF16 "
         "and on GPUs; docs/training.md)",

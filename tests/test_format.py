@@ -114,7 +114,8 @@ def test_any_five_objects_cover_the_five_families():
     assert {TYPES[object_type(cfg, j)].family for j in range(5)} == {
         t.family for t in TYPES.values()
     }
-    assert sorted(type_cycle(cfg)) == sorted(TYPES)  # every type once per cycle
+    cycle = type_cycle(cfg)  # every type its weight's turns per cycle
+    assert {t: cycle.count(t) for t in TYPES} == {n: t.weight for n, t in TYPES.items()}
     old = SynthConfig(objects=5, type_order="catalogue")
     assert [object_type(old, j) for j in range(3)] == list(TYPES)[:3]
 

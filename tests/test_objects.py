@@ -21,7 +21,7 @@ def test_type_within_ranges_and_watertight(name):
     for seed in range(3):
         obj = make_object(name, np.random.default_rng(seed))
         assert 0.025 <= obj.radius <= 0.125, obj.radius  # a 25 cm serving bowl at most
-        assert 0.045 <= obj.height <= 0.29, obj.height  # a 28 cm pitcher
+        assert 0.03 <= obj.height <= 0.29, obj.height  # a 3 cm tray, a 28 cm pitcher
         if "wall" in obj.params:
             assert 0.002 <= obj.params["wall"] <= 0.006
         assert obj.mesh.is_watertight

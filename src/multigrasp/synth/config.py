@@ -129,7 +129,7 @@ def type_cycle(cfg: SynthConfig) -> tuple[str, ...]:
         return cfg.types
     by_family: dict[str, list[str]] = {}
     for t in cfg.types:
-        by_family.setdefault(TYPES[t].family, []).append(t)
+        by_family.setdefault(TYPES[t].family, []).extend([t] * TYPES[t].weight)
     rounds = max(len(v) for v in by_family.values())
     turns = [fam[r] for r in range(rounds) for fam in by_family.values() if r < len(fam)]
     return tuple(turns)

@@ -282,7 +282,8 @@ def synthesise(
     region = obj.regions[kind]
     wide = kind == "rim" and region.size > WIDE_RIM_M
     narrow = kind == "rim" and region.size < SEARCHED_RIM_M
-    typed = type_search().get(obj.type_name, {}).get(kind) if placements == "per_type" else None
+    searched = type_search().get(obj.placed_as or obj.type_name, {})
+    typed = searched.get(kind) if placements == "per_type" else None
     search = typed or SEARCHED[placements].get(kind)
     if search is not None and (typed or not (wide or narrow)):
         for _ in range(SEARCH_TRIES.get(kind, 1)):

@@ -10,6 +10,7 @@ ranges) and makes instances of them.
 
 from __future__ import annotations
 
+import inspect
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -80,6 +81,7 @@ class SynthObject:
     height: float  # overall height (m)
     radius: float  # body radius at mid height (m)
     handle_side: bool = False  # has a side handle loop (for imaginary-handle logic)
+    placed_as: str = ""  # the type whose searched grasp placements it takes ("": its own)
     _mesh: object = field(default=None, repr=False)
 
     @property
@@ -235,6 +237,7 @@ def _mug_params(
     reach=(0.028, 0.036),
     hr=(0.0045, 0.0065),
     bulge=(0.0, 0.0),
+    hz=(0.5, 0.6),
 ):
     r_top = _u(rng, *r)
     H = _u(rng, *h)
@@ -245,7 +248,7 @@ def _mug_params(
         "wall": _u(rng, 0.002, 0.006),
         "bottom": _u(rng, 0.004, 0.015),
         "bulge": _u(rng, *bulge),
-        "handle_z": _u(rng, 0.5, 0.6),
+        "handle_z": _u(rng, *hz),
         "loop_h": min(_u(rng, *loop), 0.7 * H),
         "reach": _u(rng, *reach),
         "handle_r": _u(rng, *hr),
@@ -265,9 +268,9 @@ def _cup_params(rng, r=(0.03, 0.04), h=(0.07, 0.1), taper=(0.0, 0.0), bottom=(0.
     }
 
 
-def teapot(rng, squat: bool = False, top_handle: bool = False) -> Body:
-    H = _u(rng, 0.065, 0.08) if squat else _u(rng, 0.08, 0.11)
-    r_max = _u(rng, 0.052, 0.06) if squat else _u(rng, 0.045, 0.056)
+def teapot(rng, h=(0.08, 0.11), r_max=(0.045, 0.056), top_handle: bool = False) -> Body:
+    H = _u(rng, *h)
+    r_max = _u(rng, *r_max)
     p = {
         "height": H,
         "r_max": r_max,
@@ -366,11 +369,11 @@ def watering_can(rng, top_handle: bool = False, round_body: bool = False) -> Bod
     return Body(p, parts, regions, looks, H, radius_at(body, 0.5 * H))
 
 
-def rect_container(rng) -> Body:
+def rect_container(rng, half_x=(0.04, 0.06), half_y=(0.03, 0.05), h=(0.05, 0.08)) -> Body:
     p = {
-        "half_x": _u(rng, 0.04, 0.06),
-        "half_y": _u(rng, 0.03, 0.05),
-        "height": _u(rng, 0.05, 0.08),
+        "half_x": _u(rng, *half_x),
+        "half_y": _u(rng, *half_y),
+        "height": _u(rng, *h),
         "wall": _u(rng, 0.002, 0.005),
         "bottom": _u(rng, 0.004, 0.012),
     }
@@ -429,6 +432,13 @@ def mug(rng, spout: bool = False, **ranges) -> Body:
 def cup(rng, **ranges) -> Body:
     """A vessel without a handle (cups, tumblers, glasses, round containers, bowls)."""
     return _vessel_body(_cup_params(rng, **ranges), handle=False)
+
+
+def default_ranges(builder: str) -> dict[str, tuple[float, float]]:
+    """The (lo, hi) ranges a builder draws from where a type does not set them."""
+    fn = {"mug": _mug_params, "cup": _cup_params}.get(builder, BUILDERS[builder])
+    params = inspect.signature(fn).parameters.values()
+    return {q.name: q.default for q in params if isinstance(q.default, tuple)}
 
 
 BUILDERS = {

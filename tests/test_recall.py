@@ -873,11 +873,11 @@ def test_an_object_beside_a_body_that_makes_no_circle_of_its_own_is_found(monkey
     # the pixels well outside every body's disc that stand on the table and are wider
     # than a handle are another object, and the pitcher is found whole
     from multigrasp.frames import split
-    from multigrasp.synth.catalogue import TYPES
+    from multigrasp.synth.catalogue import FIXED_TYPES
     from multigrasp.synth.scene import clutter_table, render_placed
 
     rng = np.random.default_rng([0, 31337])
-    before_tabs = [t for t in TYPES if t != "tab_bowl"]  # the types when it was found
+    before_tabs = [t for t in FIXED_TYPES if t != "tab_bowl"]  # the types when it was found
     for _ in range(26):
         objects, poses, view = clutter_table(rng, before_tabs)
         render_seed = int(rng.integers(1 << 30))

@@ -136,10 +136,10 @@ def test_fine_tuning_starts_from_the_init_segmenters_weights(tmp_path):
 def _pair(rng):
     """Two objects of random types whose bodies touch, or one alone (every other
     scene), seen from a random side at 0.7-1.2 m; -> depth, intrinsics, instances."""
-    from multigrasp.synth.catalogue import TYPES, make_object
+    from multigrasp.synth.catalogue import FIXED_TYPES, make_object
     from multigrasp.synth.scene import render_group
 
-    a, b = (str(t) for t in rng.choice(list(TYPES), 2))
+    a, b = (str(t) for t in rng.choice(list(FIXED_TYPES), 2))
     place = [(a, (0.0, 0.0), float(rng.uniform(0, 2 * np.pi)))]
     if rng.random() < 0.5:
         from multigrasp.synth.catalogue import make_object
@@ -212,11 +212,11 @@ def test_the_grid_of_the_objects_window_is_the_whole_frames():
     objects enclose lie inside it): the features are those of the whole frame's masks."""
     from multigrasp.frames.masks import opened
     from multigrasp.frames.support import height_map, standing_mask
-    from multigrasp.synth.catalogue import DEFAULT_VAL_TYPES, TYPES
+    from multigrasp.synth.catalogue import DEFAULT_VAL_TYPES, FIXED_TYPES
     from multigrasp.synth.scene import clutter_table, render_placed
 
     rng = np.random.default_rng(11)
-    types = [t for t in TYPES if t not in DEFAULT_VAL_TYPES]
+    types = [t for t in FIXED_TYPES if t not in DEFAULT_VAL_TYPES]
     for _ in range(6):
         objects, poses, view = clutter_table(rng, types)
         d, K, _, _, _ = render_placed(objects, poses, rng, "kinect_v2", True, *view)

@@ -13,10 +13,12 @@ import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from multigrasp.conventions import CROP_PX, CROP_SIZE_M, HAND_BACKGROUND_MM, MM_PER_M
 from multigrasp.errors import MultigraspError
+from multigrasp.files import read_small
 
 # A focal length outside this many frame sides is a field of view under ~1 or over ~170
 # degrees: a unit or typing mistake, not a depth camera.
@@ -110,7 +112,6 @@ class Intrinsics:
 
     @classmethod
     def load(cls, path: str | Path, width: int | None = None, height: int | None = None):
-        from multigrasp.files import read_small
 
         try:
             d = json.loads(read_small(path, IntrinsicsError))
@@ -317,7 +318,6 @@ def object_crop(
 
 def mask_box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
     """The bounding box (u0, v0, u1, v1), exclusive high, of a mask's pixels; None if none."""
-    import cv2  # its bounding box of a frame-sized mask takes a tenth of np.nonzero's time
 
     u, v, w, h = cv2.boundingRect(np.ascontiguousarray(mask, dtype=np.uint8))
     return None if w * h == 0 else (u, v, u + w, v + h)

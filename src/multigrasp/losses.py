@@ -10,6 +10,7 @@ import torch
 import torch.nn.functional as F
 
 from multigrasp.conventions import BINARY_THRESHOLD
+from multigrasp.hand.kinematics import joint_points_torch
 
 EQ1_EPS = 1e-6  # epsilon of Eq. 1's second term
 
@@ -132,7 +133,6 @@ SCALE_UNIT = 0.05
 def hand_points(R, offset_m, joints, scale):
     """The hand's 28 joint points (B, 28, 3) in m, relative to the grasp point: where a
     configuration puts the palm and every digit (``hand.kinematics.joint_points_torch``)."""
-    from multigrasp.hand.kinematics import joint_points_torch
 
     return joint_points_torch(joints, scale) @ R.transpose(1, 2) + offset_m[:, None]
 

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import csv
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from multigrasp.conventions import HAND_BACKGROUND_MM, heatmap_from_disk
@@ -97,7 +99,6 @@ def dataset_preview(arrays: dict, info: dict, out: Path, rows: int = 6, per_row:
 
 def loss_figure(csv_path: Path, out: Path) -> Path:
     """Training loss of each network against step (like the paper's Fig. 8)."""
-    import csv
 
     plt = pyplot()
     rows = list(csv.DictReader(Path(csv_path).open()))
@@ -254,7 +255,6 @@ def real_frame_figure(rec: dict, out: Path) -> Path:
     """One labelled real frame: the depth, every object found (its outline, its id), each
     graspable method (a cross, its channel, its hand's outline in the frame), and the
     labels' body boxes (white) and handle boxes (yellow), dashed."""
-    import cv2
 
     plt = pyplot()
     depth = rec["depth_mm"]

@@ -24,11 +24,21 @@ import numpy as np
 import torch
 
 from multigrasp import __version__
+from multigrasp.assets import SAMPLES, SHIPPED_MODEL
 from multigrasp.bench.peers import peer_networks
+from multigrasp.camera import Intrinsics
 from multigrasp.conventions import MS_PER_S
 from multigrasp.errors import MultigraspError
 from multigrasp.files import atomic_write_json
+from multigrasp.frames.depth import load_depth
+from multigrasp.models.blocks import count_flops
+from multigrasp.models.normalise import InputNorm
+from multigrasp.models.onnx import export_onnx, onnx_ready
 from multigrasp.models.registry import NETWORKS
+from multigrasp.recall.recaller import Recaller, set_threads
+from multigrasp.synth.generate import SynthConfig, generate
+from multigrasp.training.config import TrainConfig
+from multigrasp.training.stages import STAGES
 
 logger = logging.getLogger(__name__)
 
@@ -119,7 +129,6 @@ def _timed(fn) -> float:
 
 def network_flops(recaller) -> dict:
     """FLOPs of one forward pass of each network on one crop (torch models only)."""
-    from multigrasp.models.blocks import count_flops
 
     return {
         name: count_flops(recaller.nets[name], *spec.example_inputs(1, recaller.crop_px))
@@ -129,9 +138,6 @@ def network_flops(recaller) -> dict:
 
 
 def sample_frames():
-    from multigrasp.assets import SAMPLES
-    from multigrasp.camera import Intrinsics
-    from multigrasp.frames.depth import load_depth
 
     frames = []
     for p in sorted(SAMPLES.glob("*.png")):
@@ -226,9 +232,6 @@ def time_training(threads: int, batch: int = 32, steps: int = 3) -> dict:
     """Training samples per second of each network's own stage step (forward, loss,
     backward, AdamW) on a random batch: compute alone, no data loading; in fp32 and
     under bf16 autocast (``--precision bf16``), alternated step by step."""
-    from multigrasp.models.normalise import InputNorm
-    from multigrasp.training.config import TrainConfig
-    from multigrasp.training.stages import STAGES
 
     torch.set_num_threads(threads)
     cfg = TrainConfig(data="", out="")
@@ -265,7 +268,6 @@ def time_training(threads: int, batch: int = 32, steps: int = 3) -> dict:
 
 
 def time_synthesis(objects: int = 4, workers: int = 2) -> dict:
-    from multigrasp.synth.generate import SynthConfig, generate
 
     cfg = SynthConfig(objects=objects, seed=123, objects_per_shard=max(1, objects // workers))
     with tempfile.TemporaryDirectory() as d:
@@ -295,7 +297,6 @@ def run(
     """Every measurement, for each thread count in ``threads``; ``log(message)`` is told
     what is being timed (default: the module's logger at INFO). ``segmenter``: as
     ``Recaller.load``'s."""
-    from multigrasp.recall.recaller import Recaller, set_threads
 
     log = log or logger.info
     threads = (threads,) if isinstance(threads, int) else tuple(threads)
@@ -320,9 +321,6 @@ def run(
     flops = network_flops(rec)
     src = None
     if onnx:
-        from multigrasp.assets import SHIPPED_MODEL
-        from multigrasp.models.onnx import export_onnx, onnx_ready
-
         src = Path(model) if model else SHIPPED_MODEL
         if not onnx_ready(src):  # a model directory without its ONNX files: export them
             src = Path(tempfile.mkdtemp(prefix="multigrasp-bench-"))

@@ -17,12 +17,11 @@ from multigrasp.errors import MultigraspError
 def add(sub, fmt) -> None:
     """The ``train`` subcommand's flags (its defaults from the config dataclasses)."""
     from multigrasp.conventions import TRAIN_THREADS
-    from multigrasp.models.registry import NETWORKS
-    from multigrasp.training import TrainConfig
-    from multigrasp.training.config import PRECISIONS
+    from multigrasp.models.configs import CONFIGS
+    from multigrasp.training.config import PRECISIONS, TrainConfig
 
     trn = TrainConfig.defaults()
-    names = list(NETWORKS)
+    names = list(CONFIGS)
     s = sub.add_parser("train", help=f"train the {', '.join(names)} networks", formatter_class=fmt)
     s.add_argument(
         "--data",
@@ -166,13 +165,12 @@ def add(sub, fmt) -> None:
 
 def train_config(args):
     """The TrainConfig that ``multigrasp train`` arguments describe."""
-    from multigrasp.models.registry import NETWORKS
-    from multigrasp.training import TrainConfig
-    from multigrasp.training.config import PAPER_RECIPE
+    from multigrasp.models.configs import CONFIGS
+    from multigrasp.training.config import PAPER_RECIPE, TrainConfig
 
     steps = {
         f"{n}_steps": getattr(args, f"{n}_steps") or args.steps
-        for n in NETWORKS
+        for n in CONFIGS
         if getattr(args, f"{n}_steps") or args.steps
     }
     recipe = {"w": args.w, "relaxed_wta": args.relaxed_wta}
@@ -216,15 +214,15 @@ def network_configs(
     """The network config dicts that ``--widths NAME=W1,W2,...``, ``--channels``,
     the pose network's options (``pose``: convs, frame, sees; None where not given) and
     ``--stride NAME=N`` change."""
-    from multigrasp.models.registry import NETWORKS
-    from multigrasp.training import TrainConfig
+    from multigrasp.models.configs import CONFIGS
+    from multigrasp.training.config import TrainConfig
 
     out = {}
     for item in widths:
         name, _, values = item.partition("=")
-        if name not in NETWORKS:
+        if name not in CONFIGS:
             raise MultigraspError(
-                f"--widths {item!r}: unknown network {name!r}; known: {', '.join(NETWORKS)}"
+                f"--widths {item!r}: unknown network {name!r}; known: {', '.join(CONFIGS)}"
             )
         try:
             w = [int(v) for v in values.split(",")]
@@ -240,7 +238,7 @@ def network_configs(
         raise MultigraspError(f"--pose-convs {pose['convs']}: give a whole number >= 1")
     if pose:
         out["pose"] = {**TrainConfig.defaults()["pose"], **out.get("pose", {}), **pose}
-    takes = [n for n in NETWORKS if "stride" in TrainConfig.defaults()[n]]
+    takes = [n for n in CONFIGS if "stride" in TrainConfig.defaults()[n]]
     for item in strides:
         name, _, value = item.partition("=")
         if name not in takes:
@@ -265,8 +263,7 @@ def network_configs(
 def run(args) -> int:
     import torch
 
-    from multigrasp.training import train
-    from multigrasp.training.loop import summary_text
+    from multigrasp.training.loop import summary_text, train
 
     torch.set_num_threads(args.threads)
     cfg = train_config(args)

@@ -29,7 +29,8 @@ import numpy as np
 from tqdm import tqdm
 
 from multigrasp.camera import project, transform
-from multigrasp.conventions import HIT_TOL_PX
+from multigrasp.conventions import CERTAINTY_TOL_PX, HIT_TOL_PX
+from multigrasp.evaluation.evaluate import training_setting
 from multigrasp.evaluation.metrics import view_measures
 from multigrasp.frames.depth import FrameError
 from multigrasp.synth.labels import Neighbour, blocked_kinds, camera_azimuth
@@ -113,8 +114,6 @@ def evaluate_clutter(
     recaller, scenes: int = 40, seed: int = 0, types=None, tol_px: float = HIT_TOL_PX, progress=True
 ) -> dict:
     """The measures above over ``scenes`` random tables (same seed, same tables)."""
-    from multigrasp.conventions import CERTAINTY_TOL_PX
-    from multigrasp.evaluation.evaluate import training_setting
 
     cert_tol = training_setting(recaller.meta, "certainty_tol_px", CERTAINTY_TOL_PX)
     rng = np.random.default_rng([seed, 31337])

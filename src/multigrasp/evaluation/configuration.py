@@ -21,6 +21,10 @@ from multigrasp.hand.configuration import (
 from multigrasp.hand.grasp_pose import rotation_angle_deg
 from multigrasp.hand.kinematics import HandPose
 from multigrasp.models.pose import OFFSET_UNIT_M, method_heatmaps
+from multigrasp.physics import check_grasp
+from multigrasp.synth.config import SynthConfig
+from multigrasp.synth.grasp import execute
+from multigrasp.synth.observe import object_of
 
 
 def recalled(pose_net, x, heats, arrays, views, peaks_uv) -> list[HandConfiguration]:
@@ -72,7 +76,6 @@ def _world(camera_pose: np.ndarray, cfg: HandConfiguration, joints: np.ndarray) 
 
 def physics(obj, camera_pose: np.ndarray, cfg: HandConfiguration) -> str:
     """The MuJoCo protocol (``physics.check``) on the configuration -> "holds" or why not."""
-    from multigrasp.physics import check_grasp
 
     return check_grasp(obj, _world(camera_pose, cfg, cfg.joints)).failure or "holds"
 
@@ -83,7 +86,6 @@ def closure(
     """Place the configuration's pre-grasp posture on ``obj`` (world frame) at its wrist
     pose, approach and close as synthesis does (its ``force_closure`` rule as the
     dataset's) -> "accepted" or the failure's name."""
-    from multigrasp.synth.grasp import execute
 
     pose = _world(camera_pose, cfg, cfg.open_joints())
     return execute(obj, pose, force_closure=force_closure).failure or "accepted"
@@ -94,13 +96,11 @@ class Objects:
     kept: evaluation visits one object's views together)."""
 
     def __init__(self, info: dict):
-        from multigrasp.synth.config import SynthConfig
 
         self.cfg = SynthConfig.from_dict(info["config"])
         self.cache: dict[int, object] = {}
 
     def __call__(self, j: int):
-        from multigrasp.synth.observe import object_of
 
         if j not in self.cache:
             if len(self.cache) > 8:

@@ -32,6 +32,7 @@ from multigrasp.conventions import (
 )
 from multigrasp.data.dataset import SPLITS, load_arrays
 from multigrasp.errors import MultigraspError
+from multigrasp.evaluation import configuration as conf
 from multigrasp.evaluation.config import EvalConfig
 from multigrasp.evaluation.metrics import (
     auc,
@@ -44,6 +45,7 @@ from multigrasp.evaluation.metrics import (
     view_measures,
 )
 from multigrasp.evaluation.report import goal_check
+from multigrasp.hand.configuration import HandConfiguration
 from multigrasp.heatmaps import peaks as heatmap_peaks
 from multigrasp.losses import select_channel
 from multigrasp.recall.recaller import Recaller
@@ -299,8 +301,6 @@ def evaluate_split(r: Recaller, arrays, info, split: str, cfg: EvalConfig, progr
 def _configurations(r, arrays, info, vb, js, jj, ss, x, heats, pk, cfg, tally) -> None:
     """The pose network's configuration of each observation against its true grasp,
     and closure from recall (and, as the reference, from the true configuration)."""
-    from multigrasp.evaluation import configuration as conf
-    from multigrasp.hand.configuration import HandConfiguration
 
     with torch.no_grad():
         configs = conf.recalled(r.nets["pose"], x[js], heats, arrays, vb[jj], pk)

@@ -32,11 +32,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from multigrasp.camera import Crop, Intrinsics
 from multigrasp.conventions import MM_PER_M
 from multigrasp.errors import MultigraspError
 from multigrasp.files import read_json
+from multigrasp.frames.depth import FrameError, load_depth
 from multigrasp.hand.configuration import (
     BEHIND_MM,
     THROUGH_TABLE_MM,
@@ -258,9 +260,6 @@ def evaluate_real(recaller, labels: str | Path, progress: bool = True):
     """Recall on every labelled frame -> (results dict, per-frame records for figures).
 
     ``labels``: a labels file, or a folder holding ``labels.json``."""
-    from tqdm import tqdm
-
-    from multigrasp.frames.depth import FrameError, load_depth
 
     labels = Path(labels)
     if labels.is_dir():

@@ -6,6 +6,7 @@ from pathlib import Path
 
 from multigrasp.evaluation.real import SURFACE_MM
 from multigrasp.files import atomic_write_json
+from multigrasp.viz import eval_figure, real_frame_figure
 
 # Fig. 9 of the paper (Sec. 4.2), mean (std); accuracy and precision in per cent.
 PAPER_FIG9 = {
@@ -270,7 +271,6 @@ def scanned_table(res: dict) -> str:
 
 def write_eval(results: dict, figs: dict, out: Path) -> list[Path]:
     """``eval.json``, ``eval.md`` and one figure per split into ``out``."""
-    from multigrasp.viz import eval_figure
 
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(out / "eval.json", results)
@@ -284,7 +284,6 @@ def write_eval(results: dict, figs: dict, out: Path) -> list[Path]:
 
 def write_scanned(res: dict, records: list, out: Path) -> list[Path]:
     """``eval_scanned.json``, ``eval_scanned.md`` and a figure into ``out``."""
-    from multigrasp.viz import eval_figure
 
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(out / "eval_scanned.json", res)
@@ -359,7 +358,6 @@ def real_table(res: dict) -> str:
 
 def write_real(res: dict, records: list, out: Path) -> list[Path]:
     """``eval_real.json``, ``eval_real.md`` and one figure per frame into ``out``."""
-    from multigrasp.viz import real_frame_figure
 
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(out / "eval_real.json", res)

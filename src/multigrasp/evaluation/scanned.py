@@ -37,6 +37,7 @@ from multigrasp.evaluation.evaluate import training_setting
 from multigrasp.evaluation.metrics import mean_std, view_measures
 from multigrasp.heatmaps import peaks as heatmap_peaks
 from multigrasp.heatmaps import places
+from multigrasp.synth.config import SynthConfig
 from multigrasp.synth.objects import (
     GRASP_KINDS,
     SIDE_MAX_RADIUS_M,
@@ -46,6 +47,8 @@ from multigrasp.synth.objects import (
     Z,
     side_region,
 )
+from multigrasp.synth.render import SURFACE_OBJECT, Scene
+from multigrasp.synth.scene import render_view
 
 HANDLE_MARGIN_M = 0.008
 SURFACE_POINTS = 20000
@@ -179,9 +182,6 @@ def scanned_object(path: str | Path, name: str | None = None) -> SynthObject:
 def render_views(obj: SynthObject, views: int = 8, seed: int = 0, cfg=None) -> dict:
     """``views`` object images with their afforded and look-alike places, stacked like a
     dataset's view arrays (``object_type`` 0, ``split`` 1)."""
-    from multigrasp.synth.config import SynthConfig
-    from multigrasp.synth.render import SURFACE_OBJECT, Scene
-    from multigrasp.synth.scene import render_view
 
     cfg = cfg or SynthConfig(views=views)
     rng = np.random.default_rng([seed, 104729])

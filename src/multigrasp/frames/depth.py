@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, UnidentifiedImageError
 
-from multigrasp.camera import Intrinsics
+from multigrasp.camera import PRESETS, Intrinsics
 from multigrasp.conventions import MAX_FRAME_PIXELS, MM_PER_M
 from multigrasp.errors import MultigraspError
 
@@ -188,7 +188,6 @@ def check_plausible(mm: np.ndarray, name: str = "frame") -> None:
 
 def guess_intrinsics(shape: tuple[int, int]) -> Intrinsics | None:
     """A preset for a known frame size (512x424 = Kinect v2, 640x480 = RealSense-like)."""
-    from multigrasp.camera import PRESETS
 
     for K in PRESETS.values():
         if (K.height, K.width) == tuple(shape):

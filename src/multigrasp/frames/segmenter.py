@@ -30,6 +30,7 @@ import cv2
 import numpy as np
 import torch
 
+from multigrasp.assets import SHIPPED_MODEL
 from multigrasp.frames.masks import opened
 from multigrasp.frames.objects import objects_mask
 from multigrasp.frames.support import height_map, standing_mask
@@ -298,7 +299,6 @@ def choose_segmenter(
     """The segmenter that ``which`` names: "auto" ``model_dir``'s ``FILE``, or where it
     has none the shipped model's (it does not depend on the networks); "off" None (the
     geometric split); else a segmenter file. ``onnx``, ``threads``: as ``load_segmenter``."""
-    from multigrasp.assets import SHIPPED_MODEL
 
     if str(which) == "off":
         return None

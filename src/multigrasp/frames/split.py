@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 
 from multigrasp.camera import Intrinsics, unproject
 from multigrasp.conventions import MM_PER_M
@@ -70,7 +73,6 @@ def split_apart(mask: np.ndarray, depth_mm: np.ndarray, K: Intrinsics, plane) ->
     1 cm of each other seen from above (cells of ``APART_CELL_M``), where one does not
     stand on the table or lies in the circle of another (``_piece_of``); the groups
     with ``MIN_OBJECT_PX`` pixels are the objects."""
-    from scipy.spatial import cKDTree
 
     x, y, w, h = cv2.boundingRect(mask.view(np.uint8))
     m = mask[y : y + h, x : x + w]
@@ -177,8 +179,6 @@ def split_apart(mask: np.ndarray, depth_mm: np.ndarray, K: Intrinsics, plane) ->
 def _components(rows: list, cols: list, n: int):
     """Connected components of the graph on ``n`` nodes with edges ``rows[i] - cols[i]``
     (lists of index arrays) -> (count, label of each node)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
 
     r, c = np.concatenate(rows), np.concatenate(cols)
     graph = coo_matrix((np.ones(len(r), np.int8), (r, c)), shape=(n, n))
@@ -188,7 +188,6 @@ def _components(rows: list, cols: list, n: int):
 def _piece_of(members: dict, xy: np.ndarray, height: np.ndarray, rng):
     """(whole, piece): two groups of ``split_apart`` that are one object, or None.
     ``members``: group -> indices of (a sample of) its points in ``xy``, ``height``."""
-    from scipy.spatial import cKDTree
 
     ids = sorted(members, key=lambda g: -len(members[g]))
     for g in ids[::-1]:  # the smallest first: one that does not stand joins the nearest

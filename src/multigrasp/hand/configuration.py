@@ -39,6 +39,7 @@ from scipy.spatial.transform import Rotation
 
 from multigrasp.camera import Crop, Intrinsics, project, unproject
 from multigrasp.conventions import MM_PER_M
+from multigrasp.hand.description import joints
 from multigrasp.hand.grasp_pose import GraspPose
 from multigrasp.hand.kinematics import JOINT_NAMES, HandPose, capsules
 
@@ -236,7 +237,6 @@ def rotation_from_6d(d6: np.ndarray) -> np.ndarray:
 def joint_limits() -> tuple[np.ndarray, np.ndarray]:
     """Lower and upper limits (20,) in ``JOINT_NAMES`` order (the URDF/MJCF's), read-only
     (built once: recall decodes every method with them)."""
-    from multigrasp.hand.description import joints
 
     lim = {j.name: j.limits for j in joints()}
     lo, hi = (np.array([lim[n][k] for n in JOINT_NAMES]) for k in (0, 1))

@@ -227,7 +227,7 @@ def joint_points_torch(joints, scale):
     first): the points a pose loss weighs a configuration by. In float32 at least,
     whatever the inputs' precision (under bf16 autocast, joint angles of 2-3
     significant digits would move a fingertip by millimetres)."""
-    import torch
+    import torch  # noqa: PLC0415 (synthesis and --help use the NumPy kinematics; torch costs 1.6 s)
 
     dtype = torch.promote_types(joints.dtype, torch.float32)
     joints, scale = joints.to(dtype), scale.to(dtype)

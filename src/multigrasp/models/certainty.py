@@ -3,21 +3,11 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
-
 import torch
 from torch import nn
 
 from multigrasp.models.blocks import Encoder
-
-
-@dataclass
-class CertaintyConfig:
-    widths: tuple[int, ...] = (8, 16, 32, 64)  # encoder widths at 64, 32, 16, 8 px
-    stride: int = 1  # Phi sees the crop averaged down by this factor (1: the older models)
-
-    def to_dict(self) -> dict:
-        return {**asdict(self), "widths": list(self.widths)}
+from multigrasp.models.configs import CertaintyConfig
 
 
 class CertaintyNet(nn.Module):

@@ -3,26 +3,12 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
-
 import torch
 from torch import nn
 from torch.nn import functional as F
 
 from multigrasp.models.blocks import ResUNet
-
-
-@dataclass
-class HandConfig:
-    outputs: int = 2  # 2 = region likelihood + depth (the paper); 1 = depth only (Fig. 4 c)
-    widths: tuple[int, ...] = (8, 24, 48, 64)  # encoder widths at 64, 32, 16, 8 px
-    region_threshold: float = 0.5  # recall binarises the region at this likelihood
-    # psi sees the crop averaged down by this factor and its outputs are resized back
-    # (its cost is per layer at that size); 1 is the paper's and the older models'
-    stride: int = 1
-
-    def to_dict(self) -> dict:
-        return {**asdict(self), "widths": list(self.widths)}
+from multigrasp.models.configs import HandConfig
 
 
 class HandNet(nn.Module):

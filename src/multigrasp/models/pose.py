@@ -6,33 +6,15 @@ each."""
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
-
 import torch
 from torch import nn
 
 from multigrasp.hand.configuration import POSE_FRAMES
 from multigrasp.hand.kinematics import JOINT_NAMES
 from multigrasp.heatmaps import gaussian_torch
+from multigrasp.models.configs import POSE_SEES, PoseConfig
 
 OFFSET_UNIT_M = 0.1  # the offset output is in these units (the palm sits ~2-12 cm off)
-
-
-@dataclass
-class PoseConfig:
-    widths: tuple[int, ...] = (16, 32, 64, 128)  # one stage each, at half the size
-    convs: int = 1  # 3x3 convolutions a stage: the first of stride 2, the rest of 1
-    hidden: int = 256
-    size: int = 64  # input crop size (the flattened features depend on it)
-    frame: str = "crop"  # the frame of rotation and offset (hand.configuration.label_frame)
-    sees: str = "heatmap"  # the method's heatmap as phi gives it, or "place": a Gaussian
-    # at its peak (in training the true heatmap, at the grasp its label is measured from)
-
-    def to_dict(self) -> dict:
-        return {**asdict(self), "widths": list(self.widths)}
-
-
-POSE_SEES = ("heatmap", "place")
 
 
 def method_heatmaps(cfg: PoseConfig, heats: torch.Tensor, peaks_uv) -> torch.Tensor:

@@ -16,10 +16,11 @@ import torch
 from torch import nn
 
 from multigrasp.errors import MultigraspError
-from multigrasp.models.certainty import CertaintyConfig, CertaintyNet
-from multigrasp.models.hand import HandConfig, HandNet
-from multigrasp.models.pose import PoseConfig, PoseNet
-from multigrasp.models.position import PositionConfig, PositionNet
+from multigrasp.models.certainty import CertaintyNet
+from multigrasp.models.configs import CONFIGS
+from multigrasp.models.hand import HandNet
+from multigrasp.models.pose import PoseNet
+from multigrasp.models.position import PositionNet
 
 
 @dataclass(frozen=True)
@@ -65,11 +66,11 @@ class NetworkSpec:
 NETWORKS: dict[str, NetworkSpec] = {
     s.name: s
     for s in (
-        NetworkSpec("position", PositionNet, PositionConfig, ("depth",), ("heatmaps",)),
+        NetworkSpec("position", PositionNet, CONFIGS["position"], ("depth",), ("heatmaps",)),
         NetworkSpec(
             "hand",
             HandNet,
-            HandConfig,
+            CONFIGS["hand"],
             ("depth", "heatmap"),
             ("region_logit", "hand_depth"),
             output_keys=("region_logit", "depth"),
@@ -78,7 +79,7 @@ NETWORKS: dict[str, NetworkSpec] = {
         NetworkSpec(
             "certainty",
             CertaintyNet,
-            CertaintyConfig,
+            CONFIGS["certainty"],
             ("depth", "heatmap"),
             ("logit",),
             needs=("position",),
@@ -86,7 +87,7 @@ NETWORKS: dict[str, NetworkSpec] = {
         NetworkSpec(
             "pose",
             PoseNet,
-            PoseConfig,
+            CONFIGS["pose"],
             ("depth", "heatmap"),
             ("rotation6d", "offset", "joints", "scale"),
             output_keys=("rotation6d", "offset", "joints", "scale"),

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from multigrasp.hand.kinematics import JOINT_NAMES, HandPose
+from multigrasp.physics.model import SKIN_FRICTION, scene_model
 
 log = logging.getLogger(__name__)
 
@@ -96,8 +97,6 @@ def check_grasp(
     """Run the protocol on ``obj`` (world frame) for the grasp ``pose`` (wrist pose,
     joints and scale in the world frame; its joints are the grasp's, closed)."""
     import mujoco
-
-    from multigrasp.physics.model import SKIN_FRICTION, scene_model
 
     m = scene_model(
         obj, pose.scale, SKIN_FRICTION if friction is None else friction, density_factor

@@ -15,6 +15,7 @@ smallest disturbance, in every direction, that unit contact forces can always re
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import ConvexHull, QhullError
 
 EDGES = 8  # edges of each friction cone's polyhedral approximation
 
@@ -54,7 +55,6 @@ def epsilon(
     edges: int = EDGES,
 ) -> float:
     """Ferrari-Canny epsilon of the contacts (0 when they are not in force closure)."""
-    from scipy.spatial import ConvexHull, QhullError
 
     if len(points) < 2:
         return 0.0

@@ -5,6 +5,7 @@ it, as ``GraspMethod``s (the half of ``Recaller`` that sees only crops)."""
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import torch
@@ -153,8 +154,6 @@ class Networks:
     def _side(self):
         """A second thread for the pose network (made on first use)."""
         if self._side_pool is None:
-            from concurrent.futures import ThreadPoolExecutor
-
             self._side_pool = ThreadPoolExecutor(1, thread_name_prefix="multigrasp-pose")
         return self._side_pool
 

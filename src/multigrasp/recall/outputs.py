@@ -7,6 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import trimesh
 
 from multigrasp.camera import Intrinsics
 from multigrasp.errors import MultigraspError
@@ -14,6 +15,8 @@ from multigrasp.files import atomic_write_json
 from multigrasp.frames.depth import MAX_FRAME_PIXELS, load_depth
 from multigrasp.recall.recaller import Recaller
 from multigrasp.recall.results import RecallResult
+from multigrasp.recall.scene import write_scene
+from multigrasp.viz import recall_figure
 
 OBJECT_RGBA = (40, 90, 255, 255)
 HAND_RGBA = (255, 210, 0, 255)
@@ -68,10 +71,6 @@ def write_recall(
 ) -> Path:
     """Every file of one frame's recall into folder ``out`` (``figures=False``: the
     JSON alone)."""
-    import trimesh
-
-    from multigrasp.recall.scene import write_scene
-    from multigrasp.viz import recall_figure
 
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import os
 import time
+from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +47,7 @@ from multigrasp.hand.configuration import back_off, decode, label_frame, surface
 from multigrasp.hand.grasp_pose import estimate_grasp_pose
 from multigrasp.models.blocks import for_inference
 from multigrasp.models.io import load_model_dir, model_identity
+from multigrasp.models.onnx import load_onnx_nets, onnx_ready
 from multigrasp.recall.networks import Networks
 from multigrasp.recall.results import FrameCrop, RecallResult, distinct_methods, not_on_others
 
@@ -118,12 +121,8 @@ class Recaller(Networks):
             raise MultigraspError(f"backend must be one of {BACKENDS}, not {backend!r}")
         path = Path(model_dir) if model_dir is not None else SHIPPED_MODEL
         if backend == "auto":
-            from multigrasp.models.onnx import onnx_ready
-
             backend = "onnx" if device == "cpu" and onnx_ready(path) else "torch"
         if backend == "onnx":
-            from multigrasp.models.onnx import load_onnx_nets
-
             nets, meta = load_onnx_nets(path, threads)
             identity = model_identity(path, "onnx", meta)
         else:
@@ -272,8 +271,6 @@ class Recaller(Networks):
         plus its networks and mapping, not the time it waited for the consumer; the
         stream's rate is frames over wall time.
         """
-        from collections import deque
-        from concurrent.futures import Future, ThreadPoolExecutor
 
         it = iter(frames)
         end = object()

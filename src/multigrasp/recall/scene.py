@@ -8,9 +8,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import trimesh
 
 from multigrasp.hand.kinematics import capsules
 from multigrasp.recall.results import GraspMethod, RecallResult
+from multigrasp.viz import pyplot, save_figure
 
 OBJECT_RGBA = (40, 110, 220, 255)
 TABLE_RGBA = (150, 150, 150, 255)
@@ -24,7 +26,6 @@ def method_colour(i: int) -> tuple[int, int, int, int]:
 def hand_mesh(m: GraspMethod):
     """The method's hand as one triangle mesh (camera frame), or None without a
     configuration."""
-    import trimesh
 
     if m.configuration is None:
         return None
@@ -56,7 +57,6 @@ def _layers(result: RecallResult):
 
 def write_scene(result: RecallResult, out: Path) -> list[Path]:
     """``out/scene.glb`` and ``out/scene.png``; nothing when there are no intrinsics."""
-    import trimesh
 
     if result.intrinsics is None:
         return []
@@ -79,7 +79,6 @@ def write_scene(result: RecallResult, out: Path) -> list[Path]:
 
 def scene_figure(obj, table, hands, out: Path) -> Path:
     """The scene from the camera and from the side (points; hands as their vertices)."""
-    from multigrasp.viz import pyplot, save_figure
 
     plt = pyplot()
     fig, axs = plt.subplots(1, 2, figsize=(9, 4.2))

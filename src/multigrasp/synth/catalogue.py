@@ -191,6 +191,10 @@ TYPES: dict[str, TypeSpec] = {
     )
 }
 
+# The named types, without the varied ones: the clutter benchmark's tables and the
+# segmenter's training scenes draw from these.
+FIXED_TYPES = tuple(n for n, t in TYPES.items() if not t.varied)
+
 # The paper's split: 15 training and 4 validation types; one held out per family
 # where the family has enough types.
 DEFAULT_VAL_TYPES = ("tapered_mug", "tumbler", "squat_teapot", "rect_container")

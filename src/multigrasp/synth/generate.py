@@ -7,14 +7,17 @@ any order, and a run that was stopped resumes by making the shards that are miss
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing as mp
 import os
+import signal
 import sys
 import time
 from collections import Counter
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from multigrasp import __version__
 from multigrasp.conventions import HAND_BACKGROUND_MM
@@ -140,9 +143,6 @@ def _die_with_parent() -> None:
     """In a worker process: be sent SIGTERM when the parent dies (Linux), so a killed
     ``synth`` leaves no workers behind (elsewhere the pool's own cleanup applies)."""
     if sys.platform.startswith("linux"):
-        import ctypes
-        import signal
-
         PR_SET_PDEATHSIG = 1
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
         if os.getppid() == 1:  # the parent died before the call
@@ -199,7 +199,6 @@ def generate(
         atomic_write_json(existing, info)
     todo = [i for i in range(cfg.num_shards) if i % num_shards == shard]
     todo = [i for i in todo if not fmt.shard_path(root, i).exists()]
-    from tqdm import tqdm
 
     bar = tqdm(total=len(todo), desc="synth shards", unit="shard", disable=not progress)
     t0 = time.perf_counter()

@@ -11,6 +11,7 @@ from multigrasp.camera import Intrinsics, resample
 from multigrasp.conventions import HAND_BACKGROUND_MM, MM_PER_M, depth_to_disk, heatmap_to_disk
 from multigrasp.hand import closure, kinematics
 from multigrasp.heatmaps import gaussian
+from multigrasp.physics import check_grasp
 from multigrasp.synth.catalogue import TYPES, make_object
 from multigrasp.synth.config import SynthConfig, object_split, object_type
 from multigrasp.synth.grasp import synthesise
@@ -163,7 +164,6 @@ def _physics(cfg: SynthConfig, obj: SynthObject, g, stats: dict, first: bool) ->
     not ask for it."""
     if cfg.physics == "off":
         return None
-    from multigrasp.physics import check_grasp
 
     r = check_grasp(obj, g.closure.pose)
     outcome = r.failure or "holds"

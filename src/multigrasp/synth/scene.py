@@ -23,7 +23,7 @@ from multigrasp.camera import (
 from multigrasp.conventions import MM_PER_M, depth_to_disk
 from multigrasp.errors import MultigraspError
 from multigrasp.frames.depth import load_depth
-from multigrasp.synth.catalogue import TYPES, make_object
+from multigrasp.synth.catalogue import FIXED_TYPES, make_object
 from multigrasp.synth.config import SynthConfig
 from multigrasp.synth.labels import Neighbour, camera_azimuth, view_positions
 from multigrasp.synth.objects import GRASP_KINDS, SynthObject
@@ -336,7 +336,7 @@ def clutter_table(rng: np.random.Generator, types=None):
     object after the first stands by a random one already placed, its body touching
     (``CLUTTER_GAP_M_TOUCH``) or ``CLUTTER_GAP_M`` from that one's and clear of every
     other's."""
-    names = list(types or TYPES)
+    names = list(types or FIXED_TYPES)
     n = int(rng.integers(CLUTTER_OBJECTS[0], CLUTTER_OBJECTS[1] + 1))
     objects = [make_object(str(rng.choice(names)), rng) for _ in range(n)]
     xy = [np.zeros(2)]

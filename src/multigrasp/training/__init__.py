@@ -6,8 +6,3 @@ loop they share, ``data`` the batches, ``checkpoint`` and ``log`` the run direct
 files. A run directory holds checkpoints, a CSV log, TensorBoard scalars, the loss
 figure and, once every network is trained, the model directory ``RUN/model``.
 """
-
-from multigrasp.training.config import TrainConfig
-from multigrasp.training.loop import train
-
-__all__ = ["TrainConfig", "train"]

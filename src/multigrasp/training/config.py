@@ -7,8 +7,8 @@ from dataclasses import asdict, dataclass, field, fields
 
 from multigrasp.conventions import BINARY_THRESHOLD, CERTAINTY_TOL_PX
 from multigrasp.errors import MultigraspError
+from multigrasp.models.configs import CONFIGS
 from multigrasp.models.normalise import InputNorm
-from multigrasp.models.registry import NETWORKS
 
 
 class TrainingError(MultigraspError):
@@ -75,17 +75,15 @@ class TrainConfig:
     # the pose network: weight of the loss on the hand's joint points (losses.pose_loss)
     pose_points: float = 1.0
     norm: dict = field(default_factory=lambda: InputNorm().to_dict())
-    position: dict = field(default_factory=lambda: NETWORKS["position"].config().to_dict())
-    hand: dict = field(default_factory=lambda: {**NETWORKS["hand"].config().to_dict(), **HALF_SIZE})
+    position: dict = field(default_factory=lambda: CONFIGS["position"]().to_dict())
+    hand: dict = field(default_factory=lambda: {**CONFIGS["hand"]().to_dict(), **HALF_SIZE})
     certainty: dict = field(
-        default_factory=lambda: {**NETWORKS["certainty"].config().to_dict(), **HALF_SIZE}
+        default_factory=lambda: {**CONFIGS["certainty"]().to_dict(), **HALF_SIZE}
     )
-    pose: dict = field(
-        default_factory=lambda: {**NETWORKS["pose"].config().to_dict(), **POSE_RECIPE}
-    )
+    pose: dict = field(default_factory=lambda: {**CONFIGS["pose"]().to_dict(), **POSE_RECIPE})
 
     def __post_init__(self):
-        for name in [f"{n}_steps" for n in NETWORKS] + ["warmup_steps", "wta_warmup_steps"]:
+        for name in [f"{n}_steps" for n in CONFIGS] + ["warmup_steps", "wta_warmup_steps"]:
             if not isinstance(getattr(self, name), int) or getattr(self, name) < 0:
                 raise MultigraspError(
                     f"{name} must be a whole number >= 0, not {getattr(self, name)}"

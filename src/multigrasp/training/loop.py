@@ -34,6 +34,7 @@ from multigrasp.training.config import TrainConfig, TrainingError
 from multigrasp.training.data import StepBatches, TrainItems
 from multigrasp.training.log import RunLog
 from multigrasp.training.stages import STAGES, Stage
+from multigrasp.viz import loss_figure
 
 log = logging.getLogger(__name__)
 
@@ -171,8 +172,6 @@ def train(
     if rank == 0:
         summary["model"] = _write_model(cfg, run_dir, norm)
         if (run_dir / "log.csv").exists():
-            from multigrasp.viz import loss_figure
-
             loss_figure(run_dir / "log.csv", run_dir / "loss.png")
     if world > 1:
         dist.barrier()

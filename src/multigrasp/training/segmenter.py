@@ -25,14 +25,20 @@ import torch
 from torch.nn import functional as F
 from tqdm import tqdm
 
+from multigrasp.camera import PRESETS
 from multigrasp.errors import MultigraspError
+from multigrasp.files import atomic_write_bytes
 from multigrasp.frames.segmenter import frame_grid, targets
+from multigrasp.frames.support import fit_table
 from multigrasp.models.segmenter import (
     SegmenterConfig,
     SegmenterNet,
     read_segmenter,
     save_segmenter,
 )
+from multigrasp.synth.catalogue import DEFAULT_VAL_TYPES, FIXED_TYPES
+from multigrasp.synth.generate import worker_pool
+from multigrasp.synth.scene import clutter_table, render_placed
 from multigrasp.training import checkpoint
 
 CHUNK = 50  # tables per file
@@ -44,13 +50,9 @@ WARMUP = 100
 
 def _render_chunk(job) -> None:
     """One chunk file of tables: ``job`` = (path, seed, start, count)."""
-    from multigrasp.files import atomic_write_bytes
-    from multigrasp.frames.support import fit_table
-    from multigrasp.synth.catalogue import DEFAULT_VAL_TYPES, TYPES
-    from multigrasp.synth.scene import clutter_table, render_placed
 
     path, seed, start, count = job
-    types = [t for t in TYPES if t not in DEFAULT_VAL_TYPES]
+    types = [t for t in FIXED_TYPES if t not in DEFAULT_VAL_TYPES]
     rng = np.random.default_rng([seed, 4242, start])
     depth, inst, planes = [], [], []
     for _ in range(count):
@@ -72,7 +74,6 @@ def render_tables(
     """``tables`` rendered tables in chunk files under ``out`` (the existing ones kept),
     ``workers`` processes rendering chunks side by side (each chunk draws from its own
     seed, so the tables are the same for any number of workers)."""
-    from multigrasp.synth.generate import worker_pool
 
     out.mkdir(parents=True, exist_ok=True)
     starts = range(0, tables, CHUNK)
@@ -98,7 +99,6 @@ def render_tables(
 
 def load_tables(files, progress: bool = True):
     """Grids and targets of every table whose table was found: [(x f16, labels, offsets f16)]."""
-    from multigrasp.camera import PRESETS
 
     K = PRESETS["kinect_v2"]
     items = []

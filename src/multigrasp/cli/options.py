@@ -39,6 +39,7 @@ class Ranged:
 
 COUNT = Ranged(int, 1)  # how many: steps, objects, tables, workers that must exist
 WHOLE = Ranged(int, 0)  # a seed, an index, a count that may be none (0: off)
+PORT = Ranged(int, 1, 65535)  # a TCP port
 POSITIVE = Ranged(float, 0, lo_open=True)  # a scale, a rate, a tolerance that must be > 0
 NON_NEGATIVE = Ranged(float, 0)  # a weight or a tolerance that may be 0 (off)
 SHARE = Ranged(float, 0, 1)  # a probability

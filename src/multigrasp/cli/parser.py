@@ -6,7 +6,17 @@ from __future__ import annotations
 import argparse
 
 from multigrasp import __version__
-from multigrasp.cli import bench, export, hand, recall, show, synth, train, train_segmenter
+from multigrasp.cli import (
+    bench,
+    export,
+    hand,
+    recall,
+    show,
+    synth,
+    train,
+    train_segmenter,
+    view,
+)
 from multigrasp.cli import eval as eval_
 from multigrasp.cli.options import HelpFormatter
 
@@ -16,6 +26,7 @@ HELP = {  # shown by multigrasp --help without building every subcommand
     "objects apart",
     "train": "train the position, hand, certainty, pose networks",
     "recall": "recall grasping methods on depth frames",
+    "view": "show a recall's points and posed hands in the browser (3-D, local)",
     "eval": "measure a model like the paper's Fig. 9, and more",
     "bench": "recall latency, training and synthesis speed",
     "export": "write the networks as ONNX",
@@ -29,6 +40,7 @@ VERBS = {  # each subcommand and the module that holds its flags (add) and its c
     "train-segmenter": train_segmenter,
     "train": train,
     "recall": recall,
+    "view": view,
     "eval": eval_,
     "bench": bench,
     "export": export,

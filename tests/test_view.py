@@ -1,0 +1,89 @@
+"""multigrasp view: the recall's scene read back, and served to a real headless browser."""
+
+import json
+import shutil
+import socket
+import subprocess
+
+import numpy as np
+import pytest
+
+from multigrasp.assets import SAMPLES
+from multigrasp.cli import main
+from multigrasp.errors import MultigraspError
+from multigrasp.recall.view import load_views, serve
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+FRAME = sorted(SAMPLES.glob("*_depth.png"))[0]
+
+
+@pytest.fixture(scope="module")
+def recalled(tmp_path_factory):
+    out = tmp_path_factory.mktemp("view")
+    assert main(["recall", str(FRAME), "--out", str(out)]) == 0
+    return out
+
+
+def _graspable(recall_json):
+    return [m for m in json.loads(recall_json.read_text())["methods"] if m["graspable"]]
+
+
+def test_every_graspable_method_is_a_posed_hand_with_its_certainty(recalled):
+    frames = load_views(recalled)
+    assert list(frames) == [FRAME.stem]
+    (view,) = frames[FRAME.stem]
+    methods = _graspable(next(recalled.rglob("recall.json")))
+    assert len(view.hands) == len(methods) >= 1
+    for (label, mesh, _), m in zip(view.hands, methods):  # in recall.json's order
+        assert label.startswith(f"channel {m['channel']}: certainty {m['certainty']:.2f}")
+        # the hand lies at the method's grasp point (scene.glb is y-up: y and z turned)
+        point = np.array(m["point_m"]) * [1, -1, -1]
+        assert np.linalg.norm(mesh.vertices - point, axis=1).min() < 0.03
+    assert len(view.points) > 100
+
+
+def test_a_folder_without_a_scene_is_a_clear_error(tmp_path):
+    with pytest.raises(MultigraspError, match="multigrasp recall"):
+        load_views(tmp_path)
+    (tmp_path / "object_0").mkdir()
+    (tmp_path / "object_0" / "scene.glb").write_bytes(b"glTF not really")
+    with pytest.raises(MultigraspError, match="not a readable glTF"):
+        load_views(tmp_path)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _chromium(url: str, *args: str) -> subprocess.CompletedProcess:
+    cmd = [CHROMIUM, "--headless", "--no-sandbox", "--use-gl=swiftshader"]
+    cmd += ["--enable-unsafe-swiftshader", "--window-size=1200,800"]
+    cmd += ["--virtual-time-budget=20000", *args, url]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=180, check=True)
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="needs Chromium (Debian package chromium)")
+def test_the_page_loads_in_a_browser_with_every_hand_in_the_scene(recalled, tmp_path):
+    import cv2
+
+    port = _free_port()
+    server = serve(recalled, port=port)
+    try:
+        url = f"http://127.0.0.1:{server.get_port()}"
+        dom = _chromium(url, "--dump-dom").stdout.replace("<wbr>", "")  # breaks in labels
+        shot = tmp_path / "view.png"
+        _chromium(url, f"--screenshot={shot}")
+    finally:
+        server.stop()
+    for m in _graspable(next(recalled.rglob("recall.json"))):  # each hand's toggle
+        assert f"channel {m['channel']}: certainty {m['certainty']:.2f}" in dom
+    # the hands are drawn: pixels of each method's colour (shaded: the hue, saturated)
+    hsv = cv2.cvtColor(cv2.imread(str(shot)), cv2.COLOR_BGR2HSV)
+    coloured = hsv[..., 1] > 120
+    (view,) = load_views(recalled)[FRAME.stem]
+    for _, _, rgb in view.hands:
+        want = cv2.cvtColor(np.uint8([[rgb[::-1]]]), cv2.COLOR_BGR2HSV)[0, 0, 0]
+        near = np.abs(hsv[..., 0].astype(int) - int(want)) <= 6
+        assert (coloured & near).sum() > 300, rgb

@@ -68,3 +68,27 @@ def test_each_channel_of_the_recall_figure_says_why_it_is_or_is_not_graspable():
     assert method_status(m(False, "it lies on another object found in the frame")).startswith(
         "it lies"
     )
+
+
+def test_hands_are_ray_cast_as_their_silhouette_and_shaded_towards_the_light():
+    # a 5 cm ball 0.7 m in front of the camera, seen along the camera's z: a disc of
+    # radius 5 cm, lit most where its surface faces the eye
+    from types import SimpleNamespace
+
+    from multigrasp.recall.scene import method_colour, shaded_hands
+
+    ball = trimesh.creation.icosphere(subdivisions=4, radius=0.05)
+    ball.apply_translation([0.0, 0.0, 0.7])
+    method = SimpleNamespace(channel=0, certainty=1.0)
+    img = shaded_hands([(method, ball)], (0, 1), (-0.1, 0.1, -0.1, 0.1), size_px=200)
+    assert img.shape == (200, 200, 4)
+    px_per_m = 199 / 0.2
+    area = img[..., 3].sum() / px_per_m**2
+    assert area == pytest.approx(np.pi * 0.05**2, rel=0.03)
+    lit = img[..., :3].sum(-1)
+    hue = img[100, 100, :3] / img[100, 100, :3].max()
+    want = np.array(method_colour(0)[:3]) / max(method_colour(0)[:3])
+    assert np.allclose(hue, want, atol=0.02)  # the method's colour, only darker or lighter
+    rim = lit[img[..., 3] > 0].min()
+    assert lit[100, 100] > rim * 1.5  # faces the eye: brighter than the grazing rim
+    assert img[0, 0, 3] == 0 and img[100, 190, 3] == 0  # nothing outside the ball

@@ -8,7 +8,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from multigrasp.conventions import HAND_BACKGROUND_MM, heatmap_from_disk
+from multigrasp.conventions import CROP_PX, CROP_SIZE_M, HAND_BACKGROUND_MM, heatmap_from_disk
+
+HILL_LIGHT = np.array([-1.0, -1.0, 1.5]) / np.linalg.norm([-1.0, -1.0, 1.5])  # top left, near
 
 DEPTH_CMAP = "jet_r"  # red = near, blue = far (the paper's colour map)
 
@@ -53,14 +55,29 @@ def overlay_heatmap(rgb: np.ndarray, heat: np.ndarray, colour=(1.0, 1.0, 1.0)) -
     return np.clip(rgb * (1 - 0.8 * h) + 0.8 * h * np.asarray(colour), 0.0, 1.0)
 
 
+def hill_shade(depth_mm: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """A depth image's relief lit from the top left (0.35-1; 1 off ``mask``), so that
+    fingers and the gaps between them show. The step between pixels is the crop's
+    (``CROP_SIZE_M`` over ``CROP_PX``, scaled to the image's size)."""
+    if not mask.any():
+        return np.ones(depth_mm.shape)
+    step_mm = 1000.0 * CROP_SIZE_M / CROP_PX * CROP_PX / depth_mm.shape[1]
+    filled = np.where(mask, depth_mm, np.median(depth_mm[mask]) + 40.0)  # edges fall away
+    gy, gx = np.gradient(filled.astype(np.float64), step_mm)
+    n = np.stack([np.clip(gx, -4, 4), np.clip(gy, -4, 4), np.ones_like(gx)], -1)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    return np.where(mask, 0.35 + 0.65 * np.clip(n @ HILL_LIGHT, 0.0, 1.0), 1.0)
+
+
 def overlay_hand(obj_rgb: np.ndarray, hand_mm: np.ndarray, obj_mm: np.ndarray) -> np.ndarray:
-    """Hand depth drawn over the object image, on the object's depth colour scale."""
+    """Hand depth drawn over the object image, on the object's depth colour scale and
+    hill-shaded."""
     valid = np.isfinite(obj_mm) & (obj_mm > 0)
-    vals = np.concatenate([obj_mm[valid], hand_mm[hand_mm < HAND_BACKGROUND_MM]])
+    on = hand_mm < HAND_BACKGROUND_MM
+    vals = np.concatenate([obj_mm[valid], hand_mm[on]])
     lo, hi = (np.percentile(vals, 1), np.percentile(vals, 99)) if len(vals) else (0, 1)
-    hand_rgb = depth_rgb(hand_mm, lo, hi)
-    m = (hand_mm < HAND_BACKGROUND_MM)[..., None]
-    return np.where(m, hand_rgb, 0.45 * obj_rgb)
+    hand_rgb = depth_rgb(hand_mm, lo, hi) * hill_shade(hand_mm, on)[..., None]
+    return np.where(on[..., None], hand_rgb, 0.45 * obj_rgb)
 
 
 def dataset_preview(arrays: dict, info: dict, out: Path, rows: int = 6, per_row: int = 3) -> Path:

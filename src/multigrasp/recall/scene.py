@@ -77,30 +77,63 @@ def write_scene(result: RecallResult, out: Path) -> list[Path]:
     return [glb, scene_figure(obj, table, hands, Path(out) / "scene.png")]
 
 
+def shaded_hands(hands, axes: tuple[int, int], extent, size_px: int = 320) -> np.ndarray:
+    """The hands' meshes ray cast orthographically along the axis that is not in
+    ``axes`` (from its low side), shaded by a light at the eye: an RGBA image of
+    (rows = ``axes[1]``, columns = ``axes[0]``) over ``extent`` (lo_i, hi_i, lo_j, hi_j)."""
+    i, j = axes
+    k = 3 - i - j
+    lo_i, hi_i, lo_j, hi_j = extent
+    w = size_px
+    h = max(1, round(size_px * (hi_j - lo_j) / max(hi_i - lo_i, 1e-9)))
+    img = np.zeros((h, w, 4))
+    meshes = [mesh for _, mesh in hands]
+    if not meshes:
+        return img
+    whole = trimesh.util.concatenate(meshes)
+    owner = np.repeat(np.arange(len(meshes)), [len(m.faces) for m in meshes])
+    u, v = np.meshgrid(np.linspace(lo_i, hi_i, w), np.linspace(lo_j, hi_j, h))
+    origins = np.zeros((u.size, 3))
+    origins[:, i], origins[:, j] = u.ravel(), v.ravel()
+    origins[:, k] = whole.bounds[0, k] - 0.1
+    d = np.zeros(3)
+    d[k] = 1.0
+    tri, ray = whole.ray.intersects_id(origins, np.tile(d, (len(origins), 1)), multiple_hits=False)[
+        :2
+    ]
+    light = -d + np.eye(3)[j] * -0.4  # at the eye, a little above (rows grow downwards)
+    light /= np.linalg.norm(light)
+    shade = 0.35 + 0.65 * np.abs(whole.face_normals[tri] @ light)
+    rgb = np.array([method_colour(n)[:3] for n in range(len(meshes))]) / 255.0
+    flat = img.reshape(-1, 4)
+    flat[ray, :3] = rgb[owner[tri]] * shade[:, None]
+    flat[ray, 3] = 1.0
+    return img
+
+
 def scene_figure(obj, table, hands, out: Path) -> Path:
-    """The scene from the camera and from the side (points; hands as their vertices)."""
+    """The scene from the camera and from the side: the points, and each hand's mesh
+    ray cast and shaded in its method's colour over them."""
 
     plt = pyplot()
     fig, axs = plt.subplots(1, 2, figsize=(9, 4.2))
-    views = [("from the camera", 0, 1, -1), ("from the side", 2, 1, -1)]
-    for ax, (title, i, j, flip) in zip(axs, views):
+    views = [("from the camera", 0, 1), ("from the side", 2, 1)]
+    every = np.vstack([p for p in (table, obj, *(m.vertices for _, m in hands)) if len(p)])
+    for ax, (title, i, j) in zip(axs, views):
         for pts, rgba, label in ((table, TABLE_RGBA, "table"), (obj, OBJECT_RGBA, "object")):
             if len(pts):
-                ax.scatter(
-                    pts[:, i], flip * pts[:, j], s=0.4, color=np.array(rgba) / 255, label=label
-                )
-        for k, (m, mesh) in enumerate(hands):
-            v = mesh.vertices
-            ax.scatter(
-                v[:, i],
-                flip * v[:, j],
-                s=0.4,
-                color=np.array(method_colour(k)) / 255,
-                label=f"ch{m.channel} {m.certainty:.2f}",
-            )
+                ax.scatter(pts[:, i], pts[:, j], s=0.4, color=np.array(rgba) / 255, label=label)
+        lo, hi = every.min(0) - 0.01, every.max(0) + 0.01
+        extent = (lo[i], hi[i], lo[j], hi[j])
+        ax.imshow(shaded_hands(hands, (i, j), extent), extent=extent, origin="lower", zorder=3)
+        for k, (m, _) in enumerate(hands):  # legend entries for the hands
+            colour = np.array(method_colour(k)) / 255
+            ax.scatter([], [], s=20, color=colour, label=f"ch{m.channel} {m.certainty:.2f}")
+        ax.set_xlim(lo[i], hi[i])
+        ax.set_ylim(hi[j], lo[j])  # image rows: y grows downwards
         ax.set_title(title, fontsize=9)
         ax.set_aspect("equal")
         ax.set_xticks([])
         ax.set_yticks([])
-    axs[0].legend(fontsize=7, markerscale=8, loc="lower left")
+    axs[0].legend(fontsize=7, markerscale=2, loc="lower left")
     return save_figure(fig, out)

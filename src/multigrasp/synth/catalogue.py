@@ -1,4 +1,4 @@
-"""The object types: each a family, a builder of ``objects`` and the parameter ranges
+"""The object types: each a family, a builder of ``builders`` and the parameter ranges
 it is drawn from (metres). 25 fixed types (the paper used 19), the paper's split of
 held-out validation types (4, one per family that has enough), and 4 varied types.
 
@@ -15,7 +15,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from multigrasp.errors import MultigraspError
-from multigrasp.synth.objects import BUILDERS, SIDE_MAX_RADIUS_M, SynthObject, default_ranges
+from multigrasp.synth.builders import BUILDERS, default_ranges
+from multigrasp.synth.objects import SIDE_MAX_RADIUS_M, SynthObject
 
 VARIED_MARGIN = 0.1  # a varied draw stays this share of its span outside fixed types
 VARIED_TRIES = 1000
@@ -28,7 +29,7 @@ class TypeSpec:
 
     name: str
     family: str
-    builder: str  # a key of objects.BUILDERS
+    builder: str  # a key of builders.BUILDERS
     args: dict = field(default_factory=dict)  # ranges (lo, hi) and switches for it
     varied: bool = False  # a continuous family: draws outside every fixed type
     weight: int = 1  # turns it takes in its family's cycle (synth.config.type_cycle)

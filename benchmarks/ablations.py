@@ -30,6 +30,7 @@ from multigrasp.models.normalise import InputNorm, normalise
 from multigrasp.recall.recaller import Recaller
 from multigrasp.training import TrainConfig, train
 from multigrasp.training.checkpoint import load_checkpoint
+from multigrasp.viz import depth_rgb, overlay_heatmap, pyplot, save_figure
 
 MAX_VIEWS = 600  # object images measured per split (evenly spread), 3x as many observations
 
@@ -116,7 +117,6 @@ def hand_measures(hand: Recaller, posnet, arrays, split: str) -> dict:
 
 def fig3(net1, arrays, out: Path) -> None:
     """The C = 1 heatmap on held-out objects with two afforded kinds (the paper's Fig. 3 b)."""
-    from multigrasp.viz import depth_rgb, overlay_heatmap, pyplot, save_figure
 
     plt = pyplot()
     val = np.nonzero((arrays["split"] == 1) & ((arrays["afforded_kind"] >= 0).sum(1) >= 2))[0]

@@ -30,7 +30,8 @@ from multigrasp.files import atomic_write_json
 from multigrasp.physics import check, check_grasp
 from multigrasp.physics.model import mass_properties
 from multigrasp.synth.catalogue import TYPES, make_object
-from multigrasp.synth.grasp import PLACEMENTS, synthesise
+from multigrasp.synth.grasp import synthesise
+from multigrasp.synth.placements import PLACEMENTS
 from multigrasp.synth.summary import physics_shares
 
 

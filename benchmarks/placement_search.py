@@ -6,7 +6,7 @@
         [--objects N] [--azimuth] [--out FILE] [--save]
 
 Each iteration draws ``--samples`` grasps of ``--kind`` with parameters from a Gaussian
-per parameter (the names and bounds of the latest set's ``synth.grasp.SEARCHED[...][kind]``),
+per parameter (the names and bounds of the latest set's ``synth.placements.SEARCHED[...][kind]``),
 each on one of three objects per type (objects 0-2 of each type), closes them as
 synthesis does (``synth.grasp.part_grasp``) and runs the accepted ones through
 ``physics.check_grasp``. The grasps that hold are the elite (or, while fewer than 8
@@ -24,7 +24,7 @@ elite: with the grasps that hold as the elite, once most draws hold the elite's 
 the distribution's own and the search stalls (round container rims, 100 draws an
 iteration: 62 % of the checked grasps held in the first iteration and 63 % in the
 eighth, at best 70 %, against 62 -> 85 % ranked). ``--save`` stores the result as the
-per-type placement of the one type in ``--types`` (``synth.grasp.TYPE_SEARCH_FILE``,
+per-type placement of the one type in ``--types`` (``synth.placements.TYPE_SEARCH_FILE``,
 with this run's command; a later run with ``--start current`` starts from it), which
 ``--placements per_type`` draws from.
 
@@ -75,13 +75,13 @@ from multigrasp.files import atomic_write_json
 from multigrasp.physics import check_grasp
 from multigrasp.physics.check import HOLD_DEG, HOLD_M
 from multigrasp.synth.catalogue import TYPES, make_object
-from multigrasp.synth.grasp import (
+from multigrasp.synth.grasp import part_grasp
+from multigrasp.synth.placements import (
     PLACEMENTS,
     SEARCH_STARTS,
     SEARCHED,
     TYPE_SEARCH_FILE,
     draw_params,
-    part_grasp,
     type_search,
 )
 

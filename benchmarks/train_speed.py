@@ -15,8 +15,11 @@ import time
 import torch
 
 from multigrasp.bench.timing import time_training
+from multigrasp.data.dataset import GraspDataset
 from multigrasp.models.blocks import count_flops, count_parameters
+from multigrasp.models.normalise import InputNorm
 from multigrasp.models.registry import NETWORKS
+from multigrasp.training.data import TrainItems
 
 
 def main() -> None:
@@ -40,10 +43,6 @@ def main() -> None:
             f"{args.threads} threads)"
         )
     if args.data:
-        from multigrasp.data.dataset import GraspDataset
-        from multigrasp.models.normalise import InputNorm
-        from multigrasp.training.data import TrainItems
-
         items = TrainItems(GraspDataset(args.data, "training", augment=True), InputNorm())
         t0 = time.perf_counter()
         n = min(1000, len(items))

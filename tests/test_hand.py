@@ -7,14 +7,13 @@ from multigrasp.conventions import PENETRATION_TOL_M
 from multigrasp.hand import closure as closing
 from multigrasp.hand import kinematics
 from multigrasp.synth.catalogue import TYPES, make_object
-from multigrasp.synth.grasp import (
+from multigrasp.synth.grasp import part_grasp, synthesise
+from multigrasp.synth.placements import (
     SEARCH_STARTS,
     SEARCHED,
     SIDE_START,
     TYPE_SEARCH_FILE,
     draw_params,
-    part_grasp,
-    synthesise,
     type_search,
 )
 

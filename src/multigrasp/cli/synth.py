@@ -14,7 +14,7 @@ from multigrasp.cli.options import (
 def add(sub, fmt) -> None:
     """The ``synth`` subcommand's flags (its defaults from the config dataclasses)."""
     from multigrasp.synth.config import SENSOR_EFFECTS, SynthConfig
-    from multigrasp.synth.grasp import PLACEMENTS
+    from multigrasp.synth.placements import PLACEMENTS
 
     syn = SynthConfig()
     s = sub.add_parser(

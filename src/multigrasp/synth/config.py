@@ -11,7 +11,7 @@ from multigrasp.camera import PRESETS, Intrinsics
 from multigrasp.conventions import CROP_PX, CROP_SIZE_M, HEATMAP_SIGMA_PX
 from multigrasp.errors import MultigraspError
 from multigrasp.synth.catalogue import DEFAULT_VAL_TYPES, TYPES
-from multigrasp.synth.grasp import PLACEMENTS
+from multigrasp.synth.placements import PLACEMENTS
 from multigrasp.synth.render import SENSOR_PRESETS, SensorConfig
 
 SENSOR_EFFECTS = ("axial_noise", "lateral_noise", "quantisation", "edges", "shadows", "grazing")
@@ -58,7 +58,7 @@ class SynthConfig:
     # (about twice as fast; 86 % of the per_type grasps hold)
     force_closure: bool = False  # also refuse grasps whose contacts are not in force
     # closure (synth.grasp.closure_quality; "contact" rim grasps are placed off-centre)
-    placements: str = "per_type"  # synth.grasp.PLACEMENTS: "per_type" draws each kind's
+    placements: str = "per_type"  # synth.placements.PLACEMENTS: "per_type" draws each kind's
     # placements from distributions searched on the physics protocol, per object type
     # where one was searched; "searched_knobs" (per kind only), "searched" (no knob
     # search), "holding" and "contact" are the earlier generators' (docs/synthesis.md)

@@ -27,10 +27,10 @@ from multigrasp.files import atomic_write_json
 from multigrasp.hand import kinematics
 from multigrasp.synth.catalogue import TYPES
 from multigrasp.synth.config import LEGACY, SynthConfig
-from multigrasp.synth.grasp import type_placements_sha256
 from multigrasp.synth.labels import MAX_AFFORDED, MAX_LOOKALIKES
 from multigrasp.synth.objects import GRASP_KINDS, LOOKALIKE_KINDS
 from multigrasp.synth.observe import PHYSICS_OUTCOMES, make_object_samples
+from multigrasp.synth.placements import type_placements_sha256
 from multigrasp.synth.scene import Backgrounds
 from multigrasp.synth.summary import summarise
 

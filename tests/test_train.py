@@ -292,3 +292,15 @@ def test_bf16_autocast_trains_to_the_same_place_as_fp32(tiny_dataset, tmp_path):
     nets, _ = load_model_dir(tmp_path / "all" / "model")
     assert set(nets) >= {"position", "hand", "certainty", "pose"}
     assert json.loads((tmp_path / "all" / "config.json").read_text())["precision"] == "bf16"
+
+
+def test_the_declared_samples_are_what_the_datasets_give(tiny_dataset):
+    # GraspDataset gives an Observation and TrainItems a TrainSample: exactly the keys
+    # the declarations name, so the two stay the one description of a sample
+    from multigrasp.data.dataset import GraspDataset, Observation
+    from multigrasp.models.normalise import InputNorm
+    from multigrasp.training.data import TrainItems, TrainSample
+
+    ds = GraspDataset(tiny_dataset, "training", augment=True)
+    assert set(ds[0]) == set(Observation.__annotations__)
+    assert set(TrainItems(ds, InputNorm())[(0, 0)]) == set(TrainSample.__annotations__)

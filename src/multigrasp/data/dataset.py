@@ -9,6 +9,7 @@ Training items are augmented on the fly with a random stream that depends only o
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TypedDict
 
 import numpy as np
 from torch.utils.data import Dataset
@@ -20,6 +21,28 @@ from multigrasp.errors import MultigraspError
 from multigrasp.hand.kinematics import OLD_THUMB_ORDER
 
 SPLITS = {"training": 0, "validation": 1}
+
+
+class Observation(TypedDict):
+    """One item of ``GraspDataset``: an observation in the crop's pixels (S x S), after
+    augmentation; the on-disk fields it comes from are ``data.format``'s VIEW_FIELDS
+    and SAMPLE_FIELDS."""
+
+    depth_mm: np.ndarray  # (S, S) float32 object image, mm (0: no depth)
+    object_mask: np.ndarray  # (S, S) float32, 1 on the object
+    heatmap: np.ndarray  # (S, S) float32 the grasp position's Gaussian (Eq. 1's target)
+    hand_depth_mm: np.ndarray  # (S, S) float32 the hand's depth (Eq. 3's target)
+    hand_mask: np.ndarray  # (S, S) float32, 1 where the hand is seen
+    grasp_uv: np.ndarray  # (2,) float32 the grasp position, crop px
+    afforded_uv: np.ndarray  # (K, 2) float32 the view's afforded places (NaN: none)
+    lookalike_uv: np.ndarray  # (L, 2) float32 its look-alike places (NaN: none)
+    augment_M: np.ndarray  # (2, 2) float32 the augmentation's linear part (eye: none)
+    afforded_kind: np.ndarray  # (K,) int64 grasp kind of each afforded place (-1: none)
+    lookalike_kind: np.ndarray  # (L,) int64 look-alike kind of each (-1: none)
+    grasp_kind: np.int64  # this grasp's kind (index into grasp_kinds)
+    object_type: np.int64  # index into dataset.json's object_types
+    view: np.int64  # the object image's row in the arrays
+    index: np.int64  # the observation's row in the arrays
 
 
 def load_arrays(roots: str | Path | list) -> tuple[dict[str, np.ndarray], dict]:
@@ -115,7 +138,7 @@ class GraspDataset(Dataset):
     def __len__(self) -> int:
         return len(self.indices)
 
-    def __getitem__(self, i: int) -> dict[str, np.ndarray]:
+    def __getitem__(self, i: int) -> Observation:
         a = self.arrays
         s = int(self.indices[i])
         v = int(a["view"][s])
@@ -140,4 +163,4 @@ class GraspDataset(Dataset):
         sample["object_type"] = np.int64(a["object_type"][v])
         sample["view"] = np.int64(v)
         sample["index"] = np.int64(s)
-        return sample
+        return Observation(**sample)

@@ -3,6 +3,8 @@ in an order that depends only on (seed, network, step), so resuming is exact."""
 
 from __future__ import annotations
 
+from typing import TypedDict
+
 import numpy as np
 from torch.utils.data import Dataset, Sampler
 
@@ -13,6 +15,28 @@ from multigrasp.hand.configuration import in_plane, pose_label
 from multigrasp.models.normalise import InputNorm, normalise
 
 NO_PLACE_PX = -1e3  # where a padded (absent) afforded / look-alike place is put
+
+
+class TrainSample(TypedDict):
+    """One network-ready training sample (``TrainItems``), built from an ``Observation``;
+    a batch is the same keys stacked. Every stage's loss reads these names."""
+
+    x: np.ndarray  # (1, S, S) float32 normalised depth (models.normalise)
+    ref_mm: np.float32  # the depth that normalising subtracted, mm
+    heatmap: np.ndarray  # (S, S) the grasp position's Gaussian
+    hand_mask: np.ndarray  # (S, S) 1 where the hand is seen
+    hand_depth_mm: np.ndarray  # (S, S) the hand's depth, mm
+    grasp_uv: np.ndarray  # (2,) the grasp position, crop px
+    afforded_uv: np.ndarray  # (K, 2) afforded places, NO_PLACE_PX where none
+    afforded_ok: np.ndarray  # (K,) bool, a real afforded place
+    lookalike_uv: np.ndarray  # (L, 2) look-alike places, NO_PLACE_PX where none
+    lookalike_ok: np.ndarray  # (L,) bool, a real look-alike place
+    family: np.int64  # the object's family (index into TrainItems.families)
+    pose_rotation: np.ndarray  # (3, 3) the wrist's rotation in the pose frame
+    pose_offset_m: np.ndarray  # (3,) the wrist's offset from the grasp point, m
+    joints: np.ndarray  # (20,) joint angles, rad (hand.kinematics.JOINT_NAMES)
+    hand_scale: np.float32  # 1 = a 0.18 m hand
+    has_pose: bool  # the observation has a hand configuration
 
 
 class TrainItems(Dataset):
@@ -28,25 +52,25 @@ class TrainItems(Dataset):
     def __len__(self) -> int:
         return len(self.ds)
 
-    def __getitem__(self, key):
+    def __getitem__(self, key) -> TrainSample:
         i, epoch = key
         self.ds.set_epoch(epoch)
         s = self.ds[i]
         x, ref = normalise(s["depth_mm"], self.norm)
-        return {
-            "x": x[None],
-            "ref_mm": np.float32(ref),
-            "heatmap": s["heatmap"],
-            "hand_mask": s["hand_mask"],
-            "hand_depth_mm": s["hand_depth_mm"],
-            "grasp_uv": s["grasp_uv"],
-            "afforded_uv": np.nan_to_num(s["afforded_uv"], nan=NO_PLACE_PX),
-            "afforded_ok": s["afforded_kind"] >= 0,
-            "lookalike_uv": np.nan_to_num(s["lookalike_uv"], nan=NO_PLACE_PX),
-            "lookalike_ok": s["lookalike_kind"] >= 0,
-            "family": self.family_of_type[s["object_type"]],
+        return TrainSample(
+            x=x[None],
+            ref_mm=np.float32(ref),
+            heatmap=s["heatmap"],
+            hand_mask=s["hand_mask"],
+            hand_depth_mm=s["hand_depth_mm"],
+            grasp_uv=s["grasp_uv"],
+            afforded_uv=np.nan_to_num(s["afforded_uv"], nan=NO_PLACE_PX),
+            afforded_ok=s["afforded_kind"] >= 0,
+            lookalike_uv=np.nan_to_num(s["lookalike_uv"], nan=NO_PLACE_PX),
+            lookalike_ok=s["lookalike_kind"] >= 0,
+            family=self.family_of_type[s["object_type"]],
             **self.pose_targets(int(s["index"]), s["augment_M"]),
-        }
+        )
 
     def pose_targets(self, s: int, M: np.ndarray) -> dict:
         """The pose network's labels of observation ``s`` (hand.configuration.pose_label),

@@ -76,3 +76,19 @@ def test_a_flat_region_the_segmenter_cut_is_split_by_geometry_and_a_tall_one_is_
     assert 0.02 < FLAT_M
     assert any((m == spoon).all() for m in out)  # the spoon whole again
     assert sum((m & can).any() for m in out) == 2  # the can's cut is the segmenter's
+
+
+def test_the_table_is_kept_while_the_camera_has_not_moved():
+    from multigrasp.frames.support import fit_table, table_share
+
+    K = Intrinsics(365.0, 365.0, 256.0, 212.0, 512, 424)
+    depth = np.full((424, 512), 1000.0, np.float32)  # a table 1 m below a camera facing it
+    depth[200:240, 250:280] = 950.0
+    plane = fit_table(depth, K)
+    assert plane[0] == pytest.approx([0, 0, -1], abs=1e-6) and plane[1] == pytest.approx(-1.0)
+    kept = fit_table(depth, K, previous=(plane, table_share(depth, K, plane)))
+    assert kept[1] == pytest.approx(plane[1], abs=1e-6)
+    # the camera moved 10 cm: the old plane holds none of the points; a new one is fitted
+    moved = depth + 100.0
+    refit = fit_table(moved, K, previous=(plane, table_share(depth, K, plane)))
+    assert table_share(moved, K, plane) == 0.0 and refit[1] == pytest.approx(-1.1, abs=1e-4)

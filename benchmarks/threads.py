@@ -21,7 +21,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from multigrasp.bench.timing import sample_frames, time_training
+from multigrasp.bench.timing import sample_frames
+from multigrasp.bench.training import time_training
 from multigrasp.files import atomic_write_json
 from multigrasp.models.onnx import export_onnx
 from multigrasp.recall.recaller import Recaller, set_threads

@@ -14,7 +14,7 @@ import time
 
 import torch
 
-from multigrasp.bench.timing import time_training
+from multigrasp.bench.training import time_training
 from multigrasp.data.dataset import GraspDataset
 from multigrasp.models.blocks import count_flops, count_parameters
 from multigrasp.models.normalise import InputNorm

@@ -5,6 +5,7 @@ import json
 import pytest
 import torch
 
+from multigrasp.bench import machine, training
 from multigrasp.bench import timing as bench
 from multigrasp.cli import main
 
@@ -32,15 +33,15 @@ def test_other_programs_share_of_the_cpu_is_what_they_used():
     import subprocess
     import sys
 
-    start = bench._cpu_seconds()
+    start = machine.cpu_seconds()
     subprocess.run([sys.executable, "-c", "sum(i * i for i in range(3_000_000))"], check=True)
-    _, own, _ = bench._cpu_seconds()
+    _, own, _ = machine.cpu_seconds()
     assert own - start[1] > 0.05  # the child's CPU time is counted as ours
-    assert bench._others_share(start) <= 1.0
+    assert machine.others_share(start) <= 1.0
 
 
 def test_training_step_speed_is_measured():
-    t = bench.time_training(threads=1, batch=2, steps=1)
+    t = training.time_training(threads=1, batch=2, steps=1)
     assert set(t) == {"position", "hand", "certainty", "pose"}
     assert all(v["samples_per_s"] > 0 for v in t.values())
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import logging
 import os
-import platform
 import resource
 import statistics
 import tempfile
@@ -23,22 +22,27 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from multigrasp import __version__
 from multigrasp.assets import SAMPLES, SHIPPED_MODEL
+from multigrasp.bench.machine import (
+    OTHERS_WARN,
+    cpu_seconds,
+    machine,
+    matmul_gflops,
+    others_share,
+    stats,
+    timed,
+)
 from multigrasp.bench.peers import peer_networks
+from multigrasp.bench.training import time_synthesis, time_training
 from multigrasp.camera import Intrinsics
 from multigrasp.conventions import MS_PER_S
 from multigrasp.errors import MultigraspError
 from multigrasp.files import atomic_write_json
 from multigrasp.frames.depth import load_depth
 from multigrasp.models.blocks import count_flops
-from multigrasp.models.normalise import InputNorm
 from multigrasp.models.onnx import export_onnx, onnx_ready
 from multigrasp.models.registry import NETWORKS
 from multigrasp.recall.recaller import Recaller, set_threads
-from multigrasp.synth.generate import SynthConfig, generate
-from multigrasp.training.config import TrainConfig
-from multigrasp.training.stages import STAGES
 
 logger = logging.getLogger(__name__)
 
@@ -48,83 +52,6 @@ ANCHORS_MS = {
     "GG-CNN (Morrison et al. 2018, 19 ms per frame)": 19.0,
 }
 GOAL_MS = 10.0  # the whole recall, median, 2 CPU cores
-
-
-def machine(threads: int) -> dict:
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    versions = {"multigrasp": __version__, "torch": torch.__version__, "numpy": np.__version__}
-    try:
-        import onnxruntime
-
-        versions["onnxruntime"] = onnxruntime.__version__
-    except ImportError:
-        pass
-    return {
-        "cpu": cpu,
-        "cores": os.cpu_count(),
-        "threads": threads,
-        "python": platform.python_version(),
-        "platform": platform.platform(),
-        "versions": versions,
-    }
-
-
-def _stats(times_s: list[float]) -> dict:
-    t = np.asarray(times_s) * MS_PER_S
-    return {
-        "median_ms": float(np.median(t)),
-        "p95_ms": float(np.percentile(t, 95)),
-        "mean_ms": float(t.mean()),
-        "n": int(t.size),
-        "fps": float(MS_PER_S / np.median(t)),
-    }
-
-
-def matmul_gflops(threads: int, n: int = 1024, repeats: int = 10) -> float:
-    """The float32 matrix-multiply rate of this machine (best of ``repeats``), GFLOP/s."""
-    torch.set_num_threads(threads)
-    a, b = torch.randn(n, n), torch.randn(n, n)
-    for _ in range(2):
-        a @ b
-    best = min(_timed(lambda: a @ b) for _ in range(repeats))
-    return 2 * n**3 / best / 1e9
-
-
-OTHERS_WARN = 0.2  # warn when other programs took more than this share of the CPU
-
-
-def _cpu_seconds():
-    """(CPU seconds all programs spent busy, this process's and its children's, wall
-    seconds) now, or None where /proc/stat is not there."""
-    try:
-        ticks = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
-    except (OSError, ValueError):
-        return None
-    busy = (sum(ticks[:8]) - ticks[3] - ticks[4]) / os.sysconf("SC_CLK_TCK")  # less idle, iowait
-    t = os.times()
-    return busy, t.user + t.system + t.children_user + t.children_system, time.monotonic()
-
-
-def _others_share(start) -> float | None:
-    """The share of the machine's CPU that other programs used since ``start``."""
-    end = _cpu_seconds()
-    if start is None or end is None:
-        return None
-    wall = (end[2] - start[2]) * (os.cpu_count() or 1)
-    return max(0.0, ((end[0] - start[0]) - (end[1] - start[1])) / max(wall, 1e-9))
-
-
-def _timed(fn) -> float:
-    t0 = time.perf_counter()
-    fn()
-    return time.perf_counter() - t0
 
 
 def network_flops(recaller) -> dict:
@@ -163,10 +90,10 @@ def time_recall(recaller, frames, iters: int, warmup: int = 5, batch: int = 16) 
         if len(crops) < len(frames):
             crops.append(r.object_depth_mm)
     one = [[crops[i % len(crops)]] for i in range(iters)]
-    nets = [_timed(partial(recaller.recall_crops, c)) for c in one]
+    nets = [timed(partial(recaller.recall_crops, c)) for c in one]
     many = [crops[i % len(crops)] for i in range(batch)]
     recaller.recall_crops(many)
-    per = [_timed(lambda: recaller.recall_crops(many)) / batch for _ in range(max(3, iters // 8))]
+    per = [timed(lambda: recaller.recall_crops(many)) / batch for _ in range(max(3, iters // 8))]
     total = float(np.median(stages["total"]))
     # the stages in sequence ("crop.table" and "crop.objects" are parts of "crop")
     share = {
@@ -180,13 +107,13 @@ def time_recall(recaller, frames, iters: int, warmup: int = 5, batch: int = 16) 
     )
     whole_static = [recaller.recall(*static[i]).timings["total"] for i in range(iters)]
     return {
-        "whole_frame": _stats(whole),
-        "whole_frame_static_camera": _stats(whole_static),
+        "whole_frame": stats(whole),
+        "whole_frame_static_camera": stats(whole_static),
         "stage_ms": {k: float(np.median(v)) * MS_PER_S for k, v in stages.items()},
         "stream_fps": stream,
         "stream_fps_static_camera": stream_static,
-        "networks_one_crop": _stats(nets),
-        f"networks_per_crop_in_batch_{batch}": _stats(per),
+        "networks_one_crop": stats(nets),
+        f"networks_per_crop_in_batch_{batch}": stats(per),
         "stage_share": share,
         "graspable_per_frame": float(np.mean(graspable)),
     }
@@ -201,86 +128,6 @@ def _time_stream(recaller, frames, iters: int) -> float:
     t0 = time.perf_counter()
     n = sum(1 for _ in recaller.stream(seq))
     return n / (time.perf_counter() - t0)
-
-
-def random_batch(batch: int, S: int = 64, places: int = 8, seed: int = 0) -> dict:
-    """A training batch of random inputs with every field a stage reads (compute alone:
-    the values mean nothing)."""
-    gen = torch.Generator().manual_seed(seed)
-    A = places // 2
-    return {
-        "x": torch.randn(batch, 1, S, S, generator=gen),
-        "ref_mm": torch.full((batch,), 800.0),
-        "heatmap": torch.rand(batch, S, S, generator=gen),
-        "hand_mask": (torch.rand(batch, S, S, generator=gen) > 0.9).float(),
-        "hand_depth_mm": torch.full((batch, S, S), 800.0),
-        "grasp_uv": S * torch.rand(batch, 2, generator=gen),
-        "afforded_uv": S * torch.rand(batch, A, 2, generator=gen),
-        "afforded_ok": torch.ones(batch, A, dtype=torch.bool),
-        "lookalike_uv": S * torch.rand(batch, places - A, 2, generator=gen),
-        "lookalike_ok": torch.ones(batch, places - A, dtype=torch.bool),
-        "family": torch.zeros(batch, dtype=torch.int64),
-        "pose_rotation": torch.eye(3).expand(batch, 3, 3),
-        "pose_offset_m": torch.zeros(batch, 3),
-        "joints": torch.zeros(batch, 20),
-        "hand_scale": torch.ones(batch),
-        "has_pose": torch.ones(batch, dtype=torch.bool),
-    }
-
-
-def time_training(threads: int, batch: int = 32, steps: int = 3) -> dict:
-    """Training samples per second of each network's own stage step (forward, loss,
-    backward, AdamW) on a random batch: compute alone, no data loading; in fp32 and
-    under bf16 autocast (``--precision bf16``), alternated step by step."""
-
-    torch.set_num_threads(threads)
-    cfg = TrainConfig(data="", out="")
-    data = random_batch(batch)
-    trained = {n: s.build(cfg.network(n)).eval() for n, s in NETWORKS.items()}
-    out = {}
-    for name, spec in NETWORKS.items():
-        net = spec.build(cfg.network(name))
-        opt = torch.optim.AdamW(net.parameters(), 1e-3)
-        up = {n: trained[n] for n in spec.needs}
-        stage = STAGES[name](cfg, None, up, torch.device("cpu"), InputNorm())
-
-        def step(bf16, net=net, opt=opt, stage=stage):
-            with torch.autocast("cpu", torch.bfloat16, enabled=bf16):
-                loss, _ = stage.loss(net, data, 0)
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-
-        step(False)
-        step(True)
-        times = {False: [], True: []}
-        for _ in range(steps):
-            for bf16 in (False, True):
-                times[bf16].append(_timed(partial(step, bf16)))
-        med, med16 = (statistics.median(times[b]) for b in (False, True))
-        out[name] = {
-            "samples_per_s": batch / med,
-            "samples_per_s_bf16": batch / med16,
-            "batch": batch,
-            "median_step_ms": MS_PER_S * med,
-        }
-    return out
-
-
-def time_synthesis(objects: int = 4, workers: int = 2) -> dict:
-
-    cfg = SynthConfig(objects=objects, seed=123, objects_per_shard=max(1, objects // workers))
-    with tempfile.TemporaryDirectory() as d:
-        t0 = time.perf_counter()
-        s = generate(cfg, d, workers=workers, progress=False)
-        dt = time.perf_counter() - t0
-    return {
-        "objects": objects,
-        "workers": workers,
-        "observations": s["observations"],
-        "seconds": dt,
-        "obs_per_s": s["observations"] / dt,
-    }
 
 
 def run(
@@ -302,7 +149,7 @@ def run(
     threads = (threads,) if isinstance(threads, int) else tuple(threads)
     if not threads or min(threads) < 1 or iters < 1:
         raise MultigraspError(f"bench needs threads >= 1 and frames >= 1, not {threads}, {iters}")
-    load, cpu0 = os.getloadavg(), _cpu_seconds()
+    load, cpu0 = os.getloadavg(), cpu_seconds()
     res = {
         "machine": machine(max(threads)),
         "load_average_before": list(load),
@@ -349,7 +196,7 @@ def run(
             for name, (net, x) in peer_networks().items():
                 with torch.no_grad():
                     net(x)
-                    ms = MS_PER_S * statistics.median(_timed(partial(net, x)) for _ in range(5))
+                    ms = MS_PER_S * statistics.median(timed(partial(net, x)) for _ in range(5))
                 res.setdefault("peers", {})[f"{name}, {n} thread(s)"] = {
                     "forward_ms": ms,
                     "over_multigrasp_networks": ms / ours,
@@ -363,7 +210,7 @@ def run(
     res["network_gflop"] = {k: v / 1e9 for k, v in flops.items()}
     res["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     res["load_average_after"] = list(os.getloadavg())
-    others = _others_share(cpu0)
+    others = others_share(cpu0)
     if others is not None:
         res["other_programs_cpu_share"] = others
         if others > OTHERS_WARN:

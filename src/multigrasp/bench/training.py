@@ -1,0 +1,99 @@
+"""Training and synthesis timed: each network's training step on a random batch (fp32
+and bf16), and observations synthesised per second."""
+
+from __future__ import annotations
+
+import statistics
+import tempfile
+import time
+from functools import partial
+
+import torch
+
+from multigrasp.bench.machine import timed
+from multigrasp.conventions import MS_PER_S
+from multigrasp.models.normalise import InputNorm
+from multigrasp.models.registry import NETWORKS
+from multigrasp.synth.generate import SynthConfig, generate
+from multigrasp.training.config import TrainConfig
+from multigrasp.training.stages import STAGES
+
+
+def random_batch(batch: int, S: int = 64, places: int = 8, seed: int = 0) -> dict:
+    """A training batch of random inputs with every field a stage reads (compute alone:
+    the values mean nothing)."""
+    gen = torch.Generator().manual_seed(seed)
+    A = places // 2
+    return {
+        "x": torch.randn(batch, 1, S, S, generator=gen),
+        "ref_mm": torch.full((batch,), 800.0),
+        "heatmap": torch.rand(batch, S, S, generator=gen),
+        "hand_mask": (torch.rand(batch, S, S, generator=gen) > 0.9).float(),
+        "hand_depth_mm": torch.full((batch, S, S), 800.0),
+        "grasp_uv": S * torch.rand(batch, 2, generator=gen),
+        "afforded_uv": S * torch.rand(batch, A, 2, generator=gen),
+        "afforded_ok": torch.ones(batch, A, dtype=torch.bool),
+        "lookalike_uv": S * torch.rand(batch, places - A, 2, generator=gen),
+        "lookalike_ok": torch.ones(batch, places - A, dtype=torch.bool),
+        "family": torch.zeros(batch, dtype=torch.int64),
+        "pose_rotation": torch.eye(3).expand(batch, 3, 3),
+        "pose_offset_m": torch.zeros(batch, 3),
+        "joints": torch.zeros(batch, 20),
+        "hand_scale": torch.ones(batch),
+        "has_pose": torch.ones(batch, dtype=torch.bool),
+    }
+
+
+def time_training(threads: int, batch: int = 32, steps: int = 3) -> dict:
+    """Training samples per second of each network's own stage step (forward, loss,
+    backward, AdamW) on a random batch: compute alone, no data loading; in fp32 and
+    under bf16 autocast (``--precision bf16``), alternated step by step."""
+
+    torch.set_num_threads(threads)
+    cfg = TrainConfig(data="", out="")
+    data = random_batch(batch)
+    trained = {n: s.build(cfg.network(n)).eval() for n, s in NETWORKS.items()}
+    out = {}
+    for name, spec in NETWORKS.items():
+        net = spec.build(cfg.network(name))
+        opt = torch.optim.AdamW(net.parameters(), 1e-3)
+        up = {n: trained[n] for n in spec.needs}
+        stage = STAGES[name](cfg, None, up, torch.device("cpu"), InputNorm())
+
+        def step(bf16, net=net, opt=opt, stage=stage):
+            with torch.autocast("cpu", torch.bfloat16, enabled=bf16):
+                loss, _ = stage.loss(net, data, 0)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+
+        step(False)
+        step(True)
+        times = {False: [], True: []}
+        for _ in range(steps):
+            for bf16 in (False, True):
+                times[bf16].append(timed(partial(step, bf16)))
+        med, med16 = (statistics.median(times[b]) for b in (False, True))
+        out[name] = {
+            "samples_per_s": batch / med,
+            "samples_per_s_bf16": batch / med16,
+            "batch": batch,
+            "median_step_ms": MS_PER_S * med,
+        }
+    return out
+
+
+def time_synthesis(objects: int = 4, workers: int = 2) -> dict:
+
+    cfg = SynthConfig(objects=objects, seed=123, objects_per_shard=max(1, objects // workers))
+    with tempfile.TemporaryDirectory() as d:
+        t0 = time.perf_counter()
+        s = generate(cfg, d, workers=workers, progress=False)
+        dt = time.perf_counter() - t0
+    return {
+        "objects": objects,
+        "workers": workers,
+        "observations": s["observations"],
+        "seconds": dt,
+        "obs_per_s": s["observations"] / dt,
+    }

@@ -200,3 +200,20 @@ def test_train_takes_several_datasets():
     assert one.data == "a"  # a single dataset is recorded as before
     two = train_config(build_parser().parse_args("train --data a b --out r".split()))
     assert two.data == ["a", "b"]
+
+
+def test_a_run_given_steps_for_some_networks_says_what_the_others_do():
+    from multigrasp.cli.parser import build_parser
+    from multigrasp.cli.train import default_steps_note
+    from multigrasp.training.config import TrainConfig
+
+    def note(*extra):
+        argv = ["train", "--data", "d", "--out", "r", *extra]
+        return default_steps_note(build_parser(argv).parse_args(argv))
+
+    said = note("--position-steps", "6")
+    for n in ("hand", "certainty", "pose"):
+        assert f"{n} trains its default {TrainConfig.defaults()[f'{n}_steps']}" in said
+    assert "position trains" not in said
+    assert note("--steps", "6") is None and note() is None
+    assert note("--position-steps", "6", "--only", "position") is None

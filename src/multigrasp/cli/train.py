@@ -205,6 +205,26 @@ def train_config(args):
     )
 
 
+def default_steps_note(args) -> str | None:
+    """What the networks not given steps will do, when steps are given for some only
+    (they train their default steps, unless ``--only`` names one)."""
+    from multigrasp.models.configs import CONFIGS
+    from multigrasp.training.config import TrainConfig
+
+    if args.only or args.steps:
+        return None
+    given = [n for n in CONFIGS if getattr(args, f"{n}_steps")]
+    rest = [n for n in CONFIGS if n not in given]
+    if not given or not rest:
+        return None
+    d = TrainConfig.defaults()
+    return (
+        f"steps given for {', '.join(given)} only: "
+        + ", ".join(f"{n} trains its default {d[f'{n}_steps']}" for n in rest)
+        + " (--only NAME trains one network alone)"
+    )
+
+
 def network_configs(
     widths: list[str],
     channels: int | None,
@@ -267,6 +287,9 @@ def run(args) -> int:
 
     torch.set_num_threads(args.threads)
     cfg = train_config(args)
+    note = default_steps_note(args)
+    if note:
+        print(note)
     summary = train(
         cfg, only=args.only, resume=args.resume, progress=not args.quiet, stop_after=args.stop_after
     )

@@ -294,7 +294,8 @@ def test_a_point_in_a_rendered_ring_handle_s_opening_lies_on_the_ring():
     from multigrasp.frames.support import fit_table
     from multigrasp.hand.configuration import grasp_point, surface_point
     from multigrasp.recall.results import RecallResult
-    from multigrasp.synth.render import SURFACE_OBJECT, Scene, SensorConfig, render_depth
+    from multigrasp.synth.render import SURFACE_OBJECT, Scene, render_depth
+    from multigrasp.synth.sensor import SensorConfig
 
     K = PRESETS["realsense"]
     ring = trimesh.creation.torus(major_radius=0.025, minor_radius=0.006)

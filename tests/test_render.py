@@ -10,11 +10,11 @@ from multigrasp.synth.render import (
     SURFACE_OBJECT,
     SURFACE_TABLE,
     Scene,
-    SensorConfig,
     ray_capsules,
     render_depth,
     render_hand,
 )
+from multigrasp.synth.sensor import SensorConfig
 
 K = PRESETS["kinect_v2"]
 FULL = (0, 0, K.width, K.height)

@@ -14,7 +14,7 @@ from multigrasp.cli.options import (
 
 def add(sub, fmt) -> None:
     """The ``train-segmenter`` subcommand's flags (its defaults from the config dataclasses)."""
-    from multigrasp.models.segmenter import SegmenterConfig
+    from multigrasp.models.configs import SegmenterConfig
 
     s = sub.add_parser(
         "train-segmenter",
@@ -54,7 +54,7 @@ def add(sub, fmt) -> None:
 def run(args) -> int:
     import torch
 
-    from multigrasp.models.segmenter import SegmenterConfig
+    from multigrasp.models.configs import SegmenterConfig
     from multigrasp.training.segmenter import load_tables, render_tables, train_segmenter
 
     torch.set_num_threads(1)

@@ -57,6 +57,16 @@ class PoseConfig:
         return {**asdict(self), "widths": list(self.widths)}
 
 
+@dataclass
+class SegmenterConfig:
+    """The object splitter's (models.segmenter), apart from the four networks."""
+
+    widths: tuple[int, ...] = (8, 16, 32, 64, 64)  # encoder widths, each stage half the size
+
+    def to_dict(self) -> dict:
+        return {**asdict(self), "widths": list(self.widths)}
+
+
 CONFIGS: dict[str, type] = {
     "position": PositionConfig,
     "hand": HandConfig,

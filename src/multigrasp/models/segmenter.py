@@ -5,7 +5,6 @@ votes), stored as ``segmenter.safetensors`` with its config as metadata."""
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import torch
@@ -16,6 +15,7 @@ from torch import nn
 from multigrasp.errors import MultigraspError
 from multigrasp.files import atomic_write_bytes
 from multigrasp.models.blocks import ResUNet
+from multigrasp.models.configs import SegmenterConfig
 
 FILE = "segmenter.safetensors"
 ONNX_FILE = "segmenter.onnx"  # the same network for ONNX Runtime (multigrasp export --onnx)
@@ -27,14 +27,6 @@ INPUTS = 4  # height, the finder's object mask, relative depth, valid
 
 class SegmenterError(MultigraspError):
     """A segmenter file that cannot be used; the message says why and what to do."""
-
-
-@dataclass
-class SegmenterConfig:
-    widths: tuple[int, ...] = (8, 16, 32, 64, 64)  # encoder widths, each stage half the size
-
-    def to_dict(self) -> dict:
-        return {**asdict(self), "widths": list(self.widths)}
 
 
 class SegmenterNet(nn.Module):

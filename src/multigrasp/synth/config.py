@@ -12,7 +12,7 @@ from multigrasp.conventions import CROP_PX, CROP_SIZE_M, HEATMAP_SIGMA_PX
 from multigrasp.errors import MultigraspError
 from multigrasp.synth.catalogue import DEFAULT_VAL_TYPES, TYPES
 from multigrasp.synth.placements import PLACEMENTS
-from multigrasp.synth.render import SENSOR_PRESETS, SensorConfig
+from multigrasp.synth.sensor import SENSOR_PRESETS, SensorConfig
 
 SENSOR_EFFECTS = ("axial_noise", "lateral_noise", "quantisation", "edges", "shadows", "grazing")
 TYPE_ORDERS = ("families", "catalogue")

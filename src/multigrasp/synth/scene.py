@@ -28,14 +28,13 @@ from multigrasp.synth.config import SynthConfig
 from multigrasp.synth.labels import Neighbour, camera_azimuth, view_positions
 from multigrasp.synth.objects import GRASP_KINDS, SynthObject
 from multigrasp.synth.render import (
-    SENSOR_PRESETS,
     SURFACE_CLUTTER,
     SURFACE_OBJECT,
     DepthRender,
     Scene,
-    SensorConfig,
     render_depth,
 )
+from multigrasp.synth.sensor import SENSOR_PRESETS, SensorConfig
 
 
 def clutter_items(rng: np.random.Generator, obj: SynthObject) -> list[trimesh.Trimesh]:

@@ -7,10 +7,13 @@ Negative distance = inside. The union of parts is the min of their distances.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
-import trimesh
 from scipy.ndimage import map_coordinates
+
+if TYPE_CHECKING:
+    import trimesh
 
 
 def _segment_distance_2d(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -63,6 +66,8 @@ class Revolved:
     GRID_MARGIN = 0.1  # metres around the profile covered by the table
 
     def mesh(self) -> trimesh.Trimesh:
+        import trimesh  # noqa: PLC0415 (0.75 s to import: the type tables and --help need no mesh)
+
         m = trimesh.creation.revolve(self.profile, sections=self.sections)
         if m.volume < 0:
             m.invert()
@@ -131,6 +136,8 @@ class Tube:
         self.radius = np.broadcast_to(np.asarray(self.radius, dtype=np.float64), len(self.path))
 
     def mesh(self) -> trimesh.Trimesh:
+        import trimesh  # noqa: PLC0415 (0.75 s to import: the type tables and --help need no mesh)
+
         n, b = _frames(self.path)
         ang = np.linspace(0, 2 * np.pi, self.sides, endpoint=False)
         ring = np.cos(ang)[None, :, None] * n[:, None] + np.sin(ang)[None, :, None] * b[:, None]
@@ -196,6 +203,8 @@ class OpenBox:
         return outer_c, outer_h, inner_c, inner_h
 
     def mesh(self) -> trimesh.Trimesh:
+        import trimesh  # noqa: PLC0415 (0.75 s to import: the type tables and --help need no mesh)
+
         oc, oh, ic, ih = self._boxes()
         outer = trimesh.creation.box(2 * oh, trimesh.transformations.translation_matrix(oc))
         inner = trimesh.creation.box(2 * ih, trimesh.transformations.translation_matrix(ic))
@@ -214,6 +223,8 @@ class Slab:
     half: np.ndarray  # half extents along x, y, z
 
     def mesh(self) -> trimesh.Trimesh:
+        import trimesh  # noqa: PLC0415 (0.75 s to import: the type tables and --help need no mesh)
+
         tf = trimesh.transformations.translation_matrix(self.centre)
         return trimesh.creation.box(2 * np.asarray(self.half), tf)
 
@@ -235,6 +246,8 @@ def union_sdf(shapes: list[Shape], p: np.ndarray) -> np.ndarray:
 
 def union_mesh(shapes: list[Shape]) -> trimesh.Trimesh:
     """All parts in one mesh (overlapping solids; the first ray hit is still right)."""
+    import trimesh  # noqa: PLC0415 (0.75 s to import: the type tables and --help need no mesh)
+
     return trimesh.util.concatenate([s.mesh() for s in shapes])
 
 

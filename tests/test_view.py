@@ -61,29 +61,43 @@ def _chromium(url: str, *args: str) -> subprocess.CompletedProcess:
     cmd = [CHROMIUM, "--headless", "--no-sandbox", "--use-gl=swiftshader"]
     cmd += ["--enable-unsafe-swiftshader", "--window-size=1200,800"]
     cmd += ["--virtual-time-budget=20000", *args, url]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=180, check=True)
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=180, check=False)
 
 
 @pytest.mark.skipif(CHROMIUM is None, reason="needs Chromium (Debian package chromium)")
 def test_the_page_loads_in_a_browser_with_every_hand_in_the_scene(recalled, tmp_path):
     import cv2
 
-    port = _free_port()
-    server = serve(recalled, port=port)
+    labels = [
+        f"channel {m['channel']}: certainty {m['certainty']:.2f}"
+        for m in _graspable(next(recalled.rglob("recall.json")))
+    ]
+    (view,) = load_views(recalled)[FRAME.stem]
+    hues = [
+        cv2.cvtColor(np.uint8([[rgb[::-1]]]), cv2.COLOR_BGR2HSV)[0, 0, 0] for *_, rgb in view.hands
+    ]
+
+    def drawn(shot) -> list[int]:
+        """Pixels of each method's colour (shaded: its hue, saturated)."""
+        hsv = cv2.cvtColor(cv2.imread(str(shot)), cv2.COLOR_BGR2HSV)
+        coloured = hsv[..., 1] > 120
+        return [
+            int((coloured & (np.abs(hsv[..., 0].astype(int) - int(h)) <= 6)).sum()) for h in hues
+        ]
+
+    server = serve(recalled, port=_free_port())
     try:
         url = f"http://127.0.0.1:{server.get_port()}"
-        dom = _chromium(url, "--dump-dom").stdout.replace("<wbr>", "")  # breaks in labels
-        shot = tmp_path / "view.png"
-        _chromium(url, f"--screenshot={shot}")
+        # a loaded machine can take the page's picture before the scene has arrived over
+        # its websocket: a few tries
+        for _ in range(3):
+            dom = _chromium(url, "--dump-dom").stdout.replace("<wbr>", "")  # breaks in labels
+            shot = tmp_path / "view.png"
+            _chromium(url, f"--screenshot={shot}")
+            if shot.exists() and all(x in dom for x in labels) and min(drawn(shot)) > 300:
+                break
     finally:
         server.stop()
-    for m in _graspable(next(recalled.rglob("recall.json"))):  # each hand's toggle
-        assert f"channel {m['channel']}: certainty {m['certainty']:.2f}" in dom
-    # the hands are drawn: pixels of each method's colour (shaded: the hue, saturated)
-    hsv = cv2.cvtColor(cv2.imread(str(shot)), cv2.COLOR_BGR2HSV)
-    coloured = hsv[..., 1] > 120
-    (view,) = load_views(recalled)[FRAME.stem]
-    for _, _, rgb in view.hands:
-        want = cv2.cvtColor(np.uint8([[rgb[::-1]]]), cv2.COLOR_BGR2HSV)[0, 0, 0]
-        near = np.abs(hsv[..., 0].astype(int) - int(want)) <= 6
-        assert (coloured & near).sum() > 300, rgb
+    for label in labels:  # each hand's toggle
+        assert label in dom
+    assert min(drawn(shot)) > 300, drawn(shot)  # each hand in the picture

@@ -16,7 +16,8 @@ import trimesh
 from multigrasp.errors import MultigraspError
 from multigrasp.recall.scene import OBJECT_RGBA, TABLE_RGBA
 
-POINT_SIZE_M = 0.003
+POINT_SIZE_M = {"points": 0.004, "table": 0.002}  # the object's larger than the table's
+EYE_M = (0.2, 0.18, 0.3)  # where the view opens, from the first frame's object (y up)
 
 
 @dataclass
@@ -106,7 +107,7 @@ def serve(out_dir: Path, host: str = "127.0.0.1", port: int = 8080):
     first = np.concatenate([v.points for v in frames[names[0]]] or [np.zeros((1, 3))])
     centre = first.mean(0) if len(first) else np.zeros(3)
     server.initial_camera.look_at = centre
-    server.initial_camera.position = centre + np.array([0.0, 0.25, 0.45])
+    server.initial_camera.position = centre + np.array(EYE_M)
 
     @pick.on_update
     def _(_event) -> None:
@@ -120,7 +121,9 @@ def _add_object(server, node: str, v: ObjectView) -> None:
     """An object's points, the table's and its hands, with a toggle per hand."""
     for part, pts, rgba in (("points", v.points, OBJECT_RGBA), ("table", v.table, TABLE_RGBA)):
         if len(pts):
-            server.scene.add_point_cloud(f"{node}/{part}", pts, rgba[:3], point_size=POINT_SIZE_M)
+            server.scene.add_point_cloud(
+                f"{node}/{part}", pts, rgba[:3], point_size=POINT_SIZE_M[part]
+            )
     server.gui.add_markdown(f"**{v.name}**" + ("" if v.hands else ": no graspable method"))
     for k, (label, mesh, rgb) in enumerate(v.hands):
         handle = server.scene.add_mesh_simple(

@@ -5,24 +5,15 @@ import pytest
 import trimesh
 
 from multigrasp.hand.kinematics import capsules
-from multigrasp.models.io import build, save_model_dir
-from multigrasp.models.normalise import InputNorm
-from multigrasp.models.registry import NETWORKS
 from multigrasp.recall.recaller import Recaller
 from multigrasp.recall.scene import hand_mesh, write_scene
-from multigrasp.synth.scene import render_frame
 
 
 @pytest.fixture(scope="module")
-def result(tmp_path_factory):
-    path = tmp_path_factory.mktemp("model")
-    nets = {n: build(n) for n in NETWORKS}
-    save_model_dir(
-        path, nets, {"norm": InputNorm().to_dict(), "channels": 3, "certainty_threshold": 0.5}
-    )
-    r = Recaller.load(path, backend="torch")
+def result(untrained_model, mug_frame):
+    r = Recaller.load(untrained_model, backend="torch")
     r.threshold, r.nets["hand"].cfg.region_threshold = 0.0, 0.0  # every method graspable
-    depth, K, _, _ = render_frame("cylinder_mug", seed=4, distance_m=0.9)
+    depth, K, _, _ = mug_frame
     return r.recall(depth, K)
 
 

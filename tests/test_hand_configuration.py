@@ -10,21 +10,19 @@ from scipy.spatial.transform import Rotation
 
 from multigrasp.camera import Crop, Intrinsics, unproject
 from multigrasp.data.dataset import GraspDataset
-from multigrasp.hand.configuration import (
+from multigrasp.hand.configuration import HandConfiguration, decode, joint_limits
+from multigrasp.hand.grasp_pose import rotation_angle_deg
+from multigrasp.hand.kinematics import JOINT_NAMES
+from multigrasp.hand.pose_labels import (
     SYMMETRIC_KINDS,
-    HandConfiguration,
     canonical_azimuth,
     crop_rotation,
-    decode,
-    depth_at,
     gravity_frame,
     in_plane,
-    joint_limits,
     label_frame,
     rotation_from_6d,
 )
-from multigrasp.hand.grasp_pose import rotation_angle_deg
-from multigrasp.hand.kinematics import JOINT_NAMES
+from multigrasp.hand.surface import depth_at
 from multigrasp.models.normalise import InputNorm
 from multigrasp.models.pose import rotation_6d_to_matrix
 from multigrasp.training.data import TrainItems

@@ -126,9 +126,9 @@ def test_recall_backs_a_hand_out_of_the_seen_surface_along_its_approach():
         BEHIND_MM,
         THROUGH_TABLE_MM,
         back_off,
-        behind_mm,
         below_support_mm,
     )
+    from multigrasp.hand.surface import behind_mm
 
     # the crop shows a table 1 m away, straight ahead; the hand's palm faces it (+z)
     K = Intrinsics(100.0, 100.0, 32.0, 32.0, 64, 64)

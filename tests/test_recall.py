@@ -21,7 +21,7 @@ def test_recall_maps_methods_back_to_the_frame(mug_frame, untrained_model):
     assert [m.certainty for m in r.methods] == sorted(
         (m.certainty for m in r.methods), reverse=True
     )
-    from multigrasp.hand.configuration import HOLE_RADIUS_PX
+    from multigrasp.hand.surface import HOLE_RADIUS_PX
 
     for m in r.methods:
         assert m.uv_frame == pytest.approx(r.crop.to_frame(m.uv_crop))
@@ -254,7 +254,7 @@ def test_the_pose_network_beside_psi_gives_the_same_configurations(backend):
 
 def test_a_point_seen_through_a_handle_lies_on_the_handle():
     from multigrasp.camera import Crop
-    from multigrasp.hand.configuration import grasp_point, surface_point
+    from multigrasp.hand.surface import grasp_point, surface_point
 
     # a ring handle 20 cm in front of a table 1 m from the camera, seen through its
     # opening; the object's mask holds the opening (it encloses it)
@@ -292,7 +292,7 @@ def test_a_point_in_a_rendered_ring_handle_s_opening_lies_on_the_ring():
 
     from multigrasp.camera import PRESETS, look_at, object_crop, resample
     from multigrasp.frames.support import fit_table
-    from multigrasp.hand.configuration import grasp_point, surface_point
+    from multigrasp.hand.surface import grasp_point, surface_point
     from multigrasp.recall.results import RecallResult
     from multigrasp.synth.render import SURFACE_OBJECT, Scene, render_depth
     from multigrasp.synth.sensor import SensorConfig

@@ -9,17 +9,11 @@ import numpy as np
 
 from multigrasp.camera import Crop, Intrinsics
 from multigrasp.conventions import MM_PER_M
-from multigrasp.hand.configuration import (
-    SYMMETRIC_KINDS,
-    HandConfiguration,
-    camera_up,
-    canonical_azimuth,
-    decode,
-    grasp_point,
-    label_frame,
-)
+from multigrasp.hand.configuration import HandConfiguration, decode
 from multigrasp.hand.grasp_pose import rotation_angle_deg
 from multigrasp.hand.kinematics import HandPose
+from multigrasp.hand.pose_labels import SYMMETRIC_KINDS, camera_up, canonical_azimuth, label_frame
+from multigrasp.hand.surface import grasp_point
 from multigrasp.models.pose import OFFSET_UNIT_M, method_heatmaps
 from multigrasp.physics import check_grasp
 from multigrasp.synth.config import SynthConfig

@@ -8,9 +8,9 @@ from scipy.stats import rankdata
 
 from multigrasp.camera import Crop, Intrinsics, crop_points
 from multigrasp.conventions import MM_PER_M
-from multigrasp.hand.configuration import grasp_point
 from multigrasp.hand.grasp_pose import angle_deg, estimate_grasp_pose, rotation_angle_deg
 from multigrasp.hand.kinematics import HandPose
+from multigrasp.hand.surface import grasp_point
 from multigrasp.synth.objects import GRASP_KINDS
 
 

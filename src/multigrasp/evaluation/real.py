@@ -39,12 +39,8 @@ from multigrasp.conventions import MM_PER_M
 from multigrasp.errors import MultigraspError
 from multigrasp.files import read_json
 from multigrasp.frames.depth import FrameError, load_depth
-from multigrasp.hand.configuration import (
-    BEHIND_MM,
-    THROUGH_TABLE_MM,
-    behind_mm,
-    below_support_mm,
-)
+from multigrasp.hand.configuration import BEHIND_MM, THROUGH_TABLE_MM, below_support_mm
+from multigrasp.hand.surface import behind_mm
 
 WHOLE_COVER = 0.8  # share of the labelled box the found object's box must cover ...
 WHOLE_IOU = 0.5  # ... with at least this box IoU, to count as found whole
@@ -174,7 +170,7 @@ def behind_front_mm(point_m, uv, depth_mm: np.ndarray, K: Intrinsics) -> float |
 
 def behind_surface_mm(point_m, depth_mm: np.ndarray, K: Intrinsics) -> float | None:
     """How far (mm) a 3-D point lies deeper than the surface seen on its camera ray in
-    the frame (``hand.configuration.behind_mm`` with the frame as its image; at a hole
+    the frame (``hand.surface.behind_mm`` with the frame as its image; at a hole
     the nearest valid pixel within 2 px)."""
     return behind_mm(point_m, depth_mm, Crop(0.0, 0.0, 1.0, 1.0, depth_mm.shape[0]), K, 2)
 

@@ -49,7 +49,7 @@ class PoseConfig:
     convs: int = 1  # 3x3 convolutions a stage: the first of stride 2, the rest of 1
     hidden: int = 256
     size: int = 64  # input crop size (the flattened features depend on it)
-    frame: str = "crop"  # the frame of rotation and offset (hand.configuration.label_frame)
+    frame: str = "crop"  # the frame of rotation and offset (hand.pose_labels.label_frame)
     sees: str = "heatmap"  # the method's heatmap as phi gives it, or "place": a Gaussian
     # at its peak (in training the true heatmap, at the grasp its label is measured from)
 

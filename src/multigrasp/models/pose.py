@@ -9,8 +9,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from multigrasp.hand.configuration import POSE_FRAMES
 from multigrasp.hand.kinematics import JOINT_NAMES
+from multigrasp.hand.pose_labels import POSE_FRAMES
 from multigrasp.heatmaps import gaussian_torch
 from multigrasp.models.configs import POSE_SEES, PoseConfig
 

@@ -43,8 +43,10 @@ from multigrasp.frames.depth import (
 from multigrasp.frames.objects import find_objects
 from multigrasp.frames.segmenter import choose_segmenter
 from multigrasp.frames.support import fit_table_share
-from multigrasp.hand.configuration import back_off, decode, label_frame, surface_point
+from multigrasp.hand.configuration import back_off, decode
 from multigrasp.hand.grasp_pose import estimate_grasp_pose
+from multigrasp.hand.pose_labels import label_frame
+from multigrasp.hand.surface import surface_point
 from multigrasp.models.blocks import for_inference
 from multigrasp.models.io import load_model_dir, model_identity
 from multigrasp.models.onnx import load_onnx_nets, onnx_ready

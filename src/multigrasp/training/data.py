@@ -11,7 +11,7 @@ from torch.utils.data import Dataset, Sampler
 from multigrasp.camera import Crop, Intrinsics
 from multigrasp.data.dataset import GraspDataset
 from multigrasp.errors import MultigraspError
-from multigrasp.hand.configuration import in_plane, pose_label
+from multigrasp.hand.pose_labels import in_plane, pose_label
 from multigrasp.models.normalise import InputNorm, normalise
 
 NO_PLACE_PX = -1e3  # where a padded (absent) afforded / look-alike place is put
@@ -73,7 +73,7 @@ class TrainItems(Dataset):
         )
 
     def pose_targets(self, s: int, M: np.ndarray) -> dict:
-        """The pose network's labels of observation ``s`` (hand.configuration.pose_label),
+        """The pose network's labels of observation ``s`` (hand.pose_labels.pose_label),
         turned and scaled with the image's augmentation ``M``."""
         a = self.ds.arrays
         v = int(a["view"][s])

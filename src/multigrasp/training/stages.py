@@ -265,7 +265,7 @@ class CertaintyStage(Stage):
 
 class PoseStage(Stage):
     """The pose network on (x, phi(x)^k) like psi, against each observation's true hand
-    configuration in the crop frame (hand.configuration; losses.pose_loss)."""
+    configuration in the crop frame (hand.pose_labels; losses.pose_loss)."""
 
     name = "pose"
 

@@ -10,13 +10,8 @@ from scipy.spatial import ConvexHull
 
 from multigrasp.hand import closure, kinematics
 from multigrasp.physics import check, check_grasp
-from multigrasp.physics.model import (
-    DENSITY,
-    OVERLAP_M,
-    _revolved_pieces,
-    mass_properties,
-    msh,
-)
+from multigrasp.physics.model import DENSITY, mass_properties
+from multigrasp.physics.pieces import OVERLAP_M, msh, revolved_pieces
 from multigrasp.synth.catalogue import make_object
 from multigrasp.synth.grasp import synthesise
 from multigrasp.synth.shapes import Revolved
@@ -75,7 +70,7 @@ def test_an_object_beyond_the_hands_force_slips(power_grasp):
 def test_the_pieces_are_the_solid_of_revolution(name):
     obj = make_object(name, np.random.default_rng(1))
     body = next(p for p in obj.parts if isinstance(p, Revolved))
-    hulls = [ConvexHull(p) for p in _revolved_pieces(body.profile, 16)]
+    hulls = [ConvexHull(p) for p in revolved_pieces(body.profile, 16)]
 
     def covered(q):
         return np.array(
@@ -95,14 +90,14 @@ def test_a_straight_wall_is_one_slab_and_a_curved_one_is_cut_to_tolerance():
     # a cup: a disc (bottom) under a ring (wall), the wall's lines with vertices along them
     wall = [(0.0, 0.0), (0.04, 0.0), (0.04, 0.03), (0.04, 0.06), (0.04, 0.09)]
     inner = [(0.036, 0.09), (0.036, 0.05), (0.036, 0.02), (0.036, 0.005), (0.0, 0.005)]
-    assert len(_revolved_pieces(np.array(wall + inner), 16)) == 2 * 16
+    assert len(revolved_pieces(np.array(wall + inner), 16)) == 2 * 16
     # a ball's profile (half circle, 40 segments): one slab per segment at tolerance 0;
     # merged, fewer, and the ball covered to within the tolerance (plus the chords)
     t = np.linspace(-np.pi / 2, np.pi / 2, 41)
     circle = np.c_[0.05 * np.cos(t), 0.05 * np.sin(t)]
     circle[[0, -1], 0] = 0.0
-    assert len(_revolved_pieces(circle, 32, overlap=0.0, tol=0.0)) == 40 * 32
-    merged = _revolved_pieces(circle, 32, overlap=0.0, tol=5e-4)
+    assert len(revolved_pieces(circle, 32, overlap=0.0, tol=0.0)) == 40 * 32
+    merged = revolved_pieces(circle, 32, overlap=0.0, tol=5e-4)
     assert len(merged) < 20 * 32
     hulls = [ConvexHull(p) for p in merged]
     u = np.random.default_rng(0).normal(size=(400, 3))
@@ -118,7 +113,7 @@ def test_a_straight_wall_is_one_slab_and_a_curved_one_is_cut_to_tolerance():
 def test_mesh_files_are_the_inline_meshes():
     import mujoco
 
-    pts = _revolved_pieces(np.array([(0, 0), (0.04, 0), (0.04, 0.05), (0, 0.05)]), 8)[3]
+    pts = revolved_pieces(np.array([(0, 0), (0.04, 0), (0.04, 0.05), (0, 0.05)]), 8)[3]
     name, data = msh(pts)
     inline = f'<mujoco><asset><mesh name="p" vertex="{" ".join(map(str, pts.ravel()))}"/>'
     body = '</asset><worldbody><geom type="mesh" mesh="p"/></worldbody></mujoco>'

@@ -1,4 +1,5 @@
-"""The README's results table says what the JSON files in docs/results say."""
+"""The numbers of the README's results table and of docs/evaluation.md's current ones are
+those of the JSON files in docs/results."""
 
 import json
 import re
@@ -96,3 +97,43 @@ def test_the_imports_of_the_docs_python_examples_work():
     assert lines
     for line in lines:
         exec(line, {})  # our own docs' import lines, nothing else
+
+
+# docs/evaluation.md's real-frame table: its "now" column, row by row, from the totals
+EVAL_REAL_ROWS = {
+    "labelled objects found whole": ("found_whole", "objects_scored"),
+    "merged with another labelled object": ("merged",),
+    "visible handles recalled": ("handles_recalled", "handles_visible"),
+    "bodies with a graspable method": ("bodies_recalled", "objects_scored"),
+    "graspable methods of labelled objects off their object": (
+        "off_object",
+        "labelled_graspable_methods",
+    ),
+    "... point more than 20 mm behind the seen surface": ("labelled_point_behind_surface",),
+    "... wrist or pre-grasp inside the seen surface": ("labelled_wrist_inside_surface",),
+    "... hand through the support plane": ("labelled_through_table",),
+    "graspable methods of every object found failing a 3-D check": (
+        "failing_3d",
+        "graspable_methods",
+    ),
+}
+
+
+def test_the_real_frame_table_of_the_evaluation_doc_is_its_results_file():
+    totals = json.loads((ROOT / "docs/results/eval_real.json").read_text())["totals"]
+    doc = (ROOT / "docs/evaluation.md").read_text().splitlines()
+    for words, keys in EVAL_REAL_ROWS.items():
+        rows = [line for line in doc if line.startswith(f"| {words} |")]
+        assert len(rows) == 1, words
+        now = rows[0].rstrip(" |").rsplit("|", 1)[1].strip()
+        assert now == " of ".join(str(totals[k]) for k in keys), (words, now)
+
+
+def test_the_clutter_numbers_of_the_evaluation_doc_are_its_results_file():
+    c = json.loads((ROOT / "docs/results/clutter_seed0.json").read_text())
+    doc = " ".join((ROOT / "docs/evaluation.md").read_text().split())
+    said = (
+        f"{c['segmented_iou_0.8']:.1f} % whole, coverage {c['coverage']:.1f} / "
+        f"{c['coverage_alone']:.1f} %"
+    )
+    assert said in doc, said

@@ -8,7 +8,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from multigrasp.conventions import CROP_PX, CROP_SIZE_M, HAND_BACKGROUND_MM, heatmap_from_disk
+from multigrasp.conventions import CROP_SIZE_M, HAND_BACKGROUND_MM, MM_PER_M, heatmap_from_disk
 
 HILL_LIGHT = np.array([-1.0, -1.0, 1.5]) / np.linalg.norm([-1.0, -1.0, 1.5])  # top left, near
 
@@ -57,11 +57,10 @@ def overlay_heatmap(rgb: np.ndarray, heat: np.ndarray, colour=(1.0, 1.0, 1.0)) -
 
 def hill_shade(depth_mm: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """A depth image's relief lit from the top left (0.35-1; 1 off ``mask``), so that
-    fingers and the gaps between them show. The step between pixels is the crop's
-    (``CROP_SIZE_M`` over ``CROP_PX``, scaled to the image's size)."""
+    fingers and the gaps between them show. The image spans the crop's ``CROP_SIZE_M``."""
     if not mask.any():
         return np.ones(depth_mm.shape)
-    step_mm = 1000.0 * CROP_SIZE_M / CROP_PX * CROP_PX / depth_mm.shape[1]
+    step_mm = MM_PER_M * CROP_SIZE_M / depth_mm.shape[1]
     filled = np.where(mask, depth_mm, np.median(depth_mm[mask]) + 40.0)  # edges fall away
     gy, gx = np.gradient(filled.astype(np.float64), step_mm)
     n = np.stack([np.clip(gx, -4, 4), np.clip(gy, -4, 4), np.ones_like(gx)], -1)

@@ -19,6 +19,11 @@ TABLE_RGBA = (150, 150, 150, 255)
 METHOD_RGBA = ((230, 80, 40, 255), (40, 170, 70, 255), (200, 60, 200, 255), (240, 180, 0, 255))
 
 
+def hand_node(channel: int, certainty: float) -> str:
+    """A method's hand's node name in scene.glb (``view`` finds the hands by it)."""
+    return f"channel {channel} (certainty {certainty:.2f})"
+
+
 def method_colour(i: int) -> tuple[int, int, int, int]:
     return METHOD_RGBA[i % len(METHOD_RGBA)]
 
@@ -70,7 +75,7 @@ def write_scene(result: RecallResult, out: Path) -> list[Path]:
             scene.add_geometry(cloud, node_name=name, geom_name=name, transform=flip)
     for i, (m, mesh) in enumerate(hands):
         mesh.visual.face_colors = method_colour(i)
-        name = f"channel {m.channel} (certainty {m.certainty:.2f})"
+        name = hand_node(m.channel, m.certainty)
         scene.add_geometry(mesh, node_name=name, geom_name=name, transform=flip)
     glb = Path(out) / "scene.glb"
     glb.write_bytes(scene.export(file_type="glb"))

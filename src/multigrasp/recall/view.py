@@ -14,7 +14,7 @@ import numpy as np
 import trimesh
 
 from multigrasp.errors import MultigraspError
-from multigrasp.recall.scene import OBJECT_RGBA, TABLE_RGBA
+from multigrasp.recall.scene import OBJECT_RGBA, TABLE_RGBA, hand_node
 
 POINT_SIZE_M = {"points": 0.004, "table": 0.002}  # the object's larger than the table's
 EYE_M = (0.2, 0.18, 0.3)  # where the view opens, from the first frame's object (y up)
@@ -38,7 +38,7 @@ def _labels(recall_json: Path) -> dict[str, str]:
     methods = json.loads(recall_json.read_text()).get("methods", [])
     out = {}
     for m in methods:
-        key = f"channel {m['channel']} (certainty {m['certainty']:.2f})"
+        key = hand_node(m["channel"], m["certainty"])
         folded = [c for c in m.get("channels", []) if c != m["channel"]]
         also = f", also channel {', '.join(map(str, folded))}" if folded else ""
         out[key] = f"channel {m['channel']}: certainty {m['certainty']:.2f}{also}"
@@ -58,9 +58,11 @@ def load_views(out_dir: Path) -> dict[str, list[ObjectView]]:
         )
     frames: dict[str, list[ObjectView]] = {}
     for glb in glbs:
-        frame = glb.parent.parent
-        name = str(frame.relative_to(out_dir)) if frame != out_dir.parent else out_dir.name
-        frames.setdefault(name if name != "." else out_dir.name, []).append(_object_view(glb))
+        frame = glb.parent.parent  # out_dir itself, or out_dir's parent, is the one frame
+        name = (
+            out_dir.name if frame in (out_dir, out_dir.parent) else str(frame.relative_to(out_dir))
+        )
+        frames.setdefault(name, []).append(_object_view(glb))
     return frames
 
 

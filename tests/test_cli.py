@@ -1,5 +1,6 @@
 """The command line: arguments reach the library; errors are messages, not tracebacks."""
 
+from multigrasp import compat
 from multigrasp.cli import build_parser, main, train_config
 from multigrasp.models.registry import build
 
@@ -40,10 +41,11 @@ def test_train_flags_reach_the_config():
         "frame": "crop",
         "sees": "heatmap",
     }
-    assert build("pose", old.pose).cfg == build("pose").cfg  # the options before: the net's own
+    before = compat.network_config  # what a model.json without the options is read as
+    assert build("pose", old.pose).cfg == build("pose", before("pose", {})).cfg
     assert cfg.hand["stride"] == cfg.certainty["stride"] == 2  # half the size unless told
     full = train_config(build_parser().parse_args("train --data d --out r --stride hand=1".split()))
-    assert build("hand", full.hand).cfg == build("hand").cfg  # the paper's, the older models'
+    assert build("hand", full.hand).cfg == build("hand", before("hand", {})).cfg  # the paper's
 
 
 def test_bad_widths_are_messages(capsys):

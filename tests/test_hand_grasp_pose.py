@@ -36,7 +36,8 @@ def test_joint_vector_round_trip_and_aperture():
 
 
 def test_old_datasets_thumb_order_is_put_right():
-    from multigrasp.hand.kinematics import JOINT_NAMES, OLD_THUMB_ORDER
+    from multigrasp.compat import OLD_THUMB_ORDER
+    from multigrasp.hand.kinematics import JOINT_NAMES
 
     old_names = [*JOINT_NAMES[:16], "thumb_cmc_flex", "thumb_mcp", "thumb_ip", "thumb_cmc_abd"]
     assert [old_names[i] for i in OLD_THUMB_ORDER] == list(JOINT_NAMES)

@@ -77,7 +77,7 @@ def test_hand_net_one_channel_variant():
 
 
 def test_hand_net_at_half_the_size_draws_the_whole_crop_for_a_quarter_of_the_flops():
-    full, half = build("hand"), build("hand", {"stride": 2})
+    full, half = build("hand", {"stride": 1}), build("hand")
     half.load_state_dict(full.state_dict())  # the same weights fit: only the size changes
     x, h = NETWORKS["hand"].example_inputs(2, 64)
     out = half.eval()(x, h)
@@ -99,7 +99,7 @@ def test_hand_net_at_half_the_size_draws_the_whole_crop_for_a_quarter_of_the_flo
 
 
 def test_certainty_net_at_half_the_size_is_its_weights_on_the_half_size_crop():
-    full, half = build("certainty"), build("certainty", {"stride": 2})
+    full, half = build("certainty", {"stride": 1}), build("certainty")
     half.load_state_dict(full.state_dict())
     x, h = NETWORKS["certainty"].example_inputs(3, 64)
     small = x[..., ::2, ::2], h[..., ::2, ::2]
@@ -125,8 +125,8 @@ def test_a_pose_net_that_sees_the_place_gets_a_gaussian_at_the_peak():
 
     heats = torch.rand(2, 1, 64, 64)
     peaks = torch.tensor([[10.0, 20.0], [33.0, 5.0]])
-    assert method_heatmaps(build("pose").cfg, heats, peaks) is heats
-    g = method_heatmaps(build("pose", {"sees": "place"}).cfg, heats, peaks)
+    assert method_heatmaps(build("pose", {"sees": "heatmap"}).cfg, heats, peaks) is heats
+    g = method_heatmaps(build("pose").cfg, heats, peaks)
     assert g.shape == (2, 1, 64, 64) and g[0, 0, 20, 10] == 1 and g[1, 0, 5, 33] == 1
     # sigma 2 px: two pixels off the peak, exp(-1/2)
     assert g[0, 0, 22, 10].item() == pytest.approx(np.exp(-0.5), rel=1e-6)

@@ -14,11 +14,11 @@ from typing import TypedDict
 import numpy as np
 from torch.utils.data import Dataset
 
+from multigrasp import compat
 from multigrasp.conventions import heatmap_from_disk
 from multigrasp.data import format as fmt
 from multigrasp.data.augment import AugmentConfig, augment_sample
 from multigrasp.errors import MultigraspError
-from multigrasp.hand.kinematics import OLD_THUMB_ORDER
 
 SPLITS = {"training": 0, "validation": 1}
 
@@ -57,8 +57,8 @@ def load_arrays(roots: str | Path | list) -> tuple[dict[str, np.ndarray], dict]:
             raise fmt.FormatError(f"{root} has no shards; run multigrasp synth --out {root}")
         for i in shards:
             a = fmt.read_shard(fmt.shard_path(root, i))[0]
-            if info.get("joints_order") != "joint_names":  # made before the thumb's order was fixed
-                a["joints"] = a["joints"][:, list(OLD_THUMB_ORDER)]
+            if info.get("joints_order") != compat.JOINTS_ORDER:
+                a["joints"] = a["joints"][:, list(compat.OLD_THUMB_ORDER)]
             parts.append(a)
         infos.append(info)
     check_mixable(infos, roots)
@@ -70,7 +70,7 @@ def load_arrays(roots: str | Path | list) -> tuple[dict[str, np.ndarray], dict]:
     _pad_places(parts)
     for name in (*fmt.VIEW_FIELDS, *fmt.SAMPLE_FIELDS):
         out[name] = np.concatenate([a[name] for a in parts])
-    for name in fmt.OPTIONAL_SAMPLE_FIELDS:
+    for name in compat.SAMPLE_FIELDS_ADDED:
         if all(name in a for a in parts):
             out[name] = np.concatenate([a[name] for a in parts])
     out["view"] = np.concatenate(views)

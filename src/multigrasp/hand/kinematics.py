@@ -60,9 +60,6 @@ THUMB_LIMITS = np.deg2rad([60.0, 60.0, 80.0])
 # abduction ranges (rad): the pre-shapes use up to 0.3 for a finger and 0.5-1.0 for the thumb
 FINGER_ABD_LIMITS = np.deg2rad([-25.0, 25.0])
 THUMB_ABD_LIMITS = np.deg2rad([0.0, 90.0])
-# datasets made before this fix (no "joints_order" in dataset.json) stored the
-# thumb's four angles as cmc_flex, mcp, ip, cmc_abd: this puts them in JOINT_NAMES order
-OLD_THUMB_ORDER = (*range(16), 16, 19, 17, 18)
 JOINT_NAMES = tuple(
     [f"{f}_{j}" for f in FINGERS for j in ("mcp_flex", "mcp_abd", "pip", "dip")]
     + ["thumb_cmc_flex", "thumb_cmc_abd", "thumb_mcp", "thumb_ip"]

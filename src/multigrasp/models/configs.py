@@ -26,9 +26,10 @@ class HandConfig:
     outputs: int = 2  # 2 = region likelihood + depth (the paper); 1 = depth only (Fig. 4 c)
     widths: tuple[int, ...] = (8, 24, 48, 64)  # encoder widths at 64, 32, 16, 8 px
     region_threshold: float = 0.5  # recall binarises the region at this likelihood
-    # psi sees the crop averaged down by this factor and its outputs are resized back
-    # (its cost is per layer at that size); 1 is the paper's and the older models'
-    stride: int = 1
+    # psi sees the crop averaged down by this factor and its outputs are resized back:
+    # its cost is per layer at that size, so in recall about 3 x faster than at the
+    # paper's 1, as accurate within the noise (docs/evaluation.md)
+    stride: int = 2
 
     def to_dict(self) -> dict:
         return {**asdict(self), "widths": list(self.widths)}
@@ -37,7 +38,7 @@ class HandConfig:
 @dataclass
 class CertaintyConfig:
     widths: tuple[int, ...] = (8, 16, 32, 64)  # encoder widths at 64, 32, 16, 8 px
-    stride: int = 1  # Phi sees the crop averaged down by this factor (1: the older models)
+    stride: int = 2  # Phi sees the crop averaged down by this factor (about 2 x faster)
 
     def to_dict(self) -> dict:
         return {**asdict(self), "widths": list(self.widths)}
@@ -46,12 +47,13 @@ class CertaintyConfig:
 @dataclass
 class PoseConfig:
     widths: tuple[int, ...] = (16, 32, 64, 128)  # one stage each, at half the size
-    convs: int = 1  # 3x3 convolutions a stage: the first of stride 2, the rest of 1
+    convs: int = 2  # 3x3 convolutions a stage: the first of stride 2, the rest of 1
     hidden: int = 256
     size: int = 64  # input crop size (the flattened features depend on it)
-    frame: str = "crop"  # the frame of rotation and offset (hand.pose_labels.label_frame)
-    sees: str = "heatmap"  # the method's heatmap as phi gives it, or "place": a Gaussian
-    # at its peak (in training the true heatmap, at the grasp its label is measured from)
+    frame: str = "gravity"  # the frame of rotation and offset (hand.pose_labels.label_frame)
+    sees: str = "place"  # "place": a Gaussian at the method's peak (in training the true
+    # heatmap, at the grasp its label is measured from), or "heatmap": phi's heatmap
+    # (convs, frame and sees: the measured best options, docs/training.md)
 
     def to_dict(self) -> dict:
         return {**asdict(self), "widths": list(self.widths)}

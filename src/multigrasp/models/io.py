@@ -13,7 +13,7 @@ from pathlib import Path
 import torch
 from safetensors.torch import load_file, save
 
-from multigrasp import __version__
+from multigrasp import __version__, compat
 from multigrasp.errors import MultigraspError
 from multigrasp.files import atomic_write_bytes, atomic_write_json, check_header, read_json
 from multigrasp.models.normalise import InputNorm
@@ -65,6 +65,7 @@ def read_model_json(path: str | Path) -> dict:
     nets = meta.get("networks")
     if not isinstance(nets, dict) or not all(isinstance(c, dict) for c in nets.values()):
         raise ModelError(f"{mj}: 'networks' must map each network's name to its config")
+    meta["networks"] = nets = {n: compat.network_config(n, c) for n, c in nets.items()}
     unknown = [n for n in nets if n not in NETWORKS]
     missing = [n for n in required() if n not in nets]
     if unknown or missing:

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from multigrasp.compat import NETWORKS_ADDED
 from multigrasp.errors import MultigraspError
 from multigrasp.models.certainty import CertaintyNet
 from multigrasp.models.configs import CONFIGS
@@ -34,7 +35,11 @@ class NetworkSpec:
     outputs: tuple[str, ...]  # ONNX output names, in order
     output_keys: tuple[str, ...] = ()  # the keys of forward's dict output ((): one tensor)
     needs: tuple[str, ...] = ()  # trained networks its training uses (trained before it)
-    optional: bool = False  # a model directory may lack it (made before it existed)
+
+    @property
+    def optional(self) -> bool:
+        """A model directory may lack it (made before it existed)."""
+        return self.name in NETWORKS_ADDED
 
     def build(self, cfg: dict | None = None) -> nn.Module:
         """A network from its config dict (as stored in model.json; None = defaults)."""
@@ -92,7 +97,6 @@ NETWORKS: dict[str, NetworkSpec] = {
             ("rotation6d", "offset", "joints", "scale"),
             output_keys=("rotation6d", "offset", "joints", "scale"),
             needs=("position",),
-            optional=True,
         ),
     )
 }

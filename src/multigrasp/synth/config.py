@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass, fields, replace
 
 import numpy as np
 
+from multigrasp import compat
 from multigrasp.camera import PRESETS, Intrinsics
 from multigrasp.conventions import CROP_PX, CROP_SIZE_M, HEATMAP_SIGMA_PX
 from multigrasp.errors import MultigraspError
@@ -17,13 +18,6 @@ from multigrasp.synth.sensor import SENSOR_PRESETS, SensorConfig
 SENSOR_EFFECTS = ("axial_noise", "lateral_noise", "quantisation", "edges", "shadows", "grazing")
 TYPE_ORDERS = ("families", "catalogue")
 PHYSICS_MODES = ("off", "label", "keep")
-LEGACY = {
-    "type_order": "catalogue",
-    "physics": "off",
-    "force_closure": False,
-    "neighbours": 0.0,
-    "placements": "contact",
-}  # what datasets made before a field existed used
 
 
 @dataclass
@@ -113,10 +107,10 @@ class SynthConfig:
     @classmethod
     def from_dict(cls, d: dict) -> SynthConfig:
         """The config of a dataset.json (lists back to tuples; fields it predates take
-        their LEGACY values)."""
+        the values it was made with: compat.DATASET_CONFIG)."""
         names = {f.name for f in fields(cls)}
         kw = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k in names}
-        return cls(**{**LEGACY, **kw})
+        return cls(**compat.dataset_config(kw))
 
     def to_dict(self) -> dict:
         d = asdict(self)

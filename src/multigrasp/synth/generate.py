@@ -19,14 +19,14 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from multigrasp import __version__
+from multigrasp import __version__, compat
 from multigrasp.conventions import HAND_BACKGROUND_MM
 from multigrasp.data import format as fmt
 from multigrasp.errors import MultigraspError
 from multigrasp.files import atomic_write_json
 from multigrasp.hand import kinematics
 from multigrasp.synth.catalogue import TYPES
-from multigrasp.synth.config import LEGACY, SynthConfig
+from multigrasp.synth.config import SynthConfig
 from multigrasp.synth.labels import MAX_AFFORDED, MAX_LOOKALIKES
 from multigrasp.synth.objects import GRASP_KINDS, LOOKALIKE_KINDS
 from multigrasp.synth.observe import PHYSICS_OUTCOMES, make_object_samples
@@ -89,7 +89,7 @@ def make_shard(cfg: SynthConfig, root: Path, index: int) -> dict:
     }
     arrays = {**_stack(views, fmt.VIEW_FIELDS, cfg), **_stack(samples, fmt.SAMPLE_FIELDS, cfg)}
     if cfg.physics != "off":
-        arrays.update(_stack(samples, fmt.OPTIONAL_SAMPLE_FIELDS, cfg))
+        arrays.update(_stack(samples, compat.SAMPLE_FIELDS_ADDED, cfg))
     fmt.write_shard(root, index, arrays, meta)
     meta["seconds"] = time.perf_counter() - t0
     meta["samples"] = len(samples)
@@ -116,10 +116,8 @@ def dataset_info(cfg: SynthConfig) -> dict:
         "grasp_kinds": list(GRASP_KINDS),
         "lookalike_kinds": list(LOOKALIKE_KINDS),
         "joint_names": list(kinematics.JOINT_NAMES),
-        "joints_order": "joint_names",
-        "physics_outcomes": list(
-            PHYSICS_OUTCOMES
-        ),  # older datasets: hand.kinematics.OLD_THUMB_ORDER
+        "joints_order": compat.JOINTS_ORDER,
+        "physics_outcomes": list(PHYSICS_OUTCOMES),  # older datasets: compat.OLD_THUMB_ORDER
         "intrinsics": cfg.intrinsics.to_dict(),
         "sensor": cfg.sensor.to_dict(),
         "hand_background_mm": HAND_BACKGROUND_MM,
@@ -184,7 +182,7 @@ def generate(
     existing = root / "dataset.json"
     if existing.exists():
         old = fmt.read_dataset_json(root)
-        if {**LEGACY, **old["config"]} != info["config"]:
+        if compat.dataset_config(old["config"]) != info["config"]:
             raise MultigraspError(
                 f"{root} holds a dataset made with other settings; resume with the same "
                 "settings or choose a new --out"

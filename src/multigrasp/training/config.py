@@ -16,13 +16,6 @@ class TrainingError(MultigraspError):
 
 
 CERTAINTY_LABELS = ("auto", "per_type")
-# the pose network's measured best options (docs/training.md). PoseConfig's own defaults
-# are those of the models made before the options, so their model.json reads as trained
-POSE_RECIPE = {"convs": 2, "frame": "gravity", "sees": "place"}
-# psi and Phi see the crop at half its size: in recall about 3 x and 2 x faster,
-# as accurate within the noise (docs/evaluation.md); their configs' own stride 1 is that
-# of the models made before it
-HALF_SIZE = {"stride": 2}
 PAPER_RECIPE = {"w": 1.0, "relaxed_wta": 0.0}  # Eq. 1 with w = 1 (after the warm-up), hard Eq. 2
 
 
@@ -76,11 +69,9 @@ class TrainConfig:
     pose_points: float = 1.0
     norm: dict = field(default_factory=lambda: InputNorm().to_dict())
     position: dict = field(default_factory=lambda: CONFIGS["position"]().to_dict())
-    hand: dict = field(default_factory=lambda: {**CONFIGS["hand"]().to_dict(), **HALF_SIZE})
-    certainty: dict = field(
-        default_factory=lambda: {**CONFIGS["certainty"]().to_dict(), **HALF_SIZE}
-    )
-    pose: dict = field(default_factory=lambda: {**CONFIGS["pose"]().to_dict(), **POSE_RECIPE})
+    hand: dict = field(default_factory=lambda: CONFIGS["hand"]().to_dict())
+    certainty: dict = field(default_factory=lambda: CONFIGS["certainty"]().to_dict())
+    pose: dict = field(default_factory=lambda: CONFIGS["pose"]().to_dict())
 
     def __post_init__(self):
         for name in [f"{n}_steps" for n in CONFIGS] + ["warmup_steps", "wta_warmup_steps"]:

@@ -18,7 +18,7 @@ def add(sub, fmt) -> None:
     """The ``train`` subcommand's flags (its defaults from the config dataclasses)."""
     from multigrasp.conventions import TRAIN_THREADS
     from multigrasp.models.configs import CONFIGS
-    from multigrasp.training.config import PRECISIONS, TrainConfig
+    from multigrasp.training.config import TrainConfig
 
     trn = TrainConfig.defaults()
     names = list(CONFIGS)
@@ -31,6 +31,19 @@ def add(sub, fmt) -> None:
         help="dataset directory; several are trained on as one (same types and crop)",
     )
     s.add_argument("--out", required=True, type=Path, help="run directory")
+    _run_flags(s.add_argument_group("the run"), trn, names)
+    _network_flags(s.add_argument_group("the networks"), trn, names)
+    _loss_flags(s.add_argument_group("the losses (Eq. 1-4)"), trn)
+    s.add_argument("--stop-after", type=COUNT, help="end this call after N steps (resumable)")
+    threads_option(s, TRAIN_THREADS, "the training process (data workers are extra processes)")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.set_defaults(func=run)
+
+
+def _run_flags(s, trn: dict, names: list) -> None:
+    """Steps, start, seed, device, batch, learning rate, precision, checkpoints."""
+    from multigrasp.training.config import PRECISIONS
+
     s.add_argument(
         "--steps",
         type=COUNT,
@@ -63,6 +76,10 @@ def add(sub, fmt) -> None:
         default=trn["checkpoint_every"],
         help="steps between saves",
     )
+
+
+def _network_flags(s, trn: dict, names: list) -> None:
+    """Each network's shape: channels, widths, strides, the pose network's options."""
     s.add_argument(
         "--channels",
         type=COUNT,
@@ -108,6 +125,10 @@ def add(sub, fmt) -> None:
     s.add_argument(
         "--teacher-forcing", action="store_true", help="psi and pose see the true heatmap"
     )
+
+
+def _loss_flags(s, trn: dict) -> None:
+    """Eq. 1 and 2's terms, Phi's labels (Eq. 4) and the pose loss."""
     s.add_argument(
         "--relaxed-wta",
         type=NON_NEGATIVE,
@@ -157,10 +178,6 @@ def add(sub, fmt) -> None:
         metavar="W",
         help="weight of the pose loss on the hand's joint points (0: off)",
     )
-    s.add_argument("--stop-after", type=COUNT, help="end this call after N steps (resumable)")
-    threads_option(s, TRAIN_THREADS, "the training process (data workers are extra processes)")
-    s.add_argument("--quiet", action="store_true", help="no progress bar")
-    s.set_defaults(func=run)
 
 
 def train_config(args):

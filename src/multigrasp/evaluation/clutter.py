@@ -24,6 +24,7 @@ left out.
 from __future__ import annotations
 
 from collections import Counter
+from dataclasses import dataclass, field
 
 import numpy as np
 from tqdm import tqdm
@@ -110,71 +111,95 @@ def _count_lost(lost: dict, obj, here, alone, free, uv, inst, own: int, threshol
         lost["place_on_neighbour"] += bool(inside and inst[v, u] not in (0, own))
 
 
+@dataclass
+class _Tally:
+    """What the scenes add up: per object (``ious``, ``by_count``), per afforded kind
+    (``cov``, ``cov_alone``, ``free``, ``whole``, ``in_view``) and per method."""
+
+    ious: list = field(default_factory=list)
+    by_count: dict = field(default_factory=dict)
+    cov: list = field(default_factory=list)
+    cov_alone: list = field(default_factory=list)
+    free: list = field(default_factory=list)
+    whole: list = field(default_factory=list)
+    in_view: list = field(default_factory=list)
+    graspable: int = 0
+    on_neighbour: int = 0
+    stray_masks: int = 0
+    lost: dict = field(
+        default_factory=lambda: {"kinds": Counter(), "causes": Counter(), "place_on_neighbour": 0}
+    )
+
+
 def evaluate_clutter(
     recaller, scenes: int = 40, seed: int = 0, types=None, tol_px: float = HIT_TOL_PX, progress=True
 ) -> dict:
     """The measures above over ``scenes`` random tables (same seed, same tables)."""
 
     cert_tol = training_setting(recaller.meta, "certainty_tol_px", CERTAINTY_TOL_PX)
+    rule = (recaller.threshold, tol_px, cert_tol)
     rng = np.random.default_rng([seed, 31337])
-    ious, cov, cov_alone, free, whole, in_view, by_count = [], [], [], [], [], [], {}
-    graspable = on_neighbour = stray_masks = 0
-    lost = {"kinds": Counter(), "causes": Counter(), "place_on_neighbour": 0}
+    t = _Tally()
     for _ in tqdm(range(scenes), desc="clutter", disable=not progress):
         objects, poses, view = clutter_table(rng, types)
         render_seed = int(rng.integers(1 << 30))
+        scene = (objects, poses, render_seed, view)
         depth, K, T_wc, _, inst = render_placed(
             objects, poses, np.random.default_rng(render_seed), "kinect_v2", True, *view
         )
         T_cw = np.linalg.inv(T_wc)
-        rule = (recaller.threshold, tol_px, cert_tol)
         results = _recall_all(recaller, depth, K)
         masks = [r.object_mask for r in results]
         truth = [inst == i + 1 for i in range(len(objects))]
-        iou = np.array([[_iou(m, t) for t in truth] for m in masks]).reshape(len(masks), -1)
-        stray_masks += int((iou.max(1, initial=0.0) < MATCH_IOU).sum()) if masks else 0
-        for i, obj in enumerate(objects):
-            if truth[i].sum() < MIN_SEEN_PX:
-                continue
-            best = float(iou[:, i].max()) if masks else 0.0
-            ious.append(best)
-            by_count.setdefault(len(objects), []).append(best >= FOUND_IOU)
-            r = results[int(iou[:, i].argmax())] if best >= MATCH_IOU else None
-            uv = _places(obj, poses[i], T_cw, K)
-            here = _measured(r, obj, uv, *rule)
-            free_i = _free_kinds(objects, poses, i, T_cw)
-            free += free_i
-            whole += [best >= FOUND_IOU] * len(obj.regions)
-            for meth in r.methods if r is not None else ():
-                if meth.graspable:
-                    graspable += 1
-                    u, v = np.rint(meth.uv_frame).astype(int)
-                    inside = 0 <= v < inst.shape[0] and 0 <= u < inst.shape[1]
-                    on_neighbour += bool(inside and inst[v, u] not in (0, i + 1))
-            # the same object alone on the table, the same camera
-            alone, _, _, _, inst_a = render_placed(
-                objects,
-                poses,
-                np.random.default_rng(render_seed),
-                "kinect_v2",
-                True,
-                *view,
-                shown=[i],
-            )
-            ra = _recall_all(recaller, alone, K)
-            match = [_iou(x.object_mask, inst_a == i + 1) for x in ra]
-            best_alone = int(np.argmax(match)) if match else -1
-            found_alone = best_alone >= 0 and match[best_alone] >= MATCH_IOU
-            there = _measured(ra[best_alone] if found_alone else None, obj, uv, *rule)
-            cov += [c for c, _, _ in here]
-            cov_alone += [c for c, _, _ in there]
-            if best >= FOUND_IOU:
-                _count_lost(lost, obj, here, there, free_i, uv, inst, i + 1, *rule[:2])
-            seen = truth[i].sum() >= IN_VIEW_SHARE * (inst_a == i + 1).sum()
-            in_view += [bool(seen)] * len(obj.regions)
-    found = np.array(ious) >= FOUND_IOU
-    free, whole, in_view = (np.array(a, bool) for a in (free, whole, in_view))
+        iou = np.array([[_iou(m, tr) for tr in truth] for m in masks]).reshape(len(masks), -1)
+        t.stray_masks += int((iou.max(1, initial=0.0) < MATCH_IOU).sum()) if masks else 0
+        for i in range(len(objects)):
+            if truth[i].sum() >= MIN_SEEN_PX:
+                _score_object(t, recaller, scene, i, results, iou[:, i], inst, K, T_cw, rule)
+    return _summary(t, scenes, seed)
+
+
+def _score_object(t: _Tally, recaller, scene, i, results, iou, inst, K, T_cw, rule) -> None:
+    """Object ``i`` of a scene in the clutter (its best mask, by ``iou``) and alone on
+    the same table, seen by the same camera, added to ``t``."""
+    objects, poses, render_seed, view = scene
+    obj = objects[i]
+    best = float(iou.max()) if len(iou) else 0.0
+    t.ious.append(best)
+    t.by_count.setdefault(len(objects), []).append(best >= FOUND_IOU)
+    r = results[int(iou.argmax())] if best >= MATCH_IOU else None
+    uv = _places(obj, poses[i], T_cw, K)
+    here = _measured(r, obj, uv, *rule)
+    free_i = _free_kinds(objects, poses, i, T_cw)
+    t.free += free_i
+    t.whole += [best >= FOUND_IOU] * len(obj.regions)
+    for meth in r.methods if r is not None else ():
+        if meth.graspable:
+            t.graspable += 1
+            u, v = np.rint(meth.uv_frame).astype(int)
+            inside = 0 <= v < inst.shape[0] and 0 <= u < inst.shape[1]
+            t.on_neighbour += bool(inside and inst[v, u] not in (0, i + 1))
+    alone, _, _, _, inst_a = render_placed(
+        objects, poses, np.random.default_rng(render_seed), "kinect_v2", True, *view, shown=[i]
+    )
+    ra = _recall_all(recaller, alone, K)
+    match = [_iou(x.object_mask, inst_a == i + 1) for x in ra]
+    best_alone = int(np.argmax(match)) if match else -1
+    found_alone = best_alone >= 0 and match[best_alone] >= MATCH_IOU
+    there = _measured(ra[best_alone] if found_alone else None, obj, uv, *rule)
+    t.cov += [c for c, _, _ in here]
+    t.cov_alone += [c for c, _, _ in there]
+    if best >= FOUND_IOU:
+        _count_lost(t.lost, obj, here, there, free_i, uv, inst, i + 1, *rule[:2])
+    seen = (inst == i + 1).sum() >= IN_VIEW_SHARE * (inst_a == i + 1).sum()
+    t.in_view += [bool(seen)] * len(obj.regions)
+
+
+def _summary(t: _Tally, scenes: int, seed: int) -> dict:
+    found = np.array(t.ious) >= FOUND_IOU
+    free, whole, in_view = (np.array(a, bool) for a in (t.free, t.whole, t.in_view))
     hidden = free & whole & ~in_view
+    seen = free & whole & in_view
 
     def share(hits, sel=None):
         hits = np.array(hits, bool)
@@ -184,35 +209,35 @@ def evaluate_clutter(
     return {
         "scenes": scenes,
         "seed": seed,
-        "objects_seen": len(ious),
+        "objects_seen": len(t.ious),
         "segmented_iou_0.8": 100 * float(found.mean()) if len(found) else None,
-        "mean_iou": float(np.mean(ious)) if ious else None,
+        "mean_iou": float(np.mean(t.ious)) if t.ious else None,
         "segmented_by_objects_in_scene": {
-            str(k): 100 * float(np.mean(v)) for k, v in sorted(by_count.items())
+            str(k): 100 * float(np.mean(v)) for k, v in sorted(t.by_count.items())
         },
-        "masks_on_no_object": stray_masks,
-        "coverage": share(cov, free),
-        "coverage_alone": share(cov_alone, free),
+        "masks_on_no_object": t.stray_masks,
+        "coverage": share(t.cov, free),
+        "coverage_alone": share(t.cov_alone, free),
         "kinds_blocked_by_neighbours": int((~free).sum()),
-        "coverage_segmented": share(cov, free & whole),  # of the objects found whole
-        "coverage_segmented_alone": share(cov_alone, free & whole),
+        "coverage_segmented": share(t.cov, free & whole),  # of the objects found whole
+        "coverage_segmented_alone": share(t.cov_alone, free & whole),
         # of those, the ones their neighbours partly hide, and the others
         "kinds_partly_hidden": int(hidden.sum()),
-        "coverage_partly_hidden": share(cov, hidden),
-        "coverage_partly_hidden_alone": share(cov_alone, hidden),
-        "kinds_in_view": int((free & whole & in_view).sum()),
-        "coverage_in_view": share(cov, free & whole & in_view),
-        "coverage_in_view_alone": share(cov_alone, free & whole & in_view),
+        "coverage_partly_hidden": share(t.cov, hidden),
+        "coverage_partly_hidden_alone": share(t.cov_alone, hidden),
+        "kinds_in_view": int(seen.sum()),
+        "coverage_in_view": share(t.cov, seen),
+        "coverage_in_view_alone": share(t.cov_alone, seen),
         # the free kinds of objects found whole that alone are covered, in clutter not
         "lost_in_clutter": {
-            "kinds": dict(lost["kinds"]),
-            "causes": dict(lost["causes"]),
-            "place_on_neighbour": lost["place_on_neighbour"],
+            "kinds": dict(t.lost["kinds"]),
+            "causes": dict(t.lost["causes"]),
+            "place_on_neighbour": t.lost["place_on_neighbour"],
         },
-        "coverage_every_kind": share(cov),
-        "coverage_every_kind_alone": share(cov_alone),
-        "graspable_methods": graspable,
-        "graspable_on_neighbour": 100 * on_neighbour / graspable if graspable else 0.0,
+        "coverage_every_kind": share(t.cov),
+        "coverage_every_kind_alone": share(t.cov_alone),
+        "graspable_methods": t.graspable,
+        "graspable_on_neighbour": 100 * t.on_neighbour / t.graspable if t.graspable else 0.0,
         "goals": {"segmented_iou_0.8": 95.0, "coverage_drop_points": 3.0, "on_neighbour": 2.0},
     }
 

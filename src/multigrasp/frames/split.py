@@ -80,7 +80,33 @@ def split_apart(mask: np.ndarray, depth_mm: np.ndarray, K: Intrinsics, plane) ->
     px = ((np.arange(x, x + w) - K.cx) / K.fx).astype(np.float32)
     py = ((np.arange(y, y + h) - K.cy) / K.fy).astype(np.float32)
     P = np.stack([z * px[None, :], z * py[:, None], z], -1)
-    tol = np.maximum(APART_JUMP_MIN_M, APART_JUMP_PX * z / K.fx)
+    n, piece = _depth_pieces(m, P, np.maximum(APART_JUMP_MIN_M, APART_JUMP_PX * z / K.fx))
+    if n == 1:
+        return [mask]
+    e1, e2 = _top_view(plane)
+    pts = P[m]
+    xy = np.stack([pts @ e1, pts @ e2], 1)
+    n, merged = _join_by_cells(piece, xy, n)
+    if n == 1:
+        return [mask]
+    height = pts @ np.asarray(plane[0], np.float32) - plane[1]
+    owner = _owners(merged[piece], n, xy, height)
+    if owner is None:
+        return [mask]
+    vs, us = np.nonzero(m)
+    parts = []
+    for g in np.unique(owner):
+        sel = owner == g
+        if sel.sum() >= MIN_OBJECT_PX:
+            part = np.zeros_like(mask)
+            part[vs[sel] + y, us[sel] + x] = True
+            parts.append(part)
+    return parts if len(parts) >= 2 else [mask]
+
+
+def _depth_pieces(m: np.ndarray, P: np.ndarray, tol: np.ndarray):
+    """-> (n, piece of each pixel of ``m``): the pieces of ``m`` whose neighbouring
+    pixels' points ``P`` lie closer than ``tol``."""
     index = np.full(m.shape, -1, np.int64)
     index[m] = np.arange(int(m.sum()))
     rows, cols = [], []
@@ -92,15 +118,14 @@ def split_apart(mask: np.ndarray, depth_mm: np.ndarray, K: Intrinsics, plane) ->
         ok = m[a] & m[b] & near
         rows.append(index[a][ok])
         cols.append(index[b][ok])
-    n, piece = _components(rows, cols, int(m.sum()))
-    if n == 1:
-        return [mask]
-    e1, e2 = _top_view(plane)
-    pts = P[m]
-    xy = np.stack([pts @ e1, pts @ e2], 1)
-    # pieces whose points seen from above share a cell of APART_CELL_M, or lie in cells
-    # side by side (so within 2.2 cells), are one: the sensor's noise at edges makes
-    # hundreds of tiny pieces, which bridge the rim of a cup between inside and outside
+    return _components(rows, cols, int(m.sum()))
+
+
+def _join_by_cells(piece: np.ndarray, xy: np.ndarray, n: int):
+    """-> (groups, group of each piece): pieces whose points seen from above (``xy``)
+    share a cell of APART_CELL_M, or lie in cells side by side (so within 2.2 cells),
+    are one: the sensor's noise at edges makes hundreds of tiny pieces, which bridge
+    the rim of a cup between inside and outside."""
     cell = np.floor(xy / APART_CELL_M).astype(np.int64)
     cell -= cell.min(0) - 1  # from 1, so that no neighbour wraps round
     span = int(cell[:, 1].max()) + 2
@@ -119,15 +144,20 @@ def split_apart(mask: np.ndarray, depth_mm: np.ndarray, K: Intrinsics, plane) ->
             sel = lo + k < hi
             rows.append(own[sel])
             cols.append(own_sorted[lo[sel] + k])
-    n_g, merged = _components(rows, cols, n)
-    if n_g == 1:
-        return [mask]
-    piece = merged[piece]
-    n = n_g
+    return _components(rows, cols, n)
+
+
+def _owners(piece: np.ndarray, n: int, xy: np.ndarray, height: np.ndarray):
+    """The object each pixel belongs to, or None when the pieces make one object.
+
+    What stands on the table is an object; a piece that does not (a handle, a spout cut
+    off in front of its body) and a piece inside another's circle seen from above (a
+    cup's inside, cut from its outside at the rim) belong to that one (``_piece_of``).
+    A tiny piece's pixels go to the group nearest above."""
     sizes = np.bincount(piece, minlength=n)
     big = np.nonzero(sizes >= APART_PIECE_PX)[0]
     if len(big) < 2:
-        return [mask]
+        return None
     rng = np.random.default_rng(0)
     every = [np.nonzero(piece == i)[0] for i in big]
     seen = [  # a sample of each big piece's points, for circles and the tiny pieces
@@ -141,22 +171,17 @@ def split_apart(mask: np.ndarray, depth_mm: np.ndarray, K: Intrinsics, plane) ->
             i = group[i]
         return i
 
-    # what stands on the table is an object; a piece that does not (a handle, a spout
-    # cut off in front of its body) and a piece inside another's circle seen from above
-    # (a cup's inside, cut from its outside at the rim) belong to that one
-    height = pts @ np.asarray(plane[0], np.float32) - plane[1]
     while True:
         groups: dict[int, list] = {}
         for i in range(len(big)):
             groups.setdefault(root(i), []).append(i)
         if len(groups) < 2:
-            return [mask]
+            return None
         members = {g: np.concatenate([seen[i] for i in ids]) for g, ids in groups.items()}
         join = _piece_of(members, xy, height, rng)
         if join is None:
             break
         group[join[1]] = join[0]
-    # every pixel to its big piece's group; a tiny piece's to the group nearest above
     of_piece = np.full(n, -1)
     of_piece[big] = [root(i) for i in range(len(big))]
     owner = of_piece[piece]
@@ -165,15 +190,7 @@ def split_apart(mask: np.ndarray, depth_mm: np.ndarray, K: Intrinsics, plane) ->
         near = np.concatenate(seen)
         labels = np.concatenate([np.full(len(t), root(i)) for i, t in enumerate(seen)])
         owner[tiny] = labels[cKDTree(xy[near]).query(xy[tiny])[1]]
-    vs, us = np.nonzero(m)
-    parts = []
-    for g in np.unique(owner):
-        sel = owner == g
-        if sel.sum() >= MIN_OBJECT_PX:
-            part = np.zeros_like(mask)
-            part[vs[sel] + y, us[sel] + x] = True
-            parts.append(part)
-    return parts if len(parts) >= 2 else [mask]
+    return owner
 
 
 def _components(rows: list, cols: list, n: int):

@@ -86,6 +86,41 @@ def _mat_to_quat(R: np.ndarray) -> np.ndarray:
     return q
 
 
+class _Trial:
+    """One grasp's MuJoCo scene as it is stepped: the object, the palm, the wrist's
+    mocap target and the driven joints."""
+
+    def __init__(self, m):
+        import mujoco
+
+        self.m, self.d = m, mujoco.MjData(m)
+        self.obj_b, self.palm_b = m.body("object").id, m.body("palm").id
+        self.target = m.body("target").mocapid[0]
+        self.act = np.array([m.actuator(n).id for n in JOINT_NAMES])
+
+    def run(self, seconds, update=None, until=None) -> None:
+        """Step ``seconds``; ``update(fraction done)`` before each step; stop early
+        where ``until()`` (asked every 10 steps)."""
+        import mujoco
+
+        n = max(1, round(seconds / self.m.opt.timestep))
+        for i in range(n):
+            if update is not None:
+                update((i + 1) / n)
+            mujoco.mj_step(self.m, self.d)
+            if until is not None and i % 10 == 9 and until():
+                return
+
+    def move(self, frac: float, p0, p1) -> None:
+        self.d.mocap_pos[self.target] = p0 + frac * (p1 - p0)
+
+    def relative(self):
+        return _relative(self.d, self.obj_b, self.palm_b)
+
+    def object_pose(self):
+        return _pose(self.d, self.obj_b)
+
+
 def check_grasp(
     obj,
     pose: HandPose,
@@ -96,77 +131,84 @@ def check_grasp(
 ) -> PhysicsResult:
     """Run the protocol on ``obj`` (world frame) for the grasp ``pose`` (wrist pose,
     joints and scale in the world frame; its joints are the grasp's, closed)."""
-    import mujoco
-
-    m = scene_model(
-        obj, pose.scale, SKIN_FRICTION if friction is None else friction, density_factor
+    trial = _Trial(
+        scene_model(
+            obj, pose.scale, SKIN_FRICTION if friction is None else friction, density_factor
+        )
     )
-    d = mujoco.MjData(m)
-    obj_b, palm_b = m.body("object").id, m.body("palm").id
-    target = m.body("target").mocapid[0]
+    m, d = trial.m, trial.d
     grasp = pose.joint_vector()
     flex = np.array(["abd" not in n for n in JOINT_NAMES])
     opened = np.where(flex, np.minimum(grasp, PREGRASP_FLEX_RAD), grasp)
-    act = np.array([m.actuator(n).id for n in JOINT_NAMES])
-    qadr = np.array([m.joint(n).qposadr[0] for n in JOINT_NAMES])
-    R, t = np.asarray(pose.R, float), np.asarray(pose.t, float)
-    a = R[:, 2]
-    start = t - PREGRASP_M * a
-    q = _mat_to_quat(R)
-    d.mocap_pos[target], d.mocap_quat[target] = start, q
-    palm_q = m.joint("palm").qposadr[0]
-    d.qpos[palm_q : palm_q + 3], d.qpos[palm_q + 3 : palm_q + 7] = start, q
-    d.qpos[qadr] = opened
-    d.ctrl[act] = opened
-    mujoco.mj_forward(m, d)
-    if _penetration(m, d, obj_b) > START_PENETRATION_M:
+    t = np.asarray(pose.t, float)
+    start = _place_open(trial, pose, opened)
+    if _penetration(m, d, trial.obj_b) > START_PENETRATION_M:
         return PhysicsResult(False, "penetrates_at_start", 0.0, 0.0)
-    o0 = _pose(d, obj_b)
-
-    def run(seconds, update=None, until=None):
-        n = max(1, round(seconds / m.opt.timestep))
-        for i in range(n):
-            if update is not None:
-                update((i + 1) / n)
-            mujoco.mj_step(m, d)
-            if until is not None and i % 10 == 9 and until():
-                return
-
-    def move(frac, p0=start, p1=t):
-        d.mocap_pos[target] = p0 + frac * (p1 - p0)
-
-    run(APPROACH_S, move)
-    o1 = _pose(d, obj_b)
+    o0 = trial.object_pose()
+    trial.run(APPROACH_S, lambda f: trial.move(f, start, t))
+    o1 = trial.object_pose()
     log.debug(
         "approached: object moved %.3f m, %d contacts",
         np.linalg.norm(o1[0] - o0[0]),
-        _touching(m, d, obj_b),
+        _touching(m, d, trial.obj_b),
     )
     if np.linalg.norm(o1[0] - o0[0]) > HOLD_M or _angle(o1[1], o0[1]) > HOLD_DEG:
         return PhysicsResult(
             False, "knocked_over", float(np.linalg.norm(o1[0] - o0[0])), _angle(o1[1], o0[1])
         )
+    act = trial.act
     target_q = np.clip(
         grasp + squeeze * flex, m.actuator_ctrlrange[act, 0], m.actuator_ctrlrange[act, 1]
     )
-    run(CLOSE_S, lambda f: d.ctrl.__setitem__(act, opened + f * (target_q - opened)))
-    run(SETTLE_S)
+    trial.run(CLOSE_S, lambda f: d.ctrl.__setitem__(act, opened + f * (target_q - opened)))
+    trial.run(SETTLE_S)
     log.debug(
         "closed: object moved %.3f m, %d contacts",
-        np.linalg.norm(d.xpos[obj_b] - o0[0]),
-        _touching(m, d, obj_b),
+        np.linalg.norm(d.xpos[trial.obj_b] - o0[0]),
+        _touching(m, d, trial.obj_b),
     )
-    rel0 = _relative(d, obj_b, palm_b)
+    rel0 = trial.relative()
+    result = _lift_and_hold(trial, t, o0[0][2], rel0)
+    for name in directions if result.holds else ():
+        m.opt.gravity[:] = 9.81 * np.asarray(DIRECTIONS[name], float)
+        trial.run(HOLD_S)
+        mv, tn = _moved(rel0, trial.relative())
+        result.per_direction[name] = bool(mv < HOLD_M and tn < HOLD_DEG)
+    return result
+
+
+def _place_open(trial: _Trial, pose: HandPose, opened: np.ndarray) -> np.ndarray:
+    """The open hand ``PREGRASP_M`` back along the approach (wrist and target there,
+    joints and their drive at ``opened``); -> that start position."""
+    import mujoco
+
+    m, d = trial.m, trial.d
+    R, t = np.asarray(pose.R, float), np.asarray(pose.t, float)
+    start = t - PREGRASP_M * R[:, 2]
+    q = _mat_to_quat(R)
+    d.mocap_pos[trial.target], d.mocap_quat[trial.target] = start, q
+    palm_q = m.joint("palm").qposadr[0]
+    d.qpos[palm_q : palm_q + 3], d.qpos[palm_q + 3 : palm_q + 7] = start, q
+    d.qpos[np.array([m.joint(n).qposadr[0] for n in JOINT_NAMES])] = opened
+    d.ctrl[trial.act] = opened
+    mujoco.mj_forward(m, d)
+    return start
+
+
+def _lift_and_hold(trial: _Trial, t: np.ndarray, table_z: float, rel0) -> PhysicsResult:
+    """Step 4: lift from ``t`` and hold, ending early at a fall or at rest; the object's
+    pose relative to the hand against ``rel0`` (at the start of the lift) decides."""
+    d, obj_b = trial.d, trial.obj_b
     up = t + np.array([0.0, 0.0, LIFT_M])
 
     def fell() -> bool:  # back on the table and left behind: nothing can change that
-        on_table = d.xpos[obj_b][2] < o0[0][2] + 0.02
-        return on_table and _moved(rel0, _relative(d, obj_b, palm_b))[0] > FELL_M
+        on_table = d.xpos[obj_b][2] < table_z + 0.02
+        return on_table and _moved(rel0, trial.relative())[0] > FELL_M
 
     recent = []  # (time, relative pose) at each look during the hold
 
     def at_rest() -> bool:
-        now = _relative(d, obj_b, palm_b)
+        now = trial.relative()
         recent.append((d.time, now))
         while recent[0][0] < d.time - REST_S - 1e-9:
             recent.pop(0)
@@ -176,28 +218,22 @@ def check_grasp(
         moved, turned = _moved(rel0, now)
         return creep < REST_M and twist < REST_DEG and moved < HOLD_M / 2 and turned < HOLD_DEG / 2
 
-    run(LIFT_S, lambda f: move(f, t, up), until=fell)
+    trial.run(LIFT_S, lambda f: trial.move(f, t, up), until=fell)
     if not fell():
-        run(HOLD_S, until=lambda: fell() or at_rest())
-    moved, turned = _moved(rel0, _relative(d, obj_b, palm_b))
+        trial.run(HOLD_S, until=lambda: fell() or at_rest())
+    moved, turned = _moved(rel0, trial.relative())
     log.debug(
         "held: object z %.3f, moved %.3f m, %.1f deg, %d contacts",
         d.xpos[obj_b][2],
         moved,
         turned,
-        _touching(m, d, obj_b),
+        _touching(trial.m, d, obj_b),
     )
     holds = moved < HOLD_M and turned < HOLD_DEG
     failure = None
     if not holds:
-        failure = "falls" if d.xpos[obj_b][2] < o0[0][2] + 0.02 else "slips"
-    result = PhysicsResult(holds, failure, moved, turned, simulated_s=float(d.time))
-    for name in directions if holds else ():
-        m.opt.gravity[:] = 9.81 * np.asarray(DIRECTIONS[name], float)
-        run(HOLD_S)
-        mv, tn = _moved(rel0, _relative(d, obj_b, palm_b))
-        result.per_direction[name] = bool(mv < HOLD_M and tn < HOLD_DEG)
-    return result
+        failure = "falls" if d.xpos[obj_b][2] < table_z + 0.02 else "slips"
+    return PhysicsResult(holds, failure, moved, turned, simulated_s=float(d.time))
 
 
 def _relative(d, obj_b, palm_b):

@@ -46,6 +46,14 @@ def test_training_step_speed_is_measured():
     assert all(v["samples_per_s"] > 0 for v in t.values())
 
 
+def test_the_training_loop_is_timed_with_its_wait_for_data(tiny_dataset):
+    t = training.time_training_loop(tiny_dataset, threads=1, batch=4, steps=2)
+    assert set(t) == {"position", "hand", "certainty", "pose"}
+    for v in t.values():
+        assert v["loop_samples_per_s"] > 0 and 0 <= v["waiting_for_data"] < 1
+        assert (v["steps"], v["batch"]) == (2, 4)
+
+
 def test_the_peers_are_the_published_architectures():
     from multigrasp.bench.peers import peer_networks
 

@@ -33,7 +33,7 @@ from multigrasp.bench.machine import (
     timed,
 )
 from multigrasp.bench.peers import peer_networks
-from multigrasp.bench.training import time_synthesis, time_training
+from multigrasp.bench.training import time_synthesis, time_training, time_training_loop
 from multigrasp.camera import Intrinsics
 from multigrasp.conventions import MS_PER_S
 from multigrasp.errors import MultigraspError
@@ -219,13 +219,26 @@ def run(
                 "the timings are high and noisy; rerun on a quiet machine"
             )
             log(res["warning"])
-    if training:
-        log("timing training steps")
-        res["training"] = time_training(max(threads))
-    if synthesis:
-        log("timing synthesis")
-        res["synthesis"] = time_synthesis()
+    _time_making(res, max(threads), training, synthesis, log)
     return res
+
+
+def _time_making(res: dict, threads: int, training: bool, synthesis: bool, log) -> None:
+    """Synthesis, each network's training step, and (with both) the training loop on
+    the synthesised dataset, into ``res``."""
+    with tempfile.TemporaryDirectory(prefix="multigrasp-bench-") as d:
+        if synthesis:
+            log("timing synthesis")
+            res["synthesis"] = time_synthesis(keep=d)
+        if training:
+            log("timing training steps")
+            res["training"] = time_training(threads)
+        if training and synthesis:
+            log("timing the training loop on the synthesised dataset")
+            for name, t in time_training_loop(d, threads).items():
+                res["training"][name].update(t)
+                t = res["training"][name]
+                t["loop_over_step"] = t["loop_samples_per_s"] / t["samples_per_s"]
 
 
 def report(res: dict) -> str:
@@ -282,8 +295,15 @@ def report(res: dict) -> str:
     for name, t in res.get("training", {}).items():
         bf16 = t.get("samples_per_s_bf16")
         also = "" if bf16 is None else f", bf16 {bf16:.0f}"
+        loop = ""
+        if "loop_samples_per_s" in t:
+            loop = (
+                f"; the loop {t['loop_samples_per_s']:.0f} ({100 * t['loop_over_step']:.0f} % "
+                f"of the step, {100 * t['waiting_for_data']:.0f} % of it waiting for data)"
+            )
         lines.append(
-            f"training {name}: {t['samples_per_s']:.0f} samples/s{also} (batch {t['batch']})"
+            f"training {name}: step {t['samples_per_s']:.0f} samples/s{also} "
+            f"(batch {t['batch']}){loop}"
         )
     if "synthesis" in res:
         s = res["synthesis"]

@@ -1,5 +1,6 @@
 """Training and synthesis timed: each network's training step on a random batch (fp32
-and bf16), and observations synthesised per second."""
+and bf16), the training loop around it on a synthesised dataset, and observations
+synthesised per second."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import statistics
 import tempfile
 import time
 from functools import partial
+from pathlib import Path
 
 import torch
 
@@ -16,6 +18,7 @@ from multigrasp.models.normalise import InputNorm
 from multigrasp.models.registry import NETWORKS
 from multigrasp.synth.generate import SynthConfig, generate
 from multigrasp.training.config import TrainConfig
+from multigrasp.training.loop import train
 from multigrasp.training.stages import STAGES
 
 
@@ -83,12 +86,14 @@ def time_training(threads: int, batch: int = 32, steps: int = 3) -> dict:
     return out
 
 
-def time_synthesis(objects: int = 4, workers: int = 2) -> dict:
-
+def time_synthesis(objects: int = 4, workers: int = 2, keep: str | Path | None = None) -> dict:
+    """Observations synthesised per second (physics on, the default settings) for
+    ``objects`` objects; the dataset is written into ``keep`` (else a temporary
+    folder, removed)."""
     cfg = SynthConfig(objects=objects, seed=123, objects_per_shard=max(1, objects // workers))
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
-        s = generate(cfg, d, workers=workers, progress=False)
+        s = generate(cfg, keep or d, workers=workers, progress=False)
         dt = time.perf_counter() - t0
     return {
         "objects": objects,
@@ -96,4 +101,24 @@ def time_synthesis(objects: int = 4, workers: int = 2) -> dict:
         "observations": s["observations"],
         "seconds": dt,
         "obs_per_s": s["observations"] / dt,
+    }
+
+
+def time_training_loop(data: str | Path, threads: int, batch: int = 32, steps: int = 8) -> dict:
+    """Samples per second of ``multigrasp train`` itself (the loop: batches drawn and
+    augmented, step, logging, checkpoints) on the dataset ``data``, each network
+    ``steps`` steps, and the share of that time spent waiting for batches."""
+    torch.set_num_threads(threads)
+    with tempfile.TemporaryDirectory() as d:
+        steps_of = {f"{n}_steps": steps for n in NETWORKS}
+        cfg = TrainConfig(data=str(data), out=d, batch_size=batch, **steps_of, warmup_steps=1)
+        stages = train(cfg, progress=False)["stages"]
+    return {
+        n: {
+            "loop_samples_per_s": s["samples_per_s"],
+            "waiting_for_data": s["waiting_for_data"],
+            "steps": steps,
+            "batch": batch,
+        }
+        for n, s in stages.items()
     }

@@ -11,7 +11,7 @@ from torch.utils.data import Dataset, Sampler
 from multigrasp.camera import Crop, Intrinsics
 from multigrasp.data.dataset import GraspDataset
 from multigrasp.errors import MultigraspError
-from multigrasp.hand.pose_labels import in_plane, pose_label
+from multigrasp.hand.pose_labels import PoseLabel, in_plane, pose_label
 from multigrasp.models.normalise import InputNorm, normalise
 
 NO_PLACE_PX = -1e3  # where a padded (absent) afforded / look-alike place is put
@@ -48,6 +48,9 @@ class TrainItems(Dataset):
         self.family_of_type = np.array(
             [self.families.index(t["family"]) for t in ds.info["object_types"]], np.int64
         )
+        # each observation's pose label, made once: it does not depend on the epoch
+        # (the augmentation turns it after), and making it is a third of a sample's time
+        self._labels: dict[int, PoseLabel] = {}
 
     def __len__(self) -> int:
         return len(self.ds)
@@ -86,7 +89,24 @@ class TrainItems(Dataset):
                 "hand_scale": np.float32(1.0),
                 "has_pose": False,
             }
-        lab = pose_label(
+        lab = self._labels.get(s)
+        if lab is None:
+            lab = self._labels[s] = self._pose_label(s, v, size)
+        # an image turned in its plane is a camera rolled about the crop's ray: labels in
+        # the crop frame turn with it, labels in the gravity frame do not
+        turn = in_plane(np.arctan2(M[1, 0], M[0, 0]) if self.pose_frame == "crop" else 0.0)
+        zoom = float(np.sqrt(abs(np.linalg.det(M))))
+        return {
+            "pose_rotation": (turn @ lab.rotation).astype(np.float32),
+            "pose_offset_m": (zoom * turn @ lab.offset_m).astype(np.float32),
+            "joints": lab.joints.astype(np.float32),
+            "hand_scale": np.float32(lab.scale),
+            "has_pose": bool(np.isfinite(lab.offset_m).all()),
+        }
+
+    def _pose_label(self, s: int, v: int, size: int) -> PoseLabel:
+        a = self.ds.arrays
+        return pose_label(
             a["wrist_pose"][s].astype(np.float64),
             a["joints"][s],
             a["hand_scale"][s],
@@ -99,17 +119,6 @@ class TrainItems(Dataset):
             a["camera_pose"][v],
             self.pose_frame,
         )
-        # an image turned in its plane is a camera rolled about the crop's ray: labels in
-        # the crop frame turn with it, labels in the gravity frame do not
-        turn = in_plane(np.arctan2(M[1, 0], M[0, 0]) if self.pose_frame == "crop" else 0.0)
-        zoom = float(np.sqrt(abs(np.linalg.det(M))))
-        return {
-            "pose_rotation": (turn @ lab.rotation).astype(np.float32),
-            "pose_offset_m": (zoom * turn @ lab.offset_m).astype(np.float32),
-            "joints": lab.joints.astype(np.float32),
-            "hand_scale": np.float32(lab.scale),
-            "has_pose": bool(np.isfinite(lab.offset_m).all()),
-        }
 
 
 class StepBatches(Sampler):

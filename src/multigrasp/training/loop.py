@@ -202,21 +202,7 @@ def _train_network(run: _Run, name: str, si: int, upstream: dict) -> dict:
     stage: Stage = STAGES[name](cfg, run.items, upstream, device, run.norm)
     total = cfg.steps(name)
     last = run.ckpt_dir / f"{name}-last"
-    start, began = 0, "from scratch"
-    init_net = (run.init_nets or {}).get(name)
-    if run.resume and exists(last):
-        meta = load_checkpoint(last, net, opt, device)
-        start = meta["step"]
-        stage.load_state(meta)
-        run.log.truncate(name, start)
-        began = f"resumed at step {start}"
-    elif init_net is not None and not _same_weights(init_net, net):
-        began = f"from scratch: its config differs from the --init model's {name} network"
-    elif init_net is not None:  # fine-tuning (a config that changes no weight may differ)
-        began = "from the --init model's weights"
-        if init_net.cfg.to_dict() != net.cfg.to_dict():
-            began += f" (its config differs: {_config_change(init_net, net)})"
-        net.load_state_dict(init_net.state_dict())
+    start, began = _starting_point(run, name, net, opt, stage, last)
     model = net
     if run.world > 1:
         model = torch.nn.parallel.DistributedDataParallel(
@@ -233,6 +219,58 @@ def _train_network(run: _Run, name: str, si: int, upstream: dict) -> dict:
         persistent_workers=False,
         pin_memory=device.type == "cuda",
     )
+    t0 = time.perf_counter()
+    waited = _steps(run, name, model, opt, stage, loader, (start, stop, total), last)
+    done = stop == total
+    if run.rank == 0 and done:
+        save_checkpoint(
+            run.ckpt_dir / f"{name}-final", net, opt, total, {"stage": name, **stage.state()}
+        )
+    digest = hashlib.sha256()
+    for p in net.parameters():
+        digest.update(p.detach().cpu().numpy().tobytes())
+    seconds = time.perf_counter() - t0
+    return {
+        "steps": stop,
+        "resumed_from": start,
+        "began": began,
+        "stopped_early": not done,
+        "weights_sha256": digest.hexdigest(),
+        "seconds": seconds,
+        "samples_per_s": (stop - start) * cfg.batch_size / max(seconds, 1e-9),
+        # the share of the time spent waiting for batches (the rest: the steps, logging
+        # and checkpoints): what a faster loader could win at most
+        "waiting_for_data": waited / max(seconds, 1e-9),
+        **stage.summary(),
+    }
+
+
+def _starting_point(run: _Run, name: str, net, opt, stage: Stage, last) -> tuple[int, str]:
+    """-> (first step, how it began): its last checkpoint when resuming, else the
+    --init model's weights where they fit, else from scratch."""
+    init_net = (run.init_nets or {}).get(name)
+    if run.resume and exists(last):
+        meta = load_checkpoint(last, net, opt, run.device)
+        stage.load_state(meta)
+        run.log.truncate(name, meta["step"])
+        return meta["step"], f"resumed at step {meta['step']}"
+    if init_net is None:
+        return 0, "from scratch"
+    if not _same_weights(init_net, net):
+        return 0, f"from scratch: its config differs from the --init model's {name} network"
+    began = "from the --init model's weights"  # a config that changes no weight may differ
+    if init_net.cfg.to_dict() != net.cfg.to_dict():
+        began += f" (its config differs: {_config_change(init_net, net)})"
+    net.load_state_dict(init_net.state_dict())
+    return 0, began
+
+
+def _steps(run: _Run, name: str, model, opt, stage: Stage, loader, span, last) -> float:
+    """The steps ``span`` = (first, stop, total) of one network: loss, update, log,
+    checkpoint. -> the seconds spent waiting for the loader's batches."""
+    cfg, device = run.cfg, run.device
+    net = model.module if run.world > 1 else model
+    start, stop, total = span
     bar = tqdm(
         total=total,
         initial=start,
@@ -242,10 +280,13 @@ def _train_network(run: _Run, name: str, si: int, upstream: dict) -> dict:
     )
     stage.begin(run.rank == 0, run.dir)
     acc: dict[str, float] = {}
-    n_acc, t0 = 0, time.perf_counter()
+    n_acc, t0, waited = 0, time.perf_counter(), 0.0
     net.train()
-    for step, batch in enumerate(loader, start=start):
-        batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+    batches = iter(loader)
+    for step in range(start, stop):
+        asked = time.perf_counter()
+        batch = {k: v.to(device, non_blocking=True) for k, v in next(batches).items()}
+        waited += time.perf_counter() - asked
         for g in opt.param_groups:
             g["lr"] = _lr(cfg, step, total)
         with torch.autocast(device.type, torch.bfloat16, enabled=cfg.precision == "bf16"):
@@ -274,25 +315,7 @@ def _train_network(run: _Run, name: str, si: int, upstream: dict) -> dict:
         if run.rank == 0 and ((step + 1) % cfg.checkpoint_every == 0 or step + 1 in (stop, total)):
             save_checkpoint(last, net, opt, step + 1, {"stage": name, **stage.state()})
     bar.close()
-    done = stop == total
-    if run.rank == 0 and done:
-        save_checkpoint(
-            run.ckpt_dir / f"{name}-final", net, opt, total, {"stage": name, **stage.state()}
-        )
-    digest = hashlib.sha256()
-    for p in net.parameters():
-        digest.update(p.detach().cpu().numpy().tobytes())
-    seconds = time.perf_counter() - t0
-    return {
-        "steps": stop,
-        "resumed_from": start,
-        "began": began,
-        "stopped_early": not done,
-        "weights_sha256": digest.hexdigest(),
-        "seconds": seconds,
-        "samples_per_s": (stop - start) * cfg.batch_size / max(seconds, 1e-9),
-        **stage.summary(),
-    }
+    return waited
 
 
 def _same_weights(a: torch.nn.Module, b: torch.nn.Module) -> bool:
@@ -365,7 +388,8 @@ def summary_text(summary: dict) -> str:
             continue
         extra = f", channel wins {s['wins']}" if "wins" in s else ""
         lines.append(
-            f"{who}{name}: {s['steps']} steps, {s['samples_per_s']:.0f} samples/s{extra}, "
+            f"{who}{name}: {s['steps']} steps, {s['samples_per_s']:.0f} samples/s "
+            f"({100 * s.get('waiting_for_data', 0.0):.0f} % waiting for data){extra}, "
             f"weights {s['weights_sha256'][:16]}"
         )
         if s.get("began", "").startswith("from scratch:"):

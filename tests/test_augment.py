@@ -74,3 +74,20 @@ def test_validation_is_never_augmented(tiny_dataset):
     val = GraspDataset(tiny_dataset, "validation")
     assert len(val) > 0
     assert AugmentConfig().shift_grid ** 2 == 25
+
+
+def test_nearest_warp_is_the_inverse_map_gathered_by_hand():
+    # independent of OpenCV: each output pixel takes the input pixel nearest to
+    # M^-1 (p - c - t) + c, or the fill outside the image
+    rng = np.random.default_rng(3)
+    img = rng.uniform(500, 900, (64, 64)).astype(np.float32)
+    for _ in range(5):
+        M, t = random_transform(rng)
+        c = 31.5
+        v, u = np.mgrid[0:64, 0:64]
+        p = np.stack([u, v], -1) - c - t
+        src = np.rint(p @ np.linalg.inv(M).T + c).astype(int)
+        inside = ((src >= 0) & (src < 64)).all(-1)
+        want = np.where(inside, img[src[..., 1].clip(0, 63), src[..., 0].clip(0, 63)], -1.0)
+        got = warp(img, M, t, 0, -1.0)
+        assert np.mean(got == want) > 0.995  # ties at half a pixel may round either way

@@ -3,8 +3,9 @@
     python benchmarks/synth_speed.py [--objects 16] [--repeats 3] [--out FILE]
 
 Each configuration generates a fresh dataset of ``--objects`` objects (8 views x 3
-grasps each) into a temporary directory, ``--repeats`` times; the median wall time
-gives observations per second. Run on an otherwise idle machine.
+grasps each) into a temporary directory, ``--repeats`` times (``multigrasp bench``'s
+``time_synthesis``, one seed a repeat); the median wall time gives observations per
+second. Run on an otherwise idle machine.
 """
 
 from __future__ import annotations
@@ -13,32 +14,23 @@ import argparse
 import os
 import platform
 import statistics
-import tempfile
-import time
 from pathlib import Path
 
+from multigrasp.bench.training import time_synthesis
 from multigrasp.files import atomic_write_json
-from multigrasp.synth.config import SynthConfig
-from multigrasp.synth.generate import generate
 
 
 def measure(objects: int, workers: int, noise: bool, repeats: int) -> dict:
-    times, obs = [], 0
-    for r in range(repeats):
-        cfg = SynthConfig(objects=objects, seed=100 + r, noise=noise, objects_per_shard=2)
-        with tempfile.TemporaryDirectory() as d:
-            t0 = time.perf_counter()
-            s = generate(cfg, d, workers=workers, progress=False)
-            times.append(time.perf_counter() - t0)
-            obs = s["observations"]
+    runs = [time_synthesis(objects, workers, seed=100 + r, noise=noise) for r in range(repeats)]
+    times = [r["seconds"] for r in runs]
     med = statistics.median(times)
     return {
         "workers": workers,
         "noise": noise,
         "objects": objects,
-        "observations": obs,
+        "observations": runs[-1]["observations"],
         "median_s": med,
-        "obs_per_s": obs / med,
+        "obs_per_s": runs[-1]["observations"] / med,
         "times_s": times,
     }
 

@@ -194,6 +194,17 @@ def look_at(eye: np.ndarray, target: np.ndarray, up=(0.0, 0.0, 1.0), roll: float
     return T
 
 
+def unit(v: np.ndarray) -> np.ndarray:
+    """``v`` over its length (a zero vector stays zero)."""
+    return v / max(float(np.linalg.norm(v)), 1e-12)
+
+
+def rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rodrigues' rotation by ``angle`` (rad) about a unit ``axis``."""
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+
+
 def transform(T: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Apply a (4, 4) rigid transform to (..., 3) points."""
     return points @ T[:3, :3].T + T[:3, 3]

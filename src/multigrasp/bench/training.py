@@ -86,11 +86,18 @@ def time_training(threads: int, batch: int = 32, steps: int = 3) -> dict:
     return out
 
 
-def time_synthesis(objects: int = 4, workers: int = 2, keep: str | Path | None = None) -> dict:
-    """Observations synthesised per second (physics on, the default settings) for
-    ``objects`` objects; the dataset is written into ``keep`` (else a temporary
-    folder, removed)."""
-    cfg = SynthConfig(objects=objects, seed=123, objects_per_shard=max(1, objects // workers))
+def time_synthesis(
+    objects: int = 4,
+    workers: int = 2,
+    keep: str | Path | None = None,
+    seed: int = 123,
+    **settings,
+) -> dict:
+    """Observations synthesised per second for ``objects`` objects (the default
+    settings, physics on, unless ``settings`` name SynthConfig fields); the dataset is
+    written into ``keep`` (else a temporary folder, removed)."""
+    shard = max(1, objects // workers)
+    cfg = SynthConfig(objects=objects, seed=seed, objects_per_shard=shard, **settings)
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
         s = generate(cfg, keep or d, workers=workers, progress=False)

@@ -24,6 +24,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import pdist
 
+from multigrasp.camera import unit
+
 MIN_HAND_POINTS = 12
 CONTACT_M = 0.015  # a hand point this close to the object counts as touching it
 OBJECT_RADIUS_M = 0.12  # object points within this distance of g are used
@@ -51,10 +53,6 @@ class GraspPose:
         }
 
 
-def _unit(v: np.ndarray) -> np.ndarray:
-    return v / max(float(np.linalg.norm(v)), 1e-12)
-
-
 def estimate_grasp_pose(
     hand_pts: np.ndarray, object_pts: np.ndarray, grasp_point: np.ndarray
 ) -> GraspPose | None:
@@ -68,10 +66,10 @@ def estimate_grasp_pose(
     obj = np.asarray(object_pts, float).reshape(-1, 3)
     obj = obj[np.linalg.norm(obj - g, axis=1) < OBJECT_RADIUS_M]
     c = H.mean(0)
-    a = _unit((obj.mean(0) if len(obj) else g) - c)
+    a = unit((obj.mean(0) if len(obj) else g) - c)
     across = (H - c) - np.outer((H - c) @ a, a)
     _, _, vt = np.linalg.svd(across, full_matrices=False)
-    y = _unit(vt[0] - (vt[0] @ a) * a)
+    y = unit(vt[0] - (vt[0] @ a) * a)
     near = np.zeros(len(H), bool)
     if len(obj):
         dist, _ = cKDTree(obj).query(H)
@@ -93,4 +91,4 @@ def rotation_angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
 
 
 def angle_deg(u: np.ndarray, v: np.ndarray) -> float:
-    return float(np.degrees(np.arccos(np.clip(_unit(u) @ _unit(v), -1.0, 1.0))))
+    return float(np.degrees(np.arccos(np.clip(unit(u) @ unit(v), -1.0, 1.0))))

@@ -20,6 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from multigrasp.camera import rotation
+
 HAND_LENGTH_M = 0.18
 # Buchholz et al. 1992, segment length / hand length (proximal, middle, distal)
 FINGER_RATIOS = {
@@ -139,12 +141,6 @@ def _finger_base(name: str, scale: float, abd: float):
     return scale * np.array([x, y, 0.0]), u, np.array([0.0, 0.0, 1.0])
 
 
-def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
-    """Rodrigues' rotation about a unit ``axis``."""
-    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
-
-
 def _thumb_frame0() -> np.ndarray:
     """Columns (flexion axis, rest direction, flexion direction) at zero abduction.
 
@@ -153,12 +149,12 @@ def _thumb_frame0() -> np.ndarray:
     index fingertip region across the palm; abduction carries the plane rigidly
     (a revolute joint about THUMB_ABD_AXIS), so the thumb is an exact kinematic chain.
     """
-    rest = _thumb_rest @ _rotation(THUMB_ABD_AXIS, THUMB_ABD_REF).T
+    rest = _thumb_rest @ rotation(THUMB_ABD_AXIS, THUMB_ABD_REF).T
     target = np.array([0.0, 0.07, 0.05]) - THUMB_CMC
     w = target - rest * (target @ rest)
     w /= np.linalg.norm(w)
     frame = np.stack([np.cross(rest, w), rest, w], axis=1)
-    return _rotation(THUMB_ABD_AXIS, -THUMB_ABD_REF) @ frame
+    return rotation(THUMB_ABD_AXIS, -THUMB_ABD_REF) @ frame
 
 
 _thumb_rest = np.array([0.75, 0.66, 0.0]) / np.linalg.norm([0.75, 0.66, 0.0])
@@ -172,7 +168,7 @@ FINGER_ABD_AXIS = np.array([0.0, 0.0, -1.0])  # abduction > 0 tilts a finger tow
 
 def _thumb_base(scale: float, abd: float):
     """CMC position, rest direction and flexion direction of the thumb (hand frame)."""
-    frame = _rotation(THUMB_ABD_AXIS, abd) @ THUMB_FRAME0
+    frame = rotation(THUMB_ABD_AXIS, abd) @ THUMB_FRAME0
     return scale * THUMB_CMC, frame[:, 1], frame[:, 2]
 
 

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from multigrasp.camera import rotation, unit
 from multigrasp.hand import closure as closing
 from multigrasp.hand import kinematics
 from multigrasp.hand.kinematics import PALM_RADIUS, HandPose
@@ -78,27 +79,17 @@ class Grasp:
         return pts.mean(axis=0) if len(pts) else self.centre
 
 
-def _unit(v):
-    return v / np.linalg.norm(v)
-
-
-def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
-    a = _unit(axis)
-    K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
-    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
-
-
 def _jitter(R: np.ndarray, rng: np.random.Generator, roll: float) -> np.ndarray:
     """Tilt the approach by up to APPROACH_JITTER and roll the wrist by +-roll."""
     z = R[:, 2]
     tilt_axis = np.cross(z, rng.normal(size=3))
-    R = _rotation(tilt_axis, rng.uniform(0, APPROACH_JITTER)) @ R
-    return _rotation(R[:, 2], rng.uniform(-roll, roll)) @ R
+    R = rotation(unit(tilt_axis), rng.uniform(0, APPROACH_JITTER)) @ R
+    return rotation(unit(R[:, 2]), rng.uniform(-roll, roll)) @ R
 
 
 def _frame(approach: np.ndarray, fingers: np.ndarray) -> np.ndarray:
-    z = _unit(approach)
-    y = _unit(fingers - z * (fingers @ z))
+    z = unit(approach)
+    y = unit(fingers - z * (fingers @ z))
     return np.stack([np.cross(y, z), y, z], axis=1)
 
 
@@ -286,7 +277,7 @@ def part_grasp(
     tangent = np.cross(along, out)
     if kind in HALF_TURN_KINDS and rng.random() < 0.5:
         tangent, along = -tangent, -along
-    a = _unit(
+    a = unit(
         -params["approach_out"] * out
         + params["approach_tangent"] * tangent
         + params["approach_along"] * along
@@ -295,7 +286,7 @@ def part_grasp(
         ref = -out
     else:
         ref = np.cross(a, Z) if abs(a @ Z) < 0.95 else tangent
-    R = _rotation(a, params["roll"]) @ _frame(a, _unit(ref))
+    R = rotation(unit(a), params["roll"]) @ _frame(a, unit(ref))
     scale = rng.uniform(*HAND_SCALE)
     grip = np.array([params["grip_x"], params["grip_y"], params["grip_z"]])
     pose = HandPose(

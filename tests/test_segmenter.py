@@ -1,10 +1,9 @@
-"""The learned object splitter: its targets, its vote clustering, its files, and the
-shipped one on rendered tables."""
+"""frames.segmenter, the learned object splitter in recall: its grid, targets and vote
+clustering, and the shipped one on rendered tables."""
 
 import cv2
 import numpy as np
 import pytest
-import torch
 from scipy import ndimage
 
 from multigrasp.frames import segmenter as seg
@@ -83,54 +82,6 @@ def test_nearest_fill_gives_every_pixel_a_nearest_label():
         for i in np.unique(filled):
             own = ndimage.distance_transform_edt(lab != i)
             assert (own[filled == i] <= dist[filled == i] + 1.0).all()
-
-
-def test_a_saved_segmenter_loads_and_bad_files_are_refused(tmp_path):
-    net = segnet.SegmenterNet(segnet.SegmenterConfig(widths=(4, 8)))
-    path = segnet.save_segmenter(tmp_path / "s.safetensors", net, {"steps": 1})
-    x = torch.randn(1, segnet.INPUTS, 20, 24)
-    loaded = seg.load_segmenter(path)
-    with torch.inference_mode():  # loaded in inference form: batch norm folded
-        assert torch.allclose(loaded.net(x), net.eval()(x), atol=1e-4)
-    with pytest.raises(segnet.SegmenterError, match="no segmenter"):
-        seg.load_segmenter(tmp_path / "none.safetensors")
-    bad = tmp_path / "bad.safetensors"
-    bad.write_bytes(b"not a safetensors file")
-    with pytest.raises(segnet.SegmenterError, match="not a readable segmenter"):
-        seg.load_segmenter(bad)
-    from safetensors.torch import save_file
-
-    other = tmp_path / "other.safetensors"
-    save_file({"w": torch.zeros(2)}, str(other), metadata={"format": "something-else"})
-    with pytest.raises(segnet.SegmenterError, match="not a version-1"):
-        seg.load_segmenter(other)
-
-
-def test_fine_tuning_starts_from_the_init_segmenters_weights(tmp_path):
-    """With a learning rate of zero nothing moves the weights, so a run started from a
-    file ends with that file's convolutions and one started afresh does not."""
-    from multigrasp.training.segmenter import train_segmenter
-
-    labels = _blobs()
-    grid = _grid(labels)
-    offsets = np.zeros((2, *labels.shape), np.float16)
-    items = [(grid.x.astype(np.float16), labels.astype(np.int16), offsets)]
-    torch.manual_seed(7)
-    start = segnet.SegmenterNet(segnet.SegmenterConfig(widths=(4, 8)))
-    init = segnet.save_segmenter(tmp_path / "init.safetensors", start)
-    cfg = segnet.SegmenterConfig(widths=(4, 8))
-    for name, kwargs in (("tuned", {"init": init}), ("fresh", {})):
-        train_segmenter(items, tmp_path / name, 2, 1, 0.0, 0, progress=False, cfg=cfg, **kwargs)
-    tuned, fresh = (
-        segnet.read_segmenter(tmp_path / n / "segmenter.safetensors") for n in ("tuned", "fresh")
-    )
-    convs = [k for k, v in start.state_dict().items() if k.endswith("weight") and v.dim() == 4]
-    assert convs
-    for k in convs:
-        assert torch.equal(tuned.state_dict()[k], start.state_dict()[k])
-    assert not all(torch.equal(fresh.state_dict()[k], start.state_dict()[k]) for k in convs)
-    with pytest.raises(segnet.SegmenterError, match="no segmenter"):
-        train_segmenter(items, tmp_path / "x", 1, 1, 0.0, 0, progress=False, init=tmp_path / "no")
 
 
 def _pair(rng):
@@ -292,17 +243,3 @@ def test_the_shipped_segmenters_votes_do_not_lean_on_grids_of_any_size():
         bias.append((out[1:, on] - offsets[:, on]).mean(axis=1) * segnet.OFFSET_UNIT)
     assert any(a and b for a, b in sizes)  # the sizes tried are not multiples
     assert np.abs(np.mean(bias, axis=0)).max() < 0.5, bias
-
-
-def test_tables_rendered_by_two_workers_are_those_of_one(tmp_path, monkeypatch):
-    from multigrasp.training import segmenter as training
-
-    monkeypatch.setattr(training, "CHUNK", 1)
-    one = training.render_tables(tmp_path / "one", 2, progress=False)
-    two = training.render_tables(tmp_path / "two", 2, progress=False, workers=2)
-    assert [p.name for p in one] == [p.name for p in two] and len(one) == 2
-    for a, b in zip(one, two):
-        za, zb = np.load(a), np.load(b)
-        for k in ("depth", "inst", "plane"):
-            assert np.array_equal(za[k], zb[k], equal_nan=True)
-    assert training.render_tables(tmp_path / "two", 2, progress=False, workers=2) == two

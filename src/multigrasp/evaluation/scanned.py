@@ -200,6 +200,36 @@ def render_views(obj: SynthObject, views: int = 8, seed: int = 0, cfg=None) -> d
     return out
 
 
+def _figure_record(recaller, name: str, a: dict, x, phi, cert, ref) -> dict:
+    """The first view of a scan with its most certain channel's hand, for the figure."""
+    k = int(np.argmax(cert[0]))
+    region, depth = recaller.hand_shapes(x[:1], phi[:1, k : k + 1], ref[:1])
+    return {
+        "view": 0,
+        "type": name[:24],
+        "depth_mm": a["object_depth_mm"][0],
+        "heatmaps": phi[0].cpu().numpy(),
+        "certainty": cert[0],
+        "selected": k,
+        "true_heatmap": places(a["afforded_uv"][0], recaller.crop_px),
+        "hand_pred_mm": np.where(region[0].cpu().numpy(), depth[0].cpu().numpy(), np.nan),
+        "hand_true_mm": None,
+    }
+
+
+def _kind_measures(rows: list, mm_per_px: float, tol_px: float, threshold: float) -> dict:
+    """One kind's (nearest channel's distance px, its certainty) rows, summarised."""
+    d = np.array([r[0] for r in rows])
+    c = np.array([r[1] for r in rows])
+    return {
+        "nearest_channel_px": mean_std(d),
+        "nearest_channel_mm": mean_std(d * mm_per_px),
+        "within_tol": 100 * float(np.mean(d <= tol_px)),
+        "certainty_of_nearest": mean_std(c),
+        "graspable_and_within_tol": 100 * float(np.mean((d <= tol_px) & (c > threshold))),
+    }
+
+
 def evaluate_scanned(
     recaller, folder: str | Path, views: int = 8, tol_px: float = HIT_TOL_PX, progress: bool = True
 ) -> tuple[dict, list[dict]]:
@@ -232,33 +262,12 @@ def evaluate_scanned(
             grasp_n += int(m["graspable"].sum())
             off += m["off_target"]
             look += m["on_lookalike"]
-        k = int(np.argmax(cert[0]))
-        region, depth = recaller.hand_shapes(x[:1], phi[:1, k : k + 1], ref[:1])
-        records.append(
-            {
-                "view": 0,
-                "type": name[:24],
-                "depth_mm": a["object_depth_mm"][0],
-                "heatmaps": phi[0].cpu().numpy(),
-                "certainty": cert[0],
-                "selected": k,
-                "true_heatmap": places(a["afforded_uv"][0], recaller.crop_px),
-                "hand_pred_mm": np.where(region[0].cpu().numpy(), depth[0].cpu().numpy(), np.nan),
-                "hand_true_mm": None,
-            }
-        )
-        kinds = {}
+        records.append(_figure_record(recaller, name, a, x, phi, cert, ref))
+        kinds = {
+            kind: _kind_measures(rows, mm_per_px, tol_px, recaller.threshold)
+            for kind, rows in near.items()
+        }
         for kind, rows in near.items():
-            d = np.array([r[0] for r in rows])
-            c = np.array([r[1] for r in rows])
-            kinds[kind] = {
-                "nearest_channel_px": mean_std(d),
-                "nearest_channel_mm": mean_std(d * mm_per_px),
-                "within_tol": 100 * float(np.mean(d <= tol_px)),
-                "certainty_of_nearest": mean_std(c),
-                "graspable_and_within_tol": 100
-                * float(np.mean((d <= tol_px) & (c > recaller.threshold))),
-            }
             all_near.setdefault(kind, []).extend(rows)
         per_object[name] = {
             "views": len(x),

@@ -71,6 +71,65 @@ def _pct(x, why: str) -> str:
     return f"undefined ({why})" if x is None else f"{x:.1f}"
 
 
+def _fig9_rows(m: dict, p: dict) -> list[tuple[str, str, str]]:
+    """(measure, the paper's value, this model's) of one split, Fig. 9's first."""
+    return [
+        (
+            "position error (px)",
+            f"{p['position_px'][0]} ± {p['position_px'][1]}",
+            _ms(m["position_px"]),
+        ),
+        ("position error (mm)", "-", _ms(m["position_mm"], 1)),
+        (
+            "hand depth error (mm)",
+            f"{p['hand_depth_mm'][0]} ± {p['hand_depth_mm'][1]}",
+            _ms(m["hand_depth_mm"], 1),
+        ),
+        ("hand region IoU", "-", _ms(m["hand_iou"])),
+        (
+            f"certainty abs. error (labels: peak within {m.get('certainty_tol_px', '?')} px)",
+            f"{p['certainty_abs_error'][0]} ± {p['certainty_abs_error'][1]}",
+            _ms(m["certainty_abs_error"]),
+        ),
+        (
+            "certainty accuracy (%)",
+            f"{p['certainty_accuracy']}",
+            _pct(m["certainty_accuracy"], "no channel"),
+        ),
+        (
+            "certainty precision (%)",
+            f"{p['certainty_precision']}",
+            _pct(m["certainty_precision"], "no channel called graspable"),
+        ),
+        (
+            "certainty recall / F (%)",
+            "-",
+            f"{_pct(m['certainty_recall'], 'no graspable label')} / "
+            f"{_pct(m['certainty_f'], 'precision or recall undefined')}",
+        ),
+        (
+            "best-F threshold",
+            "-",
+            f"{m['certainty_best_threshold']:.2f} (F {m['certainty_best_f']:.1f})",
+        ),
+        (
+            "certainty AUC / accuracy of always graspable (%)",
+            "-",
+            ("-" if m["certainty_auc"] is None else f"{m['certainty_auc']:.3f}")
+            + f" / {m['certainty_positive_rate']:.1f}",
+        ),
+        ("oracle position error (px)", "-", _ms(m["oracle_px"])),
+        (
+            "mode coverage (%)",
+            "-",
+            f"{m['coverage']:.1f} (any channel, ignoring "
+            f"certainty: {m['coverage_any_channel']:.1f})",
+        ),
+        ("false recalls on look-alikes (%)", "-", f"{m['false_recalls']:.1f}"),
+        ("graspable but on no afforded place (%)", "-", f"{m['off_target_recalls']:.1f}"),
+    ]
+
+
 def markdown_table(results: dict, title: str = "multigrasp eval") -> str:
     """Fig. 9 side by side with the paper, then the measures beyond it."""
     lines = [f"# {title}", "", f"data: `{results['data']}`, threshold {results['threshold']:.2f}"]
@@ -82,62 +141,7 @@ def markdown_table(results: dict, title: str = "multigrasp eval") -> str:
         ]
     lines += ["", "| measure | split | paper | this model |", "|---|---|---|---|"]
     for split, m in results["splits"].items():
-        p = PAPER_FIG9[split]
-        rows = [
-            (
-                "position error (px)",
-                f"{p['position_px'][0]} ± {p['position_px'][1]}",
-                _ms(m["position_px"]),
-            ),
-            ("position error (mm)", "-", _ms(m["position_mm"], 1)),
-            (
-                "hand depth error (mm)",
-                f"{p['hand_depth_mm'][0]} ± {p['hand_depth_mm'][1]}",
-                _ms(m["hand_depth_mm"], 1),
-            ),
-            ("hand region IoU", "-", _ms(m["hand_iou"])),
-            (
-                f"certainty abs. error (labels: peak within {m.get('certainty_tol_px', '?')} px)",
-                f"{p['certainty_abs_error'][0]} ± {p['certainty_abs_error'][1]}",
-                _ms(m["certainty_abs_error"]),
-            ),
-            (
-                "certainty accuracy (%)",
-                f"{p['certainty_accuracy']}",
-                _pct(m["certainty_accuracy"], "no channel"),
-            ),
-            (
-                "certainty precision (%)",
-                f"{p['certainty_precision']}",
-                _pct(m["certainty_precision"], "no channel called graspable"),
-            ),
-            (
-                "certainty recall / F (%)",
-                "-",
-                f"{_pct(m['certainty_recall'], 'no graspable label')} / "
-                f"{_pct(m['certainty_f'], 'precision or recall undefined')}",
-            ),
-            (
-                "best-F threshold",
-                "-",
-                f"{m['certainty_best_threshold']:.2f} (F {m['certainty_best_f']:.1f})",
-            ),
-            (
-                "certainty AUC / accuracy of always graspable (%)",
-                "-",
-                ("-" if m["certainty_auc"] is None else f"{m['certainty_auc']:.3f}")
-                + f" / {m['certainty_positive_rate']:.1f}",
-            ),
-            ("oracle position error (px)", "-", _ms(m["oracle_px"])),
-            (
-                "mode coverage (%)",
-                "-",
-                f"{m['coverage']:.1f} (any channel, ignoring "
-                f"certainty: {m['coverage_any_channel']:.1f})",
-            ),
-            ("false recalls on look-alikes (%)", "-", f"{m['false_recalls']:.1f}"),
-            ("graspable but on no afforded place (%)", "-", f"{m['off_target_recalls']:.1f}"),
-        ]
+        rows = _fig9_rows(m, PAPER_FIG9[split])
         lines += [f"| {a} | {split} | {b} | {c} |" for a, b, c in rows]
     lines += [
         "",

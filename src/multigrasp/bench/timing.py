@@ -130,6 +130,44 @@ def _time_stream(recaller, frames, iters: int) -> float:
     return n / (time.perf_counter() - t0)
 
 
+def _time_threads(res, n, rec, src, flops, frames, iters, peers, segmenter, log) -> None:
+    """Recall on ``n`` threads with each backend (``src``: the ONNX files, or None), the
+    peers' networks beside it, and each timing's compute floor, into ``res``."""
+    set_threads(n)
+    rate = matmul_gflops(n)
+    backends = {"torch": rec}
+    if src is not None:
+        backends["onnx"] = Recaller.load(src, backend="onnx", threads=n, segmenter=segmenter)
+    for name, r in backends.items():
+        log(f"timing recall, {name} backend, {n} thread(s) ({iters} frames after warm-up)")
+        t = time_recall(r, frames, iters)
+        C = rec.meta.get("channels", 3)
+        per_frame = flops["position"] + C * flops["certainty"]
+        per_frame += t["graspable_per_frame"] * (flops["hand"] + flops.get("pose", 0))
+        rate = max(rate, matmul_gflops(n, repeats=3))  # the best seen in this run
+        t["network_gflop_per_frame"] = per_frame / 1e9
+        t["threads"] = n
+        res["recall"][f"{name}, {n} thread(s)"] = t
+    res["matmul_gflops"][str(n)] = rate
+    if peers:
+        log(f"timing the peers' networks, {n} thread(s)")
+        ours = res["recall"][f"torch, {n} thread(s)"]["networks_one_crop"]["median_ms"]
+        for name, (net, x) in peer_networks().items():
+            with torch.no_grad():
+                net(x)
+                ms = MS_PER_S * statistics.median(timed(partial(net, x)) for _ in range(5))
+            res.setdefault("peers", {})[f"{name}, {n} thread(s)"] = {
+                "forward_ms": ms,
+                "over_multigrasp_networks": ms / ours,
+            }
+    for t in res["recall"].values():  # the floor from the best rate of this count
+        if t["threads"] == n:
+            floor_ms = t["network_gflop_per_frame"] * 1e9 / (rate * 1e9) * MS_PER_S
+            t["compute_floor_ms"] = floor_ms
+            t["networks_over_floor"] = t["networks_one_crop"]["median_ms"] / floor_ms
+            t["whole_over_floor"] = t["whole_frame"]["median_ms"] / floor_ms
+
+
 def run(
     model=None,
     threads=(1, 2),
@@ -174,39 +212,7 @@ def run(
             export_onnx(model, src)
     res["recall"], res["matmul_gflops"] = {}, {}
     for n in threads:
-        set_threads(n)
-        rate = matmul_gflops(n)
-        backends = {"torch": rec}
-        if src is not None:
-            backends["onnx"] = Recaller.load(src, backend="onnx", threads=n, segmenter=segmenter)
-        for name, r in backends.items():
-            log(f"timing recall, {name} backend, {n} thread(s) ({iters} frames after warm-up)")
-            t = time_recall(r, frames, iters)
-            C = rec.meta.get("channels", 3)
-            per_frame = flops["position"] + C * flops["certainty"]
-            per_frame += t["graspable_per_frame"] * (flops["hand"] + flops.get("pose", 0))
-            rate = max(rate, matmul_gflops(n, repeats=3))  # the best seen in this run
-            t["network_gflop_per_frame"] = per_frame / 1e9
-            t["threads"] = n
-            res["recall"][f"{name}, {n} thread(s)"] = t
-        res["matmul_gflops"][str(n)] = rate
-        if peers:
-            log(f"timing the peers' networks, {n} thread(s)")
-            ours = res["recall"][f"torch, {n} thread(s)"]["networks_one_crop"]["median_ms"]
-            for name, (net, x) in peer_networks().items():
-                with torch.no_grad():
-                    net(x)
-                    ms = MS_PER_S * statistics.median(timed(partial(net, x)) for _ in range(5))
-                res.setdefault("peers", {})[f"{name}, {n} thread(s)"] = {
-                    "forward_ms": ms,
-                    "over_multigrasp_networks": ms / ours,
-                }
-        for t in res["recall"].values():  # the floor from the best rate of this count
-            if t["threads"] == n:
-                floor_ms = t["network_gflop_per_frame"] * 1e9 / (rate * 1e9) * MS_PER_S
-                t["compute_floor_ms"] = floor_ms
-                t["networks_over_floor"] = t["networks_one_crop"]["median_ms"] / floor_ms
-                t["whole_over_floor"] = t["whole_frame"]["median_ms"] / floor_ms
+        _time_threads(res, n, rec, src, flops, frames, iters, peers, segmenter, log)
     res["network_gflop"] = {k: v / 1e9 for k, v in flops.items()}
     res["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     res["load_average_after"] = list(os.getloadavg())

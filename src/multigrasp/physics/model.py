@@ -164,42 +164,16 @@ def scene_model(obj, scale: float, friction: float = SKIN_FRICTION, density_fact
     return mujoco.MjModel.from_xml_string(xml, assets)
 
 
-def scene_xml(
-    obj, scale: float, friction: float = SKIN_FRICTION, density_factor: float = 1.0
-) -> tuple[str, dict[str, bytes]]:
-    """The MJCF of table + object (free body ``object``) + hand (palm welded to the
-    mocap body ``target``), gravity along -z, and its mesh files."""
-    root = ET.Element("mujoco", model="multigrasp_grasp")
-    ET.SubElement(root, "compiler", angle="radian", autolimits="true")
-    ET.SubElement(
-        root,
-        "option",
-        timestep=nums(TIMESTEP),
-        integrator="implicitfast",
-        cone="elliptic",
-        impratio="10",
-        gravity="0 0 -9.81",
-        noslip_iterations="4",
-        jacobian="sparse",  # the same outcomes, and ~25 % faster than dense at 32 dofs
-    )
-    default = ET.SubElement(root, "default")
-    ET.SubElement(
-        default,
-        "geom",
-        condim="4",
-        friction=f"{friction} {TORSION_FRICTION} 0.0001",
-        contype=str(OBJECT_BIT),
-        conaffinity=str(HAND_BIT),
-    )
+def _table_and_object(asset, world, obj, density_factor: float) -> dict[str, bytes]:
+    """The table plane and the object (free body ``object``: its geoms, its inertia, its
+    foot) into ``world``, its meshes into ``asset``; -> the mesh files."""
     geoms = object_geoms(obj)
     foot_file, foot_data = geoms.foot
     assets = {foot_file: foot_data}
-    asset = ET.SubElement(root, "asset")
     ET.SubElement(asset, "mesh", name="foot", file=foot_file)
     for mesh, file, data in geoms.meshes:
         ET.SubElement(asset, "mesh", name=mesh, file=file)
         assets[file] = data
-    world = ET.SubElement(root, "worldbody")
     ET.SubElement(
         world,
         "geom",
@@ -231,6 +205,11 @@ def scene_xml(
         contype=str(FOOT_BIT),
         conaffinity=str(TABLE_BIT),
     )
+    return assets
+
+
+def _hand(root, world, scale: float) -> None:
+    """The hand into ``world`` and its actuators into ``root``."""
     # the palm is a free body welded to the mocap body ``target``, which the protocol
     # moves: a mocap body itself has no velocity, so its contacts could not carry the
     # object by friction. Gravity is compensated on the hand (a robot arm holds it).
@@ -249,5 +228,38 @@ def scene_xml(
         if j.get("type") == "hinge":
             j.set("damping", nums(JOINT_DAMPING))
             j.set("armature", nums(JOINT_ARMATURE))
+
+
+def scene_xml(
+    obj, scale: float, friction: float = SKIN_FRICTION, density_factor: float = 1.0
+) -> tuple[str, dict[str, bytes]]:
+    """The MJCF of table + object (free body ``object``) + hand (palm welded to the
+    mocap body ``target``), gravity along -z, and its mesh files."""
+    root = ET.Element("mujoco", model="multigrasp_grasp")
+    ET.SubElement(root, "compiler", angle="radian", autolimits="true")
+    ET.SubElement(
+        root,
+        "option",
+        timestep=nums(TIMESTEP),
+        integrator="implicitfast",
+        cone="elliptic",
+        impratio="10",
+        gravity="0 0 -9.81",
+        noslip_iterations="4",
+        jacobian="sparse",  # the same outcomes, and ~25 % faster than dense at 32 dofs
+    )
+    default = ET.SubElement(root, "default")
+    ET.SubElement(
+        default,
+        "geom",
+        condim="4",
+        friction=f"{friction} {TORSION_FRICTION} 0.0001",
+        contype=str(OBJECT_BIT),
+        conaffinity=str(HAND_BIT),
+    )
+    asset = ET.SubElement(root, "asset")
+    world = ET.SubElement(root, "worldbody")
+    assets = _table_and_object(asset, world, obj, density_factor)
+    _hand(root, world, scale)
     ET.indent(root)
     return ET.tostring(root, encoding="unicode"), assets

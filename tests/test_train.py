@@ -15,7 +15,8 @@ from safetensors.torch import load_file
 from multigrasp.heatmaps import near_labels, shifted
 from multigrasp.models.io import ModelError, load_model_dir, save_model_dir
 from multigrasp.training.config import TrainConfig
-from multigrasp.training.loop import summary_text, train
+from multigrasp.training.log import summary_text
+from multigrasp.training.loop import train
 
 
 def _cfg(data, out, **kw):

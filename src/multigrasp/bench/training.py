@@ -113,17 +113,21 @@ def time_synthesis(
 
 def time_training_loop(data: str | Path, threads: int, batch: int = 32, steps: int = 8) -> dict:
     """Samples per second of ``multigrasp train`` itself (the loop: batches drawn and
-    augmented, step, logging, checkpoints) on the dataset ``data``, each network
-    ``steps`` steps, and the share of that time spent waiting for batches."""
+    augmented, step, logging; the checkpoints' writing apart) on the dataset ``data``,
+    each network ``steps`` steps, and the share of that time spent waiting for
+    batches."""
     torch.set_num_threads(threads)
     with tempfile.TemporaryDirectory() as d:
         steps_of = {f"{n}_steps": steps for n in NETWORKS}
         cfg = TrainConfig(data=str(data), out=d, batch_size=batch, **steps_of, warmup_steps=1)
         stages = train(cfg, progress=False)["stages"]
+    # a short run writes a checkpoint or two that a long one spreads over hundreds of
+    # steps: the loop's rate is taken without them, their share given beside it
     return {
         n: {
-            "loop_samples_per_s": s["samples_per_s"],
-            "waiting_for_data": s["waiting_for_data"],
+            "loop_samples_per_s": s["samples_per_s"] / max(1e-9, 1 - s["saving_checkpoints"]),
+            "waiting_for_data": s["waiting_for_data"] / max(1e-9, 1 - s["saving_checkpoints"]),
+            "saving_checkpoints": s["saving_checkpoints"],
             "steps": steps,
             "batch": batch,
         }

@@ -300,7 +300,8 @@ def network_configs(
 def run(args) -> int:
     import torch
 
-    from multigrasp.training.loop import summary_text, train
+    from multigrasp.training.log import summary_text
+    from multigrasp.training.loop import train
 
     torch.set_num_threads(args.threads)
     cfg = train_config(args)

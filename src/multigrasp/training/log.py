@@ -1,4 +1,5 @@
-"""The run's log: a CSV row of every term per logging window, and TensorBoard scalars."""
+"""The run's log: a CSV row of every term per logging window, TensorBoard scalars, and
+the summary `multigrasp train` prints."""
 
 from __future__ import annotations
 
@@ -50,3 +51,30 @@ class RunLog:
     def close(self):
         if self.tb is not None:
             self.tb.close()
+
+
+def summary_text(summary: dict) -> str:
+    """``train``'s summary as lines to print."""
+    who = f"[rank {summary['rank']}] " if summary["world"] > 1 else ""
+    lines = []
+    for name, s in summary["stages"].items():
+        if not isinstance(s, dict):
+            lines.append(f"{name}: {s}")
+            continue
+        extra = f", channel wins {s['wins']}" if "wins" in s else ""
+        lines.append(
+            f"{who}{name}: {s['steps']} steps, {s['samples_per_s']:.0f} samples/s "
+            f"({100 * s.get('waiting_for_data', 0.0):.0f} % waiting for data){extra}, "
+            f"weights {s['weights_sha256'][:16]}"
+        )
+        if s.get("began", "").startswith("from scratch:"):
+            lines.append(f"{who}{name}: trained {s['began']}")
+        if s["stopped_early"]:
+            lines.append(f"{who}stopped after --stop-after steps; continue with --resume")
+        if s.get("dead_channels"):
+            lines.append(f"warning: position channels {s['dead_channels']} never won (dead)")
+    if summary.get("model"):
+        lines.append(f"model written to {summary['model']}")
+    elif summary["rank"] == 0:
+        lines.append("the model directory is written once every network is trained")
+    return "\n".join(lines)

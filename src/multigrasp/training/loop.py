@@ -220,12 +220,14 @@ def _train_network(run: _Run, name: str, si: int, upstream: dict) -> dict:
         pin_memory=device.type == "cuda",
     )
     t0 = time.perf_counter()
-    waited = _steps(run, name, model, opt, stage, loader, (start, stop, total), last)
+    waited, saving = _steps(run, name, model, opt, stage, loader, (start, stop, total), last)
     done = stop == total
     if run.rank == 0 and done:
+        t_save = time.perf_counter()
         save_checkpoint(
             run.ckpt_dir / f"{name}-final", net, opt, total, {"stage": name, **stage.state()}
         )
+        saving += time.perf_counter() - t_save
     digest = hashlib.sha256()
     for p in net.parameters():
         digest.update(p.detach().cpu().numpy().tobytes())
@@ -238,9 +240,10 @@ def _train_network(run: _Run, name: str, si: int, upstream: dict) -> dict:
         "weights_sha256": digest.hexdigest(),
         "seconds": seconds,
         "samples_per_s": (stop - start) * cfg.batch_size / max(seconds, 1e-9),
-        # the share of the time spent waiting for batches (the rest: the steps, logging
-        # and checkpoints): what a faster loader could win at most
+        # the shares of the time spent waiting for batches (what a faster loader could
+        # win at most) and writing checkpoints; the rest is the steps and logging
         "waiting_for_data": waited / max(seconds, 1e-9),
+        "saving_checkpoints": saving / max(seconds, 1e-9),
         **stage.summary(),
     }
 
@@ -265,9 +268,9 @@ def _starting_point(run: _Run, name: str, net, opt, stage: Stage, last) -> tuple
     return 0, began
 
 
-def _steps(run: _Run, name: str, model, opt, stage: Stage, loader, span, last) -> float:
+def _steps(run: _Run, name: str, model, opt, stage: Stage, loader, span, last):
     """The steps ``span`` = (first, stop, total) of one network: loss, update, log,
-    checkpoint. -> the seconds spent waiting for the loader's batches."""
+    checkpoint. -> the seconds spent waiting for the loader's batches, and saving."""
     cfg, device = run.cfg, run.device
     net = model.module if run.world > 1 else model
     start, stop, total = span
@@ -280,7 +283,7 @@ def _steps(run: _Run, name: str, model, opt, stage: Stage, loader, span, last) -
     )
     stage.begin(run.rank == 0, run.dir)
     acc: dict[str, float] = {}
-    n_acc, t0, waited = 0, time.perf_counter(), 0.0
+    n_acc, t0, waited, saving = 0, time.perf_counter(), 0.0, 0.0
     net.train()
     batches = iter(loader)
     for step in range(start, stop):
@@ -313,9 +316,11 @@ def _steps(run: _Run, name: str, model, opt, stage: Stage, loader, span, last) -
             run.log.row(name, step + 1, values)
             acc, n_acc = {}, 0
         if run.rank == 0 and ((step + 1) % cfg.checkpoint_every == 0 or step + 1 in (stop, total)):
+            t_save = time.perf_counter()
             save_checkpoint(last, net, opt, step + 1, {"stage": name, **stage.state()})
+            saving += time.perf_counter() - t_save
     bar.close()
-    return waited
+    return waited, saving
 
 
 def _same_weights(a: torch.nn.Module, b: torch.nn.Module) -> bool:
@@ -378,31 +383,4 @@ def _write_model(cfg: TrainConfig, run: Path, norm: InputNorm) -> str | None:
     return str(save_model_dir(run / "model", nets, info))
 
 
-def summary_text(summary: dict) -> str:
-    """``train``'s summary as lines to print."""
-    who = f"[rank {summary['rank']}] " if summary["world"] > 1 else ""
-    lines = []
-    for name, s in summary["stages"].items():
-        if not isinstance(s, dict):
-            lines.append(f"{name}: {s}")
-            continue
-        extra = f", channel wins {s['wins']}" if "wins" in s else ""
-        lines.append(
-            f"{who}{name}: {s['steps']} steps, {s['samples_per_s']:.0f} samples/s "
-            f"({100 * s.get('waiting_for_data', 0.0):.0f} % waiting for data){extra}, "
-            f"weights {s['weights_sha256'][:16]}"
-        )
-        if s.get("began", "").startswith("from scratch:"):
-            lines.append(f"{who}{name}: trained {s['began']}")
-        if s["stopped_early"]:
-            lines.append(f"{who}stopped after --stop-after steps; continue with --resume")
-        if s.get("dead_channels"):
-            lines.append(f"warning: position channels {s['dead_channels']} never won (dead)")
-    if summary.get("model"):
-        lines.append(f"model written to {summary['model']}")
-    elif summary["rank"] == 0:
-        lines.append("the model directory is written once every network is trained")
-    return "\n".join(lines)
-
-
-__all__ = ["TrainConfig", "summary_text", "train"]
+__all__ = ["TrainConfig", "train"]

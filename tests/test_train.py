@@ -106,7 +106,7 @@ def test_a_diverging_run_stops_with_a_message_not_a_traceback(tiny_dataset, tmp_
         ({"batch_size": 0}, "batch_size"),
         ({"lr": float("nan")}, "lr must be"),
         ({"binary_threshold": 1.5}, "binary_threshold"),
-        ({"precision": "fp16"}, "precision must be fp32 or bf16"),
+        ({"precision": "fp16"}, "precision must be one of auto, fp32, bf16"),
     ],
 )
 def test_impossible_settings_are_refused(tiny_dataset, tmp_path, kw, match):
@@ -305,3 +305,16 @@ def test_the_declared_samples_are_what_the_datasets_give(tiny_dataset):
     ds = GraspDataset(tiny_dataset, "training", augment=True)
     assert set(ds[0]) == set(Observation.__annotations__)
     assert set(TrainItems(ds, InputNorm())[(0, 0)]) == set(TrainSample.__annotations__)
+
+
+def test_auto_precision_is_bf16_only_where_the_device_computes_it(monkeypatch):
+    from multigrasp.training import loop
+
+    cpu = torch.device("cpu")
+    assert loop.precision("fp32", cpu) == "fp32" and loop.precision("bf16", cpu) == "bf16"
+    monkeypatch.setattr(loop, "_cpu_flags", lambda: frozenset({"avx2", "avx512f", "avx512_bf16"}))
+    assert loop.precision("auto", cpu) == "bf16"
+    monkeypatch.setattr(loop, "_cpu_flags", lambda: frozenset({"amx_bf16"}))
+    assert loop.precision("auto", cpu) == "bf16"
+    monkeypatch.setattr(loop, "_cpu_flags", lambda: frozenset({"avx2", "avx512f"}))
+    assert loop.precision("auto", cpu) == "fp32"

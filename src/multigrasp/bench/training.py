@@ -119,7 +119,9 @@ def time_training_loop(data: str | Path, threads: int, batch: int = 32, steps: i
     torch.set_num_threads(threads)
     with tempfile.TemporaryDirectory() as d:
         steps_of = {f"{n}_steps": steps for n in NETWORKS}
-        cfg = TrainConfig(data=str(data), out=d, batch_size=batch, **steps_of, warmup_steps=1)
+        cfg = TrainConfig(  # in fp32, as the step's samples_per_s beside it
+            data=str(data), out=d, batch_size=batch, **steps_of, warmup_steps=1, precision="fp32"
+        )
         stages = train(cfg, progress=False)["stages"]
     # a short run writes a checkpoint or two that a long one spreads over hundreds of
     # steps: the loop's rate is taken without them, their share given beside it

@@ -67,8 +67,8 @@ def _run_flags(s, trn: dict, names: list) -> None:
         "--precision",
         choices=PRECISIONS,
         default=trn["precision"],
-        help="bf16: forward pass and losses under autocast (faster on CPUs with AVX-512 BF16 "
-        "and on GPUs; docs/training.md)",
+        help="bf16: forward pass and losses under autocast; auto: bf16 on a GPU that "
+        "computes it and on a CPU with AVX-512 BF16 or AMX, else fp32 (docs/training.md)",
     )
     s.add_argument(
         "--checkpoint-every",

@@ -19,7 +19,7 @@ CERTAINTY_LABELS = ("auto", "per_type")
 PAPER_RECIPE = {"w": 1.0, "relaxed_wta": 0.0}  # Eq. 1 with w = 1 (after the warm-up), hard Eq. 2
 
 
-PRECISIONS = ("fp32", "bf16")  # what `train --precision` takes
+PRECISIONS = ("auto", "fp32", "bf16")  # what `train --precision` takes
 
 
 @dataclass
@@ -42,7 +42,9 @@ class TrainConfig:
     init: str | None = None  # a model directory whose weights each network starts from
     device: str = "auto"  # auto | cpu | cuda
     workers: int = 0  # data-loading processes: on 2 cores none is fastest (docs/training.md)
-    precision: str = "fp32"  # one of PRECISIONS; bf16: the forward pass and losses under autocast
+    # one of PRECISIONS; bf16: the forward pass and losses under autocast; auto: bf16
+    # where the device computes it natively (training.loop.precision), else fp32
+    precision: str = "auto"
     checkpoint_every: int = 500
     log_every: int = 25
     augment: bool = True  # paper Sec. 3.2 augmentation of training samples
@@ -83,7 +85,9 @@ class TrainConfig:
             if getattr(self, name) < 1:
                 raise MultigraspError(f"{name} must be at least 1, not {getattr(self, name)}")
         if self.precision not in PRECISIONS:
-            raise MultigraspError(f"precision must be fp32 or bf16, not {self.precision!r}")
+            raise MultigraspError(
+                f"precision must be one of {', '.join(PRECISIONS)}, not {self.precision!r}"
+            )
         if self.workers < 0:
             raise MultigraspError(f"workers must be >= 0, not {self.workers}")
         for name in (

@@ -64,6 +64,7 @@ def summary_text(summary: dict) -> str:
         extra = f", channel wins {s['wins']}" if "wins" in s else ""
         lines.append(
             f"{who}{name}: {s['steps']} steps, {s['samples_per_s']:.0f} samples/s "
+            f"in {s.get('precision', 'fp32')} "
             f"({100 * s.get('waiting_for_data', 0.0):.0f} % waiting for data){extra}, "
             f"weights {s['weights_sha256'][:16]}"
         )

@@ -8,6 +8,7 @@ exactly where an uninterrupted one does.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import logging
 import math
@@ -56,6 +57,27 @@ def _device(name: str) -> torch.device:
     if name == "cuda" and dist.is_initialized():
         return torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
     return torch.device(name)
+
+
+@functools.cache
+def _cpu_flags() -> frozenset:
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:  # not Linux: no flags known
+        return frozenset()
+    flags = (line.split() for line in text.splitlines() if line.startswith("flags"))
+    return frozenset(w for words in flags for w in words)
+
+
+def precision(name: str, device: torch.device) -> str:
+    """``--precision`` resolved: ``auto`` is bf16 on a GPU that computes it and on a CPU
+    with AVX-512 BF16 or AMX instructions, where it trains 1.3-1.8 x faster with the same
+    loss curve (docs/training.md); else fp32, as bf16 emulated is slower than fp32."""
+    if name != "auto":
+        return name
+    if device.type == "cuda":
+        return "bf16" if torch.cuda.is_bf16_supported() else "fp32"
+    return "bf16" if _cpu_flags() & {"avx512_bf16", "amx_bf16"} else "fp32"
 
 
 def _dist_setup():
@@ -240,6 +262,7 @@ def _train_network(run: _Run, name: str, si: int, upstream: dict) -> dict:
         "weights_sha256": digest.hexdigest(),
         "seconds": seconds,
         "samples_per_s": (stop - start) * cfg.batch_size / max(seconds, 1e-9),
+        "precision": precision(cfg.precision, run.device),
         # the shares of the time spent waiting for batches (what a faster loader could
         # win at most) and writing checkpoints; the rest is the steps and logging
         "waiting_for_data": waited / max(seconds, 1e-9),
@@ -284,6 +307,7 @@ def _steps(run: _Run, name: str, model, opt, stage: Stage, loader, span, last):
     stage.begin(run.rank == 0, run.dir)
     acc: dict[str, float] = {}
     n_acc, t0, waited, saving = 0, time.perf_counter(), 0.0, 0.0
+    bf16 = precision(cfg.precision, device) == "bf16"
     net.train()
     batches = iter(loader)
     for step in range(start, stop):
@@ -292,7 +316,7 @@ def _steps(run: _Run, name: str, model, opt, stage: Stage, loader, span, last):
         waited += time.perf_counter() - asked
         for g in opt.param_groups:
             g["lr"] = _lr(cfg, step, total)
-        with torch.autocast(device.type, torch.bfloat16, enabled=cfg.precision == "bf16"):
+        with torch.autocast(device.type, torch.bfloat16, enabled=bf16):
             loss, terms = stage.loss(model, batch, step)
         opt.zero_grad(set_to_none=True)
         loss.backward()

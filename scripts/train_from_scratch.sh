@@ -16,7 +16,7 @@ RUN=${RUN:-runs/scratch}
 STOP=${STOP_AFTER:+--stop-after $STOP_AFTER}
 
 "$MG" synth --out "$DATA" --objects 800 --workers 2 --seed 7
-"$MG" train --data "$DATA" --out "$RUN" --resume --precision bf16 --threads 2 \
+"$MG" train --data "$DATA" --out "$RUN" --resume --threads 2 \
   --checkpoint-every 200 $STOP
 if [ -f "$RUN/model/model.json" ]; then
   "$MG" eval --data "$DATA" --model "$RUN/model" --max-views 1200 --write-threshold \

@@ -6,8 +6,7 @@ current recipe and nothing else.
 
 - Datasets (``dataset.json``): ``DATASET_CONFIG`` fills the synthesis settings a
   dataset predates; ``OLD_THUMB_ORDER`` reorders the joints of one made before the
-  thumb's order was fixed (no ``joints_order`` key); ``SAMPLE_FIELDS_ADDED`` are per-sample
-  arrays a shard may lack.
+  thumb's order was fixed (no ``joints_order`` key).
 - Model directories (``model.json``): ``NETWORK_CONFIG`` fills each network's config keys
   that a model predates; ``NETWORKS_ADDED`` are networks a model directory may lack.
 """
@@ -26,8 +25,6 @@ DATASET_CONFIG = {
 # them in hand.kinematics.JOINT_NAMES order
 OLD_THUMB_ORDER = (*range(16), 16, 19, 17, 18)
 JOINTS_ORDER = "joint_names"  # dataset.json's "joints_order" once the order was fixed
-
-SAMPLE_FIELDS_ADDED = {"physics": ("int8", ())}  # name -> (dtype, shape of one sample)
 
 # psi and Phi once saw the crop at full size (stride 1); the pose network had one
 # convolution a stage, rotations in the crop's frame and saw phi's heatmap

@@ -241,10 +241,9 @@ def _time_making(res: dict, threads: int, training: bool, synthesis: bool, log) 
             res["training"] = time_training(threads)
         if training and synthesis:
             log("timing the training loop on the synthesised dataset")
-            for name, t in time_training_loop(d, threads).items():
-                res["training"][name].update(t)
+            for name, loop in time_training_loop(d, threads).items():
                 t = res["training"][name]
-                t["loop_over_step"] = t["loop_samples_per_s"] / t["samples_per_s"]
+                t.update(loop, loop_over_step=loop["loop_samples_per_s"] / t["samples_per_s"])
 
 
 def report(res: dict) -> str:

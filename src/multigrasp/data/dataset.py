@@ -70,7 +70,7 @@ def load_arrays(roots: str | Path | list) -> tuple[dict[str, np.ndarray], dict]:
     _pad_places(parts)
     for name in (*fmt.VIEW_FIELDS, *fmt.SAMPLE_FIELDS):
         out[name] = np.concatenate([a[name] for a in parts])
-    for name in compat.SAMPLE_FIELDS_ADDED:
+    for name in fmt.OPTIONAL_SAMPLE_FIELDS:
         if all(name in a for a in parts):
             out[name] = np.concatenate([a[name] for a in parts])
     out["view"] = np.concatenate(views)

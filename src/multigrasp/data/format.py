@@ -18,7 +18,6 @@ from pathlib import Path
 
 import numpy as np
 
-from multigrasp import compat
 from multigrasp.errors import MultigraspError
 from multigrasp.files import atomic_write_bytes, check_header, read_json
 
@@ -63,6 +62,7 @@ SAMPLE_FIELDS = {
 
 # written only by some datasets: ``physics`` by synth --physics label|keep (an index
 # into dataset.json's physics_outcomes)
+OPTIONAL_SAMPLE_FIELDS = {"physics": ("int8", ())}
 
 
 class FormatError(MultigraspError):
@@ -126,7 +126,7 @@ def check_layout(arrays: dict[str, np.ndarray], path) -> None:
     """Every field has its declared dtype and shape: one row per view or observation,
     and the same crop size S, place counts A and L and joint count J throughout."""
     sizes: dict[str, int] = {}
-    optional = {k: v for k, v in compat.SAMPLE_FIELDS_ADDED.items() if k in arrays}
+    optional = {k: v for k, v in OPTIONAL_SAMPLE_FIELDS.items() if k in arrays}
     for fields, rows in ((VIEW_FIELDS, "views"), (SAMPLE_FIELDS, "samples"), (optional, "samples")):
         for name, (dtype, shape) in fields.items():
             a = arrays[name]

@@ -168,7 +168,7 @@ def check_grasp(
         _touching(m, d, trial.obj_b),
     )
     rel0 = trial.relative()
-    result = _lift_and_hold(trial, t, o0[0][2], rel0)
+    result = _lift_and_hold(trial, t, o0[0][2], rel0)  # the object's height at rest
     for name in directions if result.holds else ():
         m.opt.gravity[:] = 9.81 * np.asarray(DIRECTIONS[name], float)
         trial.run(HOLD_S)
@@ -195,14 +195,16 @@ def _place_open(trial: _Trial, pose: HandPose, opened: np.ndarray) -> np.ndarray
     return start
 
 
-def _lift_and_hold(trial: _Trial, t: np.ndarray, table_z: float, rel0) -> PhysicsResult:
+def _lift_and_hold(trial: _Trial, t: np.ndarray, rest_z: float, rel0) -> PhysicsResult:
     """Step 4: lift from ``t`` and hold, ending early at a fall or at rest; the object's
-    pose relative to the hand against ``rel0`` (at the start of the lift) decides."""
+    pose relative to the hand against ``rel0`` (at the start of the lift) decides.
+    ``rest_z``: the object's height standing on the table, which a fallen one is back
+    within 2 cm of."""
     d, obj_b = trial.d, trial.obj_b
     up = t + np.array([0.0, 0.0, LIFT_M])
 
     def fell() -> bool:  # back on the table and left behind: nothing can change that
-        on_table = d.xpos[obj_b][2] < table_z + 0.02
+        on_table = d.xpos[obj_b][2] < rest_z + 0.02
         return on_table and _moved(rel0, trial.relative())[0] > FELL_M
 
     recent = []  # (time, relative pose) at each look during the hold
@@ -232,7 +234,7 @@ def _lift_and_hold(trial: _Trial, t: np.ndarray, table_z: float, rel0) -> Physic
     holds = moved < HOLD_M and turned < HOLD_DEG
     failure = None
     if not holds:
-        failure = "falls" if d.xpos[obj_b][2] < table_z + 0.02 else "slips"
+        failure = "falls" if d.xpos[obj_b][2] < rest_z + 0.02 else "slips"
     return PhysicsResult(holds, failure, moved, turned, simulated_s=float(d.time))
 
 

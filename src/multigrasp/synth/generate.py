@@ -89,7 +89,7 @@ def make_shard(cfg: SynthConfig, root: Path, index: int) -> dict:
     }
     arrays = {**_stack(views, fmt.VIEW_FIELDS, cfg), **_stack(samples, fmt.SAMPLE_FIELDS, cfg)}
     if cfg.physics != "off":
-        arrays.update(_stack(samples, compat.SAMPLE_FIELDS_ADDED, cfg))
+        arrays.update(_stack(samples, fmt.OPTIONAL_SAMPLE_FIELDS, cfg))
     fmt.write_shard(root, index, arrays, meta)
     meta["seconds"] = time.perf_counter() - t0
     meta["samples"] = len(samples)
@@ -116,8 +116,8 @@ def dataset_info(cfg: SynthConfig) -> dict:
         "grasp_kinds": list(GRASP_KINDS),
         "lookalike_kinds": list(LOOKALIKE_KINDS),
         "joint_names": list(kinematics.JOINT_NAMES),
-        "joints_order": compat.JOINTS_ORDER,
-        "physics_outcomes": list(PHYSICS_OUTCOMES),  # older datasets: compat.OLD_THUMB_ORDER
+        "joints_order": compat.JOINTS_ORDER,  # older datasets: compat.OLD_THUMB_ORDER
+        "physics_outcomes": list(PHYSICS_OUTCOMES),
         "intrinsics": cfg.intrinsics.to_dict(),
         "sensor": cfg.sensor.to_dict(),
         "hand_background_mm": HAND_BACKGROUND_MM,

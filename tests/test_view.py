@@ -1,9 +1,12 @@
 """multigrasp view: the recall's scene read back, and served to a real headless browser."""
 
 import json
+import os
 import shutil
+import signal
 import socket
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -57,11 +60,22 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _chromium(url: str, *args: str) -> subprocess.CompletedProcess:
+def _chromium(url: str, profile: Path, *args: str) -> str | None:
+    """Headless Chromium on ``url``: its stdout, or None when it hung. Each call has its
+    own profile (a second call on the default one can wait on the first's lock) and its
+    own process group, so a hung browser is killed with its renderers."""
     cmd = [CHROMIUM, "--headless", "--no-sandbox", "--use-gl=swiftshader"]
-    cmd += ["--enable-unsafe-swiftshader", "--window-size=1200,800"]
+    cmd += ["--enable-unsafe-swiftshader", "--window-size=1200,800", f"--user-data-dir={profile}"]
     cmd += ["--virtual-time-budget=20000", *args, url]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=180, check=False)
+    with subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, start_new_session=True
+    ) as browser:
+        try:
+            return browser.communicate(timeout=90)[0]
+        except subprocess.TimeoutExpired:
+            os.killpg(browser.pid, signal.SIGKILL)
+            browser.communicate()
+            return None
 
 
 @pytest.mark.skipif(CHROMIUM is None, reason="needs Chromium (Debian package chromium)")
@@ -89,15 +103,18 @@ def test_the_page_loads_in_a_browser_with_every_hand_in_the_scene(recalled, tmp_
     try:
         url = f"http://127.0.0.1:{server.get_port()}"
         # a loaded machine can take the page's picture before the scene has arrived over
-        # its websocket: a few tries
-        for _ in range(3):
-            dom = _chromium(url, "--dump-dom").stdout.replace("<wbr>", "")  # breaks in labels
-            shot = tmp_path / "view.png"
-            _chromium(url, f"--screenshot={shot}")
+        # its websocket, and a headless browser now and then hangs: a few tries
+        dom, shot = "", tmp_path / "view.png"
+        for attempt in range(3):
+            dom = _chromium(url, tmp_path / f"dom{attempt}", "--dump-dom") or ""
+            dom = dom.replace("<wbr>", "")  # breaks in labels
+            shot.unlink(missing_ok=True)
+            _chromium(url, tmp_path / f"shot{attempt}", f"--screenshot={shot}")
             if shot.exists() and all(x in dom for x in labels) and min(drawn(shot)) > 300:
                 break
     finally:
         server.stop()
     for label in labels:  # each hand's toggle
         assert label in dom
+    assert shot.exists(), "Chromium took no screenshot in 3 tries"
     assert min(drawn(shot)) > 300, drawn(shot)  # each hand in the picture

@@ -219,3 +219,16 @@ def test_a_run_given_steps_for_some_networks_says_what_the_others_do():
     assert "position trains" not in said
     assert note("--steps", "6") is None and note() is None
     assert note("--position-steps", "6", "--only", "position") is None
+
+
+def test_each_flag_says_its_default_once():
+    import argparse
+    import re
+
+    parser = build_parser()
+    (sub,) = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    for verb, p in sub.choices.items():
+        # each option's entry runs from its line ("  --flag ...") to the next one's
+        entries = re.split(r"\n(?=  -)", p.format_help())
+        for entry in entries:
+            assert entry.count("(default:") <= 1, f"multigrasp {verb} --help: {entry}"

@@ -54,6 +54,8 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
             text += f" [{action.type.text}]"
         if action.default is None or action.default is False or action.default is argparse.SUPPRESS:
             return text
+        if "(default:" in text:  # the help says its default in words
+            return text
         return text + " (default: %(default)s)"
 
 

@@ -91,3 +91,37 @@ def test_nearest_warp_is_the_inverse_map_gathered_by_hand():
         want = np.where(inside, img[src[..., 1].clip(0, 63), src[..., 0].clip(0, 63)], -1.0)
         got = warp(img, M, t, 0, -1.0)
         assert np.mean(got == want) > 0.995  # ties at half a pixel may round either way
+
+
+def test_training_fills_the_crop_before_turning_it(tiny_dataset):
+    plain = GraspDataset(tiny_dataset, "training", augment=True, seed=5)
+    filled = GraspDataset(
+        tiny_dataset,
+        "training",
+        augment=True,
+        seed=5,
+        arrays=(plain.arrays, plain.info),
+        fill_holes=True,
+    )
+    still = GraspDataset(
+        tiny_dataset, "training", arrays=(plain.arrays, plain.info), fill_holes=True
+    )
+    v = int(plain.arrays["view"][plain.indices[0]])
+    stored = plain.arrays["object_depth_mm"][v].astype(np.float32)
+    holes = stored <= 0
+    assert holes.any()  # the rendered crop has holes (sensor dropout, missing returns)
+    # unaugmented: valid pixels unchanged; each hole takes a valid pixel at the least
+    # distance (brute force over all valid pixels)
+    got = still[0]["depth_mm"]
+    assert np.array_equal(got[~holes], stored[~holes])
+    vv, uu = np.nonzero(~holes)
+    for r, c in zip(*np.nonzero(holes)):
+        d2 = (vv - r) ** 2 + (uu - c) ** 2
+        assert got[r, c] in stored[vv[d2 == d2.min()], uu[d2 == d2.min()]]
+    # augmented: no hole left, every value one of the crop's valid depths, and the same
+    # turn as without the fill (the heatmap and places are untouched by it)
+    a, b = plain[0], filled[0]
+    assert (b["depth_mm"] > 0).all() and np.isin(b["depth_mm"], stored[~holes]).all()
+    assert np.array_equal(a["heatmap"], b["heatmap"]) and np.array_equal(
+        a["grasp_uv"], b["grasp_uv"]
+    )

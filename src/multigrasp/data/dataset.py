@@ -19,6 +19,7 @@ from multigrasp.conventions import heatmap_from_disk
 from multigrasp.data import format as fmt
 from multigrasp.data.augment import AugmentConfig, augment_sample
 from multigrasp.errors import MultigraspError
+from multigrasp.models.normalise import fill_invalid
 
 SPLITS = {"training": 0, "validation": 1}
 
@@ -121,6 +122,7 @@ class GraspDataset(Dataset):
         seed: int = 0,
         augment_cfg: AugmentConfig | None = None,
         arrays=None,
+        fill_holes: bool = False,
     ):
         if split not in SPLITS:
             raise MultigraspError(f"split must be one of {list(SPLITS)}, got {split!r}")
@@ -131,6 +133,11 @@ class GraspDataset(Dataset):
         self.indices = np.nonzero(a["split"][a["view"]] == SPLITS[split])[0]
         self.split, self.augment, self.seed, self.epoch = split, augment, seed, 0
         self.augment_cfg = augment_cfg or AugmentConfig()
+        # training fills a crop's holes before the augmentation turns it, as recall fills
+        # the crop it sees; filled once per view (the nearest valid pixel's value, so the
+        # stored dtype holds it), the warp then has none left to fill
+        self.fill_holes = fill_holes
+        self._filled: dict[int, np.ndarray] = {}
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
@@ -143,7 +150,7 @@ class GraspDataset(Dataset):
         s = int(self.indices[i])
         v = int(a["view"][s])
         sample = {
-            "depth_mm": a["object_depth_mm"][v].astype(np.float32),
+            "depth_mm": self._depth_mm(v),
             "object_mask": a["object_mask"][v].astype(np.float32),
             "heatmap": heatmap_from_disk(a["heatmap"][s]),
             "hand_depth_mm": a["hand_depth_mm"][s].astype(np.float32),
@@ -164,3 +171,12 @@ class GraspDataset(Dataset):
         sample["view"] = np.int64(v)
         sample["index"] = np.int64(s)
         return Observation(**sample)
+
+    def _depth_mm(self, v: int) -> np.ndarray:
+        stored = self.arrays["object_depth_mm"][v]
+        if not self.fill_holes:
+            return stored.astype(np.float32)
+        filled = self._filled.get(v)
+        if filled is None:
+            filled = self._filled[v] = fill_invalid(stored).astype(stored.dtype)
+        return filled.astype(np.float32)

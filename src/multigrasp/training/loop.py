@@ -161,7 +161,9 @@ def train(
         dist.barrier()
     norm = InputNorm(**cfg.norm)
     arrays = load_arrays(cfg.data)
-    ds = GraspDataset(cfg.data, "training", augment=cfg.augment, seed=cfg.seed, arrays=arrays)
+    ds = GraspDataset(
+        cfg.data, "training", augment=cfg.augment, seed=cfg.seed, arrays=arrays, fill_holes=True
+    )
     run = _Run(
         cfg,
         TrainItems(ds, norm, cfg.network("pose").get("frame", "crop")),

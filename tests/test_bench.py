@@ -54,6 +54,15 @@ def test_the_training_loop_is_timed_with_its_wait_for_data(tiny_dataset):
         assert (v["steps"], v["batch"]) == (2, 4)
 
 
+def test_the_bare_step_is_timed_on_the_loops_own_first_batch(tiny_dataset):
+    b = training.first_batch(tiny_dataset, batch=4)
+    # every field a stage reads, as the loop's batches have them
+    assert len(b["x"]) == 4 and set(training.random_batch(4)) <= set(b)
+    assert (b["x"].abs() <= 3).all() and b["has_pose"].dtype == torch.bool
+    t = training.time_training(threads=1, steps=1, data=b)
+    assert all(v["samples_per_s"] > 0 and v["batch"] == 4 for v in t.values())
+
+
 def test_the_peers_are_the_published_architectures():
     from multigrasp.bench.peers import peer_networks
 

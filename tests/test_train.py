@@ -304,7 +304,14 @@ def test_the_declared_samples_are_what_the_datasets_give(tiny_dataset):
 
     ds = GraspDataset(tiny_dataset, "training", augment=True)
     assert set(ds[0]) == set(Observation.__annotations__)
-    assert set(TrainItems(ds, InputNorm())[(0, 0)]) == set(TrainSample.__annotations__)
+    items = TrainItems(ds, InputNorm())
+    assert set(items[(0, 0)]) == set(TrainSample.__annotations__)
+    # the networks that read no hand configuration get the same sample without its labels
+    pose_keys = set(TrainSample.__optional_keys__)
+    assert pose_keys == {"pose_rotation", "pose_offset_m", "joints", "hand_scale", "has_pose"}
+    lean, full = items.without_poses()[(1, 0)], items[(1, 0)]
+    assert set(lean) == set(full) - pose_keys and items.poses
+    assert all(np.array_equal(lean[k], full[k]) for k in lean)
 
 
 def test_auto_precision_is_bf16_only_where_the_device_computes_it(monkeypatch):

@@ -33,7 +33,12 @@ from multigrasp.bench.machine import (
     timed,
 )
 from multigrasp.bench.peers import peer_networks
-from multigrasp.bench.training import time_synthesis, time_training, time_training_loop
+from multigrasp.bench.training import (
+    first_batch,
+    time_synthesis,
+    time_training,
+    time_training_loop,
+)
 from multigrasp.camera import Intrinsics
 from multigrasp.conventions import MS_PER_S
 from multigrasp.errors import MultigraspError
@@ -241,9 +246,15 @@ def _time_making(res: dict, threads: int, training: bool, synthesis: bool, log) 
             res["training"] = time_training(threads)
         if training and synthesis:
             log("timing the training loop on the synthesised dataset")
+            # the loop against the bare step on its own first batch, not the random one
+            on_data = time_training(threads, data=first_batch(d))
             for name, loop in time_training_loop(d, threads).items():
-                t = res["training"][name]
-                t.update(loop, loop_over_step=loop["loop_samples_per_s"] / t["samples_per_s"])
+                step = on_data[name]["samples_per_s"]
+                res["training"][name].update(
+                    loop,
+                    step_on_data_samples_per_s=step,
+                    loop_over_step=loop["loop_samples_per_s"] / step,
+                )
 
 
 def report(res: dict) -> str:
@@ -303,8 +314,9 @@ def report(res: dict) -> str:
         loop = ""
         if "loop_samples_per_s" in t:
             loop = (
-                f"; the loop {t['loop_samples_per_s']:.0f} ({100 * t['loop_over_step']:.0f} % "
-                f"of the step, {100 * t['waiting_for_data']:.0f} % of it waiting for data)"
+                f"; on the loop's own batch {t['step_on_data_samples_per_s']:.0f}, the loop "
+                f"{t['loop_samples_per_s']:.0f} ({100 * t['loop_over_step']:.0f} % of that "
+                f"step, {100 * t['waiting_for_data']:.0f} % of it waiting for data)"
             )
         lines.append(
             f"training {name}: step {t['samples_per_s']:.0f} samples/s{also} "

@@ -11,13 +11,16 @@ from functools import partial
 from pathlib import Path
 
 import torch
+from torch.utils.data import default_collate
 
 from multigrasp.bench.machine import timed
 from multigrasp.conventions import MS_PER_S
+from multigrasp.data.dataset import GraspDataset
 from multigrasp.models.normalise import InputNorm
 from multigrasp.models.registry import NETWORKS
 from multigrasp.synth.generate import SynthConfig, generate
 from multigrasp.training.config import TrainConfig
+from multigrasp.training.data import StepBatches, TrainItems
 from multigrasp.training.loop import train
 from multigrasp.training.stages import STAGES
 
@@ -47,14 +50,27 @@ def random_batch(batch: int, S: int = 64, places: int = 8, seed: int = 0) -> dic
     }
 
 
-def time_training(threads: int, batch: int = 32, steps: int = 3) -> dict:
+def first_batch(data: str | Path, batch: int = 32) -> dict:
+    """The first batch ``multigrasp train`` draws from the dataset ``data``, with its
+    defaults (augmented, as the loop makes it)."""
+    cfg = TrainConfig(data=str(data), out="")
+    ds = GraspDataset(data, "training", augment=cfg.augment, seed=cfg.seed, fill_holes=True)
+    items = TrainItems(ds, InputNorm(**cfg.norm), cfg.network("pose").get("frame", "crop"))
+    (keys,) = StepBatches(len(items), batch, cfg.seed, 0, 0, 1)
+    return default_collate([items[k] for k in keys])
+
+
+def time_training(threads: int, batch: int = 32, steps: int = 3, data: dict | None = None) -> dict:
     """Training samples per second of each network's own stage step (forward, loss,
-    backward, AdamW) on a random batch: compute alone, no data loading; in fp32 and
-    under bf16 autocast (``--precision bf16``), alternated step by step."""
+    backward, AdamW) on one batch held fixed, ``data`` (default: random inputs; some
+    losses' work depends on the batch, e.g. the certainty network's afforded places):
+    compute alone, no data loading; in fp32 and under bf16 autocast (``--precision
+    bf16``), alternated step by step."""
 
     torch.set_num_threads(threads)
     cfg = TrainConfig(data="", out="")
-    data = random_batch(batch)
+    data = random_batch(batch) if data is None else data
+    batch = len(data["x"])
     trained = {n: s.build(cfg.network(n)).eval() for n, s in NETWORKS.items()}
     out = {}
     for name, spec in NETWORKS.items():
@@ -111,7 +127,7 @@ def time_synthesis(
     }
 
 
-def time_training_loop(data: str | Path, threads: int, batch: int = 32, steps: int = 8) -> dict:
+def time_training_loop(data: str | Path, threads: int, batch: int = 32, steps: int = 12) -> dict:
     """Samples per second of ``multigrasp train`` itself (the loop: batches drawn and
     augmented, step, logging; the checkpoints' writing apart) on the dataset ``data``,
     each network ``steps`` steps, and the share of that time spent waiting for
@@ -124,14 +140,17 @@ def time_training_loop(data: str | Path, threads: int, batch: int = 32, steps: i
         )
         stages = train(cfg, progress=False)["stages"]
     # a short run writes a checkpoint or two that a long one spreads over hundreds of
-    # steps: the loop's rate is taken without them, their share given beside it
-    return {
-        n: {
-            "loop_samples_per_s": s["samples_per_s"] / max(1e-9, 1 - s["saving_checkpoints"]),
-            "waiting_for_data": s["waiting_for_data"] / max(1e-9, 1 - s["saving_checkpoints"]),
+    # steps, and its first step (the kernels' first-call set-up) weighs more: the loop's
+    # rate is taken without both, as the bare step's is after its warm-up
+    out = {}
+    for n, s in stages.items():
+        steady = s["seconds"] * (1 - s["saving_checkpoints"]) - s["first_step_s"]
+        out[n] = {
+            "loop_samples_per_s": (steps - 1) * batch / max(1e-9, steady),
+            "waiting_for_data": s["waiting_for_data"],  # of the whole run's time
             "saving_checkpoints": s["saving_checkpoints"],
+            "first_step_s": s["first_step_s"],
             "steps": steps,
             "batch": batch,
         }
-        for n, s in stages.items()
-    }
+    return out

@@ -1,9 +1,9 @@
 """Training batches: observations as network-ready arrays, addressed by (index, epoch),
 in an order that depends only on (seed, network, step), so resuming is exact."""
 
-from __future__ import annotations
-
-from typing import TypedDict
+# without `from __future__ import annotations`: TypedDict reads NotRequired at class creation
+import copy
+from typing import NotRequired, TypedDict
 
 import numpy as np
 from torch.utils.data import Dataset, Sampler
@@ -32,18 +32,21 @@ class TrainSample(TypedDict):
     lookalike_uv: np.ndarray  # (L, 2) look-alike places, NO_PLACE_PX where none
     lookalike_ok: np.ndarray  # (L,) bool, a real look-alike place
     family: np.int64  # the object's family (index into TrainItems.families)
-    pose_rotation: np.ndarray  # (3, 3) the wrist's rotation in the pose frame
-    pose_offset_m: np.ndarray  # (3,) the wrist's offset from the grasp point, m
-    joints: np.ndarray  # (20,) joint angles, rad (hand.kinematics.JOINT_NAMES)
-    hand_scale: np.float32  # 1 = a 0.18 m hand
-    has_pose: bool  # the observation has a hand configuration
+    # the hand configuration's labels, only where TrainItems.poses (the pose network's)
+    pose_rotation: NotRequired[np.ndarray]  # (3, 3) the wrist's rotation in the pose frame
+    pose_offset_m: NotRequired[np.ndarray]  # (3,) the wrist's offset from the grasp point, m
+    joints: NotRequired[np.ndarray]  # (20,) joint angles, rad (hand.kinematics.JOINT_NAMES)
+    hand_scale: NotRequired[np.float32]  # 1 = a 0.18 m hand
+    has_pose: NotRequired[bool]  # the observation has a hand configuration
 
 
 class TrainItems(Dataset):
-    """Observations as network-ready arrays; items are addressed by (index, epoch)."""
+    """Observations as network-ready arrays; items are addressed by (index, epoch).
+    ``poses``: with the hand configuration's labels (``without_poses`` for the networks
+    that do not read them: making a label is the costliest part of a first epoch)."""
 
     def __init__(self, ds: GraspDataset, norm: InputNorm, pose_frame: str = "crop"):
-        self.ds, self.norm, self.pose_frame = ds, norm, pose_frame
+        self.ds, self.norm, self.pose_frame, self.poses = ds, norm, pose_frame, True
         self.families = sorted({t["family"] for t in ds.info["object_types"]})
         self.family_of_type = np.array(
             [self.families.index(t["family"]) for t in ds.info["object_types"]], np.int64
@@ -54,6 +57,12 @@ class TrainItems(Dataset):
 
     def __len__(self) -> int:
         return len(self.ds)
+
+    def without_poses(self) -> "TrainItems":
+        """The same items without the pose labels (the dataset and caches shared)."""
+        view = copy.copy(self)
+        view.poses = False
+        return view
 
     def __getitem__(self, key) -> TrainSample:
         i, epoch = key
@@ -72,7 +81,7 @@ class TrainItems(Dataset):
             lookalike_uv=np.nan_to_num(s["lookalike_uv"], nan=NO_PLACE_PX),
             lookalike_ok=s["lookalike_kind"] >= 0,
             family=self.family_of_type[s["object_type"]],
-            **self.pose_targets(int(s["index"]), s["augment_M"]),
+            **(self.pose_targets(int(s["index"]), s["augment_M"]) if self.poses else {}),
         )
 
     def pose_targets(self, s: int, M: np.ndarray) -> dict:

@@ -223,7 +223,9 @@ def _train_network(run: _Run, name: str, si: int, upstream: dict) -> dict:
     torch.manual_seed(cfg.seed * 10 + si)
     net = NETWORKS[name].build(cfg.network(name)).to(device)
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    stage: Stage = STAGES[name](cfg, run.items, upstream, device, run.norm)
+    kind = STAGES[name]
+    items = run.items if kind.reads_poses else run.items.without_poses()
+    stage: Stage = kind(cfg, items, upstream, device, run.norm)
     total = cfg.steps(name)
     last = run.ckpt_dir / f"{name}-last"
     start, began = _starting_point(run, name, net, opt, stage, last)
@@ -234,17 +236,17 @@ def _train_network(run: _Run, name: str, si: int, upstream: dict) -> dict:
         )
     stop = total if run.stop_after is None else min(total, start + run.stop_after)
     sampler = StepBatches(
-        len(run.items), cfg.batch_size, cfg.seed, si, start, stop, run.rank, run.world
+        len(items), cfg.batch_size, cfg.seed, si, start, stop, run.rank, run.world
     )
     loader = DataLoader(
-        run.items,
+        items,
         batch_sampler=sampler,
         num_workers=cfg.workers,
         persistent_workers=False,
         pin_memory=device.type == "cuda",
     )
     t0 = time.perf_counter()
-    waited, saving = _steps(run, name, model, opt, stage, loader, (start, stop, total), last)
+    waited, saving, first = _steps(run, name, model, opt, stage, loader, (start, stop, total), last)
     done = stop == total
     if run.rank == 0 and done:
         t_save = time.perf_counter()
@@ -269,6 +271,7 @@ def _train_network(run: _Run, name: str, si: int, upstream: dict) -> dict:
         # win at most) and writing checkpoints; the rest is the steps and logging
         "waiting_for_data": waited / max(seconds, 1e-9),
         "saving_checkpoints": saving / max(seconds, 1e-9),
+        "first_step_s": first,
         **stage.summary(),
     }
 
@@ -295,7 +298,8 @@ def _starting_point(run: _Run, name: str, net, opt, stage: Stage, last) -> tuple
 
 def _steps(run: _Run, name: str, model, opt, stage: Stage, loader, span, last):
     """The steps ``span`` = (first, stop, total) of one network: loss, update, log,
-    checkpoint. -> the seconds spent waiting for the loader's batches, and saving."""
+    checkpoint. -> the seconds spent waiting for the loader's batches, saving, and until
+    the first step was done (its batch, and the kernels' first-call set-up)."""
     cfg, device = run.cfg, run.device
     net = model.module if run.world > 1 else model
     start, stop, total = span
@@ -308,7 +312,7 @@ def _steps(run: _Run, name: str, model, opt, stage: Stage, loader, span, last):
     )
     stage.begin(run.rank == 0, run.dir)
     acc: dict[str, float] = {}
-    n_acc, t0, waited, saving = 0, time.perf_counter(), 0.0, 0.0
+    n_acc, t0, waited, saving, first = 0, time.perf_counter(), 0.0, 0.0, 0.0
     bf16 = precision(cfg.precision, device) == "bf16"
     net.train()
     batches = iter(loader)
@@ -333,6 +337,8 @@ def _steps(run: _Run, name: str, model, opt, stage: Stage, loader, span, last):
         for k, v in {"loss": loss, **terms}.items():
             acc[k] = acc.get(k, 0.0) + float(v.detach() if torch.is_tensor(v) else v)
         n_acc += 1
+        if step == start:
+            first = time.perf_counter() - t0
         bar.update(1)
         if (step + 1) % cfg.log_every == 0 or step + 1 == total:
             values = stage.window({k: v / n_acc for k, v in acc.items()})
@@ -346,7 +352,7 @@ def _steps(run: _Run, name: str, model, opt, stage: Stage, loader, span, last):
             save_checkpoint(last, net, opt, step + 1, {"stage": name, **stage.state()})
             saving += time.perf_counter() - t_save
     bar.close()
-    return waited, saving
+    return waited, saving, first
 
 
 def _same_weights(a: torch.nn.Module, b: torch.nn.Module) -> bool:

@@ -36,9 +36,11 @@ log = logging.getLogger(__name__)
 
 class Stage:
     """The part of training that is one network's own. ``upstream`` holds the trained
-    networks it ``needs`` (registry), in eval mode."""
+    networks it ``needs`` (registry), in eval mode; ``reads_poses``: its batches carry
+    the hand configuration's labels."""
 
     name = ""
+    reads_poses = False
 
     def __init__(self, cfg: TrainConfig, items: TrainItems, upstream: dict, device, norm):
         self.cfg, self.items, self.upstream, self.device = cfg, items, upstream, device
@@ -268,6 +270,7 @@ class PoseStage(Stage):
     configuration in the crop frame (hand.pose_labels; losses.pose_loss)."""
 
     name = "pose"
+    reads_poses = True
 
     def loss(self, model, batch, step):
         keep = batch["has_pose"]

@@ -239,3 +239,33 @@ def test_an_object_beside_a_body_that_makes_no_circle_of_its_own_is_found(monkey
     assert best() > 0.9
     monkeypatch.setattr(split, "REST_M", 99.0)  # without the rule it stays merged
     assert best() < 0.7
+
+
+def test_a_part_seen_beyond_its_bodys_shadow_is_joined_to_it():
+    from multigrasp.frames.objects import join_parts
+
+    # a body (60 x 60 px at 500 mm) and a handle (20 x 10 px) 8 px to its left; between
+    # them the shadow the body casts: no depth
+    depth = np.full((120, 160), 900.0)  # the table behind
+    body = np.zeros(depth.shape, bool)
+    body[30:90, 60:120] = True
+    part = np.zeros_like(body)
+    part[50:70, 42:52] = True
+    depth[body], depth[part] = 500.0, 520.0
+    depth[40:80, 52:60] = 0.0
+    joined = join_parts([body, part], depth)
+    assert len(joined) == 1 and np.array_equal(joined[0], body | part)
+    # the table seen between them: two objects
+    seen = depth.copy()
+    seen[40:80, 52:60] = 900.0
+    assert len(join_parts([body, part], seen)) == 2
+    # far behind the body's edge (a shadow on the table behind it): two objects
+    behind = depth.copy()
+    behind[part] = 600.0
+    assert len(join_parts([body, part], behind)) == 2
+    # as large as a body of its own: two objects
+    big = np.zeros_like(body)
+    big[20:100, 2:52] = True
+    other = depth.copy()
+    other[big] = 510.0
+    assert len(join_parts([body, big], other)) == 2

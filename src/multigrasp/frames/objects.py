@@ -17,6 +17,16 @@ FLAT_M = 0.045  # a region this low is split by geometry, not by the segmenter (
 # the labelled real frames: the utensils whole; the clutter benchmark the same)
 WINDOW_MARGIN_PX = 16  # how far past its cleaned core an object's thin parts first are sought
 WINDOW_EDGE_PX = 6  # the morphology reaches 4 px: a region this far inside a window is exact
+# A part seen apart from its body across the sensor's holes (a handle beyond the shadow
+# its body casts): a region this small beside a larger one, this near it in the image,
+# the pixels between them nearly all invalid, its facing edge this near the body's in
+# depth, is the larger one's (measured on the labelled real frames: a mug's handle is
+# 5 % of its body, 8.6 px, 100 % and 30 mm from it; the other pairs across holes, in
+# totes, are 18-26 % of their neighbour or 297 mm behind it)
+PART_SHARE = 0.15
+PART_GAP_PX = 12
+PART_HOLES = 0.9
+PART_DEPTH_MM = 40.0
 
 
 def objects_mask(valid: np.ndarray, along: np.ndarray | None, c: float) -> np.ndarray:
@@ -91,6 +101,7 @@ def find_objects(
         full = np.zeros_like(valid)
         full[win] = m
         regions.append(full)
+    regions = join_parts(regions, depth_mm)
     if split and along is not None and segmenter is not None:
         cut = segmenter.split(depth_mm, K, plane, regions, MIN_OBJECT_PX, along, core)
         regions = flat_by_geometry(regions, cut, depth_mm, K, plane, along)
@@ -111,6 +122,58 @@ def find_objects(
         hit = [m for m in masks if m[v, u]]
         masks = hit or masks[:1]
     return masks
+
+
+def join_parts(regions: list, depth_mm: np.ndarray) -> list:
+    """``regions`` with each part seen apart from its body across holes joined to it
+    (``PART_SHARE``, ``PART_GAP_PX``, ``PART_HOLES``, ``PART_DEPTH_MM``)."""
+    if len(regions) < 2:
+        return regions
+    areas = [int(r.sum()) for r in regions]
+    boxes = np.array([mask_box(r) for r in regions])
+    order = sorted(range(len(regions)), key=lambda i: -areas[i])
+    owner = list(range(len(regions)))
+    h, w = depth_mm.shape
+    r = PART_GAP_PX + 2
+    for small in reversed(order):
+        u0, v0, u1, v1 = boxes[small]
+        near = [
+            big
+            for big in order
+            if areas[big] * PART_SHARE >= areas[small]
+            and boxes[big][0] < u1 + r
+            and boxes[big][2] > u0 - r
+            and boxes[big][1] < v1 + r
+            and boxes[big][3] > v0 - r
+        ]
+        if not near:
+            continue
+        win = np.s_[max(0, v0 - r) : min(h, v1 + r), max(0, u0 - r) : min(w, u1 + r)]
+        part, d = regions[small][win], depth_mm[win]
+        to_part = cv2.distanceTransform((~part).view(np.uint8), cv2.DIST_L2, 5)
+        for big in near:
+            body = regions[big][win]
+            gap = float(to_part[body].min()) if body.any() else np.inf
+            if gap > PART_GAP_PX:
+                continue
+            to_body = cv2.distanceTransform((~body).view(np.uint8), cv2.DIST_L2, 5)
+            between = (to_part + to_body <= gap + 2) & ~part & ~body  # near-shortest paths
+            z_part = d[part & (to_body <= gap + 3) & (d > 0)]
+            z_body = d[body & (to_part <= gap + 3) & (d > 0)]
+            if not between.any() or not len(z_part) or not len(z_body):
+                continue
+            if (d[between] <= 0).mean() >= PART_HOLES and (
+                abs(float(np.median(z_part)) - float(np.median(z_body))) <= PART_DEPTH_MM
+            ):
+                owner[small] = big
+                break
+    joined: dict[int, np.ndarray] = {}
+    for i in order:  # largest first: a part's owner is larger, so it is there already
+        root = i
+        while owner[root] != root:
+            root = owner[root]
+        joined[root] = regions[i] if root not in joined else joined[root] | regions[i]
+    return [joined[i] for i in range(len(regions)) if i in joined]
 
 
 def flat_by_geometry(regions: list, cut: list, depth_mm, K: Intrinsics, plane, along) -> list:

@@ -97,11 +97,10 @@ def find_objects(
             break
         margin *= 2
     regions = []
-    for m in found:
+    for m in join_parts(found, depth_mm[win]):
         full = np.zeros_like(valid)
         full[win] = m
         regions.append(full)
-    regions = join_parts(regions, depth_mm)
     if split and along is not None and segmenter is not None:
         cut = segmenter.split(depth_mm, K, plane, regions, MIN_OBJECT_PX, along, core)
         regions = flat_by_geometry(regions, cut, depth_mm, K, plane, along)

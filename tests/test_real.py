@@ -143,7 +143,8 @@ def test_recall_backs_a_hand_out_of_the_seen_surface_along_its_approach():
         )
 
     out = back_off(into, depth, crop, K, table)
-    assert clear(out) and out.backed_off_m > 0
+    assert into.clear is None  # not checked yet
+    assert clear(out) and out.backed_off_m > 0 and out.clear
     assert out.position_m == pytest.approx(into.position_m - [0, 0, out.backed_off_m])
     one_less = out.backed_off_m - BACK_OFF_STEP_M
     assert not clear(replace(into, position_m=into.position_m - [0, 0, one_less]))
@@ -151,7 +152,10 @@ def test_recall_backs_a_hand_out_of_the_seen_surface_along_its_approach():
     far = HandConfiguration(
         np.diag([1.0, -1.0, -1.0]), np.array([0.0, 0.0, 1.02]), np.zeros(20), 1.0
     )
-    assert back_off(far, depth, crop, K, table) is far
+    stays = back_off(far, depth, crop, K, table)
+    assert stays.clear is False and not clear(stays)
+    assert stays.backed_off_m == 0.0 and np.array_equal(stays.position_m, far.position_m)
     # a hand already clear is not moved
     free = HandConfiguration(np.eye(3), np.array([0.0, 0.0, 0.9]), np.zeros(20), 1.0)
-    assert back_off(free, depth, crop, K, table).backed_off_m == 0.0
+    kept = back_off(free, depth, crop, K, table)
+    assert kept.backed_off_m == 0.0 and kept.clear

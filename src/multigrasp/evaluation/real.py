@@ -190,6 +190,7 @@ def method_checks(m, depth_mm: np.ndarray, K: Intrinsics, plane) -> dict:
     if m.configuration is not None:
         cfg = m.configuration
         out["backed_off_mm"] = MM_PER_M * cfg.backed_off_m
+        out["clear"] = cfg.clear  # recall's own verdict, on its crop (back_off)
         out["approach"] = [float(x) for x in cfg.approach]
         out["wrist_behind_mm"] = behind_surface_mm(cfg.position_m, depth_mm, K)
         out["pregrasp_behind_mm"] = behind_surface_mm(cfg.pregrasp_position(), depth_mm, K)
@@ -326,6 +327,7 @@ def summarise(per_frame: list[dict]) -> dict:
         totals[f"{name}point_behind_surface"] = sum(m["point_off"] for m in ms)
         totals[f"{name}wrist_inside_surface"] = sum(m["wrist_inside"] for m in ms)
         totals[f"{name}through_table"] = sum(m["through_table"] for m in ms)
+        totals[f"{name}marked_not_clear"] = sum(m.get("clear") is False for m in ms)
     return {
         "format": "multigrasp-eval-real",
         "tolerances": {

@@ -317,6 +317,7 @@ def real_table(res: dict) -> str:
         (f"point > {SURFACE_MM:.0f} mm behind the seen surface", "point_behind_surface"),
         ("wrist or pre-grasp inside or behind the seen surface", "wrist_inside_surface"),
         ("hand through the support plane", "through_table"),
+        ("marked not clear by recall (`clear: false`)", "marked_not_clear"),
     ):
         lines.append(f"| ... {say} | {t['labelled_' + key]} |")
     lines += [

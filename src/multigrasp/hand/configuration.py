@@ -79,6 +79,9 @@ class HandConfiguration:
     joints: np.ndarray  # (20,) rad, JOINT_NAMES order, within the joint limits
     scale: float  # hand size relative to the 0.18 m hand
     backed_off_m: float = 0.0  # how far recall moved it back along its approach (back_off)
+    # after back_off: whether its wrist and pre-grasp lie in front of the seen surface and
+    # the hand above the support (None: not checked, e.g. no intrinsics)
+    clear: bool | None = None
 
     @property
     def approach(self) -> np.ndarray:
@@ -111,6 +114,7 @@ class HandConfiguration:
             "joints": {n: float(v) for n, v in zip(JOINT_NAMES, self.joints)},
             "hand_scale": float(self.scale),
             "backed_off_m": float(self.backed_off_m),
+            "clear": self.clear,
         }
 
     def moveit_grasp(
@@ -164,8 +168,9 @@ def back_off(
     ``BACK_OFF_MAX_M`` at most, until its wrist and pre-grasp lie in front of the surface
     the crop image shows on their rays and the hand stays above the support ``plane``:
     the pose network places the hand from the image alone, and a wrist inside what the
-    camera sees is one a robot cannot bring there. Where no step clears it (a grasp of
-    the far side, whose approach points at the camera), it is returned as it was."""
+    camera sees is one a robot cannot bring there. -> the configuration moved, ``clear``;
+    where no step clears it (a grasp of the far side, whose approach points at the
+    camera), the configuration where it was, not ``clear``."""
     a = cfg.approach
     for k in range(round(BACK_OFF_MAX_M / BACK_OFF_STEP_M) + 1):
         t = k * BACK_OFF_STEP_M
@@ -177,8 +182,8 @@ def back_off(
             continue
         if plane is not None and below_support_mm(moved, plane) > THROUGH_TABLE_MM:
             continue
-        return moved
-    return cfg
+        return replace(moved, clear=True)
+    return replace(cfg, clear=False)
 
 
 def decode(

@@ -159,3 +159,47 @@ def test_recall_backs_a_hand_out_of_the_seen_surface_along_its_approach():
     free = HandConfiguration(np.eye(3), np.array([0.0, 0.0, 0.9]), np.zeros(20), 1.0)
     kept = back_off(free, depth, crop, K, table)
     assert kept.backed_off_m == 0.0 and kept.clear
+
+
+def test_recall_clears_its_hands_against_the_whole_frame(monkeypatch):
+    # the hand check sees the frame, not only the network's crop: a wrist or pre-grasp
+    # beyond the crop's edge is still checked
+    from multigrasp.assets import SAMPLES
+    from multigrasp.frames.depth import load_depth
+    from multigrasp.recall import recaller as R
+
+    seen = []
+    real = R.back_off
+
+    def spy(cfg, depth_mm, crop, K, plane=None, hole_px=0):
+        seen.append((depth_mm.shape, crop.size, hole_px))
+        return real(cfg, depth_mm, crop, K, plane, hole_px)
+
+    monkeypatch.setattr(R, "back_off", spy)
+    depth = load_depth(sorted(SAMPLES.glob("*_depth.png"))[0])
+    r = R.Recaller.load().recall(depth, Intrinsics.load(SAMPLES / "intrinsics.json"))
+    assert seen and all(s == (depth.shape, depth.shape[0], 2) for s in seen)
+    assert all(m.configuration.clear is not None for m in r.methods if m.configuration)
+
+
+def test_a_pregrasp_beyond_the_crops_edge_is_checked_against_the_frame():
+    from multigrasp.hand.configuration import back_off
+
+    # a table 1 m away and, at the right of the frame, a box top 0.6 m away; the crop is
+    # the frame's centre (u, v 68-131)
+    K = Intrinsics(200.0, 200.0, 100.0, 100.0, 200, 200)
+    frame = np.full((200, 200), 1000.0, np.float32)
+    frame[:, 170:] = 600.0
+    crop = Crop(68.0, 68.0, 1.0, 1.0, 64)
+    crop_image = frame[68:132, 68:132].copy()
+    # the wrist 10 cm in front of the table, off the crop; its pre-grasp 10 cm back
+    # along the approach lands behind the box top (u 176, 0.82 m deep)
+    R = np.array([[0.8, 0.0, -0.6], [0.0, 1.0, 0.0], [0.6, 0.0, 0.8]])
+    cfg = HandConfiguration(R, np.array([0.25, 0.0, 0.9]), np.zeros(20), 1.0)
+    assert K.fx * cfg.pregrasp_position()[0] / cfg.pregrasp_position()[2] + K.cx > 170
+    # the crop sees neither point: nothing to clear
+    assert back_off(cfg, crop_image, crop, K).clear
+    # the frame sees the pre-grasp inside the box: backing off (away from the table,
+    # toward the box) never clears it
+    whole = Crop(0.0, 0.0, 1.0, 1.0, 200)
+    assert back_off(cfg, frame, whole, K, hole_px=2).clear is False

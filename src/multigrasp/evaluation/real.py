@@ -190,7 +190,7 @@ def method_checks(m, depth_mm: np.ndarray, K: Intrinsics, plane) -> dict:
     if m.configuration is not None:
         cfg = m.configuration
         out["backed_off_mm"] = MM_PER_M * cfg.backed_off_m
-        out["clear"] = cfg.clear  # recall's own verdict, on its crop (back_off)
+        out["clear"] = cfg.clear  # recall's own verdict (hand.configuration.back_off)
         out["approach"] = [float(x) for x in cfg.approach]
         out["wrist_behind_mm"] = behind_surface_mm(cfg.position_m, depth_mm, K)
         out["pregrasp_behind_mm"] = behind_surface_mm(cfg.pregrasp_position(), depth_mm, K)

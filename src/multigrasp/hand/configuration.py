@@ -162,11 +162,17 @@ def below_support_mm(cfg: HandConfiguration, plane) -> float:
 
 
 def back_off(
-    cfg: HandConfiguration, depth_mm: np.ndarray, crop: Crop, K: Intrinsics, plane=None
+    cfg: HandConfiguration,
+    depth_mm: np.ndarray,
+    crop: Crop,
+    K: Intrinsics,
+    plane=None,
+    hole_px: int = 0,
 ) -> HandConfiguration:
     """The configuration moved back along its approach, ``BACK_OFF_STEP_M`` at a time and
     ``BACK_OFF_MAX_M`` at most, until its wrist and pre-grasp lie in front of the surface
-    the crop image shows on their rays and the hand stays above the support ``plane``:
+    the image ``depth_mm`` shows on their rays (a crop, or the frame with the identity
+    ``crop``; ``hole_px`` as in ``behind_mm``) and the hand stays above the support ``plane``:
     the pose network places the hand from the image alone, and a wrist inside what the
     camera sees is one a robot cannot bring there. -> the configuration moved, ``clear``;
     where no step clears it (a grasp of the far side, whose approach points at the
@@ -176,7 +182,8 @@ def back_off(
         t = k * BACK_OFF_STEP_M
         moved = replace(cfg, position_m=cfg.position_m - t * a, backed_off_m=t)
         inside = (
-            behind_mm(p, depth_mm, crop, K) for p in (moved.position_m, moved.pregrasp_position())
+            behind_mm(p, depth_mm, crop, K, hole_px)
+            for p in (moved.position_m, moved.pregrasp_position())
         )
         if any(d is not None and d > BEHIND_MM for d in inside):
             continue

@@ -188,7 +188,9 @@ class Recaller(Networks):
             warn = self._size_warnings(mask, depth, K)
             normal, offset = (None, None) if plane is None else (plane[0], float(plane[1]))
             others = None if every is None else every & ~mask
-            out.append(FrameCrop(crop, img, mask, K, warn, normal, offset, others, dict(parts)))
+            out.append(
+                FrameCrop(crop, img, mask, K, warn, normal, offset, others, dict(parts), depth)
+            )
         return out
 
     @torch.no_grad()
@@ -383,12 +385,19 @@ class Recaller(Networks):
         if r.intrinsics is None:
             return
         obj = None
+        # a hand is cleared against what the camera sees: the whole frame where there is
+        # one (a wrist or pre-grasp beyond the crop's edge, or a thin part the crop's
+        # pixels blur), else the crop
+        seen, crop, holes = r.object_depth_mm, r.crop, 0
+        if r.frame_depth_mm is not None:
+            seen, holes = r.frame_depth_mm, 2
+            crop = Crop(0.0, 0.0, 1.0, 1.0, seen.shape[0])
         for m in r.methods:
             if not m.graspable:
                 continue
             if m.configuration is not None:
                 m.configuration = back_off(
-                    m.configuration, r.object_depth_mm, r.crop, r.intrinsics, r.table_plane
+                    m.configuration, seen, crop, r.intrinsics, r.table_plane, holes
                 )
                 m.grasp_pose = m.configuration.grasp_pose()
             elif m.hand_points_m is not None:  # a model without a pose network

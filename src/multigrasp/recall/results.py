@@ -95,6 +95,7 @@ class FrameCrop:
     # seconds of the parts of cropping (per frame): "crop.table" fitting or checking the
     # table, "crop.objects" finding and splitting the objects (the segmenter's share)
     timings: dict[str, float] = field(default_factory=dict)
+    frame_depth_mm: np.ndarray | None = field(default=None, repr=False)  # the whole frame
 
 
 @dataclass
@@ -112,6 +113,8 @@ class RecallResult:
     table_normal: np.ndarray | None = None  # unit, camera frame, toward the camera
     others: np.ndarray | None = field(default=None, repr=False)  # the other objects' mask
     table_offset_m: float | None = None  # the support plane: table_normal . p = offset (m)
+    # the whole frame, mm (None: the frame was the crop): hands are cleared against it
+    frame_depth_mm: np.ndarray | None = field(default=None, repr=False)
 
     @classmethod
     def of(cls, f: FrameCrop, methods: list[GraspMethod], timings: dict) -> RecallResult:
@@ -127,6 +130,7 @@ class RecallResult:
             table_normal=f.table_normal,
             others=f.others,
             table_offset_m=f.table_offset_m,
+            frame_depth_mm=f.frame_depth_mm,
         )
 
     @property

@@ -45,6 +45,21 @@ def test_every_graspable_method_is_a_posed_hand_with_its_certainty(recalled):
     assert len(view.points) > 100
 
 
+def test_a_hand_recall_could_not_clear_says_so(recalled, tmp_path):
+    copy = tmp_path / "out"
+    shutil.copytree(recalled, copy)
+    path = next(copy.rglob("recall.json"))
+    data = json.loads(path.read_text())
+    first = _graspable(path)[0]
+    for m in data["methods"]:
+        if m["channel"] == first["channel"]:
+            m["configuration"]["clear"] = False
+    path.write_text(json.dumps(data))
+    labels = [label for label, *_ in load_views(copy)[FRAME.stem][0].hands]
+    said = [x for x in labels if x.endswith("not clear of what the camera sees")]
+    assert len(said) == 1 and said[0].startswith(f"channel {first['channel']}:")
+
+
 def test_a_folder_without_a_scene_is_a_clear_error(tmp_path):
     with pytest.raises(MultigraspError, match="multigrasp recall"):
         load_views(tmp_path)

@@ -41,6 +41,8 @@ def _labels(recall_json: Path) -> dict[str, str]:
         key = hand_node(m["channel"], m["certainty"])
         folded = [c for c in m.get("channels", []) if c != m["channel"]]
         also = f", also channel {', '.join(map(str, folded))}" if folded else ""
+        if (m.get("configuration") or {}).get("clear") is False:
+            also += ", not clear of what the camera sees"  # back-off could not clear it
         out[key] = f"channel {m['channel']}: certainty {m['certainty']:.2f}{also}"
     return out
 

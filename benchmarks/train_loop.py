@@ -23,8 +23,6 @@ import time
 import torch
 from torch.utils.data import DataLoader, default_collate
 
-from multigrasp.data.dataset import GraspDataset
-from multigrasp.models.normalise import InputNorm
 from multigrasp.models.registry import NETWORKS
 from multigrasp.training.config import TrainConfig
 from multigrasp.training.data import StepBatches, TrainItems
@@ -42,15 +40,13 @@ def main() -> None:
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     cfg = TrainConfig(data=args.data, out="", precision="fp32", batch_size=args.batch)
-    ds = GraspDataset(args.data, "training", augment=True, seed=cfg.seed, fill_holes=True)
-    items = TrainItems(ds, InputNorm(**cfg.norm), cfg.network("pose").get("frame", "crop"))
     kind = STAGES[args.network]
-    items = items if kind.reads_poses else items.without_poses()
+    items = TrainItems.of(cfg).for_stage(kind)
     spec = NETWORKS[args.network]
     upstream = {n: NETWORKS[n].build(cfg.network(n)).eval() for n in spec.needs}
     net = spec.build(cfg.network(args.network))
     opt = torch.optim.AdamW(net.parameters(), 1e-3)
-    stage = kind(cfg, items, upstream, torch.device("cpu"), InputNorm(**cfg.norm))
+    stage = kind(cfg, items, upstream, torch.device("cpu"), items.norm)
 
     def step(batch) -> None:
         loss, terms = stage.loss(net, batch, 0)

@@ -15,10 +15,9 @@ import time
 import torch
 
 from multigrasp.bench.training import time_training
-from multigrasp.data.dataset import GraspDataset
 from multigrasp.models.blocks import count_flops, count_parameters
-from multigrasp.models.normalise import InputNorm
 from multigrasp.models.registry import NETWORKS
+from multigrasp.training.config import TrainConfig
 from multigrasp.training.data import TrainItems
 
 
@@ -43,7 +42,7 @@ def main() -> None:
             f"{args.threads} threads)"
         )
     if args.data:
-        items = TrainItems(GraspDataset(args.data, "training", augment=True), InputNorm())
+        items = TrainItems.of(TrainConfig(data=args.data, out=""))  # as the loop reads it
         t0 = time.perf_counter()
         n = min(1000, len(items))
         for i in range(n):

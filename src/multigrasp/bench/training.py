@@ -15,7 +15,6 @@ from torch.utils.data import default_collate
 
 from multigrasp.bench.machine import timed
 from multigrasp.conventions import MS_PER_S
-from multigrasp.data.dataset import GraspDataset
 from multigrasp.models.normalise import InputNorm
 from multigrasp.models.registry import NETWORKS
 from multigrasp.synth.generate import SynthConfig, generate
@@ -54,8 +53,7 @@ def first_batch(data: str | Path, batch: int = 32) -> dict:
     """The first batch ``multigrasp train`` draws from the dataset ``data``, with its
     defaults (augmented, as the loop makes it)."""
     cfg = TrainConfig(data=str(data), out="")
-    ds = GraspDataset(data, "training", augment=cfg.augment, seed=cfg.seed, fill_holes=True)
-    items = TrainItems(ds, InputNorm(**cfg.norm), cfg.network("pose").get("frame", "crop"))
+    items = TrainItems.of(cfg)
     (keys,) = StepBatches(len(items), batch, cfg.seed, 0, 0, 1)
     return default_collate([items[k] for k in keys])
 

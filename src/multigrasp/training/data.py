@@ -55,6 +55,16 @@ class TrainItems(Dataset):
         # (the augmentation turns it after), and making it is a third of a sample's time
         self._labels: dict[int, PoseLabel] = {}
 
+    @classmethod
+    def of(cls, cfg, arrays=None) -> "TrainItems":
+        """The training split of ``cfg.data`` as ``multigrasp train`` reads it (a
+        ``TrainConfig``: its augmentation, seed, normalisation and pose frame; the crops'
+        holes filled before the augmentation); ``arrays``: ``load_arrays``'s, if read."""
+        ds = GraspDataset(
+            cfg.data, "training", augment=cfg.augment, seed=cfg.seed, arrays=arrays, fill_holes=True
+        )
+        return cls(ds, InputNorm(**cfg.norm), cfg.network("pose").get("frame", "crop"))
+
     def __len__(self) -> int:
         return len(self.ds)
 
@@ -63,6 +73,10 @@ class TrainItems(Dataset):
         view = copy.copy(self)
         view.poses = False
         return view
+
+    def for_stage(self, stage) -> "TrainItems":
+        """The items a training stage (class) reads: the pose labels only if it reads them."""
+        return self if stage.reads_poses else self.without_poses()
 
     def __getitem__(self, key) -> TrainSample:
         i, epoch = key

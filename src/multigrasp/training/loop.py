@@ -24,7 +24,7 @@ from tqdm import tqdm
 
 from multigrasp import __version__
 from multigrasp.conventions import CERTAINTY_THRESHOLD, HAND_BACKGROUND_MM
-from multigrasp.data.dataset import GraspDataset, load_arrays
+from multigrasp.data.dataset import load_arrays
 from multigrasp.data.format import dataset_provenance
 from multigrasp.files import atomic_write_json, read_json
 from multigrasp.models.io import load_model_dir, save_model_dir
@@ -94,7 +94,6 @@ class _Run:
 
     cfg: TrainConfig
     items: TrainItems
-    norm: InputNorm
     device: torch.device
     rank: int
     world: int
@@ -159,15 +158,10 @@ def train(
         atomic_write_json(run_dir / "config.json", cfg.to_dict())
     if world > 1:
         dist.barrier()
-    norm = InputNorm(**cfg.norm)
-    arrays = load_arrays(cfg.data)
-    ds = GraspDataset(
-        cfg.data, "training", augment=cfg.augment, seed=cfg.seed, arrays=arrays, fill_holes=True
-    )
+    items = TrainItems.of(cfg, load_arrays(cfg.data))
     run = _Run(
         cfg,
-        TrainItems(ds, norm, cfg.network("pose").get("frame", "crop")),
-        norm,
+        items,
         device,
         rank,
         world,
@@ -194,7 +188,7 @@ def train(
         run.log.close()
     summary["rank"], summary["world"] = rank, world
     if rank == 0:
-        summary["model"] = _write_model(cfg, run_dir, norm)
+        summary["model"] = _write_model(cfg, run_dir, items.norm)
         if (run_dir / "log.csv").exists():
             loss_figure(run_dir / "log.csv", run_dir / "loss.png")
     if world > 1:
@@ -223,9 +217,8 @@ def _train_network(run: _Run, name: str, si: int, upstream: dict) -> dict:
     torch.manual_seed(cfg.seed * 10 + si)
     net = NETWORKS[name].build(cfg.network(name)).to(device)
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    kind = STAGES[name]
-    items = run.items if kind.reads_poses else run.items.without_poses()
-    stage: Stage = kind(cfg, items, upstream, device, run.norm)
+    items = run.items.for_stage(STAGES[name])
+    stage: Stage = STAGES[name](cfg, items, upstream, device, items.norm)
     total = cfg.steps(name)
     last = run.ckpt_dir / f"{name}-last"
     start, began = _starting_point(run, name, net, opt, stage, last)

@@ -37,11 +37,13 @@ def test_fine_tuning_starts_from_the_init_segmenters_weights(tmp_path):
 
 def test_tables_rendered_by_two_workers_are_those_of_one(tmp_path, monkeypatch):
     monkeypatch.setattr(training, "CHUNK", 1)
-    one = training.render_tables(tmp_path / "one", 2, progress=False)
-    two = training.render_tables(tmp_path / "two", 2, progress=False, workers=2)
-    assert [p.name for p in one] == [p.name for p in two] and len(one) == 2
+    one = training.render_tables(tmp_path / "one", 2, progress=False, mixed=1)
+    two = training.render_tables(tmp_path / "two", 2, progress=False, workers=2, mixed=1)
+    assert [p.name for p in one] == [p.name for p in two] and len(one) == 3
+    assert [p.name.split("_")[0] for p in one] == ["tables", "tables", "mixed"]
     for a, b in zip(one, two):
         za, zb = np.load(a), np.load(b)
         for k in ("depth", "inst", "plane"):
             assert np.array_equal(za[k], zb[k], equal_nan=True)
-    assert training.render_tables(tmp_path / "two", 2, progress=False, workers=2) == two
+    again = training.render_tables(tmp_path / "two", 2, progress=False, workers=2, mixed=1)
+    assert again == two

@@ -27,7 +27,16 @@ def add(sub, fmt) -> None:
         type=Path,
         help="run directory: OUT/tables (rendered, kept), OUT/segmenter.safetensors",
     )
-    s.add_argument("--tables", type=COUNT, default=3200, help="rendered tables of 2-6 objects")
+    s.add_argument(
+        "--tables", type=COUNT, default=3200, help="rendered tables of 2-6 upright vessels"
+    )
+    s.add_argument(
+        "--mixed-tables",
+        type=WHOLE,
+        default=0,
+        help="rendered tables of 2-7 items besides: vessels upright, lying and stacked, "
+        "flat utensils, boxes and bottles",
+    )
     s.add_argument(
         "--workers", type=COUNT, default=1, help="processes rendering the tables side by side"
     )
@@ -59,7 +68,11 @@ def run(args) -> int:
 
     torch.set_num_threads(1)
     files = render_tables(
-        args.out / "tables", args.tables, progress=not args.quiet, workers=args.workers
+        args.out / "tables",
+        args.tables,
+        progress=not args.quiet,
+        workers=args.workers,
+        mixed=args.mixed_tables,
     )
     items = load_tables(files, progress=not args.quiet)
     path = train_segmenter(

@@ -316,17 +316,35 @@ def render_placed(
     intrinsics, world-from-camera pose, the objects, instances: i + 1 where object i is
     seen)."""
     shown = range(len(objects)) if shown is None else shown
-    K = PRESETS[camera]
     xy = np.mean([T[:2, 3] for T in poses], axis=0)
     target = np.array([xy[0], xy[1], 0.5 * max(o.height for o in objects)])
+    meshes = {i: objects[i].mesh.copy().apply_transform(poses[i]) for i in shown}
+    view = (camera, noise, distance_m, elevation_deg, azimuth_deg)
+    depth, K, T_wc, inst = render_meshes(meshes, target, rng, *view)
+    return depth, K, T_wc, objects, inst
+
+
+def render_meshes(
+    meshes: dict[int, trimesh.Trimesh],
+    target: np.ndarray,
+    rng: np.random.Generator,
+    camera: str = "kinect_v2",
+    noise: bool = True,
+    distance_m: float = 0.9,
+    elevation_deg: float = 40.0,
+    azimuth_deg: float = 30.0,
+):
+    """A whole frame of world-frame ``meshes`` on the table (instance index -> mesh,
+    indices under 245), the camera aimed at ``target``. Returns (depth uint16 mm,
+    intrinsics, world-from-camera pose, instances: i + 1 where mesh i is seen)."""
+    K = PRESETS[camera]
     T_wc, sensor = _user_camera(target, camera, noise, distance_m, elevation_deg, azimuth_deg)
-    first = 10  # surface labels 10, 11, ... name the objects
-    meshes = [objects[i].mesh.copy().apply_transform(poses[i]) for i in shown]
-    scene = Scene(meshes, [first + i for i in shown])
+    first = 10  # surface labels 10, 11, ... name the instances
+    scene = Scene(list(meshes.values()), [first + i for i in meshes])
     r = render_depth(scene, K, T_wc, (0, 0, K.width, K.height), sensor, rng)
     inst = np.where(r.label >= first, r.label - first + 1, 0).astype(np.uint8)
     inst[r.depth_mm <= 0] = 0
-    return depth_to_disk(r.depth_mm), K, T_wc, objects, inst
+    return depth_to_disk(r.depth_mm), K, T_wc, inst
 
 
 def clutter_table(rng: np.random.Generator, types=None):

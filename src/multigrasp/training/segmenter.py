@@ -1,15 +1,17 @@
 """Training the object splitter (``frames.segmenter``) on rendered cluttered tables.
 
-``render_tables`` draws tables of 2-6 objects of the training types as the clutter
-benchmark does (``synth.scene.clutter_table``: touching or a few cm apart, the Kinect v2
-model with its noise, 0.8-1.3 m, 30-60 degrees) and stores each chunk of tables as one
-``.npz`` (depth in mm, instances, the fitted table), written atomically: an interrupted
-run resumes at the first missing chunk. ``train_segmenter`` trains on random
-``CROP``-cell crops of their grids: binary cross-entropy on the valid cells, a smooth L1
-loss on the offsets of the cells of an object, AdamW with a cosine learning rate;
-checkpoints every ``checkpoint_every`` steps, from which a run resumes (the crops after
-a resume come from a new random stream, so a resumed run does not end bit for bit as
-an uninterrupted one would).
+``render_tables`` draws tables of 2-6 upright vessels of the training types as the
+clutter benchmark does (``synth.scene.clutter_table``: touching or a few cm apart, the
+Kinect v2 model with its noise, 0.8-1.3 m, 30-60 degrees) and, if asked, mixed tables
+(``synth.tables.mixed_table``: vessels also lying and stacked, flat utensils, boxes and
+bottles, seen from 0.6-1.4 m at up to 85 degrees). Each chunk of tables is one ``.npz``
+(depth in mm, instances, the fitted table), written atomically: an interrupted run
+resumes at the first missing chunk. ``train_segmenter`` trains on random ``CROP``-cell
+crops of their grids: binary cross-entropy on the valid cells, a smooth L1 loss on the
+offsets of the cells of an object, AdamW with a cosine learning rate; checkpoints every
+``checkpoint_every`` steps, from which a run resumes (the crops after a resume come
+from a new random stream, so a resumed run does not end bit for bit as an
+uninterrupted one would).
 """
 
 from __future__ import annotations
@@ -38,7 +40,8 @@ from multigrasp.models.segmenter import (
 )
 from multigrasp.synth.catalogue import DEFAULT_VAL_TYPES, FIXED_TYPES
 from multigrasp.synth.generate import worker_pool
-from multigrasp.synth.scene import clutter_table, render_placed
+from multigrasp.synth.scene import clutter_table, render_meshes, render_placed
+from multigrasp.synth.tables import mixed_table
 from multigrasp.training import checkpoint
 
 CHUNK = 50  # tables per file
@@ -48,17 +51,30 @@ OFFSET_BETA = 0.1  # smooth L1's switch point, in OFFSET_UNIT cells
 WARMUP = 100
 
 
-def _render_chunk(job) -> None:
-    """One chunk file of tables: ``job`` = (path, seed, start, count)."""
-
-    path, seed, start, count = job
-    types = [t for t in FIXED_TYPES if t not in DEFAULT_VAL_TYPES]
-    rng = np.random.default_rng([seed, 4242, start])
-    depth, inst, planes = [], [], []
-    for _ in range(count):
+def _table(rng: np.random.Generator, types, mixed: bool):
+    """One rendered table: (depth uint16 mm, intrinsics, instances)."""
+    if not mixed:
         objects, poses, view = clutter_table(rng, types)
         r = np.random.default_rng(int(rng.integers(1 << 30)))
         d, K, _, _, i = render_placed(objects, poses, r, "kinect_v2", True, *view)
+        return d, K, i
+    meshes, view = mixed_table(rng, types)
+    lo = np.min([m.bounds[0] for m in meshes], axis=0)
+    hi = np.max([m.bounds[1] for m in meshes], axis=0)
+    target = np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, 0.4 * hi[2]])
+    d, K, _, i = render_meshes(dict(enumerate(meshes)), target, rng, "kinect_v2", True, *view)
+    return d, K, i
+
+
+def _render_chunk(job) -> None:
+    """One chunk file of tables: ``job`` = (path, seed, start, count, mixed)."""
+
+    path, seed, start, count, mixed = job
+    types = [t for t in FIXED_TYPES if t not in DEFAULT_VAL_TYPES]
+    rng = np.random.default_rng([seed, 4242 + mixed, start])
+    depth, inst, planes = [], [], []
+    for _ in range(count):
+        d, K, i = _table(rng, types, mixed)
         plane = fit_table(d.astype(np.float32), K)
         depth.append(d)
         inst.append(i)
@@ -69,20 +85,26 @@ def _render_chunk(job) -> None:
 
 
 def render_tables(
-    out: Path, tables: int, seed: int = 1, progress: bool = True, workers: int = 1
+    out: Path,
+    tables: int,
+    seed: int = 1,
+    progress: bool = True,
+    workers: int = 1,
+    mixed: int = 0,
 ) -> list[Path]:
-    """``tables`` rendered tables in chunk files under ``out`` (the existing ones kept),
+    """``tables`` rendered tables of upright vessels (``clutter_table``) and ``mixed``
+    mixed ones (``mixed_table``) in chunk files under ``out`` (the existing ones kept),
     ``workers`` processes rendering chunks side by side (each chunk draws from its own
     seed, so the tables are the same for any number of workers)."""
 
     out.mkdir(parents=True, exist_ok=True)
-    starts = range(0, tables, CHUNK)
-    files = [out / f"tables_{seed}_{start:06d}.npz" for start in starts]
-    jobs = [
-        (path, seed, start, min(CHUNK, tables - start))
-        for path, start in zip(files, starts)
-        if not path.exists()
-    ]
+    files, jobs = [], []
+    for kind, count in (("tables", tables), ("mixed", mixed)):
+        for start in range(0, count, CHUNK):
+            path = out / f"{kind}_{seed}_{start:06d}.npz"
+            files.append(path)
+            if not path.exists():
+                jobs.append((path, seed, start, min(CHUNK, count - start), kind == "mixed"))
     done = len(files) - len(jobs)
     bar = tqdm(total=len(files), initial=done, desc="tables", unit="chunk", disable=not progress)
     if workers == 1 or len(jobs) < 2:

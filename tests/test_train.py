@@ -12,6 +12,7 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
+from multigrasp.errors import MultigraspError
 from multigrasp.heatmaps import near_labels, shifted
 from multigrasp.models.io import ModelError, load_model_dir, save_model_dir
 from multigrasp.training.config import TrainConfig
@@ -306,12 +307,19 @@ def test_the_declared_samples_are_what_the_datasets_give(tiny_dataset):
     assert set(ds[0]) == set(Observation.__annotations__)
     items = TrainItems(ds, InputNorm())
     assert set(items[(0, 0)]) == set(TrainSample.__annotations__)
-    # the networks that read no hand configuration get the same sample without its labels
-    pose_keys = set(TrainSample.__optional_keys__)
-    assert pose_keys == {"pose_rotation", "pose_offset_m", "joints", "hand_scale", "has_pose"}
-    lean, full = items.without_poses()[(1, 0)], items[(1, 0)]
-    assert set(lean) == set(full) - pose_keys and items.poses
-    assert all(np.array_equal(lean[k], full[k]) for k in lean)
+    # each network gets the keys its stage reads, with the values of the full sample
+    from multigrasp.training.data import POSE_FIELDS
+    from multigrasp.training.stages import STAGES
+
+    assert set(TrainSample.__optional_keys__) == POSE_FIELDS
+    full = items[(1, 3)]
+    for stage in STAGES.values():
+        lean = items.for_stage(stage)[(1, 3)]
+        assert set(lean) == stage.reads and stage.reads < set(full)
+        assert all(np.array_equal(lean[k], full[k]) for k in lean), stage.name
+    assert POSE_FIELDS <= STAGES["pose"].reads and not POSE_FIELDS & STAGES["hand"].reads
+    with pytest.raises(MultigraspError, match="no training field"):
+        items.select({"x", "depth"})
 
 
 def test_auto_precision_is_bf16_only_where_the_device_computes_it(monkeypatch):

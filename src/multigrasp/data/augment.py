@@ -56,17 +56,27 @@ def warp(image: np.ndarray, M: np.ndarray, t: np.ndarray, order: int, fill: floa
     )
 
 
+# the images a transform warps: (interpolation order, fill beyond the border; None
+# repeats it). Depth and hand images nearest neighbour, so no depth mixes across edges
+WARPS = {
+    "depth_mm": (0, None),
+    "object_mask": (0, 0.0),
+    "heatmap": (1, 0.0),
+    "hand_depth_mm": (0, HAND_BACKGROUND_MM),
+    "hand_mask": (0, 0.0),
+}
+
+
 def augment_sample(sample: dict, rng: np.random.Generator, cfg: AugmentConfig = AugmentConfig()):
-    """Apply one random transform to a sample dict (see dataset.GraspDataset) in place."""
+    """Apply one random transform to a sample dict (see dataset.GraspDataset) in place:
+    to those of its images and pixel positions it has (at least one image)."""
     M, t = random_transform(rng, cfg)
-    size = sample["depth_mm"].shape[-1]
-    # depth and hand images: nearest neighbour, so no depth mixes across edges
-    sample["depth_mm"] = warp(sample["depth_mm"], M, t, 0, None)
-    sample["object_mask"] = warp(sample["object_mask"], M, t, 0, 0.0)
-    sample["heatmap"] = warp(sample["heatmap"], M, t, 1, 0.0)
-    sample["hand_depth_mm"] = warp(sample["hand_depth_mm"], M, t, 0, HAND_BACKGROUND_MM)
-    sample["hand_mask"] = warp(sample["hand_mask"], M, t, 0, 0.0)
+    size = next(v.shape[-1] for k, v in sample.items() if k in WARPS)
+    for key, (order, fill) in WARPS.items():
+        if key in sample:
+            sample[key] = warp(sample[key], M, t, order, fill)
     for key in ("grasp_uv", "afforded_uv", "lookalike_uv"):
-        sample[key] = transform_points(sample[key], M, t, size)
+        if key in sample:
+            sample[key] = transform_points(sample[key], M, t, size)
     sample["augment_M"] = M.astype(np.float32)  # hand configurations turn with the image
     return sample

@@ -22,6 +22,19 @@ from multigrasp.errors import MultigraspError
 from multigrasp.models.normalise import fill_invalid
 
 SPLITS = {"training": 0, "validation": 1}
+# an observation's fields that the augmentation moves: images and pixel positions
+IMAGES = frozenset(
+    (
+        "depth_mm",
+        "object_mask",
+        "heatmap",
+        "hand_depth_mm",
+        "hand_mask",
+        "grasp_uv",
+        "afforded_uv",
+        "lookalike_uv",
+    )
+)
 
 
 class Observation(TypedDict):
@@ -146,19 +159,25 @@ class GraspDataset(Dataset):
         return len(self.indices)
 
     def __getitem__(self, i: int) -> Observation:
+        return self.observation(i)
+
+    def observation(self, i: int, images: frozenset[str] = IMAGES) -> Observation:
+        """Item ``i`` with only the ``images`` (of ``IMAGES``) made and augmented: the
+        others are left out (training reads a few; each one warped costs)."""
         a = self.arrays
         s = int(self.indices[i])
         v = int(a["view"][s])
-        sample = {
-            "depth_mm": self._depth_mm(v),
-            "object_mask": a["object_mask"][v].astype(np.float32),
-            "heatmap": heatmap_from_disk(a["heatmap"][s]),
-            "hand_depth_mm": a["hand_depth_mm"][s].astype(np.float32),
-            "hand_mask": a["hand_mask"][s].astype(np.float32),
-            "grasp_uv": a["grasp_uv"][s].astype(np.float32),
-            "afforded_uv": a["afforded_uv"][v].astype(np.float32),
-            "lookalike_uv": a["lookalike_uv"][v].astype(np.float32),
+        make = {
+            "depth_mm": lambda: self._depth_mm(v),
+            "object_mask": lambda: a["object_mask"][v].astype(np.float32),
+            "heatmap": lambda: heatmap_from_disk(a["heatmap"][s]),
+            "hand_depth_mm": lambda: a["hand_depth_mm"][s].astype(np.float32),
+            "hand_mask": lambda: a["hand_mask"][s].astype(np.float32),
+            "grasp_uv": lambda: a["grasp_uv"][s].astype(np.float32),
+            "afforded_uv": lambda: a["afforded_uv"][v].astype(np.float32),
+            "lookalike_uv": lambda: a["lookalike_uv"][v].astype(np.float32),
         }
+        sample = {k: f() for k, f in make.items() if k in images}
         sample["augment_M"] = np.eye(2, dtype=np.float32)
         if self.augment:
             augment_sample(

@@ -40,13 +40,33 @@ class TrainSample(TypedDict):
     has_pose: NotRequired[bool]  # the observation has a hand configuration
 
 
+POSE_FIELDS = frozenset(("pose_rotation", "pose_offset_m", "joints", "hand_scale", "has_pose"))
+FIELDS = frozenset(TrainSample.__annotations__)
+# the observation's images (data.dataset.IMAGES) each field is made from
+_IMAGES_OF = {
+    "x": "depth_mm",
+    "ref_mm": "depth_mm",
+    "heatmap": "heatmap",
+    "hand_mask": "hand_mask",
+    "hand_depth_mm": "hand_depth_mm",
+    "grasp_uv": "grasp_uv",
+    "afforded_uv": "afforded_uv",
+    "afforded_ok": "afforded_uv",
+    "lookalike_uv": "lookalike_uv",
+    "lookalike_ok": "lookalike_uv",
+}
+
+
 class TrainItems(Dataset):
     """Observations as network-ready arrays; items are addressed by (index, epoch).
-    ``poses``: with the hand configuration's labels (``without_poses`` for the networks
-    that do not read them: making a label is the costliest part of a first epoch)."""
+    ``fields``: the TrainSample keys made (``select``: those a network reads; each image
+    left out is a warp saved, and the pose labels are the costliest part of a first
+    epoch)."""
 
     def __init__(self, ds: GraspDataset, norm: InputNorm, pose_frame: str = "crop"):
-        self.ds, self.norm, self.pose_frame, self.poses = ds, norm, pose_frame, True
+        self.ds, self.norm, self.pose_frame = ds, norm, pose_frame
+        self.fields = FIELDS
+        self._images = frozenset(_IMAGES_OF.values())
         self.families = sorted({t["family"] for t in ds.info["object_types"]})
         self.family_of_type = np.array(
             [self.families.index(t["family"]) for t in ds.info["object_types"]], np.int64
@@ -68,35 +88,41 @@ class TrainItems(Dataset):
     def __len__(self) -> int:
         return len(self.ds)
 
-    def without_poses(self) -> "TrainItems":
-        """The same items without the pose labels (the dataset and caches shared)."""
+    def select(self, fields) -> "TrainItems":
+        """The same items with only ``fields`` (TrainSample keys) made (the dataset and
+        caches shared)."""
+        unknown = set(fields) - FIELDS
+        if unknown:
+            raise MultigraspError(f"no training field {sorted(unknown)}; known: {sorted(FIELDS)}")
         view = copy.copy(self)
-        view.poses = False
+        view.fields = frozenset(fields)
+        view._images = frozenset(_IMAGES_OF[f] for f in view.fields if f in _IMAGES_OF)
         return view
 
     def for_stage(self, stage) -> "TrainItems":
-        """The items a training stage (class) reads: the pose labels only if it reads them."""
-        return self if stage.reads_poses else self.without_poses()
+        """The items a training stage (class) reads (its ``reads``)."""
+        return self.select(stage.reads)
 
     def __getitem__(self, key) -> TrainSample:
         i, epoch = key
         self.ds.set_epoch(epoch)
-        s = self.ds[i]
-        x, ref = normalise(s["depth_mm"], self.norm)
-        return TrainSample(
-            x=x[None],
-            ref_mm=np.float32(ref),
-            heatmap=s["heatmap"],
-            hand_mask=s["hand_mask"],
-            hand_depth_mm=s["hand_depth_mm"],
-            grasp_uv=s["grasp_uv"],
-            afforded_uv=np.nan_to_num(s["afforded_uv"], nan=NO_PLACE_PX),
-            afforded_ok=s["afforded_kind"] >= 0,
-            lookalike_uv=np.nan_to_num(s["lookalike_uv"], nan=NO_PLACE_PX),
-            lookalike_ok=s["lookalike_kind"] >= 0,
-            family=self.family_of_type[s["object_type"]],
-            **(self.pose_targets(int(s["index"]), s["augment_M"]) if self.poses else {}),
-        )
+        s = self.ds.observation(i, self._images)
+        want = self.fields
+        out = {}
+        if "depth_mm" in s:
+            x, ref = normalise(s["depth_mm"], self.norm)
+            out["x"], out["ref_mm"] = x[None], np.float32(ref)
+        for k in ("heatmap", "hand_mask", "hand_depth_mm", "grasp_uv"):
+            if k in s:
+                out[k] = s[k]
+        for k in ("afforded", "lookalike"):
+            if f"{k}_uv" in s:
+                out[f"{k}_uv"] = np.nan_to_num(s[f"{k}_uv"], nan=NO_PLACE_PX)
+                out[f"{k}_ok"] = s[f"{k}_kind"] >= 0
+        out["family"] = self.family_of_type[s["object_type"]]
+        if want & POSE_FIELDS:
+            out.update(self.pose_targets(int(s["index"]), s["augment_M"]))
+        return TrainSample(**{k: v for k, v in out.items() if k in want})
 
     def pose_targets(self, s: int, M: np.ndarray) -> dict:
         """The pose network's labels of observation ``s`` (hand.pose_labels.pose_label),

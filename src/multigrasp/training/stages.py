@@ -29,18 +29,18 @@ from multigrasp.losses import (
 from multigrasp.models.normalise import InputNorm
 from multigrasp.models.pose import OFFSET_UNIT_M, rotation_6d_to_matrix
 from multigrasp.training.config import TrainConfig, TrainingError
-from multigrasp.training.data import TrainItems
+from multigrasp.training.data import FIELDS, POSE_FIELDS, TrainItems
 
 log = logging.getLogger(__name__)
 
 
 class Stage:
     """The part of training that is one network's own. ``upstream`` holds the trained
-    networks it ``needs`` (registry), in eval mode; ``reads_poses``: its batches carry
-    the hand configuration's labels."""
+    networks it ``needs`` (registry), in eval mode; ``reads``: the batch keys (TrainSample)
+    that its loss and ``begin`` read, the only ones made for it."""
 
     name = ""
-    reads_poses = False
+    reads: frozenset[str] = FIELDS
 
     def __init__(self, cfg: TrainConfig, items: TrainItems, upstream: dict, device, norm):
         self.cfg, self.items, self.upstream, self.device = cfg, items, upstream, device
@@ -74,6 +74,7 @@ class PositionStage(Stage):
     channel's win count and peak value, so a dead or saturated channel shows."""
 
     name = "position"
+    reads = frozenset(("x", "heatmap"))
 
     def __init__(self, *args):
         super().__init__(*args)
@@ -139,6 +140,7 @@ class HandStage(Stage):
     teacher forcing); a depth-only network (Fig. 4 c) regresses every pixel."""
 
     name = "hand"
+    reads = frozenset(("x", "ref_mm", "heatmap", "hand_mask", "hand_depth_mm"))
 
     def loss(self, model, batch, step):
         x = batch["x"]
@@ -190,6 +192,7 @@ class CertaintyStage(Stage):
     (or by the paper's per-family channels), plus the documented extra examples."""
 
     name = "certainty"
+    reads = frozenset(("x", "afforded_uv", "afforded_ok", "lookalike_uv", "lookalike_ok", "family"))
 
     def __init__(self, *args):
         super().__init__(*args)
@@ -270,7 +273,7 @@ class PoseStage(Stage):
     configuration in the crop frame (hand.pose_labels; losses.pose_loss)."""
 
     name = "pose"
-    reads_poses = True
+    reads = frozenset(("x", "heatmap")) | POSE_FIELDS
 
     def loss(self, model, batch, step):
         keep = batch["has_pose"]

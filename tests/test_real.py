@@ -73,6 +73,22 @@ def test_the_3d_checks_on_a_flat_frame_at_one_metre():
         assert (below_support_mm(cfg, (up, -1.0)) > 0) == below
 
 
+def test_a_point_is_checked_where_it_lies_not_at_its_methods_pixel():
+    """A peak on a hole of the sensor: recall moved its point onto the surface 6 px
+    away; the check looks near the point's own pixel, where the surface is seen."""
+    from multigrasp.evaluation.real import method_checks
+
+    K = Intrinsics(500.0, 500.0, 50.0, 50.0, 100, 100)
+    depth = np.full((100, 100), 1000.0, np.float32)
+    depth[40:61, 40:55] = 0.0  # a hole around the method's pixel (50, 50)
+    m = _method(0, (50, 50))
+    m.point_m = np.array([0.012, 0.0, 1.0])  # frame pixel (56, 50): seen, at 1 m
+    got = method_checks(m, depth, K, None)
+    assert got["point_behind_mm"] == pytest.approx(0.0) and not got["point_off"]
+    m.point_m = np.array([0.0, 0.0, 1.0])  # at the hole itself: nothing seen to check
+    assert method_checks(m, depth, K, None)["point_off"]
+
+
 def test_labels_files_are_checked(tmp_path):
     bad = tmp_path / "labels.json"
     for text, says in [

@@ -284,6 +284,27 @@ def test_a_point_seen_through_a_handle_lies_on_the_handle():
     assert surface_point(wide, (32, 32), crop, K, r <= 10, table)[2] == pytest.approx(1.0)
 
 
+def test_a_peak_on_a_sensor_hole_takes_the_nearest_valid_pixel_of_the_object():
+    from multigrasp.camera import Crop
+    from multigrasp.hand.surface import surface_point
+
+    K = Intrinsics(100.0, 100.0, 32.0, 32.0, 64, 64)
+    crop = Crop(0.0, 0.0, 1.0, 1.0, 64)
+    vs, us = np.mgrid[:64, :64]
+    depth = np.full((64, 64), 1000.0, np.float32)  # the table
+    on = (np.abs(us - 32) <= 10) & (np.abs(vs - 32) <= 10)
+    depth[on] = 700.0 + us[on]  # the object: depth grows with u
+    depth[26:39, 22:38] = 0.0  # a hole of the sensor: 7 px to the object's left edge,
+    # 6 px down to its valid rows, the table 11 px away to the left
+    p = surface_point(depth, (35.5, 32.0), crop, K, on, (np.array([0.0, 0.0, -1.0]), -1.0))
+    ((u, v),) = project(p[None], K)
+    assert (round(u), round(v)) == (38, 32)  # the nearest valid pixel, 3 px to the right
+    assert p[2] == pytest.approx(0.738)  # at its own depth
+    # without the object's mask the nearest valid pixel may be any
+    far = surface_point(depth, (23.0, 32.0), crop, K, None, None)
+    assert far[2] == pytest.approx(1.0) and round(project(far[None], K)[0][0]) == 21
+
+
 def test_a_point_in_a_rendered_ring_handle_s_opening_lies_on_the_ring():
     """A ring (a handle's loop: 25 mm radius, a 6 mm tube) standing on a foot, ray cast
     from 0.5 m: through its opening the camera sees the table 10 cm behind it. The

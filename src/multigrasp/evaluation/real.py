@@ -16,9 +16,10 @@ and then scored:
   outside both boxes; an invented handle: that, on an object whose handle is hidden or
   absent (boxes widened by ``BOX_SLACK_PX``, the labels' precision);
 - in 3-D, for every graspable method of the frame: its point no more than
-  ``SURFACE_MM`` behind the front-most surface seen within ``SURFACE_PX`` of its
-  pixel; its wrist and pre-grasp not inside or behind the seen surface along their
-  camera rays (``BEHIND_MM``); its executable hand not through the support plane
+  ``SURFACE_MM`` behind the front-most surface seen within ``SURFACE_PX`` of the pixel
+  it projects to (the method's pixel, unless recall moved the point onto the surface);
+  its wrist and pre-grasp not inside or behind the seen surface along their camera
+  rays (``BEHIND_MM``); its executable hand not through the support plane
   (``THROUGH_TABLE_MM``).
 
 Objects labelled ``whole: false`` (a pile boxed as one, a transparent or mesh object
@@ -34,7 +35,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from multigrasp.camera import Crop, Intrinsics
+from multigrasp.camera import Crop, Intrinsics, project
 from multigrasp.conventions import MM_PER_M
 from multigrasp.errors import MultigraspError
 from multigrasp.files import read_json
@@ -46,7 +47,7 @@ WHOLE_COVER = 0.8  # share of the labelled box the found object's box must cover
 WHOLE_IOU = 0.5  # ... with at least this box IoU, to count as found whole
 BOX_SLACK_PX = 8  # the labels' boxes are good to about this many pixels
 SURFACE_MM = 20.0  # a grasp point farther than this behind the front-most surface ...
-SURFACE_PX = 4  # ... seen within this many pixels of its frame pixel is seen through it
+SURFACE_PX = 4  # ... seen within this many pixels of its own pixel is seen through it
 KINDS = ("rim", "side", "handle", "knob", "top_handle", "tab")
 
 
@@ -186,7 +187,8 @@ def method_checks(m, depth_mm: np.ndarray, K: Intrinsics, plane) -> dict:
         "below_table_mm": None,
     }
     if m.point_m is not None:
-        out["point_behind_mm"] = behind_front_mm(m.point_m, m.uv_frame, depth_mm, K)
+        at = project(np.asarray(m.point_m, float)[None], K)[0]
+        out["point_behind_mm"] = behind_front_mm(m.point_m, at, depth_mm, K)
     if m.configuration is not None:
         cfg = m.configuration
         out["backed_off_mm"] = MM_PER_M * cfg.backed_off_m

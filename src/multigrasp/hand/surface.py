@@ -45,15 +45,26 @@ def surface_point(depth_mm: np.ndarray, uv, crop: Crop, K: Intrinsics, on_object
     edge), within ``EDGE_RADIUS_PX`` elsewhere (a peak on a depth edge, the far side
     seen past the near rim). The point is then the nearest pixel of that surface, at
     its own place and depth. ``on_object``: (S, S) bool, the crop pixels of the object
-    found (None: every pixel)."""
+    found (None: every pixel). A peak on a hole of the sensor moves first to the
+    nearest valid pixel of the object: a point at a borrowed depth would lie where the
+    camera sees nothing."""
+    v, u = int(uv[1]), int(uv[0])
+    h, w = depth_mm.shape
+    if 0 <= v < h and 0 <= u < w and not depth_mm[v, u] > 0:
+        valid = depth_mm > 0
+        if on_object is not None and (valid & on_object).any():
+            valid &= on_object
+        vs, us = np.nonzero(valid)
+        if len(vs):
+            k = int(np.argmin(np.square(vs - v) + np.square(us - u)))
+            v, u = int(vs[k]), int(us[k])
+            uv = (float(u), float(v))
     p = grasp_point(depth_mm, uv, crop, K)
     if not np.all(np.isfinite(p)):
         return p
     at_support = plane is not None and abs(float(np.asarray(plane[0]) @ p) - plane[1]) <= (
         SUPPORT_TOL_M
     )
-    v, u = int(uv[1]), int(uv[0])
-    h, w = depth_mm.shape
     r = HOLE_RADIUS_PX if at_support else EDGE_RADIUS_PX
     v0, v1, u0, u1 = max(v - r, 0), min(v + r + 1, h), max(u - r, 0), min(u + r + 1, w)
     vs, us = np.mgrid[v0:v1, u0:u1]

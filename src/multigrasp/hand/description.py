@@ -10,6 +10,7 @@ URDF has no capsule, so each is a cylinder with a sphere at either end.
 
 from __future__ import annotations
 
+import functools
 import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
@@ -198,6 +199,14 @@ def urdf(scale: float = 1.0) -> str:
     return '<?xml version="1.0"?>\n' + ET.tostring(robot, encoding="unicode") + "\n"
 
 
+@functools.lru_cache(maxsize=8)
+def _quat(rotation: bytes) -> str:
+    """A joint frame's rotation (3, 3) float64, as bytes, as an MJCF ``quat``: the hand has
+    two (the identity and the thumb's), and a grasp check builds the hand anew."""
+    R = np.frombuffer(rotation).reshape(3, 3)
+    return nums(Rotation.from_matrix(R).as_quat(scalar_first=True))
+
+
 def mjcf_body(parent: ET.Element, scale: float = 1.0, name: str = "palm") -> ET.Element:
     """Add the hand under ``parent`` (a MJCF ``worldbody`` or body): returns the palm body.
     Geoms are capsules with the hand's radii; masses come from TISSUE_DENSITY."""
@@ -215,13 +224,12 @@ def mjcf_body(parent: ET.Element, scale: float = 1.0, name: str = "palm") -> ET.
         )
     bodies = {"palm": palm}
     for j in joints(scale):
-        quat = Rotation.from_matrix(j.rotation).as_quat(scalar_first=True)
         body = ET.SubElement(
             bodies[j.parent],
             "body",
             name=j.child,
             pos=nums(j.origin),
-            quat=nums(quat),
+            quat=_quat(np.ascontiguousarray(j.rotation, float).tobytes()),
         )
         ET.SubElement(
             body,

@@ -10,6 +10,19 @@ from multigrasp.camera import Crop, Intrinsics, project, unproject
 from multigrasp.conventions import MM_PER_M
 
 
+def nearest_valid(depth_mm: np.ndarray, v: int, u: int, among=None) -> tuple[int, int] | None:
+    """The valid pixel (v, u) of ``depth_mm`` nearest (v, u), of those in the bool mask
+    ``among`` where it has any; None where no pixel is valid."""
+    valid = depth_mm > 0
+    if among is not None and (valid & among).any():
+        valid &= among
+    vs, us = np.nonzero(valid)
+    if len(vs) == 0:
+        return None
+    k = int(np.argmin(np.square(vs - v) + np.square(us - u)))
+    return int(vs[k]), int(us[k])
+
+
 def depth_at(depth_mm: np.ndarray, uv) -> float:
     """The crop's depth (mm) at an integer-truncated pixel, or at the nearest valid one
     where it is a hole (recall's rule for a method's 3-D point)."""
@@ -17,11 +30,8 @@ def depth_at(depth_mm: np.ndarray, uv) -> float:
     h, w = depth_mm.shape
     if 0 <= v < h and 0 <= u < w and depth_mm[v, u] > 0:
         return float(depth_mm[v, u])
-    vs, us = np.nonzero(depth_mm > 0)
-    if len(vs) == 0:
-        return float("nan")
-    k = np.argmin((vs - v) ** 2 + (us - u) ** 2)
-    return float(depth_mm[vs[k], us[k]])
+    at = nearest_valid(depth_mm, v, u)
+    return float("nan") if at is None else float(depth_mm[at])
 
 
 def grasp_point(depth_mm: np.ndarray, uv, crop: Crop, K: Intrinsics) -> np.ndarray:
@@ -51,14 +61,9 @@ def surface_point(depth_mm: np.ndarray, uv, crop: Crop, K: Intrinsics, on_object
     v, u = int(uv[1]), int(uv[0])
     h, w = depth_mm.shape
     if 0 <= v < h and 0 <= u < w and not depth_mm[v, u] > 0:
-        valid = depth_mm > 0
-        if on_object is not None and (valid & on_object).any():
-            valid &= on_object
-        vs, us = np.nonzero(valid)
-        if len(vs):
-            k = int(np.argmin(np.square(vs - v) + np.square(us - u)))
-            v, u = int(vs[k]), int(us[k])
-            uv = (float(u), float(v))
+        at = nearest_valid(depth_mm, v, u, on_object)
+        if at is not None:
+            (v, u), uv = at, (float(at[1]), float(at[0]))
     p = grasp_point(depth_mm, uv, crop, K)
     if not np.all(np.isfinite(p)):
         return p

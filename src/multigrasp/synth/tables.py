@@ -11,6 +11,8 @@ instance of its own that may touch others.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import trimesh
 from scipy.spatial import ConvexHull, cKDTree
@@ -105,8 +107,8 @@ class _Footprint:
     (``CELL_M`` apart), its filled cells (a footprint inside another is at distance 0)
     and its hull's half-planes."""
 
-    def __init__(self, meshes, at=(0.0, 0.0)):
-        xy = np.concatenate([m.vertices[:, :2] for m in meshes]) + np.asarray(at)
+    def __init__(self, meshes):
+        xy = np.concatenate([m.vertices[:, :2] for m in meshes])
         hull = ConvexHull(xy)
         self.ring, self.planes = xy[hull.vertices], hull.equations
         self.lo, self.hi = xy.min(axis=0), xy.max(axis=0)
@@ -120,9 +122,14 @@ class _Footprint:
                 for a, b in zip(self.ring, np.roll(self.ring, -1, axis=0))
             ]
         )
+
+    @functools.cached_property
+    def tree(self) -> cKDTree:
+        """The filled cells and the edge points (built once the footprint is placed: the
+        one being slid in is only queried against)."""
         u, v = np.meshgrid(*(np.arange(a, b + CELL_M, CELL_M) for a, b in zip(self.lo, self.hi)))
         cells = np.c_[u.ravel(), v.ravel()]
-        self.tree = cKDTree(np.concatenate([cells[self.inside(cells)], self.edges]))
+        return cKDTree(np.concatenate([cells[self.inside(cells)], self.edges]))
 
     def inside(self, pts: np.ndarray, shift=(0.0, 0.0)) -> np.ndarray:
         return ((pts - np.asarray(shift)) @ self.planes[:, :2].T + self.planes[:, 2] <= 1e-9).all(

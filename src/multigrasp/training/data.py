@@ -57,6 +57,11 @@ _IMAGES_OF = {
 }
 
 
+def _images_for(fields) -> frozenset[str]:
+    """The observation's images that the TrainSample keys ``fields`` are made from."""
+    return frozenset(_IMAGES_OF[f] for f in fields if f in _IMAGES_OF)
+
+
 class TrainItems(Dataset):
     """Observations as network-ready arrays; items are addressed by (index, epoch).
     ``fields``: the TrainSample keys made (``select``: those a network reads; each image
@@ -65,8 +70,7 @@ class TrainItems(Dataset):
 
     def __init__(self, ds: GraspDataset, norm: InputNorm, pose_frame: str = "crop"):
         self.ds, self.norm, self.pose_frame = ds, norm, pose_frame
-        self.fields = FIELDS
-        self._images = frozenset(_IMAGES_OF.values())
+        self.fields, self._images = FIELDS, _images_for(FIELDS)
         self.families = sorted({t["family"] for t in ds.info["object_types"]})
         self.family_of_type = np.array(
             [self.families.index(t["family"]) for t in ds.info["object_types"]], np.int64
@@ -96,7 +100,7 @@ class TrainItems(Dataset):
             raise MultigraspError(f"no training field {sorted(unknown)}; known: {sorted(FIELDS)}")
         view = copy.copy(self)
         view.fields = frozenset(fields)
-        view._images = frozenset(_IMAGES_OF[f] for f in view.fields if f in _IMAGES_OF)
+        view._images = _images_for(view.fields)
         return view
 
     def for_stage(self, stage) -> "TrainItems":

@@ -9,7 +9,7 @@ import torch
 from torch import nn
 
 from multigrasp.models.blocks import count_flops, count_parameters, for_inference
-from multigrasp.models.normalise import InputNorm, fill_invalid, normalise
+from multigrasp.models.normalise import InputNorm, fill_invalid, normalise, normalise_many
 from multigrasp.models.registry import NETWORKS, build
 from multigrasp.training.stages import STAGES
 
@@ -150,6 +150,25 @@ def test_normalise_fills_holes_and_centres_on_the_object():
     assert x[32, 32] == 0.0
     with pytest.raises(ValueError, match="no valid pixel"):
         fill_invalid(np.zeros((8, 8)))
+
+
+def test_normalise_many_is_each_crop_normalised_against_np_median():
+    # a batch with holes in some crops and repeated depths (ties at the median), against
+    # the rule computed independently: nearest-valid fill, np.median of the centre window
+    rng = np.random.default_rng(3)
+    crops = np.round(rng.uniform(500, 1500, (6, 32, 32)) / 40) * 40
+    crops[1, :3, :3], crops[4, 10, 12] = 0.0, np.nan
+    norm = InputNorm(centre_px=7)  # an odd window: the middle value itself
+    for n in (InputNorm(), norm):
+        xs, refs = normalise_many(crops, n)
+        for c, x, ref in zip(crops, xs, refs):
+            filled = fill_invalid(c)
+            a = (32 - n.centre_px) // 2
+            want = np.median(filled[a : a + n.centre_px, a : a + n.centre_px])
+            assert ref == want and np.array_equal(x, normalise(c, n)[0])
+            assert np.array_equal(x, np.clip((filled - want) / n.scale_mm, -n.clip, n.clip))
+    with pytest.raises(ValueError, match="no valid pixel"):
+        normalise_many(np.zeros((2, 8, 8)), InputNorm())
 
 
 @pytest.fixture(scope="module")

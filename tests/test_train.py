@@ -318,6 +318,10 @@ def test_the_declared_samples_are_what_the_datasets_give(tiny_dataset):
         assert set(lean) == stage.reads and stage.reads < set(full)
         assert all(np.array_equal(lean[k], full[k]) for k in lean), stage.name
     assert POSE_FIELDS <= STAGES["pose"].reads and not POSE_FIELDS & STAGES["hand"].reads
+    # a batch asked at once (as the DataLoader asks) is its items made one by one
+    keys = [(i, 2) for i in range(len(items))]
+    for one, many in zip([items[k] for k in keys], items.__getitems__(keys)):
+        assert set(one) == set(many) and all(np.array_equal(one[k], many[k]) for k in one)
     with pytest.raises(MultigraspError, match="no training field"):
         items.select({"x", "depth"})
 

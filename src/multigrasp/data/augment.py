@@ -47,7 +47,8 @@ def warp(image: np.ndarray, M: np.ndarray, t: np.ndarray, order: int, fill: floa
     scipy.ndimage's affine_transform, the same pixels at order 0."""
     size = image.shape[0]
     c = 0.5 * (size - 1)
-    A = np.hstack([M, (c + t - M @ np.array([c, c]))[:, None]])  # input -> output (u, v)
+    A = np.empty((2, 3))  # input -> output (u, v)
+    A[:, :2], A[:, 2] = M, c + t - M @ np.array([c, c])
     flags = cv2.INTER_NEAREST if order == 0 else cv2.INTER_LINEAR
     if fill is None:
         return cv2.warpAffine(image, A, (size, size), flags=flags, borderMode=cv2.BORDER_REPLICATE)

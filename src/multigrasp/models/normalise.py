@@ -39,15 +39,28 @@ def fill_invalid(depth_mm: np.ndarray) -> np.ndarray:
     return d[tuple(idx)]
 
 
-def reference_depth(filled_mm: np.ndarray, norm: InputNorm) -> float:
-    s = filled_mm.shape[-1]
-    a = (s - norm.centre_px) // 2
-    return float(np.median(filled_mm[a : a + norm.centre_px, a : a + norm.centre_px]))
+def normalise_many(depth_mm: np.ndarray, norm: InputNorm) -> tuple[np.ndarray, np.ndarray]:
+    """Object crops (B, S, S) in mm -> (network inputs (B, S, S) float32, reference depths
+    (B,) float32 mm), each as ``normalise`` makes it, in one pass over the batch."""
+    d = np.asarray(depth_mm, dtype=np.float32)
+    holed = (~np.isfinite(d) | (d <= 0)).any(axis=(1, 2))
+    filled = d.copy() if holed.any() else d
+    for i in np.flatnonzero(holed):
+        filled[i] = fill_invalid(d[i])
+    a = (d.shape[-1] - norm.centre_px) // 2
+    window = filled[:, a : a + norm.centre_px, a : a + norm.centre_px].reshape(len(d), -1)
+    # the window's median as np.median gives it, by one partition of every row
+    k = window.shape[1] // 2
+    if window.shape[1] % 2:
+        ref = np.partition(window, k, axis=1)[:, k]
+    else:
+        part = np.partition(window, (k - 1, k), axis=1)
+        ref = (part[:, k - 1] + part[:, k]) / 2
+    x = np.clip((filled - ref[:, None, None]) / norm.scale_mm, -norm.clip, norm.clip)
+    return x.astype(np.float32), ref
 
 
 def normalise(depth_mm: np.ndarray, norm: InputNorm) -> tuple[np.ndarray, float]:
     """Object crop (S, S) in mm -> (network input (S, S) float32, reference depth in mm)."""
-    filled = fill_invalid(depth_mm)
-    ref = reference_depth(filled, norm)
-    x = np.clip((filled - ref) / norm.scale_mm, -norm.clip, norm.clip).astype(np.float32)
-    return x, ref
+    x, ref = normalise_many(np.asarray(depth_mm)[None], norm)
+    return x[0], float(ref[0])

@@ -14,7 +14,7 @@ from multigrasp.conventions import HAND_BACKGROUND_MM
 from multigrasp.errors import MultigraspError
 from multigrasp.hand.grasp_pose import MIN_HAND_POINTS
 from multigrasp.heatmaps import peaks
-from multigrasp.models.normalise import normalise
+from multigrasp.models.normalise import normalise_many
 from multigrasp.models.pose import OFFSET_UNIT_M, method_heatmaps
 from multigrasp.models.registry import NETWORKS
 from multigrasp.recall.results import GraspMethod
@@ -32,9 +32,11 @@ class Networks:
     def inputs(self, crops_mm) -> tuple[torch.Tensor, torch.Tensor]:
         """Object images (S, S) in mm -> the networks' inputs (B, 1, S, S) and each image's
         reference depth (B,) mm, float32 on the model's device."""
-        xs, refs = zip(*(normalise(np.asarray(c, np.float32), self.norm) for c in crops_mm))
-        x = torch.from_numpy(np.stack(xs)[:, None]).to(self.device)
-        return x, torch.tensor(refs, dtype=torch.float32, device=self.device)
+        xs, refs = normalise_many(
+            np.stack([np.asarray(c, np.float32) for c in crops_mm]), self.norm
+        )
+        x = torch.from_numpy(xs[:, None]).to(self.device)
+        return x, torch.from_numpy(refs).to(self.device)
 
     @torch.no_grad()
     def certainties(self, x: torch.Tensor, phi: torch.Tensor) -> torch.Tensor:

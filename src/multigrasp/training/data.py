@@ -12,7 +12,7 @@ from multigrasp.camera import Crop, Intrinsics
 from multigrasp.data.dataset import GraspDataset
 from multigrasp.errors import MultigraspError
 from multigrasp.hand.pose_labels import PoseLabel, in_plane, pose_label
-from multigrasp.models.normalise import InputNorm, normalise
+from multigrasp.models.normalise import InputNorm, normalise_many
 
 NO_PLACE_PX = -1e3  # where a padded (absent) afforded / look-alike place is put
 
@@ -55,6 +55,9 @@ _IMAGES_OF = {
     "lookalike_uv": "lookalike_uv",
     "lookalike_ok": "lookalike_uv",
 }
+
+
+_AS_MADE = ("heatmap", "hand_mask", "hand_depth_mm", "grasp_uv")  # the observation's own
 
 
 def _images_for(fields) -> frozenset[str]:
@@ -108,25 +111,31 @@ class TrainItems(Dataset):
         return self.select(stage.reads)
 
     def __getitem__(self, key) -> TrainSample:
-        i, epoch = key
-        self.ds.set_epoch(epoch)
-        s = self.ds.observation(i, self._images)
-        want = self.fields
-        out = {}
-        if "depth_mm" in s:
-            x, ref = normalise(s["depth_mm"], self.norm)
-            out["x"], out["ref_mm"] = x[None], np.float32(ref)
-        for k in ("heatmap", "hand_mask", "hand_depth_mm", "grasp_uv"):
-            if k in s:
-                out[k] = s[k]
-        for k in ("afforded", "lookalike"):
-            if f"{k}_uv" in s:
-                out[f"{k}_uv"] = np.nan_to_num(s[f"{k}_uv"], nan=NO_PLACE_PX)
-                out[f"{k}_ok"] = s[f"{k}_kind"] >= 0
-        out["family"] = self.family_of_type[s["object_type"]]
-        if want & POSE_FIELDS:
-            out.update(self.pose_targets(int(s["index"]), s["augment_M"]))
-        return TrainSample(**{k: v for k, v in out.items() if k in want})
+        return self.__getitems__([key])[0]
+
+    def __getitems__(self, keys) -> list[TrainSample]:
+        """The items of ``keys`` ((index, epoch) each), as ``__getitem__`` makes them one
+        by one; the DataLoader asks a batch at once, and its depths are normalised in
+        one pass."""
+        want, obs, out = self.fields, [], []
+        for i, epoch in keys:
+            self.ds.set_epoch(epoch)
+            s = self.ds.observation(i, self._images)
+            item = {k: s[k] for k in _AS_MADE if k in s}
+            for k in ("afforded", "lookalike"):
+                if f"{k}_uv" in s:
+                    item[f"{k}_uv"] = np.nan_to_num(s[f"{k}_uv"], nan=NO_PLACE_PX)
+                    item[f"{k}_ok"] = s[f"{k}_kind"] >= 0
+            item["family"] = self.family_of_type[s["object_type"]]
+            if want & POSE_FIELDS:
+                item.update(self.pose_targets(int(s["index"]), s["augment_M"]))
+            obs.append(s)
+            out.append(item)
+        if "depth_mm" in self._images:
+            xs, refs = normalise_many(np.stack([s["depth_mm"] for s in obs]), self.norm)
+            for item, x, ref in zip(out, xs, refs):
+                item["x"], item["ref_mm"] = x[None], ref
+        return [TrainSample(**{k: v for k, v in item.items() if k in want}) for item in out]
 
     def pose_targets(self, s: int, M: np.ndarray) -> dict:
         """The pose network's labels of observation ``s`` (hand.pose_labels.pose_label),
@@ -148,7 +157,8 @@ class TrainItems(Dataset):
         # an image turned in its plane is a camera rolled about the crop's ray: labels in
         # the crop frame turn with it, labels in the gravity frame do not
         turn = in_plane(np.arctan2(M[1, 0], M[0, 0]) if self.pose_frame == "crop" else 0.0)
-        zoom = float(np.sqrt(abs(np.linalg.det(M))))
+        m = M.astype(np.float64)  # |det M| in closed form: np.linalg.det's float32 value
+        zoom = float(np.sqrt(abs(np.float32(m[0, 0] * m[1, 1] - m[0, 1] * m[1, 0]))))
         return {
             "pose_rotation": (turn @ lab.rotation).astype(np.float32),
             "pose_offset_m": (zoom * turn @ lab.offset_m).astype(np.float32),

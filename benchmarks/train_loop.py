@@ -9,7 +9,8 @@ round by round so that the machine's load falls on all three alike:
 - ``loop``: batches made by the loop's DataLoader as it goes (``--workers 0``);
 - ``loop, 1 worker``: the same with one data-loading process.
 
-Printed: median samples per second of each and ``loop / step``. The first round makes
+Printed: median samples per second of each, ``loop / step`` of those medians and the
+median of the rounds' own ratios (each round's loop against the same round's step). The first round makes
 each observation's pose label (once per run), the later ones reuse it.
 """
 
@@ -21,11 +22,11 @@ import statistics
 import time
 
 import torch
-from torch.utils.data import DataLoader, default_collate
+from torch.utils.data import DataLoader
 
 from multigrasp.models.registry import NETWORKS
 from multigrasp.training.config import TrainConfig
-from multigrasp.training.data import StepBatches, TrainItems
+from multigrasp.training.data import StepBatches, TrainItems, collate
 from multigrasp.training.stages import STAGES
 
 
@@ -59,12 +60,14 @@ def main() -> None:
     def batches():
         return StepBatches(len(items), args.batch, cfg.seed, 0, 0, args.steps)
 
-    made = [default_collate([items[k] for k in keys]) for keys in batches()]
+    made = [collate(items.__getitems__(keys)) for keys in batches()]
     step(made[0])  # the kernels' first-call set-up
     ways = {
         "step": lambda: made,
-        "loop": lambda: DataLoader(items, batch_sampler=batches()),
-        "loop, 1 worker": lambda: DataLoader(items, batch_sampler=batches(), num_workers=1),
+        "loop": lambda: DataLoader(items, batch_sampler=batches(), collate_fn=collate),
+        "loop, 1 worker": lambda: DataLoader(
+            items, batch_sampler=batches(), collate_fn=collate, num_workers=1
+        ),
     }
     rates: dict[str, list[float]] = {w: [] for w in ways}
     load = os.getloadavg()
@@ -81,10 +84,13 @@ def main() -> None:
         f"{args.rounds} rounds; load average {load[0]:.2f} -> {os.getloadavg()[0]:.2f}"
     )
     for way, r in rates.items():
+        # each round's way against that round's step, so that the load's swings between
+        # rounds cancel: the median of those ratios
+        paired = statistics.median(x / s for x, s in zip(r, rates["step"]))
         print(
             f"  {way:15s} {med[way]:7.1f} samples/s (rounds: "
             + ", ".join(f"{x:.0f}" for x in r)
-            + f"), {med[way] / med['step']:.2f} of the step"
+            + f"), {med[way] / med['step']:.2f} of the step, {paired:.2f} by round"
         )
 
 

@@ -57,6 +57,15 @@ def test_dataset_items_augmented_deterministically(tiny_dataset):
     ds.set_epoch(1)
     c = ds[0]
     assert not np.array_equal(a["depth_mm"], c["depth_mm"])
+    # an item depends on (seed, epoch, index) alone: back at epoch 0, or in a fresh
+    # dataset, item 0 is made again as it was, whatever was asked between
+    ds.set_epoch(0)
+    fresh = GraspDataset(
+        tiny_dataset, "training", augment=True, seed=5, arrays=(ds.arrays, ds.info)
+    )
+    for again in (ds[0], fresh[0]):
+        assert all(np.array_equal(a[k], again[k], equal_nan=True) for k in a)
+    ds.set_epoch(1)
     plain = GraspDataset(tiny_dataset, "training", arrays=(ds.arrays, ds.info))[0]
     # the heatmap still peaks at the (moved) grasp position
     h = c["heatmap"]

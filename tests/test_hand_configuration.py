@@ -128,6 +128,17 @@ def test_labels_decode_to_the_true_wrist_pose(tiny_dataset, frame):
     assert checked >= 10
 
 
+def test_in_plane_turns_one_angle_or_many():
+    angles = np.array([[0.0, 0.3], [-1.2, np.pi]])
+    many = in_plane(angles)
+    assert many.shape == (2, 2, 3, 3)
+    for idx in np.ndindex(2, 2):
+        a = angles[idx]
+        want = [[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]]
+        np.testing.assert_allclose(many[idx], want, atol=1e-15)
+        np.testing.assert_array_equal(in_plane(a), many[idx])
+
+
 def test_augmentation_turns_the_labels_with_the_image(tiny_dataset):
     ds = GraspDataset(tiny_dataset, "training")
     items = TrainItems(ds, InputNorm())

@@ -322,6 +322,17 @@ def test_the_declared_samples_are_what_the_datasets_give(tiny_dataset):
     keys = [(i, 2) for i in range(len(items))]
     for one, many in zip([items[k] for k in keys], items.__getitems__(keys)):
         assert set(one) == set(many) and all(np.array_equal(one[k], many[k]) for k in one)
+    # and the loop's collate gives what torch's default_collate gives
+    from torch.utils.data import default_collate
+
+    from multigrasp.training.data import collate
+
+    for view in (items, items.for_stage(STAGES["pose"])):
+        batch = view.__getitems__(keys[:5])
+        ours, torchs = collate(batch), default_collate(batch)
+        assert set(ours) == set(torchs)
+        for k, v in torchs.items():
+            assert ours[k].dtype == v.dtype and torch.equal(ours[k], v), k
     with pytest.raises(MultigraspError, match="no training field"):
         items.select({"x", "depth"})
 

@@ -11,7 +11,6 @@ from functools import partial
 from pathlib import Path
 
 import torch
-from torch.utils.data import default_collate
 
 from multigrasp.bench.machine import timed
 from multigrasp.conventions import MS_PER_S
@@ -19,7 +18,7 @@ from multigrasp.models.normalise import InputNorm
 from multigrasp.models.registry import NETWORKS
 from multigrasp.synth.generate import SynthConfig, generate
 from multigrasp.training.config import TrainConfig
-from multigrasp.training.data import StepBatches, TrainItems
+from multigrasp.training.data import StepBatches, TrainItems, collate
 from multigrasp.training.loop import train
 from multigrasp.training.stages import STAGES
 
@@ -55,7 +54,7 @@ def first_batch(data: str | Path, batch: int = 32) -> dict:
     cfg = TrainConfig(data=str(data), out="")
     items = TrainItems.of(cfg)
     (keys,) = StepBatches(len(items), batch, cfg.seed, 0, 0, 1)
-    return default_collate([items[k] for k in keys])
+    return collate(items.__getitems__(keys))
 
 
 def time_training(threads: int, batch: int = 32, steps: int = 3, data: dict | None = None) -> dict:

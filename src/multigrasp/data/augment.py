@@ -25,14 +25,22 @@ class AugmentConfig:
     scale: tuple[float, float] = (0.94, 1.06)
 
 
-def random_transform(rng: np.random.Generator, cfg: AugmentConfig = AugmentConfig()):
-    """(2, 2) matrix M and shift t (u, v): p_out = M (p_in - c) + c + t."""
+def random_transforms(rng: np.random.Generator, n: int, cfg: AugmentConfig = AugmentConfig()):
+    """``n`` transforms at once: matrices M (n, 2, 2) and shifts t (n, 2) (u, v), each
+    p_out = M (p_in - c) + c + t."""
     half = (cfg.shift_grid - 1) / 2
-    t = (rng.integers(cfg.shift_grid, size=2) - half) * cfg.shift_step_px
-    a = np.deg2rad(rng.uniform(-cfg.rotation_deg, cfg.rotation_deg))
-    s = rng.uniform(*cfg.scale)
-    M = s * np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    t = (rng.integers(cfg.shift_grid, size=(n, 2)) - half) * cfg.shift_step_px
+    a = np.deg2rad(rng.uniform(-cfg.rotation_deg, cfg.rotation_deg, n))
+    s = rng.uniform(*cfg.scale, n)
+    c, sn = s * np.cos(a), s * np.sin(a)
+    M = np.stack([np.stack([c, -sn], -1), np.stack([sn, c], -1)], -2)
     return M, t.astype(np.float64)
+
+
+def random_transform(rng: np.random.Generator, cfg: AugmentConfig = AugmentConfig()):
+    """One transform of ``random_transforms``: M (2, 2) and t (2,)."""
+    M, t = random_transforms(rng, 1, cfg)
+    return M[0], t[0]
 
 
 def transform_points(uv: np.ndarray, M: np.ndarray, t: np.ndarray, size: int) -> np.ndarray:
@@ -68,10 +76,10 @@ WARPS = {
 }
 
 
-def augment_sample(sample: dict, rng: np.random.Generator, cfg: AugmentConfig = AugmentConfig()):
-    """Apply one random transform to a sample dict (see dataset.GraspDataset) in place:
-    to those of its images and pixel positions it has (at least one image)."""
-    M, t = random_transform(rng, cfg)
+def augment_sample(sample: dict, M: np.ndarray, t: np.ndarray):
+    """Apply the transform (M, t) (``random_transforms``') to a sample dict (see
+    dataset.GraspDataset) in place: to those of its images and pixel positions it has
+    (at least one image)."""
     size = next(v.shape[-1] for k, v in sample.items() if k in WARPS)
     for key, (order, fill) in WARPS.items():
         if key in sample:

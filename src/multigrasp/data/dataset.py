@@ -17,7 +17,7 @@ from torch.utils.data import Dataset
 from multigrasp import compat
 from multigrasp.conventions import heatmap_from_disk
 from multigrasp.data import format as fmt
-from multigrasp.data.augment import AugmentConfig, augment_sample
+from multigrasp.data.augment import AugmentConfig, augment_sample, random_transforms
 from multigrasp.errors import MultigraspError
 from multigrasp.models.normalise import fill_invalid
 
@@ -151,6 +151,7 @@ class GraspDataset(Dataset):
         # stored dtype holds it), the warp then has none left to fill
         self.fill_holes = fill_holes
         self._filled: dict[int, np.ndarray] = {}
+        self._drawn: tuple = (None, None)  # (epoch, its transforms)
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
@@ -180,9 +181,8 @@ class GraspDataset(Dataset):
         sample = {k: f() for k, f in make.items() if k in images}
         sample["augment_M"] = np.eye(2, dtype=np.float32)
         if self.augment:
-            augment_sample(
-                sample, np.random.default_rng([self.seed, self.epoch, s]), self.augment_cfg
-            )
+            M, t = self._transforms()
+            augment_sample(sample, M[s], t[s])
         sample["afforded_kind"] = a["afforded_kind"][v].astype(np.int64)
         sample["lookalike_kind"] = a["lookalike_kind"][v].astype(np.int64)
         sample["grasp_kind"] = np.int64(a["grasp_kind"][s])
@@ -190,6 +190,17 @@ class GraspDataset(Dataset):
         sample["view"] = np.int64(v)
         sample["index"] = np.int64(s)
         return Observation(**sample)
+
+    def _transforms(self) -> tuple[np.ndarray, np.ndarray]:
+        """This epoch's augmentation of every observation (row): drawn at once from
+        (seed, epoch), so an item depends only on (seed, epoch, index)."""
+        if self._drawn[0] != self.epoch:
+            rng = np.random.default_rng([self.seed, self.epoch])
+            self._drawn = (
+                self.epoch,
+                random_transforms(rng, len(self.arrays["view"]), self.augment_cfg),
+            )
+        return self._drawn[1]
 
     def _depth_mm(self, v: int) -> np.ndarray:
         stored = self.arrays["object_depth_mm"][v]

@@ -89,11 +89,13 @@ def label_frame(frame: str, crop: Crop, K: Intrinsics, up: np.ndarray | None) ->
     return gravity_frame(Rc, np.array([0.0, -1.0, 0.0]) if up is None else up)
 
 
-def in_plane(angle: float) -> np.ndarray:
+def in_plane(angle) -> np.ndarray:
     """Rotation about the crop's z axis matching an image rotation by ``angle`` (rad,
-    u toward v): augmentation turns the labels with the image."""
+    u toward v): augmentation turns the labels with the image. An array of angles
+    gives one rotation each, (..., 3, 3)."""
     c, s = np.cos(angle), np.sin(angle)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    o, one = np.zeros_like(c), np.ones_like(c)
+    return np.stack([c, -s, o, s, c, o, o, o, one], -1).reshape(*np.shape(c), 3, 3)
 
 
 def canonical_azimuth(

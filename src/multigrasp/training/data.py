@@ -3,9 +3,10 @@ in an order that depends only on (seed, network, step), so resuming is exact."""
 
 # without `from __future__ import annotations`: TypedDict reads NotRequired at class creation
 import copy
-from typing import NotRequired, TypedDict
+from typing import NamedTuple, NotRequired, TypedDict
 
 import numpy as np
+import torch
 from torch.utils.data import Dataset, Sampler
 
 from multigrasp.camera import Crop, Intrinsics
@@ -65,6 +66,20 @@ def _images_for(fields) -> frozenset[str]:
     return frozenset(_IMAGES_OF[f] for f in fields if f in _IMAGES_OF)
 
 
+class _Label(NamedTuple):
+    """An observation's pose label as the pose network's batch takes it."""
+
+    rotation: np.ndarray  # (3, 3) crop-from-hand
+    offset_m: np.ndarray  # (3,) palm centre minus anchor, crop frame
+    joints: np.ndarray  # (20,) float32 rad
+    scale: np.float32
+    configured: bool = False  # the dataset has the hand's configuration
+
+    @property
+    def has_pose(self) -> bool:
+        return self.configured and bool(np.isfinite(self.offset_m).all())
+
+
 class TrainItems(Dataset):
     """Observations as network-ready arrays; items are addressed by (index, epoch).
     ``fields``: the TrainSample keys made (``select``: those a network reads; each image
@@ -78,9 +93,7 @@ class TrainItems(Dataset):
         self.family_of_type = np.array(
             [self.families.index(t["family"]) for t in ds.info["object_types"]], np.int64
         )
-        # each observation's pose label, made once: it does not depend on the epoch
-        # (the augmentation turns it after), and making it is a third of a sample's time
-        self._labels: dict[int, PoseLabel] = {}
+        self._labels: dict[int, _Label] = {}  # each observation's pose label (_label)
 
     @classmethod
     def of(cls, cfg, arrays=None) -> "TrainItems":
@@ -127,10 +140,13 @@ class TrainItems(Dataset):
                     item[f"{k}_uv"] = np.nan_to_num(s[f"{k}_uv"], nan=NO_PLACE_PX)
                     item[f"{k}_ok"] = s[f"{k}_kind"] >= 0
             item["family"] = self.family_of_type[s["object_type"]]
-            if want & POSE_FIELDS:
-                item.update(self.pose_targets(int(s["index"]), s["augment_M"]))
             obs.append(s)
             out.append(item)
+        if want & POSE_FIELDS:
+            rows = [int(s["index"]) for s in obs]
+            poses = self.pose_targets_many(rows, np.stack([s["augment_M"] for s in obs]))
+            for item, pose in zip(out, poses):
+                item.update(pose)
         if "depth_mm" in self._images:
             xs, refs = normalise_many(np.stack([s["depth_mm"] for s in obs]), self.norm)
             for item, x, ref in zip(out, xs, refs):
@@ -140,32 +156,47 @@ class TrainItems(Dataset):
     def pose_targets(self, s: int, M: np.ndarray) -> dict:
         """The pose network's labels of observation ``s`` (hand.pose_labels.pose_label),
         turned and scaled with the image's augmentation ``M``."""
-        a = self.ds.arrays
-        v = int(a["view"][s])
-        size = a["object_depth_mm"].shape[-1]
-        if not a["wrist_pose"][s].any():  # a dataset made without hand configurations
-            return {
-                "pose_rotation": np.eye(3, dtype=np.float32),
-                "pose_offset_m": np.zeros(3, np.float32),
-                "joints": np.zeros(20, np.float32),
-                "hand_scale": np.float32(1.0),
-                "has_pose": False,
-            }
-        lab = self._labels.get(s)
-        if lab is None:
-            lab = self._labels[s] = self._pose_label(s, v, size)
+        return self.pose_targets_many([s], np.asarray(M)[None])[0]
+
+    def pose_targets_many(self, rows, Ms: np.ndarray) -> list[dict]:
+        """``pose_targets`` of the observations ``rows`` with their augmentations ``Ms``
+        (B, 2, 2), turned all at once."""
+        labels = [self._label(s) for s in rows]
+        m = np.asarray(Ms, np.float64)
         # an image turned in its plane is a camera rolled about the crop's ray: labels in
         # the crop frame turn with it, labels in the gravity frame do not
-        turn = in_plane(np.arctan2(M[1, 0], M[0, 0]) if self.pose_frame == "crop" else 0.0)
-        m = M.astype(np.float64)  # |det M| in closed form: np.linalg.det's float32 value
-        zoom = float(np.sqrt(abs(np.float32(m[0, 0] * m[1, 1] - m[0, 1] * m[1, 0]))))
-        return {
-            "pose_rotation": (turn @ lab.rotation).astype(np.float32),
-            "pose_offset_m": (zoom * turn @ lab.offset_m).astype(np.float32),
-            "joints": lab.joints.astype(np.float32),
-            "hand_scale": np.float32(lab.scale),
-            "has_pose": bool(np.isfinite(lab.offset_m).all()),
-        }
+        crop = self.pose_frame == "crop"
+        turn = in_plane(np.arctan2(m[:, 1, 0], m[:, 0, 0]) if crop else np.zeros(len(m)))
+        zoom = np.sqrt(np.abs(m[:, 0, 0] * m[:, 1, 1] - m[:, 0, 1] * m[:, 1, 0]))
+        rotation = (turn @ np.stack([lab.rotation for lab in labels])).astype(np.float32)
+        offset = zoom[:, None] * np.einsum("bij,bj->bi", turn, [lab.offset_m for lab in labels])
+        offset = offset.astype(np.float32)
+        return [
+            {
+                "pose_rotation": rotation[b] if lab.configured else np.eye(3, dtype=np.float32),
+                "pose_offset_m": offset[b],
+                "joints": lab.joints,
+                "hand_scale": lab.scale,
+                "has_pose": lab.has_pose,
+            }
+            for b, lab in enumerate(labels)
+        ]
+
+    def _label(self, s: int) -> "_Label":
+        """Observation ``s``'s pose label, made once: it does not depend on the epoch (the
+        augmentation turns it after), and making it is a third of a sample's time."""
+        lab = self._labels.get(s)
+        if lab is None:
+            a = self.ds.arrays
+            if not a["wrist_pose"][s].any():  # a dataset made without hand configurations
+                lab = _Label(np.eye(3), np.zeros(3), np.zeros(20, np.float32), np.float32(1.0))
+            else:
+                p = self._pose_label(s, int(a["view"][s]), a["object_depth_mm"].shape[-1])
+                lab = _Label(
+                    p.rotation, p.offset_m, p.joints.astype(np.float32), np.float32(p.scale), True
+                )
+            self._labels[s] = lab
+        return lab
 
     def _pose_label(self, s: int, v: int, size: int) -> PoseLabel:
         a = self.ds.arrays
@@ -182,6 +213,12 @@ class TrainItems(Dataset):
             a["camera_pose"][v],
             self.pose_frame,
         )
+
+
+def collate(samples: list[TrainSample]) -> dict:
+    """A batch of TrainSamples as tensors, each key stacked (the values and dtypes of
+    torch's ``default_collate``, at a third of its time for these flat samples)."""
+    return {k: torch.from_numpy(np.stack([s[k] for s in samples])) for k in samples[0]}
 
 
 class StepBatches(Sampler):

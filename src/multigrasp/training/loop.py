@@ -32,7 +32,7 @@ from multigrasp.models.normalise import InputNorm
 from multigrasp.models.registry import NETWORKS
 from multigrasp.training.checkpoint import exists, load_checkpoint, save_checkpoint
 from multigrasp.training.config import TrainConfig, TrainingError
-from multigrasp.training.data import StepBatches, TrainItems
+from multigrasp.training.data import StepBatches, TrainItems, collate
 from multigrasp.training.log import RunLog
 from multigrasp.training.stages import STAGES, Stage
 from multigrasp.viz import loss_figure
@@ -234,6 +234,7 @@ def _train_network(run: _Run, name: str, si: int, upstream: dict) -> dict:
     loader = DataLoader(
         items,
         batch_sampler=sampler,
+        collate_fn=collate,
         num_workers=cfg.workers,
         persistent_workers=False,
         pin_memory=device.type == "cuda",

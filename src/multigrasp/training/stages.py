@@ -29,7 +29,7 @@ from multigrasp.losses import (
 from multigrasp.models.normalise import InputNorm
 from multigrasp.models.pose import OFFSET_UNIT_M, rotation_6d_to_matrix
 from multigrasp.training.config import TrainConfig, TrainingError
-from multigrasp.training.data import FIELDS, POSE_FIELDS, TrainItems
+from multigrasp.training.data import FIELDS, POSE_FIELDS, TrainItems, collate
 
 log = logging.getLogger(__name__)
 
@@ -165,7 +165,7 @@ def per_type_channels(posnet, items: TrainItems, cfg, device, max_samples: int =
     per family), measured on an evenly spaced subsample."""
     idx = np.linspace(0, len(items) - 1, min(max_samples, len(items))).round().astype(int)
     batches = [[(int(i), 0) for i in idx[j : j + 64]] for j in range(0, len(idx), 64)]
-    loader = DataLoader(items, batch_sampler=batches, num_workers=cfg.workers)
+    loader = DataLoader(items, batch_sampler=batches, collate_fn=collate, num_workers=cfg.workers)
     C = cfg.position["channels"]
     hits = np.zeros((len(items.families), C))
     seen = np.zeros(len(items.families))

@@ -128,8 +128,8 @@ class TrainItems(Dataset):
 
     def __getitems__(self, keys) -> list[TrainSample]:
         """The items of ``keys`` ((index, epoch) each), as ``__getitem__`` makes them one
-        by one; the DataLoader asks a batch at once, and its depths are normalised in
-        one pass."""
+        by one; the DataLoader asks a batch at once, and its depths are normalised and its
+        pose labels turned in one pass each."""
         want, obs, out = self.fields, [], []
         for i, epoch in keys:
             self.ds.set_epoch(epoch)
@@ -182,7 +182,7 @@ class TrainItems(Dataset):
             for b, lab in enumerate(labels)
         ]
 
-    def _label(self, s: int) -> "_Label":
+    def _label(self, s: int) -> _Label:
         """Observation ``s``'s pose label, made once: it does not depend on the epoch (the
         augmentation turns it after), and making it is a third of a sample's time."""
         lab = self._labels.get(s)

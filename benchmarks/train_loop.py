@@ -10,8 +10,8 @@ round by round so that the machine's load falls on all three alike:
 - ``loop, 1 worker``: the same with one data-loading process.
 
 Printed: median samples per second of each, ``loop / step`` of those medians and the
-median of the rounds' own ratios (each round's loop against the same round's step). The first round makes
-each observation's pose label (once per run), the later ones reuse it.
+median of the rounds' own ratios (each round's loop against the same round's step). The
+first round makes each observation's pose label (once per run), the later ones reuse it.
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@ in an order that depends only on (seed, network, step), so resuming is exact."""
 
 # without `from __future__ import annotations`: TypedDict reads NotRequired at class creation
 import copy
-from typing import NamedTuple, NotRequired, TypedDict
+from typing import NotRequired, TypedDict
 
 import numpy as np
 import torch
@@ -66,18 +66,8 @@ def _images_for(fields) -> frozenset[str]:
     return frozenset(_IMAGES_OF[f] for f in fields if f in _IMAGES_OF)
 
 
-class _Label(NamedTuple):
-    """An observation's pose label as the pose network's batch takes it."""
-
-    rotation: np.ndarray  # (3, 3) crop-from-hand
-    offset_m: np.ndarray  # (3,) palm centre minus anchor, crop frame
-    joints: np.ndarray  # (20,) float32 rad
-    scale: np.float32
-    configured: bool = False  # the dataset has the hand's configuration
-
-    @property
-    def has_pose(self) -> bool:
-        return self.configured and bool(np.isfinite(self.offset_m).all())
+# the label of an observation made without a hand configuration (has_pose False)
+_NO_POSE = PoseLabel(np.eye(3), np.zeros(3), np.zeros(20), 1.0)
 
 
 class TrainItems(Dataset):
@@ -93,7 +83,7 @@ class TrainItems(Dataset):
         self.family_of_type = np.array(
             [self.families.index(t["family"]) for t in ds.info["object_types"]], np.int64
         )
-        self._labels: dict[int, _Label] = {}  # each observation's pose label (_label)
+        self._labels: dict[int, PoseLabel] = {}  # each observation's pose label (_label)
 
     @classmethod
     def of(cls, cfg, arrays=None) -> "TrainItems":
@@ -173,28 +163,27 @@ class TrainItems(Dataset):
         offset = offset.astype(np.float32)
         return [
             {
-                "pose_rotation": rotation[b] if lab.configured else np.eye(3, dtype=np.float32),
+                "pose_rotation": rotation[b]
+                if lab is not _NO_POSE
+                else np.eye(3, dtype=np.float32),
                 "pose_offset_m": offset[b],
-                "joints": lab.joints,
-                "hand_scale": lab.scale,
-                "has_pose": lab.has_pose,
+                "joints": lab.joints.astype(np.float32),
+                "hand_scale": np.float32(lab.scale),
+                "has_pose": lab is not _NO_POSE and bool(np.isfinite(lab.offset_m).all()),
             }
             for b, lab in enumerate(labels)
         ]
 
-    def _label(self, s: int) -> _Label:
+    def _label(self, s: int) -> PoseLabel:
         """Observation ``s``'s pose label, made once: it does not depend on the epoch (the
         augmentation turns it after), and making it is a third of a sample's time."""
         lab = self._labels.get(s)
         if lab is None:
             a = self.ds.arrays
             if not a["wrist_pose"][s].any():  # a dataset made without hand configurations
-                lab = _Label(np.eye(3), np.zeros(3), np.zeros(20, np.float32), np.float32(1.0))
+                lab = _NO_POSE
             else:
-                p = self._pose_label(s, int(a["view"][s]), a["object_depth_mm"].shape[-1])
-                lab = _Label(
-                    p.rotation, p.offset_m, p.joints.astype(np.float32), np.float32(p.scale), True
-                )
+                lab = self._pose_label(s, int(a["view"][s]), a["object_depth_mm"].shape[-1])
             self._labels[s] = lab
         return lab
 

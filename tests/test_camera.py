@@ -132,3 +132,26 @@ def test_presets_and_plausible_intrinsics_load(tmp_path):
     path = tmp_path / "K.json"
     path.write_text('{"fx": 616.4, "fy": 616.2, "cx": 310.3, "cy": 236.6}')
     assert Intrinsics.load(path, 640, 480) == PRESETS["realsense"]
+
+
+def test_views_are_drawn_from_the_configured_distance_and_elevation():
+    from multigrasp.synth.catalogue import make_object
+    from multigrasp.synth.config import SynthConfig
+    from multigrasp.synth.scene import _view_pose
+
+    obj = make_object("cylinder_mug", np.random.default_rng(0))
+    rng = np.random.default_rng(1)
+    # the view aims at the object's middle jittered by a few cm: at 3.5 m that moves
+    # the elevation by about a degree, at 0.35 m the distance by a few cm
+    for distance, elevation, tol_m, tol_deg in [
+        ((0.35, 0.4), (20, 65), 0.05, 15),
+        ((3.5, 3.6), (50, 60), 0.1, 2),
+    ]:
+        cfg = SynthConfig(distance_m=distance, elevation_deg=elevation)
+        for k in range(cfg.views):
+            T, _ = _view_pose(cfg, obj, k, 0.0, rng)
+            ray = T[:3, 3] - np.array([0.0, 0.0, 0.5 * obj.height])
+            dist = np.linalg.norm(ray)
+            assert distance[0] - tol_m < dist < distance[1] + tol_m
+            el = np.degrees(np.arcsin(ray[2] / dist))
+            assert elevation[0] - tol_deg < el < elevation[1] + tol_deg

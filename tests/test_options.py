@@ -6,7 +6,15 @@ import argparse
 import pytest
 
 from multigrasp.cli import main
-from multigrasp.cli.options import COUNT, NON_NEGATIVE, POSITIVE, SHARE, WHOLE, Ranged
+from multigrasp.cli.options import (
+    COUNT,
+    NON_NEGATIVE,
+    POSITIVE,
+    SHARE,
+    WHOLE,
+    Interval,
+    Ranged,
+)
 from multigrasp.cli.parser import build_parser
 
 
@@ -22,7 +30,7 @@ def test_every_numeric_option_is_ranged_and_its_help_says_the_range():
             assert action.type not in (int, float), f"{name} {action.option_strings}: unranged"
         text = " ".join(sp.format_help().split())
         for action in sp._actions:
-            if isinstance(action.type, Ranged):
+            if isinstance(action.type, (Ranged, Interval)):
                 assert f"[{action.type.text}]" in text, (name, action.option_strings)
 
 
@@ -44,9 +52,20 @@ def test_each_range_takes_what_is_in_it_and_refuses_the_rest(kind, good, bad):
             kind(text)
 
 
+def test_an_interval_takes_lo_hi_inside_its_bounds_and_refuses_the_rest():
+    distance = Interval(0.3, 4.0)
+    assert distance("0.3,0.5") == (0.3, 0.5)
+    assert distance("1,1") == (1.0, 1.0)
+    for text in ["0.5,0.3", "0.2,0.5", "1,5", "1", "1,2,3", "a,b", ""]:
+        with pytest.raises(argparse.ArgumentTypeError):
+            distance(text)
+
+
 @pytest.mark.parametrize(
     "argv",
     [
+        "synth --out o --distance 0.1,0.5",
+        "synth --out o --elevation 30,100",
         "eval --clutter -1",
         "eval --clutter 0",
         "eval --tol-px -1",

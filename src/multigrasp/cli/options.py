@@ -50,7 +50,7 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
 
     def _get_help_string(self, action):
         text = action.help or ""
-        if isinstance(action.type, Ranged):
+        if isinstance(action.type, (Ranged, Interval)):
             text += f" [{action.type.text}]"
         if action.default is None or action.default is False or action.default is argparse.SUPPRESS:
             return text
@@ -70,6 +70,26 @@ def widths_type(text: str) -> tuple[int, ...]:
             f"{text!r}: give positive whole numbers, comma-separated, e.g. 8,16,32,64,64"
         )
     return widths
+
+
+class Interval:
+    """``LO,HI``: two numbers within ``lo`` and ``hi``, LO <= HI (a range to draw from)."""
+
+    def __init__(self, lo: float, hi: float):
+        self.lo, self.hi = lo, hi
+        self.text = f"LO,HI within {lo:g} to {hi:g}"
+        self.__name__ = "range"
+
+    def __call__(self, text: str) -> tuple[float, float]:
+        try:
+            a, b = (float(x) for x in text.split(","))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r}: give two numbers, LO,HI") from None
+        if not (self.lo <= a <= b <= self.hi):
+            raise argparse.ArgumentTypeError(
+                f"{text} is out of range: give LO,HI with {self.lo:g} <= LO <= HI <= {self.hi:g}"
+            )
+        return a, b
 
 
 def threads_option(s, default, what: str) -> None:

@@ -8,6 +8,7 @@ from multigrasp.cli.options import (
     COUNT,
     SHARE,
     WHOLE,
+    Interval,
 )
 
 
@@ -37,6 +38,22 @@ def add(sub, fmt) -> None:
         help="comma-separated sensor effects to switch off: " + ", ".join(SENSOR_EFFECTS),
     )
     s.add_argument("--camera", default=syn.camera, help="kinect_v2, kinect_v1 or realsense")
+    s.add_argument(
+        "--distance",
+        type=Interval(0.3, 4.0),
+        default=syn.distance_m,
+        metavar="LO,HI",
+        help="camera-to-object distance (m), drawn per view "
+        f"(default: {','.join(f'{x:g}' for x in syn.distance_m)})",
+    )
+    s.add_argument(
+        "--elevation",
+        type=Interval(0.0, 90.0),
+        default=syn.elevation_deg,
+        metavar="LO,HI",
+        help="camera elevation above the table (degrees), drawn per view "
+        f"(default: {','.join(f'{x:g}' for x in syn.elevation_deg)})",
+    )
     s.add_argument(
         "--grasps-per-view", type=COUNT, default=syn.grasps_per_view, help="observations per image"
     )
@@ -102,6 +119,8 @@ def run(args) -> int:
         noise=not args.no_noise,
         sensor_off=tuple(args.sensor_off.split(",")) if args.sensor_off else (),
         camera=args.camera,
+        distance_m=tuple(args.distance),
+        elevation_deg=tuple(args.elevation),
         grasps_per_view=args.grasps_per_view,
         split=args.split,
         type_order=args.type_order,

@@ -107,3 +107,27 @@ def test_hand_hides_behind_nearer_surfaces():
     scene_near = np.full_like(scene_far, 500.0)
     _, hidden = render_hand(ends, np.array([0.01]), K, scene_near, FULL)
     assert hidden.sum() == 0
+
+
+def test_a_view_whose_object_the_sensor_does_not_see_in_depth_is_skipped(monkeypatch):
+    """An object nearer than the sensor's minimum range is labelled in view but has no
+    depth: synthesis skips the view instead of storing a grasp on an empty crop."""
+    from dataclasses import replace
+
+    from multigrasp.synth import config as synth_config
+    from multigrasp.synth.catalogue import make_object
+    from multigrasp.synth.config import SynthConfig
+    from multigrasp.synth.scene import render_view
+
+    cfg = SynthConfig(distance_m=(0.8, 0.9), clutter=0.0, wall=0.0, neighbours=0.0)
+    obj = make_object("cylinder_mug", np.random.default_rng(0))
+
+    def views():
+        rng = np.random.default_rng(1)
+        scene = Scene([obj.mesh], [SURFACE_OBJECT])
+        return [render_view(cfg, obj, scene, k, 0.0, rng) for k in range(cfg.views)]
+
+    assert all(v is not None for v in views())
+    near_limit = replace(synth_config.SENSOR_PRESETS["kinect_v2"], min_range_m=1.0)
+    monkeypatch.setitem(synth_config.SENSOR_PRESETS, "kinect_v2", near_limit)
+    assert all(v is None for v in views())

@@ -62,6 +62,7 @@ CLUTTER_OBJECTS = (2, 6)  # objects per scene, both ends included
 CLUTTER_TOUCH_SHARE = 0.5  # share of objects placed touching a neighbour
 CLUTTER_GAP_M_TOUCH = 0.002  # between touching bodies
 CLUTTER_GAP_M = (0.01, 0.06)  # between the others' bodies
+MIN_SEEN_PX = 10  # a view whose object has fewer crop cells with depth is skipped
 
 
 def _footprint(obj: SynthObject) -> float:
@@ -219,6 +220,8 @@ def render_view(
     obj_depth, _ = resample(render.depth_mm, crop)
     obj_mask, _ = resample(mask.astype(np.float32), crop, invalid=-1.0)
     object_mask = (obj_mask > 0.5).astype(np.uint8)
+    if np.count_nonzero((obj_depth > 0) & (object_mask > 0)) < MIN_SEEN_PX:
+        return None  # in view but not in depth: nearer than the sensor's range, or lost
     view = {
         "object_depth_mm": depth_to_disk(obj_depth),
         "object_mask": object_mask,

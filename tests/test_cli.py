@@ -1,5 +1,7 @@
 """The command line: arguments reach the library; errors are messages, not tracebacks."""
 
+import pytest
+
 from multigrasp import compat
 from multigrasp.cli import build_parser, main, train_config
 from multigrasp.models.registry import build
@@ -106,6 +108,23 @@ def test_synth_and_show_from_the_command_line(tmp_path, capsys):
     assert "observations: 24" in capsys.readouterr().out
     assert main(["show", str(out)]) == 0
     assert (out / "preview.png").exists() and (out / "summary.json").exists()
+
+
+def test_synth_takes_the_cameras_distance_and_elevation(tmp_path, monkeypatch):
+    from multigrasp.synth import generate
+
+    class Made(Exception):
+        pass
+
+    def capture(cfg, *args, **kwargs):
+        raise Made(cfg)
+
+    monkeypatch.setattr(generate, "generate", capture)
+    argv = ["synth", "--out", str(tmp_path), "--distance", "0.3,0.5", "--elevation", "40,80"]
+    with pytest.raises(Made) as made:
+        main(argv)
+    cfg = made.value.args[0]
+    assert cfg.distance_m == (0.3, 0.5) and cfg.elevation_deg == (40.0, 80.0)
 
 
 def test_errors_are_messages(tmp_path, capsys):

@@ -38,22 +38,17 @@ def add(sub, fmt) -> None:
         help="comma-separated sensor effects to switch off: " + ", ".join(SENSOR_EFFECTS),
     )
     s.add_argument("--camera", default=syn.camera, help="kinect_v2, kinect_v1 or realsense")
-    s.add_argument(
-        "--distance",
-        type=Interval(0.3, 4.0),
-        default=syn.distance_m,
-        metavar="LO,HI",
-        help="camera-to-object distance (m), drawn per view "
-        f"(default: {','.join(f'{x:g}' for x in syn.distance_m)})",
-    )
-    s.add_argument(
-        "--elevation",
-        type=Interval(0.0, 90.0),
-        default=syn.elevation_deg,
-        metavar="LO,HI",
-        help="camera elevation above the table (degrees), drawn per view "
-        f"(default: {','.join(f'{x:g}' for x in syn.elevation_deg)})",
-    )
+    for flag, bounds, default, what in [
+        ("--distance", (0.3, 4.0), syn.distance_m, "camera-to-object distance (m)"),
+        ("--elevation", (0.0, 90.0), syn.elevation_deg, "camera elevation above the table (deg)"),
+    ]:
+        s.add_argument(
+            flag,
+            type=Interval(*bounds),
+            default=default,
+            metavar="LO,HI",
+            help=f"{what}, drawn per view (default: {','.join(f'{x:g}' for x in default)})",
+        )
     s.add_argument(
         "--grasps-per-view", type=COUNT, default=syn.grasps_per_view, help="observations per image"
     )

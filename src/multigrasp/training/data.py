@@ -3,6 +3,7 @@ in an order that depends only on (seed, network, step), so resuming is exact."""
 
 # without `from __future__ import annotations`: TypedDict reads NotRequired at class creation
 import copy
+from dataclasses import replace
 from typing import NotRequired, TypedDict
 
 import numpy as np
@@ -67,7 +68,7 @@ def _images_for(fields) -> frozenset[str]:
 
 
 # the label of an observation made without a hand configuration (has_pose False)
-_NO_POSE = PoseLabel(np.eye(3), np.zeros(3), np.zeros(20), 1.0)
+_NO_POSE = PoseLabel(np.eye(3), np.zeros(3), np.zeros(20, np.float32), np.float32(1.0))
 
 
 class TrainItems(Dataset):
@@ -167,8 +168,8 @@ class TrainItems(Dataset):
                 if lab is not _NO_POSE
                 else np.eye(3, dtype=np.float32),
                 "pose_offset_m": offset[b],
-                "joints": lab.joints.astype(np.float32),
-                "hand_scale": np.float32(lab.scale),
+                "joints": lab.joints,
+                "hand_scale": lab.scale,
                 "has_pose": lab is not _NO_POSE and bool(np.isfinite(lab.offset_m).all()),
             }
             for b, lab in enumerate(labels)
@@ -183,7 +184,9 @@ class TrainItems(Dataset):
             if not a["wrist_pose"][s].any():  # a dataset made without hand configurations
                 lab = _NO_POSE
             else:
-                lab = self._pose_label(s, int(a["view"][s]), a["object_depth_mm"].shape[-1])
+                p = self._pose_label(s, int(a["view"][s]), a["object_depth_mm"].shape[-1])
+                # in the batch's dtypes once, not at every epoch
+                lab = replace(p, joints=p.joints.astype(np.float32), scale=np.float32(p.scale))
             self._labels[s] = lab
         return lab
 

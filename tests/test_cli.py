@@ -110,7 +110,7 @@ def test_synth_and_show_from_the_command_line(tmp_path, capsys):
     assert (out / "preview.png").exists() and (out / "summary.json").exists()
 
 
-def test_synth_takes_the_cameras_distance_and_elevation(tmp_path, monkeypatch):
+def test_synth_takes_the_cameras_range_and_the_loose_items(tmp_path, monkeypatch):
     from multigrasp.synth import generate
 
     class Made(Exception):
@@ -122,9 +122,10 @@ def test_synth_takes_the_cameras_distance_and_elevation(tmp_path, monkeypatch):
     monkeypatch.setattr(generate, "generate", capture)
     argv = ["synth", "--out", str(tmp_path), "--distance", "0.3,0.5", "--elevation", "40,80"]
     with pytest.raises(Made) as made:
-        main(argv)
+        main([*argv, "--items", "0.7"])
     cfg = made.value.args[0]
     assert cfg.distance_m == (0.3, 0.5) and cfg.elevation_deg == (40.0, 80.0)
+    assert cfg.items == 0.7
 
 
 def test_errors_are_messages(tmp_path, capsys):

@@ -18,6 +18,7 @@ DATASET_CONFIG = {
     "physics": "off",
     "force_closure": False,
     "neighbours": 0.0,
+    "items": 0.0,
     "placements": "contact",
 }
 

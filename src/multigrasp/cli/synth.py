@@ -99,6 +99,14 @@ def add(sub, fmt) -> None:
         help="probability that an object gets 1-2 other objects beside it, touching or a "
         "few cm away (their grasp places labelled look-alikes); 0 for none",
     )
+    s.add_argument(
+        "--items",
+        type=SHARE,
+        default=syn.items,
+        help="probability that an object gets 1-3 loose items beside it, touching or a few "
+        "cm away: a vessel lying on its side, a pen, knife or spoon, a ball, a box or bottle "
+        "(negatives for the certainty network); 0 for none",
+    )
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=run)
 
@@ -123,6 +131,7 @@ def run(args) -> int:
         force_closure=args.force_closure,
         placements=args.placements,
         neighbours=args.neighbours,
+        items=args.items,
         backgrounds=str(args.backgrounds) if args.backgrounds else None,
         **({"types": tuple(args.types.split(","))} if args.types else {}),
         **({"val_types": tuple(args.val_types.split(","))} if args.val_types else {}),

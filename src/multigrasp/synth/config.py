@@ -39,6 +39,8 @@ class SynthConfig:
     clutter: float = 0.5  # probability that an object gets 1-3 clutter items
     neighbours: float = 0.5  # probability that it gets 1-2 other objects of its split
     # beside it (scene.add_neighbours; their grasp places are look-alikes)
+    items: float = 0.0  # probability that it gets 1-3 loose items beside it: a vessel of
+    # its split lying, a pen, knife or spoon, a ball, a box or bottle (synth.items)
     wall: float = 0.3  # probability of a wall behind the object
     backgrounds: str | None = None  # folder of real 16-bit depth PNGs (mm) to overlay on
     types: tuple[str, ...] = tuple(TYPES)
@@ -85,8 +87,11 @@ class SynthConfig:
             raise MultigraspError(
                 f"placements must be one of {PLACEMENTS}, not {self.placements!r}"
             )
-        if not 0.0 <= self.neighbours <= 1.0:
-            raise MultigraspError(f"neighbours is a probability in [0, 1], not {self.neighbours}")
+        for name in ("clutter", "neighbours", "items", "wall"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise MultigraspError(
+                    f"{name} is a probability in [0, 1], not {getattr(self, name)}"
+                )
         if self.views < 1 or self.grasps_per_view < 1:
             raise MultigraspError("views and grasps_per_view must be at least 1")
 

@@ -56,9 +56,10 @@ def blocked_kinds(obj: SynthObject, neighbours, toward: float) -> tuple[str, ...
 
 
 def neighbour_places(neighbours, T_cw: np.ndarray) -> list[tuple[str, np.ndarray]]:
-    """Every afforded place of the neighbours (world frame), as look-alikes."""
+    """Every afforded place of the neighbours (world frame), as look-alikes; loose
+    items (``synth.items.Item``) have none."""
     out = []
-    for n in neighbours:
+    for n in (n for n in neighbours if isinstance(n, Neighbour)):
         toward = camera_azimuth(T_cw, n.T_wo)
         for kind in n.obj.regions:
             out.append(("neighbour", transform(n.T_wo, n.obj.afforded_point(kind, toward))))

@@ -15,6 +15,7 @@ from multigrasp.physics import check_grasp
 from multigrasp.synth.catalogue import TYPES, make_object
 from multigrasp.synth.config import SynthConfig, object_split, object_type
 from multigrasp.synth.grasp import synthesise
+from multigrasp.synth.items import add_items
 from multigrasp.synth.labels import to_crop
 from multigrasp.synth.objects import GRASP_KINDS, SynthObject
 from multigrasp.synth.render import render_hand
@@ -25,6 +26,7 @@ from multigrasp.synth.scene import (
     add_wall,
     make_scene,
     render_view,
+    split_pool,
 )
 
 
@@ -49,6 +51,7 @@ def make_object_samples(cfg: SynthConfig, j: int, backgrounds: Backgrounds | Non
     az0 = rng.uniform(0, 2 * np.pi)
     add_wall(scene, cfg, rng)
     neighbours = add_neighbours(cfg, obj, scene, split, rng)
+    neighbours += add_items(cfg, obj, scene, split_pool(cfg, split), neighbours, rng)
     stats = {
         "rejections": Counter(),
         "views_skipped": 0,
@@ -149,7 +152,8 @@ def observe(cfg: SynthConfig, obj: SynthObject, view: View, rng, stats: dict) ->
 
 
 def _touches(pose, neighbours) -> bool:
-    """Whether the closed hand reaches into any neighbour (it would push it away)."""
+    """Whether the closed hand reaches into any neighbour or loose item (it would push
+    it away)."""
     if not neighbours:
         return False
     ends, radii, _ = kinematics.capsules(pose)

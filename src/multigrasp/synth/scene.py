@@ -84,6 +84,15 @@ def _clear(a_sdf, a_mesh, b_sdf, b_mesh, rng) -> bool:
     )
 
 
+def split_pool(cfg: SynthConfig, split: int) -> list[str]:
+    """The types an object of ``split`` may have beside it: those of its own split, so
+    that no held-out type is seen in training."""
+    pool = list(cfg.types)
+    if cfg.split == "type":
+        pool = [t for t in pool if (t in cfg.val_types) == bool(split)] or pool
+    return pool
+
+
 def add_neighbours(
     cfg: SynthConfig, obj: SynthObject, scene: Scene, split: int, rng
 ) -> list[Neighbour]:
@@ -92,9 +101,7 @@ def add_neighbours(
     other; added to the scene as clutter. None drawn when ``cfg.neighbours`` is 0."""
     if not cfg.neighbours or rng.random() >= cfg.neighbours:
         return []
-    pool = list(cfg.types)
-    if cfg.split == "type":
-        pool = [t for t in pool if (t in cfg.val_types) == bool(split)] or pool
+    pool = split_pool(cfg, split)
     out: list[Neighbour] = []
     for _ in range(rng.integers(NEIGHBOURS[0], NEIGHBOURS[1] + 1)):
         nb = make_object(pool[rng.integers(len(pool))], rng)

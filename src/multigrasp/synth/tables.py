@@ -32,13 +32,13 @@ VIEW_DISTANCE_M = (0.6, 1.4)
 VIEW_ELEVATION_DEG = (30.0, 85.0)  # up to nearly top-down, as over a tote
 
 
-def _on_table(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+def on_table(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     """``mesh`` moved so its lowest point touches z = 0, its footprint centred on 0."""
     lo, hi = mesh.bounds
     return mesh.apply_translation([-(lo[0] + hi[0]) / 2, -(lo[1] + hi[1]) / 2, -lo[2]])
 
 
-def _turned(mesh: trimesh.Trimesh, angle: float, axis) -> trimesh.Trimesh:
+def turned(mesh: trimesh.Trimesh, angle: float, axis) -> trimesh.Trimesh:
     return mesh.apply_transform(trimesh.transformations.rotation_matrix(angle, axis))
 
 
@@ -48,8 +48,8 @@ def _vessel(types, rng) -> trimesh.Trimesh:
 
 def _lying(types, rng) -> trimesh.Trimesh:
     """A vessel on its side: its axis horizontal, any turn about the axis."""
-    m = _turned(_vessel(types, rng), rng.uniform(0, 2 * np.pi), [0, 0, 1])
-    return _on_table(_turned(m, np.pi / 2, [1, 0, 0]))
+    m = turned(_vessel(types, rng), rng.uniform(0, 2 * np.pi), [0, 0, 1])
+    return on_table(turned(m, np.pi / 2, [1, 0, 0]))
 
 
 def _flat(rng) -> trimesh.Trimesh:
@@ -59,7 +59,7 @@ def _flat(rng) -> trimesh.Trimesh:
     pick = rng.integers(3)
     if pick == 0:
         m = trimesh.creation.capsule(length, rng.uniform(0.005, 0.012), count=[12, 12])
-        m = _turned(m, np.pi / 2, [0, 1, 0])
+        m = turned(m, np.pi / 2, [0, 1, 0])
     elif pick == 1:
         m = trimesh.creation.box([length, rng.uniform(0.015, 0.06), rng.uniform(0.004, 0.02)])
     else:
@@ -69,15 +69,15 @@ def _flat(rng) -> trimesh.Trimesh:
         bowl.vertices[:, 2] *= rng.uniform(0.3, 0.6)
         bowl.apply_translation([length / 2 + 0.8 * r, 0, 0])
         m = trimesh.util.concatenate([handle, bowl])
-    return _on_table(m)
+    return on_table(m)
 
 
 def _box(rng) -> trimesh.Trimesh:
     """A book or carton (a box, standing or lying) or a bottle (a cylinder)."""
     if rng.random() < 0.6:
         sides = rng.uniform([0.04, 0.02, 0.03], [0.25, 0.2, 0.25])
-        return _on_table(trimesh.creation.box(sides))
-    return _on_table(
+        return on_table(trimesh.creation.box(sides))
+    return on_table(
         trimesh.creation.cylinder(rng.uniform(0.025, 0.05), rng.uniform(0.12, 0.28), sections=32)
     )
 
@@ -86,22 +86,22 @@ def _stacked(types, rng) -> list[trimesh.Trimesh]:
     """A base (an upturned bowl or container, or a low box) and a vessel standing on its
     top, off its centre by up to a quarter of its width."""
     if rng.random() < 0.5:
-        base = _turned(
+        base = turned(
             make_object(str(rng.choice(["bowl", "round_container"])), rng).mesh.copy(),
             np.pi,
             [1, 0, 0],
         )
     else:
         base = trimesh.creation.box(rng.uniform([0.1, 0.1, 0.02], [0.25, 0.2, 0.08]))
-    base = _on_table(base)
-    top = _on_table(_vessel(types, rng))
+    base = on_table(base)
+    top = on_table(_vessel(types, rng))
     lo, hi = base.bounds
     shift = rng.uniform(-0.25, 0.25, 2) * (hi[:2] - lo[:2])
     top.apply_translation([shift[0], shift[1], hi[2]])
     return [base, top]
 
 
-class _Footprint:
+class Footprint:
     """The convex hull of meshes' outline seen from above, kept convex so that a
     footprint clear of another is clear of its overhangs too: its edge points
     (``CELL_M`` apart), its filled cells (a footprint inside another is at distance 0)
@@ -136,7 +136,7 @@ class _Footprint:
             axis=1
         )
 
-    def distance(self, other: _Footprint, shift: np.ndarray, beyond: float) -> float:
+    def distance(self, other: Footprint, shift: np.ndarray, beyond: float) -> float:
         """Between this footprint and ``other`` moved by ``shift`` (0 where they
         overlap); any value above ``beyond`` where they are further apart."""
         lo, hi = other.lo + shift, other.hi + shift
@@ -148,13 +148,15 @@ class _Footprint:
         return float(self.tree.query(other.edges + shift)[0].min())
 
 
-def _slide(foot: _Footprint, placed: list[_Footprint], rng, gap: float) -> np.ndarray | None:
+def slide(
+    foot: Footprint, placed: list[Footprint], rng, gap: float, toward: Footprint | None = None
+) -> np.ndarray | None:
     """Where to move a group (footprint ``foot``) so that its footprint ends ``gap``
-    from a random placed one and at least that from every other: slid in along a
-    random direction, the distance found by bisection; None when ``SLIDE_TRIES``
-    directions are all blocked further out."""
+    from a placed one (``toward``, or a random one) and at least that from every other:
+    slid in along a random direction, the distance found by bisection; None when
+    ``SLIDE_TRIES`` directions are all blocked further out."""
     for _ in range(SLIDE_TRIES):
-        anchor = placed[int(rng.integers(len(placed)))]
+        anchor = toward or placed[int(rng.integers(len(placed)))]
         a = rng.uniform(0, 2 * np.pi)
         start = (anchor.lo + anchor.hi) / 2 - (foot.lo + foot.hi) / 2
         u = np.array([np.cos(a), np.sin(a)])
@@ -178,28 +180,28 @@ def mixed_table(rng: np.random.Generator, types) -> tuple[list[trimesh.Trimesh],
     kinds, p = list(KINDS), np.array(list(KINDS.values()))
     n = int(rng.integers(ITEMS[0], ITEMS[1] + 1))
     meshes: list[trimesh.Trimesh] = []
-    placed: list[_Footprint] = []
+    placed: list[Footprint] = []
     for i in range(n):
         kind = "upright" if i == 0 else kinds[rng.choice(len(kinds), p=p / p.sum())]
         if kind == "upright":
-            group = [_on_table(_turned(_vessel(types, rng), rng.uniform(0, 2 * np.pi), [0, 0, 1]))]
+            group = [on_table(turned(_vessel(types, rng), rng.uniform(0, 2 * np.pi), [0, 0, 1]))]
         elif kind == "lying":
             group = [_lying(types, rng)]
         elif kind == "flat":
-            group = [_turned(_flat(rng), rng.uniform(0, 2 * np.pi), [0, 0, 1])]
+            group = [turned(_flat(rng), rng.uniform(0, 2 * np.pi), [0, 0, 1])]
         elif kind == "box":
-            group = [_turned(_box(rng), rng.uniform(0, 2 * np.pi), [0, 0, 1])]
+            group = [turned(_box(rng), rng.uniform(0, 2 * np.pi), [0, 0, 1])]
         else:
             group = _stacked(types, rng)
-        foot = _Footprint(group)
+        foot = Footprint(group)
         if placed:
             gap = TOUCH_M if rng.random() < TOUCH_SHARE else rng.uniform(*GAP_M)
-            at = _slide(foot, placed, rng, gap)
+            at = slide(foot, placed, rng, gap)
             if at is None:
                 continue
             for m in group:
                 m.apply_translation([at[0], at[1], 0.0])
-            foot = _Footprint(group)
+            foot = Footprint(group)
         meshes += group
         placed.append(foot)
     view = (

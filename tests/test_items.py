@@ -14,6 +14,7 @@ from multigrasp.synth.labels import Neighbour, neighbour_places
 from multigrasp.synth.observe import object_of, observe
 from multigrasp.synth.render import Scene
 from multigrasp.synth.scene import add_neighbours, render_view, split_pool
+from multigrasp.synth.tables import Footprint
 
 
 def _shift(at) -> np.ndarray:
@@ -57,7 +58,7 @@ def test_an_item_is_the_union_of_its_parts():
 
 def test_items_lie_on_the_table_beside_the_object_clear_of_it_and_each_other():
     cfg = SynthConfig(objects=40, neighbours=1.0, items=1.0)
-    kinds = Counter()
+    kinds, gaps = Counter(), []
     for j in range(0, 40, 3):
         obj, rng, split = object_of(cfg, j)
         scene = Scene([obj.mesh], [1])
@@ -71,12 +72,10 @@ def test_items_lie_on_the_table_beside_the_object_clear_of_it_and_each_other():
                 if a != b and meshes[a].is_watertight:
                     v = meshes[b].vertices[:: max(1, len(meshes[b].vertices) // 800)]
                     assert not meshes[a].contains(v).any(), (j, a, b)
+        own = Footprint([obj.mesh])
         for it in found:
-            lo, hi = it.mesh.bounds
-            assert lo[2] == pytest.approx(0.0, abs=1e-6)  # resting on the table
-            # within reach of the object: some vertex near its footprint's edge
-            gap = np.hypot(*it.mesh.vertices[:, :2].T).min() - obj.radius
-            assert gap < 0.3
+            assert it.mesh.bounds[0, 2] == pytest.approx(0.0, abs=1e-6)  # on the table
+            gaps.append(own.distance(Footprint([it.mesh]), np.zeros(2), 1.0))
             if isinstance(it, Neighbour):
                 kinds["lying"] += 1
                 assert (it.obj.type_name in cfg.val_types) == bool(split)
@@ -86,6 +85,10 @@ def test_items_lie_on_the_table_beside_the_object_clear_of_it_and_each_other():
                 # the sdf says the mesh's own vertices lie on its surface
                 assert np.abs(it.sdf(it.mesh.vertices)).max() < 0.003
     assert kinds["lying"] >= 3 and kinds["loose"] >= 10
+    # beside the object, at least touching distance from it; most well inside the crop
+    # (0.32 m), the others pushed out by a neighbour in the way
+    assert min(gaps) > items_mod.TOUCH_M - 0.0021  # footprints sampled 2 mm apart
+    assert np.median(gaps) <= items_mod.GAP_M[1]
 
 
 def test_no_items_drawn_when_off():

@@ -51,6 +51,9 @@ def test_objects_are_matched_and_scored_as_worked_out_by_hand():
     merged = score_frame([_result((5, 5, 95, 95), on_a)], [a, b])
     assert merged[0]["merged_with"] == ["bowl"] and merged[1]["merged_with"] == ["mug"]
     assert not merged[1]["whole"]  # box cover 1 but IoU 900 / 8100
+    # the mug's two methods lie on the mug: for the bowl merged with it they are not off
+    # any object (the merge is the fault); channel 2 at (70, 20) is off both
+    assert merged[0]["off_object"] == [2] and merged[1]["off_object"] == [2]
 
 
 def test_the_3d_checks_on_a_flat_frame_at_one_metre():

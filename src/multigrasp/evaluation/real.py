@@ -13,8 +13,10 @@ and then scored:
   has the same match;
 - the handle recalled: a graspable method of the match inside the handle box; the body
   recalled: one inside the body box; off the object: a graspable method of the match
-  outside both boxes; an invented handle: that, on an object whose handle is hidden or
-  absent (boxes widened by ``BOX_SLACK_PX``, the labels' precision);
+  outside both boxes and outside those of the labelled objects merged with it (a
+  method on one of them is the merge's fault, counted as merged); an invented handle:
+  that, on an object whose handle is hidden or absent (boxes widened by
+  ``BOX_SLACK_PX``, the labels' precision);
 - in 3-D, for every graspable method of the frame: its point no more than
   ``SURFACE_MM`` behind the front-most surface seen within ``SURFACE_PX`` of the pixel
   it projects to (the method's pixel, unless recall moved the point onto the surface);
@@ -234,13 +236,17 @@ def score_frame(results: list, objects: list[LabelledObject]) -> list[dict]:
         r = results[j]
         iou, cover = box_overlap(r.object_box(), o.extent)
         good = [m for m in r.methods if m.graspable]
-        off = [m.channel for m in good if not any(_inside(m.uv_frame, b) for b in _boxes(o))]
+        # a method on another labelled object of the same match lies on an object: the
+        # fault is the merge, counted as such, not a method off every object
+        merged = [objects[k] for k, jk in enumerate(match) if jk == j and k != i]
+        boxes = _boxes(o) + [b for other in merged for b in _boxes(other)]
+        off = [m.channel for m in good if not any(_inside(m.uv_frame, b) for b in boxes)]
         rec.update(
             found=True,
             box_iou=float(iou),
             box_cover=float(cover),
             whole=bool(cover >= WHOLE_COVER and iou >= WHOLE_IOU),
-            merged_with=[objects[k].name for k, jk in enumerate(match) if jk == j and k != i],
+            merged_with=[other.name for other in merged],
             body_recalled=any(_inside(m.uv_frame, o.body) for m in good),
             handle_recalled=o.handle is not None
             and any(_inside(m.uv_frame, o.handle) for m in good),

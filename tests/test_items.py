@@ -139,3 +139,11 @@ def test_observations_never_put_the_hand_into_an_item(monkeypatch):
                     assert closure.clearance(it.sdf, ends, radii, table=False).min() >= 0
     assert kept >= 10
     assert sum(v for k, v in stats["rejections"].items() if k.endswith(":neighbour")) > 0
+
+
+@pytest.mark.parametrize("name", ["clutter", "neighbours", "items", "wall"])
+def test_a_share_outside_0_to_1_is_refused(name):
+    from multigrasp.errors import MultigraspError
+
+    with pytest.raises(MultigraspError, match=f"{name} is a probability in \\[0, 1\\], not 1.5"):
+        SynthConfig(**{name: 1.5})

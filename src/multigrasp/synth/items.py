@@ -20,6 +20,7 @@ from multigrasp.synth.catalogue import make_object
 from multigrasp.synth.labels import Neighbour
 from multigrasp.synth.objects import SynthObject
 from multigrasp.synth.render import SURFACE_CLUTTER, Scene
+from multigrasp.synth.shapes import box_sdf
 from multigrasp.synth.tables import Footprint, slide
 
 COUNT = (1, 3)  # items an object gets, when it gets any; both ends included
@@ -58,14 +59,12 @@ class Part:
         """Signed distance (m), negative inside (an ellipsoid's is a close bound)."""
         q, s = transform(np.linalg.inv(self.T), p_world), self.size
         if self.shape == "box":
-            d = np.abs(q) - s
-            return np.linalg.norm(np.maximum(d, 0.0), axis=-1) + np.minimum(d.max(axis=-1), 0.0)
+            return box_sdf(q, 0.0, s)
         if self.shape == "capsule":
             axis = np.clip(q[:, 0], -s[0], s[0])
             return np.linalg.norm(q - np.c_[axis, 0 * axis, 0 * axis], axis=-1) - s[1]
-        if self.shape == "cylinder":
-            d = np.c_[np.hypot(q[:, 0], q[:, 1]) - s[0], np.abs(q[:, 2]) - s[1]]
-            return np.linalg.norm(np.maximum(d, 0.0), axis=-1) + np.minimum(d.max(axis=-1), 0.0)
+        if self.shape == "cylinder":  # a box in (distance from the axis, height)
+            return box_sdf(np.c_[np.hypot(q[:, 0], q[:, 1]), q[:, 2]], 0.0, s)
         k0 = np.linalg.norm(q / s, axis=-1)
         k1 = np.maximum(np.linalg.norm(q / s**2, axis=-1), 1e-12)
         return k0 * (k0 - 1.0) / k1
@@ -153,21 +152,20 @@ def add_items(cfg, obj: SynthObject, scene: Scene, pool, others, rng) -> list[Ne
         kind = kinds[rng.choice(len(kinds), p=p / p.sum())]
         if kind == "lying":
             vessel, T = _lying(pool, rng)
-            foot = Footprint([vessel.mesh.copy().apply_transform(T)])
+            mesh = vessel.mesh.copy().apply_transform(T)
         else:
             yaw = _pose(yaw=rng.uniform(0, 2 * np.pi))
             parts = [Part(q.shape, q.size, yaw @ q.T) for q in _parts(kind, rng)]
-            foot = Footprint([q.mesh() for q in parts])
+            mesh = trimesh.util.concatenate([q.mesh() for q in parts])
         gap = TOUCH_M if rng.random() < TOUCH_SHARE else rng.uniform(*GAP_M)
-        at = slide(foot, placed, rng, gap, toward=target)
+        at = slide(Footprint([mesh]), placed, rng, gap, toward=target)
         if at is None:
             continue
+        mesh.apply_translation([at[0], at[1], 0.0])
         if kind == "lying":
-            T = _moved(T, at)
-            item = Neighbour(vessel, T, vessel.mesh.copy().apply_transform(T))
+            item = Neighbour(vessel, _moved(T, at), mesh)
         else:
-            parts = [Part(q.shape, q.size, _moved(q.T, at)) for q in parts]
-            item = Item(parts, trimesh.util.concatenate([q.mesh() for q in parts]))
+            item = Item([Part(q.shape, q.size, _moved(q.T, at)) for q in parts], mesh)
         placed.append(Footprint([item.mesh]))
         scene.meshes.append(item.mesh)
         scene.labels.append(SURFACE_CLUTTER)

@@ -180,7 +180,8 @@ class Tube:
         return d.min(axis=1)
 
 
-def _box_sdf(p: np.ndarray, centre: np.ndarray, half: np.ndarray) -> np.ndarray:
+def box_sdf(p: np.ndarray, centre, half) -> np.ndarray:
+    """Signed distance of points (N, D) to an axis-aligned box of any dimension D."""
     q = np.abs(p - centre) - half
     return np.linalg.norm(np.maximum(q, 0.0), axis=-1) + np.minimum(q.max(axis=-1), 0.0)
 
@@ -212,7 +213,7 @@ class OpenBox:
 
     def sdf(self, p: np.ndarray) -> np.ndarray:
         oc, oh, ic, ih = self._boxes()
-        return np.maximum(_box_sdf(p, oc, oh), -_box_sdf(p, ic, ih))
+        return np.maximum(box_sdf(p, oc, oh), -box_sdf(p, ic, ih))
 
 
 @dataclass
@@ -229,7 +230,7 @@ class Slab:
         return trimesh.creation.box(2 * np.asarray(self.half), tf)
 
     def sdf(self, p: np.ndarray) -> np.ndarray:
-        return _box_sdf(p, np.asarray(self.centre), np.asarray(self.half))
+        return box_sdf(p, np.asarray(self.centre), np.asarray(self.half))
 
 
 Shape = Revolved | Tube | OpenBox | Slab

@@ -25,7 +25,7 @@ def add(sub, fmt) -> None:
     )
     s.add_argument("--data", type=Path, help="dataset directory (multigrasp synth)")
     s.add_argument("--scanned", type=Path, help="folder of scanned-mesh folders to render")
-    s.add_argument("--views", type=COUNT, default=8, help="views per scanned mesh")
+    s.add_argument("--views", type=COUNT, default=32, help="views per scanned mesh")
     s.add_argument(
         "--clutter",
         type=COUNT,

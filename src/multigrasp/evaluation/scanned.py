@@ -179,7 +179,7 @@ def scanned_object(path: str | Path, name: str | None = None) -> SynthObject:
     return obj
 
 
-def render_views(obj: SynthObject, views: int = 8, seed: int = 0, cfg=None) -> dict:
+def render_views(obj: SynthObject, views: int = 32, seed: int = 0, cfg=None) -> dict:
     """``views`` object images with their afforded and look-alike places, stacked like a
     dataset's view arrays (``object_type`` 0, ``split`` 1)."""
 
@@ -231,7 +231,7 @@ def _kind_measures(rows: list, mm_per_px: float, tol_px: float, threshold: float
 
 
 def evaluate_scanned(
-    recaller, folder: str | Path, views: int = 8, tol_px: float = HIT_TOL_PX, progress: bool = True
+    recaller, folder: str | Path, views: int = 32, tol_px: float = HIT_TOL_PX, progress: bool = True
 ) -> tuple[dict, list[dict]]:
     """Recall on every view of every scan: coverage, the nearest channel's distance to each
     afforded place (px, mm), its certainty, and what the graspable channels hit."""

@@ -3,6 +3,7 @@ frame, and the shipped model on the real frames of ../shared/realdata."""
 
 import json
 
+import cv2
 import numpy as np
 import pytest
 
@@ -135,6 +136,11 @@ def test_shipped_model_on_the_labelled_real_frames():
         if o["whole_expected"]:
             assert o["whole"], (f["file"], o["box_cover"], o["box_iou"])
             assert o["body_recalled"] and not o["off_object"], f["file"]
+    for f in res["frames"]:  # no graspable method where the camera saw nothing
+        h, w = cv2.imread(str(REALDATA / "depth" / f["file"]), cv2.IMREAD_UNCHANGED).shape[:2]
+        for m in f["methods"]:
+            u, v = m["uv_frame"]
+            assert -0.5 <= u < w - 0.5 and -0.5 <= v < h - 0.5, (f["file"], u, v)
 
 
 def test_recall_backs_a_hand_out_of_the_seen_surface_along_its_approach():

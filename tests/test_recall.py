@@ -502,3 +502,18 @@ def test_a_method_on_another_object_found_is_not_this_objects():
     not_on_others(ms, own, others)
     assert [m.graspable for m in ms] == [True, False, True, True, False]
     assert "another object" in ms[1].reason and ms[4].reason is None
+
+
+def test_a_method_outside_the_frame_is_not_graspable():
+    from multigrasp.recall.results import GraspMethod, not_in_view
+
+    def method(u, v, graspable=True):
+        z = np.zeros((4, 4))
+        return GraspMethod(0, np.zeros(2), np.array([u, v], float), None, z, 0.9, graspable)
+
+    # a 30 x 40 frame (height, width): pixel centres 0..39 and 0..29
+    ms = [method(0.0, 0.0), method(39.4, 29.4), method(12, -0.6), method(40.0, 10), method(5, 31)]
+    ms.append(method(-3, 5, graspable=False))
+    not_in_view(ms, (30, 40))
+    assert [m.graspable for m in ms] == [True, True, False, False, False, False]
+    assert "outside the frame" in ms[2].reason and ms[5].reason is None

@@ -51,7 +51,13 @@ from multigrasp.models.blocks import for_inference
 from multigrasp.models.io import load_model_dir, model_identity
 from multigrasp.models.onnx import load_onnx_nets, onnx_ready
 from multigrasp.recall.networks import Networks
-from multigrasp.recall.results import FrameCrop, RecallResult, distinct_methods, not_on_others
+from multigrasp.recall.results import (
+    FrameCrop,
+    RecallResult,
+    distinct_methods,
+    not_in_view,
+    not_on_others,
+)
 
 BACKENDS = ("auto", "onnx", "torch")
 
@@ -379,6 +385,10 @@ class Recaller(Networks):
             for m in r.methods:
                 if m.graspable and m.pose_output is not None:
                     m.configuration = decode(*m.pose_output, m.point_m, Rc)
+        if r.frame_depth_mm is not None:
+            not_in_view(r.methods, r.frame_depth_mm.shape)
+        elif r.intrinsics is not None:
+            not_in_view(r.methods, (r.intrinsics.height, r.intrinsics.width))
         if r.others is not None:
             not_on_others(r.methods, r.object_mask, r.others)
         distinct_methods(r.methods, MM_PER_M * self.crop_size_m / self.crop_px)

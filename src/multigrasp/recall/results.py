@@ -212,6 +212,20 @@ def not_on_others(methods: list[GraspMethod], own: np.ndarray, others: np.ndarra
             m.reason = "it lies on another object found in the frame"
 
 
+def not_in_view(methods: list[GraspMethod], shape: tuple[int, int]) -> None:
+    """A graspable method whose frame pixel lies outside the frame (``shape``: height,
+    width) is not graspable: the crop reached past the image's edge, where the networks
+    saw the nearest valid depth repeated, and nothing of the object there was seen."""
+    h, w = shape
+    for m in methods:
+        if not m.graspable or m.uv_frame is None:
+            continue
+        u, v = m.uv_frame
+        if not (-0.5 <= u < w - 0.5 and -0.5 <= v < h - 0.5):
+            m.graspable, m.grasp_pose, m.configuration = False, None, None
+            m.reason = "it lies outside the frame, where the camera saw nothing"
+
+
 def distinct_methods(methods: list[GraspMethod], mm_per_px: float) -> None:
     """Each graspable method once, with a hand: a method whose hand network drew
     (almost) no hand is not graspable, and one that is the grasp of a more certain one

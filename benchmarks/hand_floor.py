@@ -1,7 +1,7 @@
 """The floor under psi's hand depth error: how far apart the observed hands of one place
 lie in a dataset.
 
-    python benchmarks/hand_floor.py DATA [--tol-px 3] [--out FILE]
+    python benchmarks/hand_floor.py DATA [--tol-px 3] [--model DIR] [--out FILE]
 
 psi sees a crop and a heatmap and draws one hand; the observations of that place were
 drawn with other approaches, rolls, scales and placements that the image does not show.
@@ -14,7 +14,9 @@ covers the crop. A hand drawn at random about the place's mean scores, against t
 mean of k others, e(k)^2 = A + B / k (for squared errors exactly, with A = B; for the
 mean absolute error about so): the line through e(1) and e(2), measured on the places of
 three, gives at k -> infinity what a network that drew each place's mean hand would
-score, sqrt(2 e(2)^2 - e(1)^2).
+score, sqrt(2 e(2)^2 - e(1)^2). ``--model DIR`` also scores that model's psi per kind
+on the same observations, as ``multigrasp eval`` does (fed phi's channel chosen by Eq. 2;
+the first ``--max-views`` object images).
 """
 
 from __future__ import annotations
@@ -25,10 +27,16 @@ from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
+import torch
 from scipy.ndimage import distance_transform_edt
 
+from multigrasp.conventions import BINARY_THRESHOLD, heatmap_from_disk
+from multigrasp.data.dataset import load_arrays
 from multigrasp.data.format import as_roots, read_shard
+from multigrasp.evaluation.metrics import hand_scores
 from multigrasp.files import atomic_write_json
+from multigrasp.losses import select_channel
+from multigrasp.recall.recaller import Recaller
 from multigrasp.synth.objects import GRASP_KINDS
 
 
@@ -79,10 +87,39 @@ def scores(arrays: dict, groups: list[list[int]]) -> dict:
     return out
 
 
+def psi_per_kind(model, data, max_views: int) -> dict[str, float]:
+    """Mean hand depth error (mm) of ``model``'s psi per kind, as ``multigrasp eval``."""
+    arrays, _ = load_arrays(data)
+    r = Recaller.load(model, backend="torch")
+    views = np.unique(arrays["view"])[:max_views]
+    per_kind = defaultdict(list)
+    for i in range(0, len(views), 32):
+        vb = views[i : i + 32]
+        ss = np.flatnonzero(np.isin(arrays["view"], vb))
+        js = np.searchsorted(vb, arrays["view"][ss])
+        x, ref = r.inputs(arrays["object_depth_mm"][vb])
+        with torch.no_grad():
+            phi = r.nets["position"](x)
+            y = torch.from_numpy(heatmap_from_disk(arrays["heatmap"][ss]))
+            k = select_channel(phi[js], y, BINARY_THRESHOLD)
+            region, depth = r.hand_shapes(x[js], phi[js, k][:, None], ref[js])
+        for n, s in enumerate(ss):
+            errors = []
+            mask = arrays["hand_mask"][s : s + 1] > 0
+            true = arrays["hand_depth_mm"][s : s + 1].astype(np.float32)
+            hand_scores(region[n : n + 1].numpy(), depth[n : n + 1].numpy(), mask, true, errors, [])
+            per_kind[GRASP_KINDS[int(arrays["grasp_kind"][s])]] += errors
+    out = {kind: float(np.mean(e)) for kind, e in sorted(per_kind.items())}
+    out["all"] = float(np.mean([x for e in per_kind.values() for x in e]))
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("data", nargs="+", help="dataset directories")
     ap.add_argument("--tol-px", type=float, default=3.0)
+    ap.add_argument("--model", help="also score this model's psi (a model directory)")
+    ap.add_argument("--max-views", type=int, default=400, help="object images for --model")
     ap.add_argument("--out", type=Path, help="write the numbers as JSON here")
     args = ap.parse_args()
     per_kind = defaultdict(lambda: {1: [], "1of3": [], 2: []})
@@ -115,6 +152,11 @@ def main() -> None:
         f"(0.866 where A = B); each place's mean hand would score about "
         f"sqrt(2 e(2)^2 - e(1)^2) = {floor:.1f} mm"
     )
+    if args.model:
+        res["psi_mm"] = psi_per_kind(args.model, args.data, args.max_views)
+        print(
+            "psi, fed phi's channel:", ", ".join(f"{k} {v:.1f}" for k, v in res["psi_mm"].items())
+        )
     if args.out:
         atomic_write_json(args.out, res)
 

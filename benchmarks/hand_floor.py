@@ -16,7 +16,8 @@ mean absolute error about so): the line through e(1) and e(2), measured on the p
 three, gives at k -> infinity what a network that drew each place's mean hand would
 score, sqrt(2 e(2)^2 - e(1)^2). ``--model DIR`` also scores that model's psi per kind
 on the same observations, as ``multigrasp eval`` does (fed phi's channel chosen by Eq. 2;
-the first ``--max-views`` object images).
+the first ``--max-views`` object images). Both are also given less each hand's own
+median depth offset: how far the hand's shape is off, apart from its depth.
 """
 
 from __future__ import annotations
@@ -33,7 +34,6 @@ from scipy.ndimage import distance_transform_edt
 from multigrasp.conventions import BINARY_THRESHOLD, heatmap_from_disk
 from multigrasp.data.dataset import load_arrays
 from multigrasp.data.format import as_roots, read_shard
-from multigrasp.evaluation.metrics import hand_scores
 from multigrasp.files import atomic_write_json
 from multigrasp.losses import select_channel
 from multigrasp.recall.recaller import Recaller
@@ -65,20 +65,32 @@ def places(arrays: dict, tol_px: float) -> list[list[int]]:
     return groups
 
 
+def _level(pred: np.ndarray, truth: np.ndarray) -> tuple[float, float, float]:
+    """Mean absolute error (mm) of a hand's depths, the same less the hand's own median
+    offset (its shape alone), and that offset (negative: drawn nearer than the truth)."""
+    d = pred - truth
+    offset = float(np.median(d))
+    return float(np.abs(d).mean()), float(np.abs(d - offset).mean()), offset
+
+
 def scores(arrays: dict, groups: list[list[int]]) -> dict:
-    """Per kind: the errors (mm) of each hand against one other (k = 1), the same within
-    the places of three alone (k = 1 of 3), and against the mean of two others (k = 2)."""
+    """Per kind: the errors (mm) of each hand against one other (k = 1, also less the
+    hand's median offset: ``shape``, and that ``offset``), the same within the places of
+    three alone (k = 1 of 3), and against the mean of two others (k = 2)."""
     mask = arrays["hand_mask"] > 0
     depth = arrays["hand_depth_mm"].astype(np.float64)
     ext = {s: _extended(depth[s], mask[s]) for g in groups for s in g}
-    out = defaultdict(lambda: {1: [], "1of3": [], 2: []})
+    out = defaultdict(lambda: {1: [], "1of3": [], 2: [], "shape": [], "offset": []})
     for g in groups:
         for s in g:
             truth, t = depth[s], mask[s]
             others = [o for o in g if o != s]
             kind = GRASP_KINDS[int(arrays["grasp_kind"][s])]
             for o in others:
-                out[kind][1].append(float(np.abs(ext[o][t] - truth[t]).mean()))
+                e, shape, offset = _level(ext[o][t], truth[t])
+                out[kind][1].append(e)
+                out[kind]["shape"].append(shape)
+                out[kind]["offset"].append(offset)
                 if len(g) == 3:
                     out[kind]["1of3"].append(out[kind][1][-1])
             for a, b in itertools.combinations(others, 2):
@@ -87,8 +99,9 @@ def scores(arrays: dict, groups: list[list[int]]) -> dict:
     return out
 
 
-def psi_per_kind(model, data, max_views: int) -> dict[str, float]:
-    """Mean hand depth error (mm) of ``model``'s psi per kind, as ``multigrasp eval``."""
+def psi_per_kind(model, data, max_views: int) -> dict[str, dict]:
+    """``model``'s psi per kind, as ``multigrasp eval`` scores it: the mean hand depth
+    error (mm), the same less each hand's median offset, and the offsets' mean."""
     arrays, _ = load_arrays(data)
     r = Recaller.load(model, backend="torch")
     views = np.unique(arrays["view"])[:max_views]
@@ -102,16 +115,18 @@ def psi_per_kind(model, data, max_views: int) -> dict[str, float]:
             phi = r.nets["position"](x)
             y = torch.from_numpy(heatmap_from_disk(arrays["heatmap"][ss]))
             k = select_channel(phi[js], y, BINARY_THRESHOLD)
-            region, depth = r.hand_shapes(x[js], phi[js, k][:, None], ref[js])
+            _, depth = r.hand_shapes(x[js], phi[js, k][:, None], ref[js])
         for n, s in enumerate(ss):
-            errors = []
-            mask = arrays["hand_mask"][s : s + 1] > 0
-            true = arrays["hand_depth_mm"][s : s + 1].astype(np.float32)
-            hand_scores(region[n : n + 1].numpy(), depth[n : n + 1].numpy(), mask, true, errors, [])
-            per_kind[GRASP_KINDS[int(arrays["grasp_kind"][s])]] += errors
-    out = {kind: float(np.mean(e)) for kind, e in sorted(per_kind.items())}
-    out["all"] = float(np.mean([x for e in per_kind.values() for x in e]))
-    return out
+            t = arrays["hand_mask"][s] > 0
+            if t.any():
+                truth = arrays["hand_depth_mm"][s][t].astype(np.float64)
+                kind = GRASP_KINDS[int(arrays["grasp_kind"][s])]
+                per_kind[kind].append(_level(depth[n].numpy()[t].astype(np.float64), truth))
+    per_kind["all"] = [x for e in per_kind.values() for x in e]
+    return {
+        kind: dict(zip(("error_mm", "shape_mm", "mean_offset_mm"), np.mean(e, axis=0).tolist()))
+        for kind, e in per_kind.items()
+    }
 
 
 def main() -> None:
@@ -122,7 +137,7 @@ def main() -> None:
     ap.add_argument("--max-views", type=int, default=400, help="object images for --model")
     ap.add_argument("--out", type=Path, help="write the numbers as JSON here")
     args = ap.parse_args()
-    per_kind = defaultdict(lambda: {1: [], "1of3": [], 2: []})
+    per_kind = defaultdict(lambda: {1: [], "1of3": [], 2: [], "shape": [], "offset": []})
     n_groups = 0
     for root in as_roots(args.data):
         for path in sorted((root / "shards").glob("*.npz")):
@@ -132,16 +147,23 @@ def main() -> None:
             for kind, e in scores(arrays, groups).items():
                 for k in e:
                     per_kind[kind][k] += e[k]
-    every = {k: [x for e in per_kind.values() for x in e[k]] for k in (1, "1of3", 2)}
+    keys = (1, "1of3", 2, "shape", "offset")
+    every = {k: [x for e in per_kind.values() for x in e[k]] for k in keys}
     res = {"places": n_groups, "tol_px": args.tol_px, "kinds": {}}
     print(f"{n_groups} places of 2-3 observations (centres within {args.tol_px} px)")
-    print("kind: hands scored against one other hand (k = 1) / the mean of two (k = 2), mm")
+    print(
+        "kind: hands scored against one other hand (k = 1; less its median offset) / the "
+        "mean of two (k = 2), mm"
+    )
     for kind, e in [*sorted(per_kind.items()), ("all", every)]:
         row = {f"k{k}_mean_mm": float(np.mean(e[k])) if e[k] else None for k in (1, "1of3", 2)}
         row.update({f"k{k}_n": len(e[k]) for k in (1, "1of3", 2)})
+        row["k1_shape_mm"] = float(np.mean(e["shape"]))
+        row["k1_abs_offset_mm"] = float(np.mean(np.abs(e["offset"])))
         res["kinds"][kind] = row
         k2 = "-" if row["k2_mean_mm"] is None else f"{row['k2_mean_mm']:.1f} ({row['k2_n']})"
-        print(f"  {kind}: {row['k1_mean_mm']:.1f} ({row['k1_n']}) / {k2}")
+        k1 = f"{row['k1_mean_mm']:.1f} ({row['k1_n']}; {row['k1_shape_mm']:.1f})"
+        print(f"  {kind}: {k1} / {k2}")
     every_row = res["kinds"]["all"]
     e13, e2 = (every_row[f"k{k}_mean_mm"] for k in ("1of3", 2))
     floor = float(np.sqrt(max(2 * e2**2 - e13**2, 0.0)))
@@ -154,9 +176,10 @@ def main() -> None:
     )
     if args.model:
         res["psi_mm"] = psi_per_kind(args.model, args.data, args.max_views)
-        print(
-            "psi, fed phi's channel:", ", ".join(f"{k} {v:.1f}" for k, v in res["psi_mm"].items())
-        )
+        print("psi, fed phi's channel: error / less its median offset / mean offset, mm")
+        for kind, v in sorted(res["psi_mm"].items()):
+            e, shape, offset = v["error_mm"], v["shape_mm"], v["mean_offset_mm"]
+            print(f"  {kind}: {e:.1f} / {shape:.1f} / {offset:+.1f}")
     if args.out:
         atomic_write_json(args.out, res)
 

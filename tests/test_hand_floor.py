@@ -43,6 +43,9 @@ def test_places_and_their_spread_worked_out_by_hand():
     assert sorted(e[kind][1]) == [10, 10, 20, 20, 30, 30]
     # each against the mean of the other two: |600-620|, |610-615|, |630-605|
     assert sorted(e[kind][2]) == [5, 20, 25]
+    # flat hands differ by their depth alone: no shape error, the offsets signed
+    assert e[kind]["shape"] == [0.0] * 6
+    assert sorted(e[kind]["offset"]) == [-30, -20, -10, 10, 20, 30]
     # too far apart to be one place
     a["grasp_uv"][2] = [10, 14]
     (g,) = hand_floor.places(a, tol_px=3.0)

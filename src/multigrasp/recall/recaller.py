@@ -385,9 +385,7 @@ class Recaller(Networks):
             for m in r.methods:
                 if m.graspable and m.pose_output is not None:
                     m.configuration = decode(*m.pose_output, m.point_m, Rc)
-        if r.frame_depth_mm is not None:
-            not_in_view(r.methods, r.frame_depth_mm.shape)
-        elif r.intrinsics is not None:
+        if r.intrinsics is not None:  # checked to be the frame's size when it was cropped
             not_in_view(r.methods, (r.intrinsics.height, r.intrinsics.width))
         if r.others is not None:
             not_on_others(r.methods, r.object_mask, r.others)

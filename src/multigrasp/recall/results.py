@@ -39,6 +39,11 @@ class GraspMethod:
     channels: list[int] = field(default_factory=list)  # every channel that recalled it
     reason: str | None = None  # why a method above the threshold is not graspable
 
+    def not_graspable(self, reason: str) -> None:
+        """Take the method out of the graspable ones, its grasp with it, saying why."""
+        self.graspable, self.grasp_pose, self.configuration = False, None, None
+        self.reason = reason
+
     def to_dict(self) -> dict:
         """Numbers only (no images), for recall.json."""
         d = {
@@ -208,8 +213,7 @@ def not_on_others(methods: list[GraspMethod], own: np.ndarray, others: np.ndarra
             continue
         u, v = (int(x) for x in np.rint(m.uv_frame))
         if 0 <= v < h and 0 <= u < w and others[v, u] and not own[v, u]:
-            m.graspable, m.grasp_pose, m.configuration = False, None, None
-            m.reason = "it lies on another object found in the frame"
+            m.not_graspable("it lies on another object found in the frame")
 
 
 def not_in_view(methods: list[GraspMethod], shape: tuple[int, int]) -> None:
@@ -222,8 +226,7 @@ def not_in_view(methods: list[GraspMethod], shape: tuple[int, int]) -> None:
             continue
         u, v = m.uv_frame
         if not (-0.5 <= u < w - 0.5 and -0.5 <= v < h - 0.5):
-            m.graspable, m.grasp_pose, m.configuration = False, None, None
-            m.reason = "it lies outside the frame, where the camera saw nothing"
+            m.not_graspable("it lies outside the frame, where the camera saw nothing")
 
 
 def distinct_methods(methods: list[GraspMethod], mm_per_px: float) -> None:
@@ -240,14 +243,12 @@ def distinct_methods(methods: list[GraspMethod], mm_per_px: float) -> None:
         if not m.graspable:
             continue
         if m.hand_mask is None or m.hand_mask.sum() < MIN_HAND_POINTS:
-            m.graspable, m.grasp_pose, m.configuration = False, None, None
-            m.reason = "the hand network drew no hand for it"
+            m.not_graspable("the hand network drew no hand for it")
             continue
         for k in kept:
             why = _same_grasp(m, k, mm_per_px)
             if why is not None:
-                m.graspable, m.grasp_pose, m.configuration = False, None, None
-                m.reason = f"the same grasp as channel {k.channel} ({why})"
+                m.not_graspable(f"the same grasp as channel {k.channel} ({why})")
                 k.channels.append(m.channel)
                 break
         else:

@@ -33,7 +33,6 @@ from scipy.ndimage import distance_transform_edt
 
 from multigrasp.conventions import BINARY_THRESHOLD, heatmap_from_disk
 from multigrasp.data.dataset import load_arrays
-from multigrasp.data.format import as_roots, read_shard
 from multigrasp.files import atomic_write_json
 from multigrasp.losses import select_channel
 from multigrasp.recall.recaller import Recaller
@@ -99,10 +98,9 @@ def scores(arrays: dict, groups: list[list[int]]) -> dict:
     return out
 
 
-def psi_per_kind(model, data, max_views: int) -> dict[str, dict]:
+def psi_per_kind(model, arrays: dict, max_views: int) -> dict[str, dict]:
     """``model``'s psi per kind, as ``multigrasp eval`` scores it: the mean hand depth
     error (mm), the same less each hand's median offset, and the offsets' mean."""
-    arrays, _ = load_arrays(data)
     r = Recaller.load(model, backend="torch")
     views = np.unique(arrays["view"])[:max_views]
     per_kind = defaultdict(list)
@@ -137,16 +135,10 @@ def main() -> None:
     ap.add_argument("--max-views", type=int, default=400, help="object images for --model")
     ap.add_argument("--out", type=Path, help="write the numbers as JSON here")
     args = ap.parse_args()
-    per_kind = defaultdict(lambda: {1: [], "1of3": [], 2: [], "shape": [], "offset": []})
-    n_groups = 0
-    for root in as_roots(args.data):
-        for path in sorted((root / "shards").glob("*.npz")):
-            arrays, _ = read_shard(path)
-            groups = places(arrays, args.tol_px)
-            n_groups += len(groups)
-            for kind, e in scores(arrays, groups).items():
-                for k in e:
-                    per_kind[kind][k] += e[k]
+    arrays, _ = load_arrays(args.data)
+    groups = places(arrays, args.tol_px)
+    n_groups = len(groups)
+    per_kind = scores(arrays, groups)
     keys = (1, "1of3", 2, "shape", "offset")
     every = {k: [x for e in per_kind.values() for x in e[k]] for k in keys}
     res = {"places": n_groups, "tol_px": args.tol_px, "kinds": {}}
@@ -175,7 +167,7 @@ def main() -> None:
         f"sqrt(2 e(2)^2 - e(1)^2) = {floor:.1f} mm"
     )
     if args.model:
-        res["psi_mm"] = psi_per_kind(args.model, args.data, args.max_views)
+        res["psi_mm"] = psi_per_kind(args.model, arrays, args.max_views)
         print("psi, fed phi's channel: error / less its median offset / mean offset, mm")
         for kind, v in sorted(res["psi_mm"].items()):
             e, shape, offset = v["error_mm"], v["shape_mm"], v["mean_offset_mm"]

@@ -85,6 +85,30 @@ def test_hand_loss_depth_only_over_true_hand_and_empty_hand():
     )
 
 
+def test_l1_hand_depth_term_worked_by_hand_and_its_optimum_is_the_median():
+    y_region = torch.tensor([[[1.0, 1.0], [0.0, 0.0]]])
+    y_depth = torch.tensor([[[500.0, 1000.0], [5000.0, 5000.0]]])
+    pred = torch.tensor([[[550.0, 900.0], [0.0, 0.0]]])
+    _, _, depth = hand_loss(torch.zeros(1, 2, 2), pred, y_region, y_depth, "l1")
+    assert float(depth) == pytest.approx((50 / 500 + 100 / 1000) / 2)
+    # one pixel seen with three hands at 900, 1000 and 1300 mm: Eq. 3 is least near
+    # their weighted mean, the L1 term at the median (1000)
+    ys = torch.tensor([900.0, 1000.0, 1300.0]).view(3, 1, 1)
+    cands = torch.arange(850.0, 1350.0, 1.0)
+    one = torch.ones(3, 1, 1)
+
+    def best(kind):
+        loss = [
+            float(hand_loss(torch.zeros(3, 1, 1), c * one, one, ys, kind)[2].mean()) for c in cands
+        ]
+        return float(cands[int(torch.tensor(loss).argmin())])
+
+    assert best("l1") == 1000.0
+    # sum (c - y) / y^2 = 0 -> c = sum(1/y) / sum(1/y^2)
+    eq3 = float((1 / ys).sum() / (1 / ys**2).sum())
+    assert best("eq3") == pytest.approx(eq3, abs=1.0) and eq3 > 1015
+
+
 def test_gradients_flow_only_through_selected_channel_in_term1():
     phi = torch.rand(1, 3, 8, 8, dtype=torch.float64, requires_grad=True)
     y = torch.zeros(1, 8, 8, dtype=torch.float64)

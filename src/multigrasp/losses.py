@@ -85,17 +85,23 @@ def relaxed_term1(phi: torch.Tensor, y: torch.Tensor, weights: torch.Tensor) -> 
     return (weights * num / den).sum(1)
 
 
+HAND_DEPTH_LOSSES = ("eq3", "l1")
+
+
 def hand_loss(
     region_logit: torch.Tensor,
     depth_mm: torch.Tensor,
     y_region: torch.Tensor,
     y_depth_mm: torch.Tensor,
+    depth_loss: str = "eq3",
 ):
     """Eq. 3: Loss_region + Loss_depth, batch mean. Inputs (B, H, W).
 
     Loss_region = 1/n(P) sum_p BCE(psi_handR_p, y_handR_p) over all pixels;
     Loss_depth = 1/n(Q_hand) sum_{q in Q_hand} (psi_handD_q - y_handD_q)^2 / y_handD_q^2
     over the true hand pixels only (0 for a sample without hand pixels).
+    ``depth_loss="l1"`` takes |psi_handD_q - y_handD_q| / y_handD_q instead: its optimum
+    is the median depth of the hands a place was seen with, not their mean.
     Returns ``(loss, region, depth)`` with per-sample terms.
     """
     region = (
@@ -106,7 +112,8 @@ def hand_loss(
         .mean(1)
     )
     q = (y_region > 0.5).flatten(1).to(depth_mm.dtype)
-    rel = ((depth_mm - y_depth_mm) / y_depth_mm.clamp_min(1.0)).pow(2).flatten(1)
+    rel = ((depth_mm - y_depth_mm) / y_depth_mm.clamp_min(1.0)).flatten(1)
+    rel = rel.abs() if depth_loss == "l1" else rel.pow(2)
     depth = (rel * q).sum(1) / q.sum(1).clamp_min(1.0)
     return (region + depth).mean(), region, depth
 

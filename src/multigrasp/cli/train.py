@@ -172,6 +172,13 @@ def _loss_flags(s, trn: dict) -> None:
         help="also train Phi on phi's channels moved by up to N pixels (0: off)",
     )
     s.add_argument(
+        "--hand-depth-loss",
+        choices=["eq3", "l1"],
+        default=trn["hand_depth_loss"],
+        help="psi's depth term: eq3, the paper's squared relative error (the mean hand of "
+        "a place); l1, the absolute relative error (the median hand)",
+    )
+    s.add_argument(
         "--pose-points",
         type=NON_NEGATIVE,
         default=trn["pose_points"],
@@ -204,6 +211,7 @@ def train_config(args):
         lr=args.lr,
         checkpoint_every=args.checkpoint_every,
         teacher_forcing=args.teacher_forcing,
+        hand_depth_loss=args.hand_depth_loss,
         **recipe,
         wta_warmup_steps=args.wta_warmup,
         certainty_labels=args.certainty_labels,

@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass, field, fields
 
 from multigrasp.conventions import BINARY_THRESHOLD, CERTAINTY_TOL_PX
 from multigrasp.errors import MultigraspError
+from multigrasp.losses import HAND_DEPTH_LOSSES
 from multigrasp.models.configs import CONFIGS
 from multigrasp.models.normalise import InputNorm
 
@@ -58,6 +59,7 @@ class TrainConfig:
     relaxed_wta: float = 0.05  # > 0: relaxed winner-take-all epsilon (the paper: 0, hard)
     # Eq. 3
     teacher_forcing: bool = False  # psi sees the true heatmap instead of phi(x)^k
+    hand_depth_loss: str = "eq3"  # one of losses.HAND_DEPTH_LOSSES; eq3: the paper's
     # Eq. 4
     certainty_tol_px: float = CERTAINTY_TOL_PX  # graspable if its peak is this close
     certainty_extra: bool = True  # also train on true afforded / look-alike heatmaps
@@ -105,6 +107,11 @@ class TrainConfig:
         if not 0 < self.binary_threshold < 1:
             raise MultigraspError(
                 f"binary_threshold must lie in (0, 1), not {self.binary_threshold}"
+            )
+        if self.hand_depth_loss not in HAND_DEPTH_LOSSES:
+            raise MultigraspError(
+                f"hand_depth_loss must be one of {', '.join(HAND_DEPTH_LOSSES)}, "
+                f"not {self.hand_depth_loss!r}"
             )
         if self.certainty_labels not in CERTAINTY_LABELS:
             raise MultigraspError(

@@ -152,7 +152,11 @@ class HandStage(Stage):
             loss = ((depth_mm - y) / y).pow(2).flatten(1).mean(1).mean()
             return loss, {"depth": loss.detach()}
         loss, region, depth = hand_loss(
-            out["region_logit"], depth_mm, batch["hand_mask"], batch["hand_depth_mm"]
+            out["region_logit"],
+            depth_mm,
+            batch["hand_mask"],
+            batch["hand_depth_mm"],
+            self.cfg.hand_depth_loss,
         )
         return loss, {"region": region.mean(), "depth": depth.mean()}
 

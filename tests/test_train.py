@@ -108,6 +108,7 @@ def test_a_diverging_run_stops_with_a_message_not_a_traceback(tiny_dataset, tmp_
         ({"lr": float("nan")}, "lr must be"),
         ({"binary_threshold": 1.5}, "binary_threshold"),
         ({"precision": "fp16"}, "precision must be one of auto, fp32, bf16"),
+        ({"hand_depth_loss": "l2"}, "hand_depth_loss must be one of eq3, l1"),
     ],
 )
 def test_impossible_settings_are_refused(tiny_dataset, tmp_path, kw, match):

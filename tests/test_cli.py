@@ -11,17 +11,19 @@ def test_train_flags_reach_the_config():
     args = build_parser().parse_args(
         "train --data d --out r --position-steps 7 --hand-steps 5 --certainty-steps 3 "
         "--channels 4 --batch-size 16 --relaxed-wta 0.05 --teacher-forcing --w 0.5 "
-        "--wta-warmup 7 --certainty-tol-px 3 --precision bf16 --hand-depth-loss l1".split()
+        "--wta-warmup 7 --certainty-tol-px 3 --precision bf16 --hand-depth-loss eq3".split()
     )
     cfg = train_config(args)
     assert cfg.certainty_tol_px == 3.0 and cfg.precision == "bf16"
-    assert cfg.hand_depth_loss == "l1"
+    assert cfg.hand_depth_loss == "eq3"
     assert (cfg.position_steps, cfg.hand_steps, cfg.certainty_steps) == (7, 5, 3)
     assert cfg.position["channels"] == 4 and cfg.batch_size == 16
     assert cfg.relaxed_wta == 0.05 and cfg.teacher_forcing
     assert cfg.w == 0.5 and cfg.wta_warmup_steps == 7
     cfg = train_config(build_parser().parse_args("train --data d --out r --steps 9".split()))
-    assert cfg.hand_depth_loss == "eq3"  # the paper's Eq. 3 unless asked
+    assert cfg.hand_depth_loss == "l1"
+    paper = train_config(build_parser().parse_args("train --data d --out r --paper".split()))
+    assert (paper.w, paper.relaxed_wta, paper.hand_depth_loss) == (1.0, 0.0, "eq3")
     assert (cfg.position_steps, cfg.hand_steps, cfg.certainty_steps) == (9, 9, 9)
     args = build_parser().parse_args(
         "train --data d --out r --channels 4 --widths position=4,12,24,32 "

@@ -213,7 +213,10 @@ def test_shipped_model_recalls_on_shipped_samples():
     from multigrasp.assets import SAMPLES
 
     rec = Recaller.load()  # the model inside the package
-    assert rec.meta["commands"] and len(rec.meta["data"]["sha256"]) == 64
+    data = rec.meta["data"]  # one dataset, or a list of those it was trained on as one
+    assert rec.meta["commands"] and all(
+        len(d["sha256"]) == 64 for d in (data if isinstance(data, list) else [data])
+    )
     K = Intrinsics.load(SAMPLES / "intrinsics.json")
     for f in sorted(SAMPLES.glob("*_depth.png")):
         r = rec.recall(load_depth(f), K)

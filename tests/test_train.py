@@ -81,6 +81,25 @@ def test_run_directory_guards(tiny_dataset, tmp_path):
         train(_cfg(tiny_dataset, tmp_path / "fresh"), only="hand", progress=False)
 
 
+def test_a_run_started_before_a_setting_existed_resumes_with_its_old_value(tiny_dataset, tmp_path):
+    import json
+
+    run = tmp_path / "r"
+    train(_cfg(tiny_dataset, run), only="position", progress=False, stop_after=2)
+    old = json.loads((run / "config.json").read_text())
+    del old["hand_depth_loss"]  # as a run started before psi's L1 term was written
+    (run / "config.json").write_text(json.dumps(old))
+    with pytest.raises(ValueError, match="hand_depth_loss 'eq3' then, 'l1' now"):
+        train(_cfg(tiny_dataset, run), only="position", resume=True, progress=False)
+    cfg = _cfg(tiny_dataset, run, hand_depth_loss="eq3")
+    assert (
+        train(cfg, only="position", resume=True, progress=False)["stages"]["position"][
+            "resumed_from"
+        ]
+        == 2
+    )
+
+
 def test_checkpoints_are_one_file_and_a_damaged_one_is_named(tiny_dataset, tmp_path):
     from multigrasp.training.checkpoint import CheckpointError
 

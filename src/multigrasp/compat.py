@@ -9,6 +9,8 @@ current recipe and nothing else.
   thumb's order was fixed (no ``joints_order`` key).
 - Model directories (``model.json``): ``NETWORK_CONFIG`` fills each network's config keys
   that a model predates; ``NETWORKS_ADDED`` are networks a model directory may lack.
+- Training runs (``RUN/config.json``): ``TRAIN_CONFIG`` fills the settings a run
+  predates, so that resuming it asks for the ones it was started with.
 """
 
 from __future__ import annotations
@@ -35,6 +37,8 @@ NETWORK_CONFIG = {
     "pose": {"convs": 1, "frame": "crop", "sees": "heatmap"},
 }
 NETWORKS_ADDED = ("pose",)
+
+TRAIN_CONFIG = {"hand_depth_loss": "eq3"}  # psi trained on Eq. 3 as written
 
 
 def dataset_config(config: dict) -> dict:

@@ -139,8 +139,9 @@ def _loss_flags(s, trn: dict) -> None:
     s.add_argument(
         "--paper",
         action="store_true",
-        help="the paper's setting: w = 1 after the warm-up, hard winner-take-all "
-        "(overrides --w and --relaxed-wta; docs/training.md shows what it costs)",
+        help="the paper's setting: w = 1 after the warm-up, hard winner-take-all, Eq. 3's "
+        "squared depth term (overrides --w, --relaxed-wta and --hand-depth-loss; "
+        "docs/training.md shows what it costs)",
     )
     s.add_argument(
         "--wta-warmup", type=WHOLE, default=trn["wta_warmup_steps"], help="steps with w = 0 first"
@@ -175,8 +176,8 @@ def _loss_flags(s, trn: dict) -> None:
         "--hand-depth-loss",
         choices=["eq3", "l1"],
         default=trn["hand_depth_loss"],
-        help="psi's depth term: eq3, the paper's squared relative error (the mean hand of "
-        "a place); l1, the absolute relative error (the median hand)",
+        help="psi's depth term: l1, the absolute relative error (the median hand of a "
+        "place); eq3, the paper's squared relative error (the mean hand)",
     )
     s.add_argument(
         "--pose-points",
@@ -197,7 +198,11 @@ def train_config(args):
         for n in CONFIGS
         if getattr(args, f"{n}_steps") or args.steps
     }
-    recipe = {"w": args.w, "relaxed_wta": args.relaxed_wta}
+    recipe = {
+        "w": args.w,
+        "relaxed_wta": args.relaxed_wta,
+        "hand_depth_loss": args.hand_depth_loss,
+    }
     if args.paper:
         recipe = dict(PAPER_RECIPE)
     return TrainConfig(
@@ -211,7 +216,6 @@ def train_config(args):
         lr=args.lr,
         checkpoint_every=args.checkpoint_every,
         teacher_forcing=args.teacher_forcing,
-        hand_depth_loss=args.hand_depth_loss,
         **recipe,
         wta_warmup_steps=args.wta_warmup,
         certainty_labels=args.certainty_labels,

@@ -17,7 +17,8 @@ class TrainingError(MultigraspError):
 
 
 CERTAINTY_LABELS = ("auto", "per_type")
-PAPER_RECIPE = {"w": 1.0, "relaxed_wta": 0.0}  # Eq. 1 with w = 1 (after the warm-up), hard Eq. 2
+# Eq. 1 with w = 1 (after the warm-up), hard Eq. 2, Eq. 3's squared depth term
+PAPER_RECIPE = {"w": 1.0, "relaxed_wta": 0.0, "hand_depth_loss": "eq3"}
 
 
 PRECISIONS = ("auto", "fp32", "bf16")  # what `train --precision` takes
@@ -59,7 +60,9 @@ class TrainConfig:
     relaxed_wta: float = 0.05  # > 0: relaxed winner-take-all epsilon (the paper: 0, hard)
     # Eq. 3
     teacher_forcing: bool = False  # psi sees the true heatmap instead of phi(x)^k
-    hand_depth_loss: str = "eq3"  # one of losses.HAND_DEPTH_LOSSES; eq3: the paper's
+    # one of losses.HAND_DEPTH_LOSSES; l1, the measured best (docs/training.md): the
+    # median hand of a place where Eq. 3's squared term (eq3, the paper's) gives their mean
+    hand_depth_loss: str = "l1"
     # Eq. 4
     certainty_tol_px: float = CERTAINTY_TOL_PX  # graspable if its peak is this close
     certainty_extra: bool = True  # also train on true afforded / look-alike heatmaps

@@ -22,7 +22,7 @@ import torch.distributed as dist
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
-from multigrasp import __version__
+from multigrasp import __version__, compat
 from multigrasp.conventions import CERTAINTY_THRESHOLD, HAND_BACKGROUND_MM
 from multigrasp.data.dataset import load_arrays
 from multigrasp.data.format import dataset_provenance
@@ -121,7 +121,7 @@ def _check_run_dir(cfg: TrainConfig, run: Path, resume: bool) -> None:
     old = read_json(cfg_path, TrainingError)
     if not isinstance(old, dict):
         raise TrainingError(f"{cfg_path}: expected a JSON object of settings")
-    old = {**TrainConfig.defaults(), **old}  # keys added since
+    old = {**TrainConfig.defaults(), **compat.TRAIN_CONFIG, **old}  # keys added since
     new = cfg.to_dict()
     # the device and the data workers may change between sittings (the batches do not
     # depend on them), and a moved run directory is the same run

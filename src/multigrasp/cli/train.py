@@ -128,7 +128,10 @@ def _network_flags(s, trn: dict, names: list) -> None:
 
 
 def _loss_flags(s, trn: dict) -> None:
-    """Eq. 1 and 2's terms, Phi's labels (Eq. 4) and the pose loss."""
+    """Eq. 1 and 2's terms, psi's depth term (Eq. 3), Phi's labels (Eq. 4) and the pose
+    loss."""
+    from multigrasp.losses import HAND_DEPTH_LOSSES
+
     s.add_argument(
         "--relaxed-wta",
         type=NON_NEGATIVE,
@@ -174,7 +177,7 @@ def _loss_flags(s, trn: dict) -> None:
     )
     s.add_argument(
         "--hand-depth-loss",
-        choices=["eq3", "l1"],
+        choices=HAND_DEPTH_LOSSES,
         default=trn["hand_depth_loss"],
         help="psi's depth term: l1, the absolute relative error (the median hand of a "
         "place); eq3, the paper's squared relative error (the mean hand)",

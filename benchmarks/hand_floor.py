@@ -1,7 +1,8 @@
 """The floor under psi's hand depth error: how far apart the observed hands of one place
 lie in a dataset.
 
-    python benchmarks/hand_floor.py DATA [--tol-px 3] [--model DIR] [--out FILE]
+    python benchmarks/hand_floor.py DATA [--tol-px 3] [--model DIR [--true-heatmap]]
+        [--out FILE]
 
 psi sees a crop and a heatmap and draws one hand; the observations of that place were
 drawn with other approaches, rolls, scales and placements that the image does not show.
@@ -15,8 +16,9 @@ mean of k others, e(k)^2 = A + B / k (for squared errors exactly, with A = B; fo
 mean absolute error about so): the line through e(1) and e(2), measured on the places of
 three, gives at k -> infinity what a network that drew each place's mean hand would
 score, sqrt(2 e(2)^2 - e(1)^2). ``--model DIR`` also scores that model's psi per kind
-on the same observations, as ``multigrasp eval`` does (fed phi's channel chosen by Eq. 2;
-the first ``--max-views`` object images). Both are also given less each hand's own
+on the same observations, as ``multigrasp eval`` does (fed phi's channel chosen by Eq. 2,
+or with ``--true-heatmap`` the observed grasp's heatmap; the first ``--max-views``
+object images). Both are also given less each hand's own
 median depth offset: how far the hand's shape is off, apart from its depth.
 """
 
@@ -98,9 +100,11 @@ def scores(arrays: dict, groups: list[list[int]]) -> dict:
     return out
 
 
-def psi_per_kind(model, arrays: dict, max_views: int) -> dict[str, dict]:
+def psi_per_kind(model, arrays: dict, max_views: int, true_heatmap: bool = False) -> dict:
     """``model``'s psi per kind, as ``multigrasp eval`` scores it: the mean hand depth
-    error (mm), the same less each hand's median offset, and the offsets' mean."""
+    error (mm), the same less each hand's median offset, and the offsets' mean. psi sees
+    phi's channel chosen by Eq. 2, or with ``true_heatmap`` the observed grasp's heatmap
+    (what phi's channel would be at best)."""
     r = Recaller.load(model, backend="torch")
     views = np.unique(arrays["view"])[:max_views]
     per_kind = defaultdict(list)
@@ -113,7 +117,8 @@ def psi_per_kind(model, arrays: dict, max_views: int) -> dict[str, dict]:
             phi = r.nets["position"](x)
             y = torch.from_numpy(heatmap_from_disk(arrays["heatmap"][ss]))
             k = select_channel(phi[js], y, BINARY_THRESHOLD)
-            _, depth = r.hand_shapes(x[js], phi[js, k][:, None], ref[js])
+            seen = y[:, None].to(phi.dtype) if true_heatmap else phi[js, k][:, None]
+            _, depth = r.hand_shapes(x[js], seen, ref[js])
         for n, s in enumerate(ss):
             t = arrays["hand_mask"][s] > 0
             if t.any():
@@ -133,6 +138,11 @@ def main() -> None:
     ap.add_argument("--tol-px", type=float, default=3.0)
     ap.add_argument("--model", help="also score this model's psi (a model directory)")
     ap.add_argument("--max-views", type=int, default=400, help="object images for --model")
+    ap.add_argument(
+        "--true-heatmap",
+        action="store_true",
+        help="feed --model's psi the observed grasp's heatmap instead of phi's channel",
+    )
     ap.add_argument("--out", type=Path, help="write the numbers as JSON here")
     args = ap.parse_args()
     arrays, _ = load_arrays(args.data)
@@ -167,8 +177,9 @@ def main() -> None:
         f"sqrt(2 e(2)^2 - e(1)^2) = {floor:.1f} mm"
     )
     if args.model:
-        res["psi_mm"] = psi_per_kind(args.model, arrays, args.max_views)
-        print("psi, fed phi's channel: error / less its median offset / mean offset, mm")
+        res["psi_mm"] = psi_per_kind(args.model, arrays, args.max_views, args.true_heatmap)
+        res["psi_fed"] = "the true heatmap" if args.true_heatmap else "phi's channel"
+        print(f"psi, fed {res['psi_fed']}: error / less its median offset / mean offset, mm")
         for kind, v in sorted(res["psi_mm"].items()):
             e, shape, offset = v["error_mm"], v["shape_mm"], v["mean_offset_mm"]
             print(f"  {kind}: {e:.1f} / {shape:.1f} / {offset:+.1f}")

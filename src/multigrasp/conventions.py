@@ -29,6 +29,8 @@ BINARY_THRESHOLD = 0.5  # Binary() of Eq. 2: a heatmap pixel counts where it exc
 CERTAINTY_TOL_PX = 2.0  # a channel is labelled graspable when its peak is this close to an
 # afforded place (crop pixels; training labels and evaluation share it)
 HIT_TOL_PX = 3.0  # evaluation: a recalled peak "hits" a place within this many crop pixels
+SCAN_VIEWS = 32  # evaluation: views rendered of each scanned mesh (at 8, two models' order
+# could turn on one or two views; docs/evaluation.md)
 
 PENETRATION_TOL_M = 0.002  # hand may sink this far into the object at most
 CONTACT_TOL_M = 0.001  # a capsule this close to the surface touches it

@@ -17,7 +17,7 @@ from multigrasp.errors import MultigraspError
 
 def add(sub, fmt) -> None:
     """The ``eval`` subcommand's flags (its defaults from the config dataclasses)."""
-    from multigrasp.conventions import HIT_TOL_PX, RECALL_THREADS
+    from multigrasp.conventions import HIT_TOL_PX, RECALL_THREADS, SCAN_VIEWS
     from multigrasp.evaluation.config import EvalConfig
 
     s = sub.add_parser(
@@ -25,7 +25,7 @@ def add(sub, fmt) -> None:
     )
     s.add_argument("--data", type=Path, help="dataset directory (multigrasp synth)")
     s.add_argument("--scanned", type=Path, help="folder of scanned-mesh folders to render")
-    s.add_argument("--views", type=COUNT, default=32, help="views per scanned mesh")
+    s.add_argument("--views", type=COUNT, default=SCAN_VIEWS, help="views per scanned mesh")
     s.add_argument(
         "--clutter",
         type=COUNT,

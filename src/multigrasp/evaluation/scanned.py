@@ -31,7 +31,7 @@ import torch
 import trimesh
 from tqdm import tqdm
 
-from multigrasp.conventions import CERTAINTY_TOL_PX, HIT_TOL_PX, MM_PER_M
+from multigrasp.conventions import CERTAINTY_TOL_PX, HIT_TOL_PX, MM_PER_M, SCAN_VIEWS
 from multigrasp.errors import MultigraspError
 from multigrasp.evaluation.evaluate import training_setting
 from multigrasp.evaluation.metrics import mean_std, view_measures
@@ -179,7 +179,7 @@ def scanned_object(path: str | Path, name: str | None = None) -> SynthObject:
     return obj
 
 
-def render_views(obj: SynthObject, views: int = 32, seed: int = 0, cfg=None) -> dict:
+def render_views(obj: SynthObject, views: int = SCAN_VIEWS, seed: int = 0, cfg=None) -> dict:
     """``views`` object images with their afforded and look-alike places, stacked like a
     dataset's view arrays (``object_type`` 0, ``split`` 1)."""
 
@@ -231,7 +231,11 @@ def _kind_measures(rows: list, mm_per_px: float, tol_px: float, threshold: float
 
 
 def evaluate_scanned(
-    recaller, folder: str | Path, views: int = 32, tol_px: float = HIT_TOL_PX, progress: bool = True
+    recaller,
+    folder: str | Path,
+    views: int = SCAN_VIEWS,
+    tol_px: float = HIT_TOL_PX,
+    progress: bool = True,
 ) -> tuple[dict, list[dict]]:
     """Recall on every view of every scan: coverage, the nearest channel's distance to each
     afforded place (px, mm), its certainty, and what the graspable channels hit."""

@@ -378,17 +378,18 @@ class Recaller(Networks):
             )
             if m.hand_mask is not None and m.hand_mask.any():
                 m.hand_points_m = crop_points(m.hand_depth_mm, r.crop, r.intrinsics, m.hand_mask)
+        if r.intrinsics is not None:  # checked to be the frame's size when it was cropped
+            not_in_view(r.methods, (r.intrinsics.height, r.intrinsics.width))
+        if r.others is not None:
+            not_on_others(r.methods, r.object_mask, r.others)
         if r.intrinsics is not None:
-            # configurations first: whether two channels are one grasp asks their approach
+            # the configurations of the methods left, before folding: whether two
+            # channels are one grasp asks their approach
             frame = self.nets["pose"].cfg.frame if "pose" in self.nets else "crop"
             Rc = label_frame(frame, r.crop, r.intrinsics, r.table_normal)
             for m in r.methods:
                 if m.graspable and m.pose_output is not None:
                     m.configuration = decode(*m.pose_output, m.point_m, Rc)
-        if r.intrinsics is not None:  # checked to be the frame's size when it was cropped
-            not_in_view(r.methods, (r.intrinsics.height, r.intrinsics.width))
-        if r.others is not None:
-            not_on_others(r.methods, r.object_mask, r.others)
         distinct_methods(r.methods, MM_PER_M * self.crop_size_m / self.crop_px)
         if r.intrinsics is None:
             return
